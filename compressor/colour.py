@@ -1,0 +1,110 @@
+"""The luminance + chroma colour model, defined once (numpy here; the OpenCL
+twin in ``kernels/colour.cl`` implements the same formulas and is tested
+against this module).
+
+MLVQ stores luminance as a chain of normalized PDFs with scales, and chroma as
+scale-free codebooks (mlvq-reference.md section 4).  Because chroma carries no
+scale, it must be *intensity-independent*: we store chromaticity ratios, never
+absolute colour differences.  Two models:
+
+``ycbcr-ratio`` (LDR, the default for 8-bit sources)
+    ``Y = 0.299 R + 0.587 G + 0.114 B`` (BT.601, as the authors' decoder), and
+    chroma ``(Cb / Y, Cr / Y)`` with the BT.601 ``Cb = (B - Y) / 1.772`` and
+    ``Cr = (R - Y) / 1.402``.  Bounded for the colours LDR data reaches and
+    cheap to invert.
+``luv-ratio`` (HDR)
+    ``Y`` is CIE luminance of linear sRGB; chroma is the CIE 1976 ``(u', v')``
+    chromaticity that LogLuv encodes.  LogLuv's log-luminance part is not
+    needed: the scale chain with 16-bit log-quantized scales already covers
+    the dynamic range.  ``(u', v')`` lies in a bounded region whatever the
+    intensity, so one chroma threshold means the same at 1e-3 and at 1e3.
+
+A black sample (``Y <= 0``) gets the neutral chroma of its model.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+MODELS = ("ycbcr-ratio", "luv-ratio")
+
+_BT601 = np.array([0.299, 0.587, 0.114])
+_SRGB_TO_XYZ = np.array([
+    [0.4124564, 0.3575761, 0.1804375],
+    [0.2126729, 0.7151522, 0.0721750],
+    [0.0193339, 0.1191920, 0.9503041],
+])
+_XYZ_TO_SRGB = np.linalg.inv(_SRGB_TO_XYZ)
+#: D65 white in (u', v').
+D65_UV = (4 * 0.95047 / (0.95047 + 15 + 3 * 1.08883), 9 / (0.95047 + 15 + 3 * 1.08883))
+NEUTRAL = {"ycbcr-ratio": (0.0, 0.0), "luv-ratio": D65_UV}
+
+
+def default_model(hdr: bool) -> str:
+    """The colour model used for LDR (``False``) or HDR (``True``) data."""
+    return "luv-ratio" if hdr else "ycbcr-ratio"
+
+
+def _check(model):
+    if model not in MODELS:
+        raise ValueError(f"unknown colour model {model!r}; known: {', '.join(MODELS)}")
+
+
+def rgb_to_lum_chroma(rgb, model: str):
+    """Split linear RGB ``(..., 3)`` into luminance ``(...)`` and chroma ``(..., 2)``.
+
+    Negative input is clamped to zero first.  Output is float32.
+    """
+    _check(model)
+    rgb = np.maximum(np.asarray(rgb, dtype=np.float32), 0.0)
+    r, g, b = rgb[..., 0], rgb[..., 1], rgb[..., 2]
+    if model == "ycbcr-ratio":
+        y = (np.float32(_BT601[0]) * r + np.float32(_BT601[1]) * g + np.float32(_BT601[2]) * b)
+        ok = y > 0
+        inv = np.where(ok, 1.0 / np.where(ok, y, 1.0), 0.0).astype(np.float32)
+        c1 = (b - y) * np.float32(1 / 1.772) * inv
+        c2 = (r - y) * np.float32(1 / 1.402) * inv
+    else:
+        m = _SRGB_TO_XYZ.astype(np.float32)
+        X = m[0, 0] * r + m[0, 1] * g + m[0, 2] * b
+        y = m[1, 0] * r + m[1, 1] * g + m[1, 2] * b
+        Z = m[2, 0] * r + m[2, 1] * g + m[2, 2] * b
+        d = X + 15 * y + 3 * Z
+        ok = (y > 0) & (d > 0)
+        inv = np.where(ok, 1.0 / np.where(ok, d, 1.0), 0.0).astype(np.float32)
+        c1 = np.where(ok, 4 * X * inv, np.float32(D65_UV[0]))
+        c2 = np.where(ok, 9 * y * inv, np.float32(D65_UV[1]))
+    return y.astype(np.float32), np.stack([c1, c2], axis=-1).astype(np.float32)
+
+
+def lum_chroma_to_rgb(y, chroma, model: str, xp=None):
+    """Inverse of :func:`rgb_to_lum_chroma`; negative RGB is clamped to zero.
+
+    ``xp`` may be ``None`` (numpy, arrays ``(...)`` and ``(..., 2)``) or the
+    Dr.Jit namespace of :func:`compressor.parameterization.drjit_ops`, in
+    which case ``chroma`` is a pair ``(c1, c2)`` of Dr.Jit arrays and a tuple
+    ``(r, g, b)`` is returned: the plugin decodes with this same function.
+    """
+    _check(model)
+    if xp is None:
+        c1, c2 = chroma[..., 0], chroma[..., 1]
+        y = np.asarray(y, dtype=np.float32)
+        maxz = lambda v: np.maximum(v, 0.0)  # noqa: E731
+    else:
+        c1, c2 = chroma
+        maxz = lambda v: xp.where(v > 0, v, 0.0)  # noqa: E731
+    if model == "ycbcr-ratio":
+        b = y * (1.0 + 1.772 * c1)
+        r = y * (1.0 + 1.402 * c2)
+        g = (y - 0.299 * r - 0.114 * b) * (1.0 / 0.587)
+    else:
+        # X = Y 9u' / (4v'), Z = Y (12 - 3u' - 20v') / (4v')
+        v4 = 4.0 * c2 + 1e-12  # v' > 0.01 for any real colour; guards a corrupt chroma point
+        X = y * 9.0 * c1 / v4
+        Z = y * (12.0 - 3.0 * c1 - 20.0 * c2) / v4
+        m = _XYZ_TO_SRGB
+        r = m[0, 0] * X + m[0, 1] * y + m[0, 2] * Z
+        g = m[1, 0] * X + m[1, 1] * y + m[1, 2] * Z
+        b = m[2, 0] * X + m[2, 1] * y + m[2, 2] * Z
+    if xp is None:
+        return np.stack([maxz(r), maxz(g), maxz(b)], axis=-1).astype(np.float32)
+    return maxz(r), maxz(g), maxz(b)

@@ -1,0 +1,36 @@
+"""The one error type for bad input files, and its message format.
+
+Every reader raises :class:`BTFFormatError` for malformed input, naming the
+file, the field, what was expected and what was found.  The CLI prints the
+message and exits with status 2, without a traceback.
+"""
+from __future__ import annotations
+
+import os
+
+
+class BTFFormatError(ValueError):
+    """A BTF, container or ``.mlvq`` file is malformed or unsupported.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file (or folder) that was read.
+    field : str
+        The part of the file that is wrong (``"magic"``, ``"header.scheme"``, ...).
+    expected : str
+        What the reader expected there.
+    found : str
+        What it found instead.
+    """
+
+    def __init__(self, path, field: str, expected: str, found: str):
+        self.path = os.fspath(path) if path is not None else "<memory>"
+        self.field = field
+        self.expected = expected
+        self.found = found
+        super().__init__(f"{self.path}: {field}: expected {expected}, found {found}")
+
+
+class ConfigError(ValueError):
+    """A user-facing problem that is not a file format problem (bad option, missing device)."""
