@@ -108,3 +108,34 @@ def lum_chroma_to_rgb(y, chroma, model: str, xp=None):
     if xp is None:
         return np.stack([maxz(r), maxz(g), maxz(b)], axis=-1).astype(np.float32)
     return maxz(r), maxz(g), maxz(b)
+
+
+# ------------------------------------------------------- sRGB transfer function
+# Added by the readers engineer: 8-bit JPEG/PNG BTF images are sRGB-encoded and
+# the readers decode them here; image writers (synth, tone-mapped PNGs) encode
+# with the inverse, so the curve exists once.
+def srgb_to_linear(v):
+    """Decode sRGB-encoded values in ``[0, 1]`` to linear (IEC 61966-2-1 curve).
+
+    Parameters
+    ----------
+    v : array_like
+        Encoded values, e.g. ``uint8 / 255``.
+
+    Returns
+    -------
+    ndarray, float32
+    """
+    v = np.asarray(v, dtype=np.float32)
+    return np.where(v <= 0.04045, v * np.float32(1 / 12.92),
+                    ((v + np.float32(0.055)) * np.float32(1 / 1.055)) ** np.float32(2.4)).astype(np.float32)
+
+
+def linear_to_srgb(v):
+    """Encode linear values with the sRGB curve (inverse of :func:`srgb_to_linear`).
+
+    Input is clipped to ``[0, 1]``; returns float32 in ``[0, 1]``.
+    """
+    v = np.clip(np.asarray(v, dtype=np.float32), 0.0, 1.0)
+    return np.where(v <= 0.0031308, v * np.float32(12.92),
+                    np.float32(1.055) * v ** np.float32(1 / 2.4) - np.float32(0.055)).astype(np.float32)
