@@ -1,0 +1,230 @@
+"""Image-folder BTFs: UBO2003 (JPEG), UTIA (PNG/EXR) and ATRIUM (Radiance HDR).
+
+All three name each image after its directions (mlvq-reference.md section 1)::
+
+    tv030_pv030/00008 tl000 pl000 tv030 pv030.jpg     UBO2003 (spaces)
+    tl000_pl000_tv030_pv030.png / .exr                UTIA (underscores)
+    ... .hdr                                          ATRIUM (rows bottom first)
+
+Angles are integer (or decimal) degrees, ``l`` = light, ``v`` = view, UBO
+azimuths clockwise (converted with
+:func:`compressor.parameterization.ubo_to_local`).  Every view must hold the
+same light set.  8-bit JPEG/PNG are sRGB-encoded and decoded to linear
+(:func:`compressor.colour.srgb_to_linear`); EXR and HDR are linear radiance
+(``hdr=True``) and must be finite and non-negative.
+
+The reader loads one view (all its light images) at a time and writes it into
+the output, a :class:`~compressor.container.BTFWriter` memory map or an
+in-memory array, so a 256 x 256 UBO2003 folder (81 x 81 images) never needs
+more than its output plus one view's float32 buffer (~64 MB).
+"""
+from __future__ import annotations
+
+import os
+import re
+
+import numpy as np
+from tqdm import tqdm
+
+from .. import parameterization as param
+from ..colour import srgb_to_linear
+from ..container import BTF, BTFWriter
+from ..errors import BTFFormatError
+
+#: Image extensions and whether they hold linear HDR radiance.
+EXTENSIONS = {".jpg": False, ".jpeg": False, ".png": False, ".exr": True, ".hdr": True}
+_NUM = r"(\d+(?:\.\d+)?)"
+_NAME = re.compile(rf"tl{_NUM}[ _]+pl{_NUM}[ _]+tv{_NUM}[ _]+pv{_NUM}", re.IGNORECASE)
+_FOLDER = re.compile(rf"^tv{_NUM}[ _]+pv{_NUM}$", re.IGNORECASE)
+PATTERN = "'[NNNNN ]tlTTT plPPP tvTTT pvPPP.<jpg|png|exr|hdr>' (spaces or underscores)"
+
+
+def _angle_name(prefix, d):
+    return f"t{prefix}{d[0]:03g} p{prefix}{d[1]:03g}"
+
+
+def scan(folder) -> dict:
+    """Index an image folder by direction, without reading any pixels.
+
+    Returns
+    -------
+    dict
+        ``views`` and ``lights``: sorted lists of UBO ``(theta, phi)`` degrees;
+        ``files``: ``{(view, light): path}``; ``ext``; ``hdr``; ``format``
+        (``"ubo2003"``, ``"utia"`` or ``"atrium"``).
+
+    Raises
+    ------
+    BTFFormatError
+        No matching images, mixed formats, duplicates, a folder name that
+        disagrees with its files, or missing (view, light) pairs.
+    """
+    folder = os.fspath(folder)
+    files: dict = {}
+    exts = set()
+    for root, dirs, names in os.walk(folder):
+        dirs.sort()
+        for name in sorted(names):
+            stem, ext = os.path.splitext(name)
+            if ext.lower() not in EXTENSIONS or name.startswith("."):
+                continue
+            m = _NAME.search(stem)
+            if m is None:
+                continue
+            tl, pl, tv, pv = (float(g) for g in m.groups())
+            path = os.path.join(root, name)
+            fm = _FOLDER.match(os.path.basename(root))
+            if fm is not None and (float(fm.group(1)), float(fm.group(2))) != (tv, pv):
+                raise BTFFormatError(path, "view folder", f"files of view tv{fm.group(1)} pv{fm.group(2)}",
+                                     f"view tv{m.group(3)} pv{m.group(4)}")
+            key = ((tv, pv % 360.0), (tl, pl % 360.0))
+            if key in files:
+                raise BTFFormatError(path, "direction", "one image per (view, light)",
+                                     f"a duplicate of {files[key]}")
+            files[key] = path
+            exts.add(".jpg" if ext.lower() == ".jpeg" else ext.lower())
+    if not files:
+        raise BTFFormatError(folder, "images", f"images named {PATTERN}", "none")
+    if len(exts) > 1:
+        raise BTFFormatError(folder, "image format", "one image format", ", ".join(sorted(exts)))
+    ext = exts.pop()
+    views = sorted({v for v, _ in files})
+    lights = sorted({l for _, l in files})
+    missing = [(v, l) for v in views for l in lights if (v, l) not in files]
+    if missing:
+        shown = "; ".join(f"view {_angle_name('v', v)} light {_angle_name('l', l)}" for v, l in missing[:5])
+        more = f" and {len(missing) - 5} more" if len(missing) > 5 else ""
+        raise BTFFormatError(folder, "images", f"{len(views)} x {len(lights)} (view, light) images",
+                             f"{len(missing)} missing: {shown}{more}")
+    fmt = {".jpg": "ubo2003", ".png": "utia", ".exr": "utia", ".hdr": "atrium"}[ext]
+    return {"views": views, "lights": lights, "files": files, "ext": ext, "hdr": EXTENSIONS[ext], "format": fmt}
+
+
+def read_image(path, ext: str | None = None) -> np.ndarray:
+    """One BTF image as linear float32 RGB ``(H, W, 3)``, row 0 at the top.
+
+    JPEG/PNG (8-bit, RGB or grey) are sRGB-decoded to ``[0, 1]``; EXR and
+    Radiance HDR are returned as stored, except that ATRIUM's ``.hdr`` images
+    are flipped vertically (stored rows bottom first).
+
+    Raises
+    ------
+    BTFFormatError
+        Unreadable file, unsupported channels, or NaN/Inf/negative radiance.
+    """
+    path = os.fspath(path)
+    ext = (ext or os.path.splitext(path)[1]).lower()
+    if ext in (".jpg", ".jpeg", ".png"):
+        from PIL import Image, UnidentifiedImageError
+
+        try:
+            with Image.open(path) as im:
+                im.load()
+                if im.mode not in ("RGB", "RGBA", "L", "LA", "P"):
+                    raise BTFFormatError(path, "image mode", "8-bit RGB or grey", im.mode)
+                arr = np.asarray(im.convert("RGB"))
+        except (OSError, UnidentifiedImageError, SyntaxError, ValueError) as e:
+            if isinstance(e, BTFFormatError):
+                raise
+            raise BTFFormatError(path, "image", f"a readable {ext[1:].upper()} file", str(e) or type(e).__name__) \
+                from None
+        return srgb_to_linear(arr * np.float32(1 / 255))
+    if ext == ".exr":
+        import OpenEXR
+
+        try:
+            with OpenEXR.File(path, separate_channels=True) as f:
+                ch = {k: v.pixels for k, v in f.channels().items()}
+        except Exception as e:  # OpenEXR raises plain RuntimeError/OSError on corrupt input
+            raise BTFFormatError(path, "image", "a readable OpenEXR file", str(e) or type(e).__name__) from None
+        if all(c in ch for c in "RGB"):
+            rgb = np.stack([ch["R"], ch["G"], ch["B"]], axis=-1)
+        elif "Y" in ch:
+            rgb = np.repeat(ch["Y"][..., None], 3, axis=-1)
+        else:
+            raise BTFFormatError(path, "channels", "R, G, B (or Y)", ", ".join(sorted(ch)) or "none")
+        rgb = rgb.astype(np.float32)
+    elif ext == ".hdr":
+        from .rgbe import read_rgbe
+
+        rgb = read_rgbe(path)[::-1]
+    else:
+        raise BTFFormatError(path, "image format", "jpg, png, exr or hdr", ext)
+    _check_radiance(path, rgb)
+    return np.ascontiguousarray(rgb)
+
+
+def _check_radiance(path, rgb: np.ndarray) -> None:
+    bad = ~np.isfinite(rgb)
+    if bad.any():
+        y, x, c = np.argwhere(bad)[0]
+        raise BTFFormatError(path, "pixel values", "finite radiance", f"{rgb[y, x, c]} at row {y}, column {x}")
+    neg = rgb < 0
+    if neg.any():
+        y, x, c = np.argwhere(neg)[0]
+        raise BTFFormatError(path, "pixel values", "non-negative radiance", f"{rgb[y, x, c]} at row {y}, column {x}")
+
+
+def read_folder(folder, out=None, *, dtype: str = "float32", progress: bool = True) -> BTF:
+    """Read an image-folder BTF into a measured :class:`~compressor.container.BTF`.
+
+    Parameters
+    ----------
+    folder : str or os.PathLike
+    out : str or os.PathLike, optional
+        Stream into this ``.btfc`` file (atomic) and return it memory-mapped;
+        by default the BTF is built in memory.
+    dtype : {"float32", "float16"}
+    progress : bool
+        Show a tqdm bar over the views.
+
+    Returns
+    -------
+    BTF
+        kind ``"measured"``, data ``(H, W, n_views, n_lights, 3)``, directions in
+        the local frame (radians).
+    """
+    folder = os.fspath(folder)
+    idx = scan(folder)
+    views, lights, files, ext = idx["views"], idx["lights"], idx["files"], idx["ext"]
+    first = files[(views[0], lights[0])]
+    img0 = read_image(first, ext)
+    height, width = img0.shape[:2]
+    vt, vp = param.ubo_to_local(*np.array(views).T)
+    lt, lp = param.ubo_to_local(*np.array(lights).T)
+    meta = {"source": os.path.abspath(folder), "format": idx["format"], "image_format": ext[1:],
+            "files": len(files), "azimuth": "converted from UBO clockwise"}
+    shape = (height, width, len(views), len(lights), 3)
+    if out is None:
+        data = np.empty(shape, dtype=np.dtype(dtype))
+    else:
+        # BTFWriter only needs the shape and dtype: a zero-stride view allocates nothing.
+        data = np.lib.stride_tricks.as_strided(np.zeros((), dtype=np.dtype(dtype)), shape, (0,) * 5)
+    template = BTF(data=data, kind="measured", hdr=idx["hdr"], views=np.stack([vt, vp], -1),
+                   lights=np.stack([lt, lp], -1), metadata=meta)
+    if out is None:
+        _fill(template.data, idx, img0, progress, folder)
+        return template
+    with BTFWriter(out, template) as w:
+        _fill(w.data, idx, img0, progress, folder)
+    return w.btf
+
+
+def _fill(dst, idx, img0, progress, folder):
+    views, lights, files, ext = idx["views"], idx["lights"], idx["files"], idx["ext"]
+    height, width = img0.shape[:2]
+    limit = np.finfo(dst.dtype).max
+    buf = np.empty((height, width, len(lights), 3), dtype=np.float32)
+    for v, view in enumerate(tqdm(views, desc="reading views", unit="view", disable=not progress)):
+        for l, light in enumerate(lights):
+            path = files[(view, light)]
+            img = img0 if (v, l) == (0, 0) else read_image(path, ext)
+            if img.shape != img0.shape:
+                raise BTFFormatError(path, "image size", f"{width} x {height} like {files[(views[0], lights[0])]}",
+                                     f"{img.shape[1]} x {img.shape[0]}")
+            buf[:, :, l] = img
+        peak = float(buf.max())
+        if peak > limit:
+            raise BTFFormatError(folder, "pixel values", f"at most {limit:g} for {dst.dtype.name} output",
+                                 f"{peak:g} in view {_angle_name('v', view)}")
+        dst[:, :, v] = buf
