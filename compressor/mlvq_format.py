@@ -1,0 +1,543 @@
+"""The ``.mlvq`` file: quantized MLVQ codebooks, one checksummed section per stream.
+
+Layout (little-endian; the full specification is ``docs/format.md``)::
+
+    offset 0   char[4]  magic b"MLVQ"
+           4   u16      version (1)
+           6   u16      reserved (0)
+           8   u32      header length in bytes (n)
+          12   u32      CRC-32 of the header bytes
+          16   n bytes  UTF-8 JSON header (self-describing, lists every section)
+          16+n          sections, back to back, in the order the header lists them
+
+Every section carries its own CRC-32 in the header.  The reader needs no
+OpenCL and validates everything before it hands an :class:`MLVQ` to anyone:
+sizes against the header before allocating, checksums, every index against
+its child codebook, quantizer ranges, finite chroma points.
+
+What is stored how (the lossy parts are applied by :func:`quantize_mlvq`, so
+an encoder that calls it sees exactly what a reader will see):
+
+* index streams: fixed width at ``index_bits(child codebook)`` or canonical
+  Huffman, whichever is smaller (:mod:`compressor.huffman`);
+* scales of levels 2-4 and of the upper levels, and the level-1 luminance
+  values (also conditional probabilities in [0, 1]): log-quantized codes of
+  :func:`compressor.quantize.entry_quantizer` (8 bits LDR, 16 bits HDR);
+* texel scales: codes of :func:`compressor.quantize.texel_quantizer`;
+* chroma points: IEEE float16 (the chroma of both colour models is bounded,
+  and float16 keeps about three significant digits).
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import struct
+import zlib
+from dataclasses import replace
+
+import numpy as np
+
+from . import colour
+from . import huffman as hc
+from . import parameterization as param
+from .atomic import atomic_open
+from .codebooks import DIMS, SCHEMES, MLVQ, Level
+from .container import GRID_NAME
+from .errors import BTFFormatError
+from .quantize import LogQuantizer, entry_quantizer, index_bits, scale_bits, texel_quantizer
+
+MAGIC = b"MLVQ"
+VERSION = 1
+_PREFIX = struct.Struct("<4sHHII")
+#: Largest header accepted, so a corrupt length cannot make the reader allocate gigabytes.
+MAX_HEADER = 16 << 20
+#: Section encodings.
+INDEX, CODES, FLOAT16 = "index", "codes", "float16"
+_F16_MAX = float(np.finfo(np.float16).max)
+
+
+# ------------------------------------------------------------------ section list
+def _section_specs(scheme: int, sizes: dict, height: int, width: int) -> list:
+    """The sections a file of this shape holds, in file order.
+
+    Each spec is ``(name, encoding, count, alphabet)``; ``alphabet`` is the
+    child codebook's size for index streams and ``None`` otherwise.  Derived
+    from the scheme and the codebook sizes alone, so the reader can check the
+    header's section list against it.
+    """
+    k = scheme
+    top = "M" if k == 4 else "U4"
+    specs = [("texels.index", INDEX, height * width, sizes[top]),
+             ("texels.scale", CODES, height * width, None)]
+    for lv in range(4, k, -1):
+        child = "M" if lv == k + 1 else f"U{lv - 1}"
+        n = sizes[f"U{lv}"] * DIMS[lv]
+        specs += [(f"U{lv}.index", INDEX, n, sizes[child]), (f"U{lv}.scale", CODES, n, None)]
+    specs += [("M.lum", INDEX, sizes["M"], sizes["P1"] if k == 1 else sizes[f"P{k}"]),
+              ("M.chroma", INDEX, sizes["M"], sizes[f"C{k}"])]
+    for lv in range(k, 1, -1):
+        n = sizes[f"P{lv}"] * DIMS[lv]
+        specs += [(f"P{lv}.index", INDEX, n, sizes[f"P{lv - 1}"]), (f"P{lv}.scale", CODES, n, None)]
+    specs.append(("P1.values", CODES, sizes["P1"] * DIMS[1], None))
+    for lv in range(k, 0, -1):
+        specs.append((f"C{lv}.index", INDEX, sizes[f"C{lv}"] * DIMS[lv], sizes[f"C{lv - 1}"]))
+    specs.append(("C0.points", FLOAT16, sizes["C0"] * 2, None))
+    return specs
+
+
+def codebook_names(scheme: int) -> list:
+    """Names of the codebooks a file of ``scheme`` holds (``P1..Pk``, ``C0..Ck``, ``M``, ``U(k+1)..U4``)."""
+    return ([f"P{lv}" for lv in range(1, scheme + 1)] + [f"C{lv}" for lv in range(0, scheme + 1)]
+            + ["M"] + [f"U{lv}" for lv in range(scheme + 1, 5)])
+
+
+def _streams(m: MLVQ) -> dict:
+    """Every stream of ``m`` as a flat array, by section name."""
+    s = {"texels.index": m.texel_index, "texels.scale": m.texel_scale,
+         "M.lum": m.M[:, 0], "M.chroma": m.M[:, 1], "P1.values": m.lum_values,
+         "C0.points": m.chroma_points}
+    for lv, L in m.upper.items():
+        s[f"U{lv}.index"], s[f"U{lv}.scale"] = L.index, L.scale
+    for lv, L in m.lum.items():
+        s[f"P{lv}.index"], s[f"P{lv}.scale"] = L.index, L.scale
+    for lv, L in m.chroma.items():
+        s[f"C{lv}.index"] = L.index
+    return {k: np.asarray(v).ravel() for k, v in s.items()}
+
+
+def index_streams(m: MLVQ) -> dict:
+    """The index streams of ``m`` as ``{name: (values, alphabet)}`` (what Huffman coding applies to)."""
+    m.validate()
+    streams = _streams(m)
+    specs = _section_specs(m.scheme, m.codebook_sizes(), m.height, m.width)
+    return {name: (streams[name], alphabet) for name, enc, _, alphabet in specs if enc == INDEX}
+
+
+# ------------------------------------------------------------------ quantization
+def _check_values(m: MLVQ) -> None:
+    """Refuse NaN, Inf or negative scales and values before they are quantized (garbage codes)."""
+    arrays = {"texel_scale": m.texel_scale, "lum_values": m.lum_values, "chroma_points": m.chroma_points}
+    arrays.update({f"P{lv}.scale": L.scale for lv, L in m.lum.items()})
+    arrays.update({f"U{lv}.scale": L.scale for lv, L in m.upper.items()})
+    for name, a in arrays.items():
+        a = np.asarray(a)
+        if a.size and not np.all(np.isfinite(a)):
+            raise ValueError(f"MLVQ.{name}: expected finite values, found NaN or Inf")
+        if name != "chroma_points" and a.size and float(a.min()) < 0:
+            raise ValueError(f"MLVQ.{name}: expected non-negative values, found {float(a.min())}")
+
+
+def quantizers(m: MLVQ) -> dict:
+    """The entry and texel quantizers a file of ``m`` uses."""
+    return {"entry": entry_quantizer(m.hdr), "texel": texel_quantizer(m.texel_scale, m.hdr)}
+
+
+def quantize_mlvq(m: MLVQ) -> MLVQ:
+    """``m`` as a reader of its ``.mlvq`` file will see it.
+
+    Scales and level-1 values go through their log quantizers, chroma points
+    through float16; indices are unchanged.  ``read_mlvq(p)`` equals
+    ``quantize_mlvq(m)`` after ``write_mlvq(p, m)``, array for array, and
+    quantizing twice changes nothing, so an encoder can build its
+    reconstruction caches from the quantized codebooks.
+
+    Parameters
+    ----------
+    m : MLVQ
+
+    Returns
+    -------
+    MLVQ
+        A new object; ``m`` is not modified.
+
+    Raises
+    ------
+    ValueError
+        A scale or value that is NaN, infinite or negative.
+    """
+    _check_values(m)
+    q = quantizers(m)
+    e = q["entry"]
+    f16 = np.clip(np.asarray(m.chroma_points, dtype=np.float32), -_F16_MAX, _F16_MAX).astype(np.float16)
+    return replace(
+        m,
+        texel_scale=q["texel"].roundtrip(m.texel_scale),
+        lum_values=e.roundtrip(m.lum_values),
+        lum={lv: Level(L.index.astype(np.uint32), e.roundtrip(L.scale)) for lv, L in m.lum.items()},
+        upper={lv: Level(L.index.astype(np.uint32), e.roundtrip(L.scale)) for lv, L in m.upper.items()},
+        chroma={lv: Level(L.index.astype(np.uint32)) for lv, L in m.chroma.items()},
+        chroma_points=f16.astype(np.float32),
+        texel_index=np.asarray(m.texel_index, dtype=np.uint32),
+        M=np.asarray(m.M, dtype=np.uint32),
+        metadata=dict(m.metadata),
+    )
+
+
+def _q_json(q: LogQuantizer) -> dict:
+    return {"kind": "log", "lo": float(q.lo), "hi": float(q.hi), "bits": int(q.bits)}
+
+
+# ------------------------------------------------------------------ writer
+def _payload(name: str, enc: str, values: np.ndarray, alphabet, q: dict, huff: bool) -> bytes:
+    if enc == INDEX:
+        p = hc.plan(values, alphabet)
+        if not huff:
+            p.mode = hc.FIXED
+        return hc.encode_stream(values, alphabet, p)
+    if enc == CODES:
+        quant = q["texel"] if name == "texels.scale" else q["entry"]
+        return quant.encode(values).astype("<u2" if quant.bits > 8 else "u1").tobytes()
+    f16 = np.clip(values.astype(np.float32), -_F16_MAX, _F16_MAX).astype("<f2")
+    return f16.tobytes()
+
+
+def write_mlvq(path, m: MLVQ, *, huffman: bool = True) -> dict:
+    """Write ``m`` as a ``.mlvq`` file, atomically.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+    m : MLVQ
+        Validated first (index ranges, shapes); scales are quantized on the
+        way (see :func:`quantize_mlvq`).
+    huffman : bool
+        Huffman-code every index stream where that is smaller than the
+        fixed-width stream; ``False`` writes every index fixed width (C.R.4).
+
+    Returns
+    -------
+    dict
+        Bytes per section by name, plus ``"prefix+header"`` and ``"total"``.
+
+    Raises
+    ------
+    BTFFormatError
+        ``m`` has an index out of range or a wrong shape.
+    ValueError
+        A NaN, infinite or negative scale.
+    """
+    m.validate()
+    _check_values(m)
+    q = quantizers(m)
+    sizes = m.codebook_sizes()
+    streams = _streams(m)
+    sections, payloads, offset = [], [], 0
+    for name, enc, count, alphabet in _section_specs(m.scheme, sizes, m.height, m.width):
+        data = _payload(name, enc, streams[name], alphabet, q, huffman)
+        entry = {"name": name, "encoding": enc, "count": int(count), "offset": offset,
+                 "bytes": len(data), "crc32": zlib.crc32(data)}
+        if enc == INDEX:
+            entry["alphabet"] = int(alphabet)
+            entry["mode"] = "huffman" if data[:1] == bytes([hc.HUFFMAN]) else "fixed"
+        sections.append(entry)
+        payloads.append(data)
+        offset += len(data)
+    header = {
+        "format": "mlvq",
+        "parameterization": GRID_NAME,
+        "grid_shape": list(param.GRID_SHAPE),
+        "scheme": int(m.scheme),
+        "hdr": bool(m.hdr),
+        "colour_model": m.colour_model,
+        "height": int(m.height),
+        "width": int(m.width),
+        "codebooks": {n: int(sizes[n]) for n in codebook_names(m.scheme)},
+        "index_bits": {s["name"]: index_bits(s["alphabet"]) for s in sections if s["encoding"] == INDEX},
+        "quantizers": {"entry": _q_json(q["entry"]), "texel": _q_json(q["texel"])},
+        "chroma_points": "float16",
+        "sections": sections,
+        "metadata": m.metadata,
+    }
+    raw = json.dumps(header, separators=(",", ":")).encode()
+    with atomic_open(path) as f:
+        f.write(_PREFIX.pack(MAGIC, VERSION, 0, len(raw), zlib.crc32(raw)))
+        f.write(raw)
+        for data in payloads:
+            f.write(data)
+    out = {s["name"]: s["bytes"] for s in sections}
+    out["prefix+header"] = _PREFIX.size + len(raw)
+    out["total"] = out["prefix+header"] + offset
+    return out
+
+
+
+# ------------------------------------------------------------------ reader
+def _int(path, h, key, lo=0):
+    v = h.get(key)
+    if not isinstance(v, int) or isinstance(v, bool) or v < lo:
+        raise BTFFormatError(path, f"header.{key}", f"an integer >= {lo}", repr(v)[:60])
+    return v
+
+
+def _quantizer(path, h, key, hdr) -> LogQuantizer:
+    d = h.get("quantizers", {}).get(key) if isinstance(h.get("quantizers"), dict) else None
+    field = f"header.quantizers.{key}"
+    if not isinstance(d, dict):
+        raise BTFFormatError(path, field, "an object {kind, lo, hi, bits}", repr(d)[:60])
+    if d.get("kind") != "log":
+        raise BTFFormatError(path, f"{field}.kind", "'log'", repr(d.get("kind"))[:60])
+    if d.get("bits") != scale_bits(hdr) or isinstance(d.get("bits"), bool):
+        raise BTFFormatError(path, f"{field}.bits", f"{scale_bits(hdr)} (hdr={hdr})", repr(d.get("bits"))[:60])
+    lo, hi = d.get("lo"), d.get("hi")
+    ok = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in (lo, hi))
+    if not ok or not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo <= hi):
+        raise BTFFormatError(path, f"{field}.lo/hi", "finite scales with 0 < lo <= hi", f"lo={lo!r}, hi={hi!r}")
+    return LogQuantizer(float(lo), float(hi), scale_bits(hdr))
+
+
+def read_header(path) -> tuple[dict, int, bytes]:
+    """Read and validate a ``.mlvq`` prefix and header.
+
+    Returns
+    -------
+    header : dict
+    data_start : int
+        File offset of the first section.
+    blob : bytes
+        The whole file (its size was checked against the header's sections).
+
+    Raises
+    ------
+    BTFFormatError
+        Truncation, wrong magic, an unknown version or parameterization (the
+        message names both), a bad header checksum or an inconsistent header.
+    """
+    path = os.fspath(path)
+    size = os.path.getsize(path)
+    with open(path, "rb") as f:
+        prefix = f.read(_PREFIX.size)
+        if len(prefix) < _PREFIX.size:
+            raise BTFFormatError(path, "file size", f"at least {_PREFIX.size} bytes", f"{len(prefix)} bytes")
+        magic, version, reserved, hlen, crc = _PREFIX.unpack(prefix)
+        if magic != MAGIC:
+            raise BTFFormatError(path, "magic", repr(MAGIC), repr(magic))
+        if hlen > min(MAX_HEADER, size - _PREFIX.size):
+            raise BTFFormatError(path, "header length", f"at most {min(MAX_HEADER, size - _PREFIX.size)} bytes",
+                                 f"{hlen} bytes")
+        raw = f.read(hlen)
+        blob = prefix + raw + f.read()
+    h = None
+    if zlib.crc32(raw) == crc:
+        try:
+            h = json.loads(raw)
+        except ValueError:
+            h = None
+    param_found = h.get("parameterization") if isinstance(h, dict) else None
+    understood = f"version {VERSION} with parameterization {GRID_NAME!r}"
+    if version != VERSION:
+        raise BTFFormatError(path, "version", understood,
+                             f"version {version} with parameterization {param_found!r}")
+    if reserved != 0:
+        raise BTFFormatError(path, "reserved", "0", str(reserved))
+    if zlib.crc32(raw) != crc:
+        raise BTFFormatError(path, "header checksum", f"CRC-32 {crc:08x}", f"{zlib.crc32(raw):08x}")
+    if h is None:
+        raise BTFFormatError(path, "header", "UTF-8 JSON", "unparseable bytes")
+    if not isinstance(h, dict):
+        raise BTFFormatError(path, "header", "a JSON object", type(h).__name__)
+    if h.get("format") != "mlvq":
+        raise BTFFormatError(path, "header.format", "'mlvq'", repr(h.get("format"))[:60])
+    if param_found != GRID_NAME or h.get("grid_shape") != list(param.GRID_SHAPE):
+        raise BTFFormatError(path, "header.parameterization", understood,
+                             f"version {version} with parameterization {param_found!r}, "
+                             f"grid {h.get('grid_shape')!r}"[:200])
+    return h, _PREFIX.size + hlen, blob
+
+
+def _validate_sections(path, h: dict, data_start: int, file_size: int) -> list:
+    """Check the header's section list against what the scheme and sizes imply, and against the file size."""
+    scheme = h.get("scheme")
+    if scheme not in SCHEMES or isinstance(scheme, bool):
+        raise BTFFormatError(path, "header.scheme", "1, 2, 3 or 4", repr(scheme)[:60])
+    if not isinstance(h.get("hdr"), bool):
+        raise BTFFormatError(path, "header.hdr", "true or false", repr(h.get("hdr"))[:60])
+    if h.get("colour_model") not in colour.MODELS:
+        raise BTFFormatError(path, "header.colour_model", " or ".join(colour.MODELS), repr(h.get("colour_model"))[:60])
+    if h.get("chroma_points") != "float16":
+        raise BTFFormatError(path, "header.chroma_points", "'float16'", repr(h.get("chroma_points"))[:60])
+    if not isinstance(h.get("metadata", {}), dict):
+        raise BTFFormatError(path, "header.metadata", "an object", repr(h.get("metadata"))[:60])
+    height, width = _int(path, h, "height", 1), _int(path, h, "width", 1)
+    cb = h.get("codebooks")
+    names = codebook_names(scheme)
+    if not isinstance(cb, dict) or sorted(cb) != sorted(names):
+        raise BTFFormatError(path, "header.codebooks", f"sizes of {', '.join(names)}",
+                             repr(sorted(cb) if isinstance(cb, dict) else cb)[:120])
+    for n in names:
+        _int(path, cb, n)
+    specs = _section_specs(scheme, cb, height, width)
+    secs = h.get("sections")
+    if not isinstance(secs, list) or len(secs) != len(specs):
+        raise BTFFormatError(path, "header.sections", f"{len(specs)} sections for scheme {scheme}",
+                             f"{len(secs) if isinstance(secs, list) else repr(secs)[:40]}")
+    bits = scale_bits(h["hdr"])
+    offset = 0
+    out = []
+    for s, (name, enc, count, alphabet) in zip(secs, specs):
+        if not isinstance(s, dict) or s.get("name") != name:
+            raise BTFFormatError(path, "header.sections", f"section {name!r} here", repr(s)[:80])
+        f = f"section {name}"
+        if s.get("encoding") != enc:
+            raise BTFFormatError(path, f"{f}.encoding", repr(enc), repr(s.get("encoding"))[:40])
+        if s.get("count") != count:
+            raise BTFFormatError(path, f"{f}.count", f"{count} (from the codebook sizes)", repr(s.get("count"))[:40])
+        if enc == INDEX and s.get("alphabet") != alphabet:
+            raise BTFFormatError(path, f"{f}.alphabet", f"{alphabet} (child codebook size)",
+                                 repr(s.get("alphabet"))[:40])
+        nbytes, crc = _int(path, s, "bytes"), _int(path, s, "crc32")
+        if s.get("offset") != offset:
+            raise BTFFormatError(path, f"{f}.offset", f"{offset} (sections back to back)", repr(s.get("offset"))[:40])
+        # Size bounds from the count, checked before anything is allocated.
+        if enc == CODES:
+            want = count * (2 if bits > 8 else 1)
+            if nbytes != want:
+                raise BTFFormatError(path, f"{f}.bytes", f"{want} ({count} codes of {bits} bits)", str(nbytes))
+        elif enc == FLOAT16:
+            if nbytes != 2 * count:
+                raise BTFFormatError(path, f"{f}.bytes", f"{2 * count} ({count} float16 values)", str(nbytes))
+        else:
+            if nbytes < 1:
+                raise BTFFormatError(path, f"{f}.bytes", "at least 1 (the mode byte)", str(nbytes))
+            if count > 8 * nbytes:
+                raise BTFFormatError(path, f"{f}.bytes", f"at least {count // 8} for {count} indices", str(nbytes))
+            if count and alphabet == 0:
+                raise BTFFormatError(path, f"{f}.alphabet", "a non-empty child codebook", "0 entries")
+        out.append((name, enc, count, alphabet, offset, nbytes, crc))
+        offset += nbytes
+    if data_start + offset != file_size:
+        raise BTFFormatError(path, "file size", f"{data_start + offset} bytes (header + sections)",
+                             f"{file_size} bytes")
+    return out
+
+
+def read_mlvq(path) -> MLVQ:
+    """Load and validate a ``.mlvq`` file (no OpenCL needed).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+
+    Returns
+    -------
+    MLVQ
+        Equal to ``quantize_mlvq(m)`` for the ``m`` that was written; every
+        index is in range of its child codebook, every scale finite and
+        non-negative.
+
+    Raises
+    ------
+    BTFFormatError
+        Naming the file, the field, what was expected and what was found:
+        truncation, magic, version, parameterization, scheme, colour model,
+        header or section checksum, sizes that disagree with the header,
+        out-of-range indices, bad quantizer ranges, non-finite chroma points.
+    """
+    path = os.fspath(path)
+    h, data_start, blob = read_header(path)
+    secs = _validate_sections(path, h, data_start, len(blob))
+    hdr, scheme = h["hdr"], h["scheme"]
+    q = {"entry": _quantizer(path, h, "entry", hdr), "texel": _quantizer(path, h, "texel", hdr)}
+    if q["entry"] != entry_quantizer(hdr):
+        raise BTFFormatError(path, "header.quantizers.entry", repr(_q_json(entry_quantizer(hdr))),
+                             repr(_q_json(q["entry"])))
+    view = memoryview(blob)
+    arrays = {}
+    for name, enc, count, alphabet, offset, nbytes, crc in secs:
+        buf = view[data_start + offset:data_start + offset + nbytes]
+        if zlib.crc32(buf) != crc:
+            raise BTFFormatError(path, f"section {name}.crc32", f"{crc:08x}", f"{zlib.crc32(buf):08x}")
+        if enc == INDEX:
+            arrays[name] = hc.decode_stream(buf, count, alphabet, path=path, field=f"section {name}")
+        elif enc == CODES:
+            quant = q["texel"] if name == "texels.scale" else q["entry"]
+            codes = np.frombuffer(buf, dtype="<u2" if quant.bits > 8 else "u1", count=count)
+            arrays[name] = quant.decode(codes)
+        else:
+            pts = np.frombuffer(buf, dtype="<f2", count=count).astype(np.float32)
+            if pts.size and not np.all(np.isfinite(pts)):
+                bad = int(np.argmax(~np.isfinite(pts)))
+                raise BTFFormatError(path, f"section {name}", "finite chroma values",
+                                     f"{pts[bad]} at value {bad}")
+            arrays[name] = pts
+    cb = h["codebooks"]
+
+    def level(name, lv, scaled=True):
+        idx = arrays[f"{name}.index"].reshape(-1, DIMS[lv])
+        return Level(idx, arrays[f"{name}.scale"].reshape(-1, DIMS[lv]) if scaled else None)
+
+    m = MLVQ(
+        scheme=scheme, hdr=hdr, colour_model=h["colour_model"], height=h["height"], width=h["width"],
+        texel_index=arrays["texels.index"], texel_scale=arrays["texels.scale"],
+        lum_values=arrays["P1.values"].reshape(cb["P1"], DIMS[1]),
+        lum={lv: level(f"P{lv}", lv) for lv in range(2, scheme + 1)},
+        chroma_points=arrays["C0.points"].reshape(cb["C0"], 2),
+        chroma={lv: level(f"C{lv}", lv, scaled=False) for lv in range(1, scheme + 1)},
+        M=np.stack([arrays["M.lum"], arrays["M.chroma"]], axis=1).astype(np.uint32).reshape(-1, 2),
+        upper={lv: level(f"U{lv}", lv) for lv in range(scheme + 1, 5)},
+        metadata=h.get("metadata", {}),
+    )
+    m.validate(path)
+    return m
+
+
+# ------------------------------------------------------------------ description
+def describe(path) -> dict:
+    """Everything ``mlvq info`` shows about a ``.mlvq`` file (the file is fully validated).
+
+    Returns
+    -------
+    dict
+        ``file``, ``file_bytes``, ``scheme``, ``hdr``, ``colour_model``,
+        ``texels`` (``[H, W]``), ``quality`` (from the metadata, or ``None``),
+        ``codebooks`` (entries per codebook), ``sections`` (bytes per section,
+        with each index stream's mode), ``sizes`` (:func:`compressor.sizes.size_report`
+        with the file's actual index-stream bytes as HC), ``ratio_file``
+        (raw size over file size) and ``metadata``.
+    """
+    from .sizes import size_report
+
+    path = os.fspath(path)
+    m = read_mlvq(path)
+    h, data_start, blob = read_header(path)
+    secs = {s["name"]: s for s in h["sections"]}
+    # HC counts each index stream's payload after its mode byte, as huffman.plan does.
+    coded = {n: s["bytes"] - 1 for n, s in secs.items() if s["encoding"] == INDEX}
+    rep = size_report(m, huffman_bytes=coded)
+    return {
+        "file": path,
+        "file_bytes": len(blob),
+        "header_bytes": data_start,
+        "format_version": VERSION,
+        "parameterization": h["parameterization"],
+        "scheme": m.scheme,
+        "hdr": m.hdr,
+        "colour_model": m.colour_model,
+        "texels": [m.height, m.width],
+        "quality": m.metadata.get("quality"),
+        "codebooks": {n: int(h["codebooks"][n]) for n in codebook_names(m.scheme)},
+        "sections": {n: {"bytes": s["bytes"], "encoding": s["encoding"], **({"mode": s.get("mode")}
+                     if s["encoding"] == INDEX else {})} for n, s in secs.items()},
+        "sizes": rep,
+        "ratio_file": rep["raw_bytes"] / len(blob),
+        "metadata": m.metadata,
+    }
+
+
+def format_description(d: dict) -> str:
+    """Human-readable text of :func:`describe`'s dictionary (what ``mlvq info FILE.mlvq`` prints)."""
+    s = d["sizes"]
+    lines = [
+        f"{d['file']}: MLVQ v{d['format_version']}, {d['parameterization']}",
+        f"  scheme {d['scheme']}D separation, {'HDR' if d['hdr'] else 'LDR'}, colour model {d['colour_model']}, "
+        f"{d['texels'][0]} x {d['texels'][1]} texels, quality {d['quality'] if d['quality'] is not None else '-'}",
+        "  codebooks: " + ", ".join(f"{n} {v}" for n, v in d["codebooks"].items()),
+        f"  raw {s['raw_bytes']:,} B | C.R.1 {s['cr1_bytes']:,} B = 1:{s['cr1']:.1f} | "
+        f"C.R.4 {s['cr4_bytes']:,} B = 1:{s['cr4']:.1f} | HC {s['hc_bytes']:,} B = 1:{s['hc']:.1f}",
+        f"  file {d['file_bytes']:,} B (header {d['header_bytes']:,} B) = 1:{d['ratio_file']:.1f}",
+        "  sections:",
+    ]
+    for n, sec in d["sections"].items():
+        mode = f" ({sec['mode']})" if "mode" in sec else ""
+        lines.append(f"    {n:<14} {sec['bytes']:>12,} B  {sec['encoding']}{mode}")
+    return "\n".join(lines)
