@@ -1,0 +1,78 @@
+"""``mlvq evaluate``: reproduce the paper's Table 1 on the rendered materials."""
+from __future__ import annotations
+
+import argparse
+
+
+def add_options(p: argparse.ArgumentParser, *, texels: int, spp: int, synth_spp: int, resolution: int) -> None:
+    """Options shared by ``evaluate`` and ``demo`` (only their defaults differ)."""
+    p.add_argument("-o", "--output", default="results", help="output folder (default: %(default)s)")
+    p.add_argument("--texels", type=int, default=texels, help="texels per side of each material (default: %(default)s)")
+    p.add_argument("--quality", type=float, nargs="+", default=None, metavar="Q",
+                   help="encoder quality in (0, 1]; several values add a rate-quality figure, "
+                        "the table uses the first (default: the encoder's)")
+    p.add_argument("--spp", type=int, default=spp, help="samples per pixel of the scene renders (default: %(default)s)")
+    p.add_argument("--synth-spp", type=int, default=synth_spp,
+                   help="samples per pixel of the material renders (default: %(default)s)")
+    p.add_argument("--resolution", type=int, default=resolution,
+                   help="width = height of the scene renders in pixels (default: %(default)s)")
+    p.add_argument("--seed", type=int, default=0, help="sampler seed of all renders (default: %(default)s)")
+    p.add_argument("--schemes", nargs="+", default=["1d", "2d", "3d", "4d"], metavar="S",
+                   help="separation schemes among 1d 2d 3d 4d (default: all four)")
+    p.add_argument("--scenes", nargs="+", default=["sphere", "bunny"], help="scenes (default: sphere bunny)")
+    p.add_argument("--lights", nargs="+", default=["envmap", "point"], help="lights (default: envmap point)")
+    p.add_argument("--baselines", action=argparse.BooleanOptionalAction, default=True,
+                   help="FMF and PCA at equal bytes when compressor.baselines is present (default: on)")
+    p.add_argument("--cache", default=".cache", help="cache folder for rendered materials and reference renders")
+    p.add_argument("--variant", default=None, help="Mitsuba variant of the scene renders (default: the renderer's)")
+
+
+def config_from_args(args):
+    """An :class:`~compressor.evaluate.pipeline.EvalConfig` from parsed options (validated)."""
+    from ..errors import ConfigError
+    from ..evaluate import pipeline
+
+    schemes = []
+    for s in args.schemes:
+        t = str(s).lower().rstrip("d")
+        if t not in ("1", "2", "3", "4"):
+            raise ConfigError(f"--schemes: expected 1d, 2d, 3d or 4d, got {s!r}")
+        schemes.append(int(t))
+    cfg = pipeline.EvalConfig(materials=list(args.materials), texels=args.texels,
+                              quality=pipeline.parse_quality(args.quality), spp=args.spp, synth_spp=args.synth_spp,
+                              seed=args.seed, schemes=tuple(schemes), resolution=args.resolution,
+                              scenes=tuple(args.scenes), lights=tuple(args.lights), baselines=args.baselines,
+                              cache_dir=args.cache, variant=args.variant)
+    cfg.validate()
+    return cfg
+
+
+def report(out: dict) -> None:
+    """Print where the table and the images are."""
+    print(f"table:   {out['table']['md']}  (also {out['table']['csv']}, {out['table']['json']})")
+    for f in out["figures"]:
+        print(f"figure:  {f}")
+    if out.get("rate_quality"):
+        print(f"rate-quality: {out['rate_quality']}")
+    print(f"wall time: {out['wall_s']:.1f} s")
+
+
+def run(args) -> int:
+    from ..evaluate import pipeline
+
+    cfg = config_from_args(args)
+    report(pipeline.evaluate(cfg, args.output))
+    return 0
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "evaluate", help="compress and render materials, write Table 1 and comparison figures",
+        description="For each material: render it (cached), resample, compress in every scheme, render the sphere "
+                    "and the bunny under an environment map and a point light from the uncompressed and the "
+                    "compressed data with the same seeds, and write table1.md/.csv/.json and one figure per "
+                    "material into the output folder.")
+    p.add_argument("--materials", nargs="+", default=["fabric", "wool", "wallpaper", "leather", "tiles", "metal"],
+                   help="materials (default: all six)")
+    add_options(p, texels=64, spp=16, synth_spp=64, resolution=128)
+    p.set_defaults(func=run)

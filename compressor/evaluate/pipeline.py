@@ -1,0 +1,451 @@
+"""Compress-then-render evaluation: the measurements behind Table 1 (``mlvq evaluate``).
+
+For every material the pipeline runs the project's stages in the order of the
+data flow, each through the module that owns it:
+
+1. render the material's BTF (``mlvq synth``, :mod:`compressor.synth`), cached
+   under ``.cache/`` by name, texels, spp and seed;
+2. resample it onto the MLVQ grid (:func:`compressor.resample.resample`), cached;
+3. compress it in every requested scheme (:func:`compressor.encoder.compress`),
+   write the ``.mlvq`` (:func:`compressor.mlvq_format.write_mlvq`) and account
+   its sizes (:func:`compressor.sizes.size_report`);
+4. render every scene (sphere, bunny) under every light (environment map,
+   point light) from the uncompressed resampled container and from each
+   ``.mlvq`` with the same sampler seed (:func:`mitsuba_btf.render.render`);
+   the reference is rendered once more with another seed, which gives the
+   Monte Carlo noise floor of the MSSIM;
+5. score each compressed render with :func:`compressor.mssim.mssim` (same
+   exposure for both images, chosen from the reference), average over the
+   images, and write Table 1 (:mod:`.table`) and one comparison figure per
+   material (:mod:`.figures`);
+6. optionally the baselines at the best file's byte sizes
+   (:func:`compressor.baselines.run`, when that package is importable).
+
+The stages are plain callables in a :class:`Stages` record, bound by default
+to the modules above and imported only when used, so a missing stage fails
+with a :class:`~compressor.errors.ConfigError` naming the module, and a
+caller can substitute a stage (e.g. :func:`compressor.codebooks.build_exact`
+as a lossless encoder).
+"""
+from __future__ import annotations
+
+import hashlib
+import importlib
+import inspect
+import json
+import math
+import os
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from .. import mssim as _mssim
+from ..atomic import atomic_path
+from ..errors import ConfigError
+from . import figures, table
+
+SCENES = ("sphere", "bunny")
+LIGHTS = ("envmap", "point")
+DEFAULT_MATERIALS = ("fabric", "wool", "wallpaper", "leather", "tiles", "metal")
+
+
+# ----------------------------------------------------------------- settings
+@dataclass
+class EvalConfig:
+    """Settings of one evaluation run (all shown above the table and kept in the JSON).
+
+    Attributes
+    ----------
+    materials : list of str
+        Names known to :mod:`compressor.synth`.
+    texels : int
+        Texels per side of each rendered material.
+    quality : list of float or None
+        Encoder ``--quality`` settings; the table uses the first, all of them
+        feed the rate-quality figure.  ``None``: the encoder's default.
+    spp : int
+        Samples per pixel of the scene renders.
+    synth_spp : int
+        Samples per pixel of the material renders (the BTF's own noise).
+    seed : int
+        Sampler seed of every scene render (the noise floor uses ``seed + 1``)
+        and of the material renders.
+    schemes : tuple of int
+    resolution : int
+        Width and height of the scene renders in pixels.
+    scenes, lights : tuple of str
+    baselines : bool
+        Run :func:`compressor.baselines.run` when it is importable.
+    cache_dir : str
+        Where rendered and resampled materials are cached.
+    variant : str or None
+        Mitsuba variant for the scene renders (``None``: the renderer's default).
+    """
+
+    materials: list = field(default_factory=lambda: ["wool"])
+    texels: int = 32
+    quality: list = field(default_factory=lambda: [None])
+    spp: int = 16
+    synth_spp: int = 64
+    seed: int = 0
+    schemes: tuple = (1, 2, 3, 4)
+    resolution: int = 96
+    scenes: tuple = SCENES
+    lights: tuple = LIGHTS
+    baselines: bool = True
+    cache_dir: str = ".cache"
+    variant: str | None = None
+
+    def validate(self) -> None:
+        """Raise :class:`ConfigError` for settings no stage could run with."""
+        if not self.materials:
+            raise ConfigError("evaluate: no materials given")
+        for name, v, lo in (("--texels", self.texels, 1), ("--spp", self.spp, 1),
+                            ("--synth-spp", self.synth_spp, 1), ("--resolution", self.resolution, 11)):
+            if int(v) < lo:
+                raise ConfigError(f"evaluate: {name} must be at least {lo}, got {v}")
+        bad = [k for k in self.schemes if int(k) not in (1, 2, 3, 4)]
+        if bad or not self.schemes:
+            raise ConfigError(f"evaluate: schemes must be among 1 2 3 4, got {list(self.schemes)}")
+        unknown_s = [s for s in self.scenes if s not in SCENES]
+        unknown_l = [s for s in self.lights if s not in LIGHTS]
+        if unknown_s or unknown_l:
+            raise ConfigError(f"evaluate: unknown scene(s) {unknown_s} or light(s) {unknown_l}; "
+                              f"known: scenes {list(SCENES)}, lights {list(LIGHTS)}")
+        for q in self.quality:
+            if q is not None and not (0.0 < float(q) <= 1.0):
+                raise ConfigError(f"evaluate: --quality must lie in (0, 1], got {q}")
+
+
+# ----------------------------------------------------------------- stages
+def _need(module: str, attr: str):
+    """``module.attr``, or a ConfigError saying which stage is missing."""
+    try:
+        mod = importlib.import_module(module)
+    except ModuleNotFoundError as e:
+        raise ConfigError(f"evaluate needs {module}.{attr}, but {e.name} is not installed or not written yet") \
+            from None
+    try:
+        return getattr(mod, attr)
+    except AttributeError:
+        raise ConfigError(f"evaluate needs {module}.{attr}, which {module} does not define") from None
+
+
+def _call(fn: Callable, *args, **kwargs):
+    """Call ``fn`` with the keyword arguments its signature accepts (stages differ in options)."""
+    try:
+        params = inspect.signature(fn).parameters
+    except (TypeError, ValueError):
+        return fn(*args, **kwargs)
+    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values()):
+        return fn(*args, **kwargs)
+    return fn(*args, **{k: v for k, v in kwargs.items() if k in params})
+
+
+def synth_material(name: str, out_path: Path, *, texels: int, spp: int, seed: int):
+    """Render material ``name`` through ``mlvq synth`` (its documented interface) and open it."""
+    from .. import cli
+    from ..readers import read_btf
+
+    _need("compressor.commands.synth", "register")  # the synth engineer's command
+    rc = cli.main(["synth", name, "-o", os.fspath(out_path), "--texels", str(texels), "--spp", str(spp),
+                   "--seed", str(seed)])
+    if rc:
+        raise ConfigError(f"mlvq synth {name} failed with exit status {rc}")
+    return read_btf(out_path)
+
+
+def resample_btf(measured, out_path: Path):
+    """Resample onto the MLVQ grid into ``out_path`` (:func:`compressor.resample.resample`)."""
+    return _call(_need("compressor.resample", "resample"), measured, out_path, progress=True)
+
+
+def compress_btf(resampled, *, scheme: int, quality):
+    """Build the MLVQ codebooks of one scheme (:func:`compressor.encoder.compress`)."""
+    kw = {"scheme": scheme, "progress": True}
+    if quality is not None:
+        kw["quality"] = quality
+    return _call(_need("compressor.encoder", "compress"), resampled, **kw)
+
+
+def write_mlvq(m, path: Path):
+    """Write a ``.mlvq`` file (:func:`compressor.mlvq_format.write_mlvq`)."""
+    return _need("compressor.mlvq_format", "write_mlvq")(m, path)
+
+
+def size_report(m) -> dict:
+    """Byte accounting of ``m`` (:func:`compressor.sizes.size_report`)."""
+    return _need("compressor.sizes", "size_report")(m)
+
+
+def render_image(scene: str, btf_file: Path, *, light: str, spp: int, resolution: int, seed: int,
+                 variant=None) -> np.ndarray:
+    """Render ``scenes/<scene>.xml`` with ``btf_file`` (:func:`mitsuba_btf.render.render`) as linear RGB."""
+    fn = _need("mitsuba_btf.render", "render")
+    kw = dict(light=light, spp=spp, resolution=(resolution, resolution), seed=seed)
+    if variant:
+        kw["variant"] = variant
+    img = _call(fn, scene, os.fspath(btf_file), **kw)
+    a = np.asarray(img, dtype=np.float32)
+    if a.ndim == 3 and a.shape[-1] > 3:
+        a = a[..., :3]
+    return a
+
+
+def run_baselines(resampled, budgets: dict, out_dir: Path, prefix: str):
+    """The baselines at the given byte budgets, or ``None`` when the package is absent."""
+    try:
+        bl = importlib.import_module("compressor.baselines")
+    except ImportError:
+        return None
+    return bl.run(resampled, budgets, out_dir, prefix=prefix, progress=True)
+
+
+@dataclass
+class Stages:
+    """The callables the pipeline runs; defaults are the project's modules."""
+
+    synth: Callable = synth_material
+    resample: Callable = resample_btf
+    compress: Callable = compress_btf
+    write: Callable = write_mlvq
+    sizes: Callable = size_report
+    render: Callable = render_image
+    baselines: Callable | None = run_baselines
+
+
+# ----------------------------------------------------------------- sizes
+def ratios(report: dict, n_texels: int, hdr: bool) -> dict:
+    """``cr1``, ``cr4``, ``hc`` (the N of 1:N) and their byte counts from a size report.
+
+    Accepts the ratios themselves (``cr1``, ``cr4``, ``hc``) or byte counts
+    (``cr1_bytes``, ``cr4_bytes``, ``hc_bytes``, with ``raw_bytes`` or the
+    notes' raw size: 81 x 81 x 3 bytes per texel, x 1.5 for HDR).
+    """
+    raw = report.get("raw_bytes") or 81 * 81 * 3 * n_texels * (1.5 if hdr else 1.0)
+    out = {"raw_bytes": float(raw)}
+    for key in ("cr1", "cr4", "hc"):
+        b = report.get(f"{key}_bytes")
+        r = report.get(key)
+        if r is None and b:
+            r = raw / b
+        if b is None and r:
+            b = raw / r
+        if r is None:
+            raise ConfigError(f"size report lacks {key!r} and {key + '_bytes'!r}: keys {sorted(report)}")
+        out[key], out[f"{key}_bytes"] = float(r), float(b)
+    return out
+
+
+# ----------------------------------------------------------------- caching
+def cache_key(name: str, texels: int, spp: int, seed: int) -> str:
+    """File stem of a cached material: everything its render depends on."""
+    return f"{name}-t{texels}-spp{spp}-s{seed}"
+
+
+def _image_cache(cache_dir: Path, btf_path: Path, **settings) -> Path:
+    # Keyed on the BTF file's identity (path, size, mtime) and every render
+    # setting, so a re-rendered material or a changed setting misses.
+    st = os.stat(btf_path)
+    blob = json.dumps({"btf": os.fspath(Path(btf_path).resolve()), "size": st.st_size,
+                       "mtime": st.st_mtime_ns, **settings}, sort_keys=True)
+    return cache_dir / "renders" / (hashlib.sha1(blob.encode()).hexdigest()[:20] + ".npy")
+
+
+def cached_render(stages: Stages, cfg: EvalConfig, btf_path: Path, scene: str, light: str, seed: int,
+                  use_cache: bool = True) -> np.ndarray:
+    """A render of ``btf_path``, cached under ``cache_dir/renders`` (references are rendered once)."""
+    settings = dict(scene=scene, light=light, spp=cfg.spp, res=cfg.resolution, seed=seed, variant=cfg.variant)
+    path = _image_cache(Path(cfg.cache_dir), btf_path, **settings)
+    if use_cache and path.is_file():
+        return np.load(path)
+    img = stages.render(scene, btf_path, light=light, spp=cfg.spp, resolution=cfg.resolution, seed=seed,
+                        variant=cfg.variant)
+    if not np.all(np.isfinite(img)):
+        raise ConfigError(f"render of {scene} ({light}) from {btf_path} contains NaN or Inf")
+    if use_cache:
+        with atomic_path(path, suffix=".npy") as tmp:
+            np.save(tmp, img)
+    return img
+
+
+def prepare_material(stages: Stages, cfg: EvalConfig, name: str):
+    """The material's resampled BTF, rendered and resampled on a cache miss."""
+    cache = Path(cfg.cache_dir) / "materials"
+    cache.mkdir(parents=True, exist_ok=True)
+    stem = cache_key(name, cfg.texels, cfg.synth_spp, cfg.seed)
+    res_path = cache / f"{stem}.resampled.btfc"
+    if res_path.is_file():
+        from ..container import open_btf
+
+        return open_btf(res_path), res_path
+    measured = stages.synth(name, cache / f"{stem}.btfc", texels=cfg.texels, spp=cfg.synth_spp, seed=cfg.seed)
+    resampled = stages.resample(measured, res_path)
+    return resampled, res_path
+
+
+# ----------------------------------------------------------------- one material
+def _images(cfg: EvalConfig):
+    return [(s, l) for s in cfg.scenes for l in cfg.lights]
+
+
+def score(reference: dict, test: dict) -> dict:
+    """MSSIM of each test image against its reference under the reference's exposure, and the mean."""
+    per = {}
+    for key, ref in reference.items():
+        e = figures.auto_exposure(ref)
+        per["/".join(key)] = _mssim.mssim(ref, test[key], exposure=e)
+    return {"mssim": float(np.mean(list(per.values()))), "mssim_images": per}
+
+
+def evaluate_material(name: str, cfg: EvalConfig, out_dir: Path, stages: Stages | None = None) -> dict:
+    """Every measurement of one material (one entry of ``results`` for :func:`table.write_table`).
+
+    Returns
+    -------
+    dict
+        ``material``, ``texels``, ``hdr``, ``noise_floor_mssim``,
+        ``schemes`` (per scheme: ``time_s``, ``cr1``, ``cr4``, ``hc``, the
+        byte counts, ``mssim``, ``mssim_images``, ``file``, ``codebooks``),
+        ``rate_quality`` points, ``figure`` and (when run) ``baselines``.
+    """
+    stages = stages or Stages()
+    out_dir = Path(out_dir)
+    files = out_dir / "files"
+    files.mkdir(parents=True, exist_ok=True)
+    resampled, res_path = prepare_material(stages, cfg, name)
+    hdr = bool(resampled.hdr)
+    n_texels = int(resampled.n_texels)
+    imgs = _images(cfg)
+    ref = {k: cached_render(stages, cfg, res_path, *k, seed=cfg.seed) for k in tqdm(imgs, desc=f"{name}: reference renders", leave=False)}
+    noise = {k: cached_render(stages, cfg, res_path, *k, seed=cfg.seed + 1) for k in imgs}
+    floor = score(ref, noise)
+    result = {"material": name, "texels": cfg.texels, "hdr": hdr, "resampled": os.fspath(res_path),
+              "noise_floor_mssim": floor["mssim"], "noise_floor_images": floor["mssim_images"],
+              "schemes": {}, "rate_quality": []}
+    tests = {}
+    for qi, q in enumerate(cfg.quality):
+        for k in tqdm(cfg.schemes, desc=f"{name}: schemes (quality {q})", leave=False):
+            t0 = time.perf_counter()
+            m = stages.compress(resampled, scheme=int(k), quality=q)
+            t = time.perf_counter() - t0
+            qtag = "" if q is None else f"-q{q:g}"
+            path = files / f"{name}-{k}d{qtag}.mlvq"
+            stages.write(m, path)
+            sizes = ratios(stages.sizes(m), n_texels, hdr)
+            rendered = {key: stages.render(key[0], path, light=key[1], spp=cfg.spp, resolution=cfg.resolution,
+                                           seed=cfg.seed, variant=cfg.variant) for key in imgs}
+            sc = score(ref, rendered)
+            entry = {"time_s": t, **sizes, **sc, "file": os.fspath(path), "quality": q,
+                     "codebooks": _codebook_sizes(m)}
+            result["rate_quality"].append({"material": name, "scheme": int(k), "quality": q,
+                                           "cr4": sizes["cr4"], "hc": sizes["hc"], "mssim": sc["mssim"]})
+            if qi == 0:
+                result["schemes"][int(k)] = entry
+                tests[int(k)] = rendered
+    best = table.table_row(result)["best_scheme"]
+    result["best_scheme"] = best
+    fig = out_dir / f"{name}.png"
+    panels = [{"label": f"{s} / {l}", "reference": ref[(s, l)], "test": tests[best][(s, l)],
+               "exposure": figures.auto_exposure(ref[(s, l)]),
+               "mssim": result["schemes"][best]["mssim_images"][f"{s}/{l}"]} for s, l in imgs]
+    figures.comparison_figure(fig, f"{name}: {best}D scheme, C.R.4 1:{result['schemes'][best]['cr4']:.0f} "
+                                   f"({cfg.texels}x{cfg.texels} texels, {cfg.spp} spp)", panels)
+    result["figure"] = os.fspath(fig)
+    if cfg.baselines and stages.baselines is not None:
+        result["baselines"] = _baselines(stages, cfg, name, resampled, result, ref, out_dir)
+    return result
+
+
+def _codebook_sizes(m) -> dict | None:
+    try:
+        return {k: int(v) for k, v in m.codebook_sizes().items()}
+    except AttributeError:
+        return None
+
+
+def _baselines(stages, cfg, name, resampled, result, ref, out_dir) -> list | None:
+    best = result["schemes"][result["best_scheme"]]
+    budgets = {"cr4": int(best["cr4_bytes"]), "hc": int(best["hc_bytes"])}
+    rows = stages.baselines(resampled, budgets, out_dir / "baselines", f"{name}-")
+    if rows is None:
+        return None
+    for row in rows:
+        if row.get("fits") and row.get("btfc"):
+            rendered = {key: stages.render(key[0], Path(row["btfc"]), light=key[1], spp=cfg.spp,
+                                           resolution=cfg.resolution, seed=cfg.seed, variant=cfg.variant)
+                        for key in _images(cfg)}
+            row.update(score(ref, rendered))
+    return rows
+
+
+def baseline_columns(results: list[dict]) -> list:
+    """Table column groups ``FMF``/``PCA`` at the ``cr4`` and ``hc`` budgets, from the baselines' rows."""
+    groups = {}
+    for res in results:
+        for row in res.get("baselines") or ():
+            title = f"{row['method'].upper()}@{row['budget']}"
+            vals = groups.setdefault(title, {})
+            vals[res["material"]] = {"ratio": row.get("ratio"), "mssim": row.get("mssim")}
+    cols = [("ratio", "C.R.", "ratio"), ("mssim", "MSSIM", "float")]
+    return [table.ColumnGroup(t, cols, v) for t, v in sorted(groups.items())]
+
+
+# ----------------------------------------------------------------- the run
+def evaluate(cfg: EvalConfig, out_dir, stages: Stages | None = None) -> dict:
+    """Run every material and write ``table1.{md,csv,json}``, the figures and the rate-quality plot.
+
+    Returns
+    -------
+    dict
+        ``{"table": {ext: path}, "figures": [paths], "rate_quality": path or None,
+        "results": [...], "wall_s": float}``.
+    """
+    cfg.validate()
+    stages = stages or Stages()
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    results = []
+    for name in tqdm(cfg.materials, desc="materials"):
+        results.append(evaluate_material(name, cfg, out_dir, stages))
+    points = [p for r in results for p in r["rate_quality"]]
+    rq = None
+    if len(cfg.quality) > 1:
+        rq = out_dir / "rate_quality.png"
+        figures.rate_quality(rq, points, {r["material"]: r["noise_floor_mssim"] for r in results})
+    wall = time.perf_counter() - t0
+    meta = {"materials": ", ".join(cfg.materials), "texels": f"{cfg.texels}x{cfg.texels}",
+            "material spp": cfg.synth_spp, "render spp": cfg.spp, "resolution": f"{cfg.resolution}x{cfg.resolution}",
+            "seed": cfg.seed, "quality": ", ".join("default" if q is None else f"{q:g}" for q in cfg.quality),
+            "schemes": " ".join(f"{k}D" for k in cfg.schemes), "wall time": f"{wall:.0f} s"}
+    paths = table.write_table(results, out_dir, meta=meta, extra={"config": _json_cfg(cfg), "rate_quality": points},
+                              extra_columns=baseline_columns(results))
+    return {"table": {k: os.fspath(v) for k, v in paths.items()}, "figures": [r["figure"] for r in results],
+            "rate_quality": None if rq is None else os.fspath(rq), "results": results, "wall_s": wall}
+
+
+def _json_cfg(cfg: EvalConfig) -> dict:
+    d = asdict(cfg)
+    d["schemes"] = list(d["schemes"])
+    return {k: (list(v) if isinstance(v, tuple) else v) for k, v in d.items()}
+
+
+def parse_quality(values) -> list:
+    """``--quality`` values (``None`` or a list of strings/floats) as a list, ``[None]`` by default."""
+    if not values:
+        return [None]
+    out = []
+    for v in values:
+        try:
+            f = float(v)
+        except (TypeError, ValueError):
+            raise ConfigError(f"--quality expects numbers, got {v!r}") from None
+        if not math.isfinite(f):
+            raise ConfigError(f"--quality expects finite numbers, got {v!r}")
+        out.append(f)
+    return out
