@@ -1,0 +1,607 @@
+"""The MLVQ encoder: online threshold VQ with top-down pruning and bottom-up insertion.
+
+One texel at a time (in batches of sibling texels), the encoder walks the
+codebook hierarchy of :mod:`compressor.codebooks` from the top:
+
+1. *Pruning, top-down.*  The whole 4D texel (luminance and chroma) is scored
+   against the level-4 codebook (``U4``, or ``M`` in scheme 4).  A match
+   (vector SSIM >= the level's threshold, chroma within tolerance) is reused:
+   index + scale.  Only a texel that finds no match is split into its 16
+   level-3 children, which are matched against level 3, and so on down.
+2. *Insertion, bottom-up.*  An unmatched node becomes a new entry built from
+   its already encoded children: their indices and their *quantized* scales
+   (:func:`compressor.quantize.entry_quantizer`), and its reconstruction cache
+   is exactly what a decoder will compute for it.  A new entry is checked
+   against its own candidate; if it misses the level's threshold (errors of
+   the children added up) its children are re-encoded without sharing, so
+   every node keeps the promise of its level.
+3. At the scheme's level ``k`` the node is split into luminance (``P_k``, a
+   chain of normalized PDFs) and chroma (``C_k``, scale-free) which are
+   encoded separately; codebook ``M`` holds the (luminance, chroma) pair.
+
+Sibling candidates are scored in one call against the entries that existed
+before the call (the expensive, parallel part: numpy or OpenCL, see
+:mod:`compressor.vq_reference` and :mod:`compressor.vq_opencl`); they are then
+resolved serially on the host, where entries inserted by earlier siblings of
+the same call are scored with the numpy reference.  Both backends therefore
+take exactly the same decisions as long as their scores agree.
+
+Thresholds from ``quality`` (documented in docs/compressor.md)::
+
+    t4 = quality                 (SSIM of a whole texel)
+    t_l = 1 - (1 - quality) * SHRINK ** (4 - l)      l = 3, 2, 1
+    chroma tolerance = CHROMA_TOL * (1 - quality)    (largest abs difference)
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import time
+
+import numpy as np
+
+from . import codebooks as cbk
+from . import colour
+from . import parameterization as param
+from .errors import ConfigError
+from .quantize import entry_quantizer, index_bits, scale_bits, texel_quantizer
+from .ssim import vector_ssim
+from .vq_reference import Book, NumpyCore, candidate_stats
+
+DIMS = param.LEVEL_DIMS
+#: Samples below a node of each level (level 0: one chroma point).
+NVEC = {0: 1, 1: 11, 2: 121, 3: 847, 4: 13552}
+#: Default user quality.
+DEFAULT_QUALITY = 0.9
+#: Each level below is this much closer to SSIM 1 than the one above.
+SHRINK = 0.5
+#: Chroma tolerance per unit of (1 - quality).
+CHROMA_TOL = 0.2
+#: Default candidates kept by the L2 preselection before exact SSIM (0: exhaustive).
+DEFAULT_PRESELECT = 16
+#: Texels scored together at the top level.
+TEXEL_BATCH = 16
+#: Scores are rounded to this many decimals before choosing the best match, so
+#: float32 (OpenCL) and float64 (numpy) scoring take the same decision.
+SCORE_DECIMALS = 6
+
+
+def thresholds_for(quality: float, overrides: dict | None = None) -> dict:
+    """Per-level SSIM thresholds and the chroma tolerance of a ``quality`` in (0, 1].
+
+    Parameters
+    ----------
+    quality : float
+        Target vector SSIM of a whole texel (level 4).
+    overrides : dict, optional
+        ``{1..4: ssim, "chroma": tol}``: expert overrides.
+
+    Returns
+    -------
+    dict
+        Keys ``1, 2, 3, 4`` and ``"chroma"``.
+
+    Examples
+    --------
+    >>> thresholds_for(0.9)[4], round(thresholds_for(0.9)[1], 4), round(thresholds_for(0.9)["chroma"], 4)
+    (0.9, 0.9875, 0.02)
+    """
+    if not (0.0 < quality <= 1.0):
+        raise ConfigError(f"--quality must be in (0, 1], got {quality}")
+    t = {lv: 1.0 - (1.0 - quality) * SHRINK ** (4 - lv) for lv in (1, 2, 3, 4)}
+    t["chroma"] = CHROMA_TOL * (1.0 - quality)
+    for k, v in (overrides or {}).items():
+        if k not in t:
+            raise ConfigError(f"--threshold: unknown level {k!r}; use 1, 2, 3, 4 or chroma")
+        t[k] = float(v)
+    return t
+
+
+def parse_threshold(spec: str):
+    """Parse ``LEVEL=VALUE`` (``--threshold 2=0.99``, ``--threshold chroma=0.01``)."""
+    try:
+        k, v = spec.split("=", 1)
+        k = k.strip().lower()
+        key = k if k == "chroma" else int(k)
+        return key, float(v)
+    except ValueError:
+        raise ConfigError(f"--threshold {spec!r}: expected LEVEL=VALUE with LEVEL 1-4 or chroma") from None
+
+
+def make_core(backend: str):
+    """The scoring backend: ``"numpy"`` or ``"opencl"``."""
+    if backend == "numpy":
+        return NumpyCore()
+    if backend == "opencl":
+        from .vq_opencl import OpenCLCore
+
+        return OpenCLCore()
+    raise ConfigError(f"unknown backend {backend!r}; use numpy or opencl")
+
+
+# ====================================================================== encoder
+class Encoder:
+    """Codebooks under construction for one scheme, and the walk that fills them.
+
+    Parameters
+    ----------
+    scheme : int
+        1..4, the level of codebook ``M``.
+    hdr : bool
+    model : str
+        Colour model (:data:`compressor.colour.MODELS`).
+    thresholds : dict
+        From :func:`thresholds_for`.
+    core : NumpyCore or OpenCLCore
+    preselect : int
+        Candidates kept by the L2 preselection (0 = exhaustive SSIM).
+    """
+
+    def __init__(self, scheme, hdr, model, thresholds, core, preselect=DEFAULT_PRESELECT):
+        self.k, self.hdr, self.model = int(scheme), bool(hdr), model
+        self.t = thresholds
+        self.core = core
+        self.host = NumpyCore()
+        self.preselect = int(preselect or 0)
+        self.q = entry_quantizer(self.hdr)
+        k = self.k
+        self.P = {1: Book("P1", 11, 0, lum=True, chroma=False, scaled=False)}
+        for lv in range(2, k + 1):
+            self.P[lv] = Book(f"P{lv}", NVEC[lv], DIMS[lv], lum=True, chroma=False, scaled=True)
+        self.C = {0: Book("C0", 1, 0, lum=False, chroma=True, scaled=False)}
+        for lv in range(1, k + 1):
+            self.C[lv] = Book(f"C{lv}", NVEC[lv], DIMS[lv], lum=False, chroma=True, scaled=False)
+        self.M = Book("M", NVEC[k], 2, lum=True, chroma=True, scaled=False)
+        self.U = {lv: Book(f"U{lv}", NVEC[lv], DIMS[lv], lum=True, chroma=True, scaled=True)
+                  for lv in range(k + 1, 5)}
+        self.pairs: dict = {}
+        self.fallbacks = 0
+
+    def books(self) -> list:
+        return [*self.P.values(), *self.C.values(), self.M, *self.U.values()]
+
+    # ---------------------------------------------------------------- scoring
+    def _lum_scores(self, book, x):
+        """Rounded SSIM (B, count) of candidates against a book's existing entries (-inf where pruned)."""
+        stop = book.count
+        a, L = candidate_stats(x)
+        if stop == 0:
+            return np.zeros((len(x), 0))
+        if self.preselect and stop > self.preselect:
+            d = self.core.l2(book, x, a, stop)
+            ids = np.argsort(d, axis=1, kind="stable")[:, : self.preselect]
+            s = self.core.ssim(book, x, a, L, stop, ids=ids)
+            out = np.full((len(x), stop), -np.inf)
+            np.put_along_axis(out, ids, s, axis=1)
+            return np.round(out, SCORE_DECIMALS)
+        return np.round(self.core.ssim(book, x, a, L, stop), SCORE_DECIMALS)
+
+    def _host_lum(self, book, x, start):
+        """Rounded SSIM of one candidate ``(1, n)`` against entries ``start..count`` (host, numpy)."""
+        a, L = candidate_stats(x)
+        ids = np.arange(start, book.count)[None]
+        return np.round(self.host.ssim(book, x, a, L, book.count, ids=ids)[0], SCORE_DECIMALS)
+
+    def _best(self, ok, score):
+        """Index of the best valid score (ties: lowest index), or -1."""
+        if not ok.any():
+            return -1, -np.inf
+        s = np.where(ok, score, -np.inf)
+        i = int(np.argmax(s))
+        return i, s[i]
+
+    # ---------------------------------------------------------------- levels
+    def _child_scales(self, x, children_rl, lv):
+        """Quantized scales of children so that the node's reconstruction keeps each child's sum."""
+        d = DIMS[lv]
+        xs = x.reshape(d, -1).sum(axis=1, dtype=np.float64)
+        S = xs.sum()
+        rho = children_rl.sum(axis=1, dtype=np.float64)
+        raw = np.where((S > 0) & (rho > 0), xs / np.where(S > 0, S, 1.0) / np.where(rho > 0, rho, 1.0), 0.0)
+        return self.q.roundtrip(raw)
+
+    def encode_lum(self, lv, x, exact=False):
+        """Encode luminance nodes ``x`` (B, NVEC[lv]) into ``P_lv``; return indices and reconstructions."""
+        book = self.P[lv]
+        B = len(x)
+        start = book.count
+        thr = self.t[lv]
+        pre = None if exact else self._lum_scores(book, x)
+        idx = np.empty(B, np.int64)
+        rec = np.empty((B, NVEC[lv]), np.float32)
+        for j in range(B):
+            e = -1
+            if not exact:
+                e, sc = self._best(pre[j] >= thr, pre[j])
+                if book.count > start:
+                    s2 = self._host_lum(book, x[j:j + 1], start)
+                    e2, sc2 = self._best(s2 >= thr, s2)
+                    if e2 >= 0 and sc2 > sc:
+                        e = start + e2
+            if e < 0:
+                e = self._insert_lum(lv, x[j], exact)
+            idx[j] = e
+            rec[j] = book.rl[e]
+        self.core.commit(book, start)
+        return idx, rec
+
+    def _insert_lum(self, lv, x, exact):
+        book = self.P[lv]
+        if lv == 1:
+            s = float(x.sum(dtype=np.float64))
+            v = (x / s).astype(np.float32) if s > 0 else np.full(11, 1.0 / 11, np.float32)
+            return book.append(values=v[None], rl=v[None])
+        ch = x.reshape(DIMS[lv], NVEC[lv - 1])
+        ci, crl = self.encode_lum(lv - 1, ch, exact)
+        sc = self._child_scales(x, crl, lv)
+        rl = (sc[:, None] * crl).reshape(-1)
+        if not exact and vector_ssim(x[None], rl[None])[0, 0] < self.t[lv]:
+            self.fallbacks += 1
+            ci, crl = self.encode_lum(lv - 1, ch, True)
+            sc = self._child_scales(x, crl, lv)
+            rl = (sc[:, None] * crl).reshape(-1)
+        return book.append(index=ci[None], scale=sc[None], rl=rl[None])
+
+    def encode_chroma(self, lv, c, exact=False):
+        """Encode chroma nodes ``c`` (B, NVEC[lv], 2) into ``C_lv``; return indices and reconstructions."""
+        book = self.C[lv]
+        B = len(c)
+        start = book.count
+        tol = self.t["chroma"]
+        pre = None if exact or book.count == 0 else self.core.chroma_dist(book, c, book.count)
+        idx = np.empty(B, np.int64)
+        rec = np.empty((B, NVEC[lv], 2), np.float32)
+        for j in range(B):
+            e = -1
+            if not exact:
+                if pre is not None:
+                    e, _ = self._best(pre[j] <= tol, -pre[j])
+                if e < 0 and book.count > start:
+                    d2 = self.host.chroma_dist(book, c[j:j + 1], book.count)[0, start:]
+                    e2, _ = self._best(d2 <= tol, -d2)
+                    if e2 >= 0:
+                        e = start + e2
+            if e < 0:
+                e = self._insert_chroma(lv, c[j], exact)
+            idx[j] = e
+            rec[j] = book.rc[e]
+        self.core.commit(book, start)
+        return idx, rec
+
+    def _insert_chroma(self, lv, c, exact):
+        book = self.C[lv]
+        if lv == 0:
+            return book.append(values=c.reshape(1, 2), rc=c.reshape(1, 1, 2))
+        ci, crc = self.encode_chroma(lv - 1, c.reshape(DIMS[lv], NVEC[lv - 1], 2), exact)
+        return book.append(index=ci[None], rc=crc.reshape(1, -1, 2))
+
+    def encode_upper(self, lv, x, c, exact=False):
+        """Encode joint (luminance, chroma) nodes at level ``lv >= k`` (``U_lv`` or ``M``)."""
+        book = self.M if lv == self.k else self.U[lv]
+        B = len(x)
+        start = book.count
+        thr, tol = self.t[lv], self.t["chroma"]
+        pre = cd = None
+        if not exact and book.count:
+            pre = self._lum_scores(book, x)
+            cd = self.core.chroma_dist(book, c, book.count)
+        idx = np.empty(B, np.int64)
+        rec = np.empty((B, NVEC[lv]), np.float32)
+        rc = np.empty((B, NVEC[lv], 2), np.float32)
+        for j in range(B):
+            e, sc = -1, -np.inf
+            if pre is not None:
+                e, sc = self._best((pre[j] >= thr) & (cd[j] <= tol), pre[j])
+            if not exact and book.count > start:
+                s2 = self._host_lum(book, x[j:j + 1], start)
+                d2 = self.host.chroma_dist(book, c[j:j + 1], book.count)[0, start:]
+                e2, sc2 = self._best((s2 >= thr) & (d2 <= tol), s2)
+                if e2 >= 0 and sc2 > sc:
+                    e = start + e2
+            if e < 0:
+                e = self._insert_upper(lv, x[j], c[j], exact)
+            idx[j] = e
+            rec[j] = book.rl[e]
+            rc[j] = book.rc[e]
+        self.core.commit(book, start)
+        return idx, rec, rc
+
+    def _insert_upper(self, lv, x, c, exact):
+        if lv == self.k:
+            li, rl = self.encode_lum(lv, x[None], exact)
+            ci, rcc = self.encode_chroma(lv, c[None], exact)
+            key = (int(li[0]), int(ci[0]))
+            if key in self.pairs:
+                return self.pairs[key]
+            e = self.M.append(index=np.array([key], np.uint32), rl=rl, rc=rcc)
+            self.pairs[key] = e
+            return e
+        book = self.U[lv]
+        d, n = DIMS[lv], NVEC[lv - 1]
+        ch, cc = x.reshape(d, n), c.reshape(d, n, 2)
+        ci, crl, crc = self.encode_upper(lv - 1, ch, cc, exact)
+        sc = self._child_scales(x, crl, lv)
+        rl = (sc[:, None] * crl).reshape(-1)
+        if not exact and vector_ssim(x[None], rl[None])[0, 0] < self.t[lv]:
+            self.fallbacks += 1
+            ci, crl, crc = self.encode_upper(lv - 1, ch, cc, True)
+            sc = self._child_scales(x, crl, lv)
+            rl = (sc[:, None] * crl).reshape(-1)
+        return book.append(index=ci[None], scale=sc[None], rl=rl[None], rc=crc.reshape(1, -1, 2))
+
+    def encode_texels(self, y, chroma):
+        """Encode texels: luminance (B, 13552), chroma (B, 13552, 2); return indices and raw texel scales."""
+        idx, rec, _ = self.encode_upper(4, y, chroma)
+        S = y.sum(axis=1, dtype=np.float64)
+        rho = rec.sum(axis=1, dtype=np.float64)
+        ts = np.where(rho > 0, S / np.where(rho > 0, rho, 1.0), 0.0)
+        return idx, ts
+
+    # ---------------------------------------------------------------- output
+    def to_mlvq(self, height, width, texel_index, texel_scale_raw, metadata) -> cbk.MLVQ:
+        """The finished codebooks (entry scales already quantized; texel scales quantized here)."""
+        tq = texel_quantizer(texel_scale_raw, self.hdr)
+        k = self.k
+
+        def lvl(book, scaled=True):
+            n = book.count
+            return cbk.Level(book.index[:n].astype(np.uint32).copy(),
+                             book.scale[:n].astype(np.float32).copy() if scaled else None)
+
+        m = cbk.MLVQ(
+            scheme=k, hdr=self.hdr, colour_model=self.model, height=height, width=width,
+            texel_index=np.asarray(texel_index, np.uint32), texel_scale=tq.roundtrip(texel_scale_raw),
+            lum_values=self.P[1].values[: self.P[1].count].copy(),
+            lum={lv: lvl(self.P[lv]) for lv in range(2, k + 1)},
+            chroma_points=self.C[0].values[: self.C[0].count].copy(),
+            chroma={lv: lvl(self.C[lv], False) for lv in range(1, k + 1)},
+            M=self.M.index[: self.M.count, :2].astype(np.uint32).copy(),
+            upper={lv: lvl(self.U[lv]) for lv in range(k + 1, 5)},
+            metadata=metadata)
+        m.metadata["texel_scale_range"] = [tq.lo, tq.hi]
+        return m
+
+    # ---------------------------------------------------------------- checkpoints
+    _ATTRS = ("index", "scale", "values", "rl", "f", "mu", "ex2", "nrm2", "rc")
+
+    def state(self) -> dict:
+        """All books as arrays (for a checkpoint)."""
+        out = {}
+        for b in self.books():
+            out[f"{b.name}.count"] = np.array(b.count)
+            for a in self._ATTRS:
+                v = getattr(b, a)
+                if v is not None:
+                    out[f"{b.name}.{a}"] = v[: b.count]
+        out["pairs"] = np.array(list(self.pairs.items()), np.int64).reshape(-1, 3) if self.pairs else np.zeros((0, 3), np.int64)
+        out["fallbacks"] = np.array(self.fallbacks)
+        return out
+
+    def load_state(self, st) -> None:
+        """Restore books saved by :meth:`state`."""
+        for b in self.books():
+            n = int(st[f"{b.name}.count"])
+            b.count = 0
+            b._grow(n)
+            for a in self._ATTRS:
+                if getattr(b, a) is not None:
+                    getattr(b, a)[:n] = st[f"{b.name}.{a}"]
+            b.count = n
+        self.pairs = {(int(r[0]), int(r[1])): int(r[2]) for r in st["pairs"]}
+        self.fallbacks = int(st["fallbacks"])
+        self.core.rebuild(self.books())
+
+
+# ====================================================================== driver
+def _texels(btf):
+    """The resampled data as ``(N, 16, 7, 11, 11, 3)`` (a view of a memory map where possible)."""
+    data = btf if isinstance(btf, np.ndarray) else btf.data
+    if tuple(data.shape[-5:]) != (*param.GRID_SHAPE, 3):
+        raise ConfigError(f"compress needs a resampled BTF (H, W, 16, 7, 11, 11, 3), got shape {tuple(data.shape)}")
+    return data.reshape(-1, *param.GRID_SHAPE, 3)
+
+
+def _config_key(cfg: dict) -> str:
+    return hashlib.sha256(json.dumps(cfg, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def compress(btf, scheme=2, quality=DEFAULT_QUALITY, backend="opencl", progress=True, checkpoint=None,
+             resume=False, preselect=DEFAULT_PRESELECT, thresholds=None, checkpoint_every=60.0,
+             hdr=None, batch=TEXEL_BATCH) -> cbk.MLVQ:
+    """Compress a resampled BTF into MLVQ codebooks.
+
+    Parameters
+    ----------
+    btf : compressor.container.BTF or ndarray
+        Resampled data ``(H, W, 16, 7, 11, 11, 3)``.
+    scheme : int or str
+        1..4 (``"1d"`` .. ``"4d"`` accepted); ``"best"`` runs all four and keeps
+        the smallest C.R.4 size (see :func:`compress_best`).
+    quality : float
+        The one knob, in (0, 1]; see :func:`thresholds_for`.
+    backend : {"opencl", "numpy"}
+    progress : bool
+        tqdm bar with texels/s and ETA.
+    checkpoint : str, optional
+        Path of a checkpoint file, rewritten atomically every ``checkpoint_every`` seconds.
+    resume : bool
+        Continue from ``checkpoint`` if it exists (must have the same input and settings).
+    preselect : int
+        L2 preselection size before exact SSIM; 0 = exhaustive.
+    thresholds : dict, optional
+        Expert overrides for :func:`thresholds_for`.
+    hdr : bool, optional
+        Defaults to ``btf.hdr`` (False for a bare array).
+
+    Returns
+    -------
+    compressor.codebooks.MLVQ
+        With ``metadata`` holding quality, thresholds, time_s, backend, device.
+    """
+    if str(scheme).lower() == "best":
+        return compress_best(btf, quality=quality, backend=backend, progress=progress, preselect=preselect,
+                             thresholds=thresholds, hdr=hdr)
+    k = parse_scheme(scheme)
+    hdr = bool(getattr(btf, "hdr", False) if hdr is None else hdr)
+    data = _texels(btf)
+    H, W = (btf if isinstance(btf, np.ndarray) else btf.data).shape[:2]
+    N = data.shape[0]
+    model = colour.default_model(hdr)
+    t = thresholds_for(quality, thresholds)
+    core = make_core(backend)
+    enc = Encoder(k, hdr, model, t, core, preselect)
+    cfg = {"scheme": k, "quality": quality, "thresholds": {str(a): b for a, b in t.items()}, "preselect": int(preselect),
+           "hdr": hdr, "shape": [int(s) for s in data.shape], "batch": batch,
+           "probe": float(np.asarray(data[:: max(1, N // 7)], np.float64).sum())}
+    key = _config_key(cfg)
+    tex_idx = np.zeros(N, np.int64)
+    tex_scale = np.zeros(N, np.float64)
+    done = 0
+    elapsed0 = 0.0
+    if resume and checkpoint and os.path.exists(checkpoint):
+        done, elapsed0 = _load_checkpoint(checkpoint, key, enc, tex_idx, tex_scale)
+    t0 = time.perf_counter()
+    last_ckpt = time.monotonic()
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=N, initial=done, unit="texel", desc=f"mlvq {k}d", smoothing=0.1)
+    try:
+        for b0 in range(done, N, batch):
+            b1 = min(N, b0 + batch)
+            rgb = np.asarray(data[b0:b1], dtype=np.float32).reshape(b1 - b0, -1, 3)
+            y, c = core.colour(rgb, model)
+            idx, ts = enc.encode_texels(np.ascontiguousarray(y), np.ascontiguousarray(c))
+            tex_idx[b0:b1], tex_scale[b0:b1] = idx, ts
+            done = b1
+            if bar is not None:
+                bar.update(b1 - b0)
+            if checkpoint and done < N and time.monotonic() - last_ckpt >= checkpoint_every:
+                _save_checkpoint(checkpoint, key, enc, tex_idx, tex_scale, done,
+                                 elapsed0 + time.perf_counter() - t0)
+                last_ckpt = time.monotonic()
+    finally:
+        if bar is not None:
+            bar.close()
+    meta = {"encoder": "mlvq-online-vq", "quality": float(quality), "thresholds": cfg["thresholds"],
+            "time_s": elapsed0 + time.perf_counter() - t0, "backend": core.name,
+            "device": getattr(core, "device", "host numpy"), "preselect": int(preselect),
+            "fallbacks": enc.fallbacks}
+    return enc.to_mlvq(int(H), int(W), tex_idx, tex_scale, meta)
+
+
+def parse_scheme(scheme) -> int:
+    """``1..4`` from ``1``, ``"2"``, ``"3d"``, ...; ConfigError otherwise."""
+    s = str(scheme).lower().rstrip("d")
+    if s in ("1", "2", "3", "4"):
+        return int(s)
+    raise ConfigError(f"--scheme {scheme!r}: expected 1d, 2d, 3d, 4d or best")
+
+
+def _save_checkpoint(path, key, enc, tex_idx, tex_scale, done, elapsed):
+    from .atomic import atomic_path
+
+    st = enc.state()
+    st.update({"key": np.array(key), "tex_idx": tex_idx[:done], "tex_scale": tex_scale[:done],
+               "done": np.array(done), "elapsed": np.array(elapsed)})
+    with atomic_path(path, suffix=".npz") as tmp:
+        np.savez(tmp, **st)
+
+
+def _load_checkpoint(path, key, enc, tex_idx, tex_scale):
+    from .errors import BTFFormatError
+
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            st = {k: z[k] for k in z.files}
+    except (OSError, ValueError) as e:
+        raise BTFFormatError(path, "checkpoint", "a checkpoint written by mlvq compress", f"unreadable ({e})") from None
+    if str(st.get("key")) != key:
+        raise ConfigError(f"{path}: checkpoint was written for another input or other settings; "
+                          "delete it or run without --resume")
+    done = int(st["done"])
+    enc.load_state(st)
+    tex_idx[:done] = st["tex_idx"]
+    tex_scale[:done] = st["tex_scale"]
+    return done, float(st["elapsed"])
+
+
+# ====================================================================== sizes and best
+def cr4_bytes(m: cbk.MLVQ) -> float:
+    """Size in bytes with C.R.4 accounting (mlvq-reference.md section 7).
+
+    Uses :func:`compressor.sizes.size_report` when it exists; otherwise every
+    scale and every P1 value in ``scale_bits`` bits, every chroma coordinate in
+    ``scale_bits`` bits, every index in ``ceil(log2(child codebook size))`` bits.
+    """
+    try:
+        from .sizes import size_report
+
+        rep = size_report(m)
+        for key in ("cr4_bytes", "bytes_cr4"):
+            if key in rep:
+                return float(rep[key])
+        if "cr4" in rep and isinstance(rep["cr4"], dict) and "bytes" in rep["cr4"]:
+            return float(rep["cr4"]["bytes"])
+    except ImportError:
+        pass
+    sb = scale_bits(m.hdr)
+    bits = m.lum_values.size * sb + m.chroma_points.size * sb
+    k = m.scheme
+    n_lum = {1: m.lum_values.shape[0]}
+    for lv in range(2, k + 1):
+        bits += m.lum[lv].index.size * (index_bits(n_lum[lv - 1]) + sb)
+        n_lum[lv] = m.lum[lv].n
+    n_chr = {0: m.chroma_points.shape[0]}
+    for lv in range(1, k + 1):
+        bits += m.chroma[lv].index.size * index_bits(n_chr[lv - 1])
+        n_chr[lv] = m.chroma[lv].n
+    bits += m.M.shape[0] * (index_bits(n_lum[k]) + index_bits(n_chr[k]))
+    n_up = m.M.shape[0]
+    for lv in range(k + 1, 5):
+        bits += m.upper[lv].index.size * (index_bits(n_up) + sb)
+        n_up = m.upper[lv].n
+    bits += m.n_texels * (index_bits(n_up) + sb)
+    return bits / 8.0
+
+
+def raw_bytes(m: cbk.MLVQ) -> float:
+    """Raw size as in the notes: 81 x 81 x 3 bytes per texel, x1.5 for HDR."""
+    return m.n_texels * 81 * 81 * 3 * (1.5 if m.hdr else 1.0)
+
+
+def _compress_one(args):
+    data, hdr, k, kw = args
+    return compress(data, scheme=k, hdr=hdr, progress=False, **kw)
+
+
+def compress_best(btf, quality=DEFAULT_QUALITY, backend="opencl", progress=True, preselect=DEFAULT_PRESELECT,
+                  thresholds=None, hdr=None, processes=None) -> cbk.MLVQ:
+    """All four schemes at the same thresholds (in parallel processes where cores allow); the smallest C.R.4 wins.
+
+    The winner's ``metadata["schemes"]`` records every scheme's C.R.4 bytes.
+    """
+    hdr = bool(getattr(btf, "hdr", False) if hdr is None else hdr)
+    data = np.asarray(btf if isinstance(btf, np.ndarray) else btf.data)
+    kw = dict(quality=quality, backend=backend, preselect=preselect, thresholds=thresholds)
+    jobs = [(data, hdr, k, kw) for k in cbk.SCHEMES]
+    procs = processes if processes is not None else min(4, os.cpu_count() or 1)
+    if procs > 1:
+        import multiprocessing as mp
+
+        with mp.get_context("spawn").Pool(procs) as pool:
+            it = pool.imap(_compress_one, jobs)
+            if progress:
+                from tqdm import tqdm
+
+                it = tqdm(it, total=4, desc="schemes", unit="scheme")
+            results = list(it)
+    else:
+        results = [_compress_one(j) for j in jobs]
+    sizes = [cr4_bytes(m) for m in results]
+    best = results[int(np.argmin(sizes))]
+    best.metadata["schemes"] = {f"{m.scheme}d": s for m, s in zip(results, sizes)}
+    best.metadata["scheme_choice"] = "best"
+    return best

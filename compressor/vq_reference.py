@@ -1,0 +1,239 @@
+"""The numpy encoder core: codebooks with their reconstruction caches, and scoring.
+
+The driver (:mod:`compressor.encoder`) walks the MLVQ hierarchy; this module
+holds what it walks over and scores against:
+
+* :class:`Book`: one codebook (``P1..P4`` luminance, ``C0..C4`` chroma,
+  ``M``, ``U2..U4`` upper levels) with its entries (child indices, quantized
+  scales) and the *reconstruction cache*: what a decoder will see for each
+  entry, luminance normalized to sum ~1 and chroma, plus the per-window
+  statistics SSIM needs.  Arrays grow geometrically.
+* :class:`NumpyCore`: SSIM of candidates against a book's cache (vectorized:
+  batched matrix products for the cross terms, cached window means and second
+  moments for the rest), the L2 preselection, and chroma distances.  The
+  OpenCL core (:mod:`compressor.vq_opencl`) has the same methods.
+
+The SSIM is the one of :mod:`compressor.ssim`, computed differently (float32
+products, float64 formula) and tested against it.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .ssim import K1, K2, WINDOW
+
+#: Elements per chunk of the (candidates x entries x window) temporaries.
+CHUNK_ELEMENTS = 1 << 22
+
+
+class Book:
+    """One codebook and its reconstruction cache (host memory).
+
+    Parameters
+    ----------
+    name : str
+        ``"P1"``, ``"C0"``, ``"M"``, ``"U3"``, ...
+    n : int
+        Length of the vectors it reconstructs (11, 121, 847, 13552; 1 for chroma points).
+    dim : int
+        Children per entry (0 for ``P1`` and ``C0``, 2 for ``M``).
+    lum, chroma : bool
+        Which reconstructions it caches.
+    scaled : bool
+        Whether entries carry scales.
+    """
+
+    def __init__(self, name: str, n: int, dim: int, *, lum: bool, chroma: bool, scaled: bool):
+        self.name, self.n, self.dim = name, n, dim
+        self.has_lum, self.has_chroma, self.scaled = lum, chroma, scaled
+        self.windows = max(1, n // WINDOW)
+        self.count = 0
+        self.cap = 0
+        self.index = np.zeros((0, max(dim, 1)), np.uint32)
+        self.scale = np.zeros((0, max(dim, 1)), np.float32)
+        self.values = np.zeros((0, n if lum else 2), np.float32)  # P1 values / C0 points
+        self.rl = np.zeros((0, n), np.float32) if lum else None
+        self.f = np.zeros(0, np.float32)
+        self.mu = np.zeros((0, self.windows), np.float32)
+        self.ex2 = np.zeros((0, self.windows), np.float32)
+        self.nrm2 = np.zeros(0, np.float32)
+        self.rc = np.zeros((0, n, 2), np.float32) if chroma else None
+
+    # -------------------------------------------------------------- storage
+    def _grow(self, need: int) -> None:
+        if need <= self.cap:
+            return
+        cap = max(16, self.cap)
+        while cap < need:
+            cap *= 2
+
+        def g(a):
+            out = np.zeros((cap,) + a.shape[1:], a.dtype)
+            out[: self.count] = a[: self.count]
+            return out
+
+        for attr in ("index", "scale", "values", "rl", "f", "mu", "ex2", "nrm2", "rc"):
+            a = getattr(self, attr)
+            if a is not None:
+                setattr(self, attr, g(a))
+        self.cap = cap
+
+    def append(self, *, index=None, scale=None, values=None, rl=None, rc=None) -> int:
+        """Add entries (rows); reconstructions must already be what a decoder sees.
+
+        Returns the index of the first new entry.
+        """
+        rows = next(a for a in (index, values, rl, rc) if a is not None)
+        k = len(rows)
+        start = self.count
+        self._grow(start + k)
+        sl = slice(start, start + k)
+        if index is not None:
+            self.index[sl] = index
+        if scale is not None:
+            self.scale[sl] = scale
+        if values is not None:
+            self.values[sl] = values
+        if rl is not None:
+            self.rl[sl] = rl
+            f, mu, ex2, nrm2 = lum_stats(rl)
+            self.f[sl], self.mu[sl], self.ex2[sl], self.nrm2[sl] = f, mu, ex2, nrm2
+        if rc is not None:
+            self.rc[sl] = rc
+        self.count = start + k
+        return start
+
+    def truncate(self, count: int) -> None:
+        """Forget entries from ``count`` on (used when resuming)."""
+        self.count = count
+
+
+def lum_stats(rl: np.ndarray):
+    """Scale factor to mean 1 and per-window statistics of reconstructions ``(E, n)``.
+
+    Returns ``f`` (E,), window means and second moments (E, W) of ``f * rl``,
+    and the squared norm (E,) of ``f * rl``; all float32.
+    """
+    rl = np.asarray(rl, dtype=np.float32)
+    n = rl.shape[1]
+    s = rl.sum(axis=1, dtype=np.float64)
+    f = np.where(s > 0, n / np.where(s > 0, s, 1.0), 0.0).astype(np.float32)
+    y = rl * f[:, None]
+    y[s <= 0] = 1.0
+    yw = y.reshape(len(y), -1, WINDOW).astype(np.float64)
+    mu = yw.mean(-1)
+    ex2 = (yw * yw).mean(-1)
+    return f, mu.astype(np.float32), ex2.astype(np.float32), (yw * yw).sum((1, 2)).astype(np.float32)
+
+
+def candidate_stats(cand: np.ndarray):
+    """Scale factor ``a`` to mean 1 and data range ``L`` of candidate rows ``(C, n)`` (float32).
+
+    A zero candidate gets ``a = 0`` and is scored as all ones (as in :func:`compressor.ssim.to_mean_one`).
+    """
+    cand = np.asarray(cand, dtype=np.float32)
+    n = cand.shape[1]
+    s = cand.sum(axis=1, dtype=np.float64)
+    a = np.where(s > 0, n / np.where(s > 0, s, 1.0), 0.0).astype(np.float32)
+    L = np.where(s > 0, cand.max(axis=1).astype(np.float64) * a, 1.0).astype(np.float32)
+    return a, L
+
+
+def _scaled(v, a):
+    out = v * a[:, None]
+    out[a == 0] = 1.0
+    return out
+
+
+def _ssim_from_moments(mux, ex2x, muy, ex2y, exy, L):
+    """The SSIM formula on window moments (float64 broadcasting); mean over the last axis."""
+    c1 = (K1 * L.astype(np.float64)) ** 2
+    c2 = (K2 * L.astype(np.float64)) ** 2
+    vx = ex2x - mux * mux
+    vy = ex2y - muy * muy
+    cxy = exy - mux * muy
+    s = (2 * mux * muy + c1) * (2 * cxy + c2) / ((mux * mux + muy * muy + c1) * (vx + vy + c2))
+    return s.mean(-1)
+
+
+class NumpyCore:
+    """Scoring against host caches with vectorized numpy (the reference backend)."""
+
+    name = "numpy"
+
+    def colour(self, rgb, model):
+        """Luminance and chroma of RGB samples (:func:`compressor.colour.rgb_to_lum_chroma`)."""
+        from .colour import rgb_to_lum_chroma
+
+        return rgb_to_lum_chroma(rgb, model)
+
+    def commit(self, book: Book, start: int) -> None:
+        """Entries ``start..count`` of ``book`` are final (nothing to mirror here)."""
+
+    def rebuild(self, books) -> None:
+        """Caches were rebuilt on the host after a resume (nothing to mirror here)."""
+
+    # -------------------------------------------------------------- scoring
+    def ssim(self, book: Book, cand, a, L, stop: int, ids=None) -> np.ndarray:
+        """SSIM of candidates against entries.
+
+        Parameters
+        ----------
+        cand : ndarray (C, n) float32
+            Candidate vectors, any scale; ``a`` and ``L`` from :func:`candidate_stats`.
+        stop : int
+            Score entries ``0 .. stop`` (when ``ids`` is None).
+        ids : ndarray (C, K) int, optional
+            Score only these entries per candidate.
+
+        Returns
+        -------
+        ndarray (C, stop) or (C, K) float64
+        """
+        C = cand.shape[0]
+        W = book.windows
+        x = _scaled(np.asarray(cand, np.float32), a).reshape(C, W, WINDOW)
+        x64 = x.astype(np.float64)
+        mux, ex2x = x64.mean(-1), (x64 * x64).mean(-1)
+        if ids is not None:
+            ids = np.asarray(ids, dtype=np.int64)
+            y = (book.rl[ids] * book.f[ids][..., None]).reshape(C, ids.shape[1], W, WINDOW)
+            y[book.f[ids] == 0] = 1.0
+            exy = np.einsum("cwi,ckwi->ckw", x, y, dtype=np.float64) / WINDOW
+            return _ssim_from_moments(mux[:, None], ex2x[:, None], book.mu[ids].astype(np.float64),
+                                      book.ex2[ids].astype(np.float64), exy, L[:, None, None])
+        out = np.empty((C, stop))
+        step = max(1, CHUNK_ELEMENTS // max(1, C * W * WINDOW))
+        xt = np.ascontiguousarray(x.transpose(1, 0, 2))  # (W, C, 11)
+        for e0 in range(0, stop, step):
+            e1 = min(stop, e0 + step)
+            y = _scaled(book.rl[e0:e1], book.f[e0:e1]).reshape(e1 - e0, W, WINDOW)
+            exy = np.matmul(xt, y.transpose(1, 2, 0)).transpose(1, 2, 0) / np.float32(WINDOW)  # (C, E, W)
+            out[:, e0:e1] = _ssim_from_moments(mux[:, None], ex2x[:, None], book.mu[None, e0:e1].astype(np.float64),
+                                               book.ex2[None, e0:e1].astype(np.float64), exy.astype(np.float64),
+                                               L[:, None, None])
+        return out
+
+    def l2(self, book: Book, cand, a, stop: int) -> np.ndarray:
+        """Squared L2 distances (C, stop) between candidates and entries, both scaled to mean 1."""
+        x = _scaled(np.asarray(cand, np.float32), a)
+        nx = (x.astype(np.float64) ** 2).sum(1)
+        out = np.empty((x.shape[0], stop), np.float64)
+        step = max(1, CHUNK_ELEMENTS // max(1, book.n))
+        for e0 in range(0, stop, step):
+            e1 = min(stop, e0 + step)
+            y = _scaled(book.rl[e0:e1], book.f[e0:e1])
+            out[:, e0:e1] = nx[:, None] + book.nrm2[None, e0:e1] - 2.0 * (x @ y.T)
+        return out
+
+    def chroma_dist(self, book: Book, cand, stop: int) -> np.ndarray:
+        """Largest absolute chroma difference (C, stop) of candidates ``(C, n, 2)`` and entries."""
+        cand = np.asarray(cand, np.float32).reshape(len(cand), -1)
+        C, m = cand.shape
+        out = np.empty((C, stop), np.float32)
+        rc = book.rc.reshape(book.rc.shape[0], -1)
+        step = max(1, CHUNK_ELEMENTS // max(1, C * m))
+        for e0 in range(0, stop, step):
+            e1 = min(stop, e0 + step)
+            out[:, e0:e1] = np.abs(cand[:, None, :] - rc[None, e0:e1]).max(-1)
+        return out
