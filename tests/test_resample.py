@@ -1,0 +1,147 @@
+"""Resampling measured directions onto the 16 x 7 x 11 x 11 grid, against analytic BTFs.
+
+* A BTF bilinear in the disk coordinates ``(x, y)`` of view and light is
+  reproduced exactly (float32 weights: 1e-6) wherever view and light lie in
+  the measured hull, and equals the function at the nearest hull-boundary
+  point outside it (the clamp).  The hull of both UBO sets is the regular
+  24-gon of the 75 deg ring, so inside/outside and the nearest boundary point
+  have a closed form here, independent of the triangulation code.
+* A smooth lobe (Phong exponent 4 plus a diffuse term) is reproduced with the
+  error stated in docs/data.md (bounds here with a 10 % margin).
+"""
+from __future__ import annotations
+
+import math
+import tracemalloc
+
+import numpy as np
+import pytest
+
+from compressor import parameterization as param
+from compressor.container import BTF, open_btf, save_btf
+from compressor.errors import BTFFormatError
+from compressor.resample import DiskInterpolator, resample, resampling_matrix
+
+RING = math.sin(math.radians(75.0))          # radius of the outer measured ring in the disk
+N_RING = 24                                  # its azimuths (UBO2003 and UBO2014 alike)
+
+
+def _clamp_to_24gon(p):
+    """Closed-form projection of disk points (..., 2) onto the regular 24-gon of the 75 deg ring.
+
+    A point in the wedge between vertices k and k + 1 is nearest to that edge
+    (perpendicular foot) or, beyond the edge's ends, to one of its two vertices.
+    """
+    step = 2 * math.pi / N_RING
+    ang = np.arctan2(p[..., 1], p[..., 0])
+    k = np.floor(ang / step)
+    mid = (k + 0.5) * step                                   # centre angle of the edge's wedge
+    n = np.stack([np.cos(mid), np.sin(mid)], -1)             # outward normal
+    t = np.stack([-np.sin(mid), np.cos(mid)], -1)            # edge direction
+    apothem, half = RING * math.cos(step / 2), RING * math.sin(step / 2)
+    d = (p * n).sum(-1) - apothem                            # > 0 outside that edge
+    inside = d <= 1e-12
+    along = np.clip((p * t).sum(-1), -half, half)            # foot clamped to the edge's ends
+    proj = apothem * n + along[..., None] * t
+    return np.where(inside[..., None], p, proj), inside
+
+
+def _bilinear(v, l, k=(1.0, 0.3, -0.2, 0.5, 0.4, 0.1)):
+    return (k[0] + k[1] * v[..., 0] + k[2] * v[..., 1]) * (k[3] + k[4] * l[..., 0] + k[5] * l[..., 1])
+
+
+def _lobe(v, l, n=4):
+    mirror = np.stack([-v[..., 0], -v[..., 1], v[..., 2]], -1)
+    c = np.clip((mirror * l).sum(-1), 0, None)
+    return (c ** n + 0.1) * np.clip(l[..., 2], 0, None)
+
+
+@pytest.mark.parametrize("dset", ["ubo2003", "ubo2014"])
+def test01_bilinear_exact_inside_and_clamped_outside(dset):
+    d = param.direction_set(dset)
+    m = resampling_matrix(d, d)
+    assert m.shape == (param.N_GRID, len(d) ** 2)
+    np.testing.assert_allclose(np.asarray(m.sum(axis=1)).ravel(), 1.0, atol=1e-6)   # weights sum to one
+    assert np.diff(m.indptr).max() <= 9                                            # 3 x 3 samples
+    assert m.data.min() >= 0
+    measured = _bilinear(d[:, None, :2], d[None, :, :2])
+    got = (m @ measured.ravel()).reshape(param.GRID_SHAPE)
+    wi, wo = param.grid_directions()
+    pv, in_v = _clamp_to_24gon(wi[..., :2])
+    pl, in_l = _clamp_to_24gon(wo[..., :2])
+    inside = in_v & in_l
+    assert 0.3 < inside.mean() < 0.7                                  # both cases really occur
+    np.testing.assert_allclose(got[inside], _bilinear(wi[..., :2], wo[..., :2])[inside], atol=1e-6)
+    np.testing.assert_allclose(got, _bilinear(pv, pl), atol=1e-6)    # the clamp, everywhere
+
+
+def test02_smooth_lobe_error_as_documented():
+    d = param.direction_set("ubo2003")
+    m = resampling_matrix(d, d)
+    got = (m @ _lobe(d[:, None], d[None, :]).ravel()).reshape(param.GRID_SHAPE)
+    wi, wo = param.grid_directions()
+    exact = _lobe(wi, wo)
+    inside = _clamp_to_24gon(wi[..., :2])[1] & _clamp_to_24gon(wo[..., :2])[1]
+    e = (got - exact)[inside]
+    rel_rms = math.sqrt((e ** 2).mean() / (exact[inside] ** 2).mean())
+    rel_max = np.abs(e).max() / exact.max()
+    # Measured 0.0635 and 0.149 (docs/data.md); a worse interpolator fails here.
+    assert rel_rms < 0.07 and rel_max < 0.165, (rel_rms, rel_max)
+
+
+def _measured_btf(h=2, w=3, dset="ubo2003", seed=0):
+    """Each texel and channel gets its own bilinear function; returns the BTF and the coefficients."""
+    d = param.direction_set(dset)
+    k = np.random.default_rng(seed).uniform(0.1, 0.3, size=(h, w, 3, 6)) * [4, 1, 1, 2, 1, 1]
+    v, l = d[:, None, :2], d[None, :, :2]
+    data = np.empty((h, w, len(d), len(d), 3), np.float32)
+    for y in range(h):
+        for x in range(w):
+            for c in range(3):
+                data[y, x, ..., c] = _bilinear(v, l, k[y, x, c])
+    t, p = param.local_to_spherical(*d.T)
+    dirs = np.stack([t, p], -1)
+    return BTF(data=data, kind="measured", hdr=False, views=dirs, lights=dirs, metadata={"material": "t"}), k
+
+
+def test03_resample_streams_into_container(tmp_path):
+    btf, k = _measured_btf()
+    mem = resample(btf, dtype="float32", progress=False)
+    out = resample(btf, tmp_path / "r.btfc", dtype="float16", progress=False, block_texels=2)  # 3 blocks
+    assert out.kind == "resampled" and out.data.shape == (2, 3, *param.GRID_SHAPE, 3)
+    assert isinstance(out.data, np.memmap) and out.data.dtype == np.float16
+    assert out.metadata["resampling"] == "barycentric-disk-3x3" and out.metadata["material"] == "t"
+    wi, wo = param.grid_directions()
+    pv, pl = _clamp_to_24gon(wi[..., :2])[0], _clamp_to_24gon(wo[..., :2])[0]
+    for y in range(2):
+        for x in range(3):
+            for c in range(3):
+                want = _bilinear(pv, pl, k[y, x, c])
+                np.testing.assert_allclose(mem.data[y, x, ..., c], want, rtol=1e-5, atol=1e-6)
+                np.testing.assert_allclose(out.data[y, x, ..., c], want, rtol=1e-3, atol=1e-4)  # half floats
+    again = open_btf(tmp_path / "r.btfc")
+    np.testing.assert_array_equal(again.data, out.data)
+    # A resampled input passes through unchanged (converted to the asked dtype).
+    copy = resample(again, tmp_path / "c.btfc", dtype="float16", progress=False)
+    np.testing.assert_array_equal(copy.data, out.data)
+
+
+def test04_memory_stays_at_one_block(tmp_path):
+    btf, _ = _measured_btf(16, 16, seed=4)
+    src = save_btf(tmp_path / "m.btfc", BTF(data=btf.data.astype(np.float16), kind="measured",
+                                            views=btf.views, lights=btf.lights))
+    whole_f64 = src.data.size * 8                           # 40 MB: what a naive copy would take
+    tracemalloc.start()
+    resample(src, tmp_path / "r.btfc", progress=False, block_texels=16)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert peak < whole_f64 / 3, (peak, whole_f64)
+
+
+def test05_untriangulable_directions():
+    with pytest.raises(BTFFormatError, match="at least 3 directions") as e:
+        DiskInterpolator(np.zeros((2, 2)), "views", "some.btfc")
+    assert "some.btfc" in str(e.value)
+    line = np.stack([np.linspace(0, 0.5, 5), np.zeros(5)], -1)
+    with pytest.raises(BTFFormatError, match="not on one line"):
+        DiskInterpolator(line, "lights", "x")
