@@ -1,0 +1,268 @@
+"""Decoding in Dr.Jit: the 16-corner interpolator and the two fetchers behind it.
+
+Conventions (mlvq-reference.md section 6)
+-----------------------------------------
+* Texel: nearest, wrapping (tiling), ``x = floor(frac(u) W)``,
+  ``y = floor(frac(v) H)`` (``u`` along texel columns, ``v`` along rows).
+* Linear interpolation in ``phi_v`` (periodic, 16 samples), ``theta_v``
+  (clamped to ``[0, 90] deg``), ``alpha`` and ``u = sin beta`` (both clamped to
+  their grid): ``2 x 2 x 2 x 2 = 16`` corners.  Every corner is decoded to RGB
+  (luminance and chroma recombined in the file's colour model by
+  :func:`compressor.colour.lum_chroma_to_rgb`) before it is weighted, which is
+  exactly a multilinear interpolation of the RGB tensor.
+
+A *fetcher* decodes the 16 corners of one lookup, ``fetch(tables, texel,
+axes, active) -> {(bp, bt, ba, bb): (r, g, b)}``:
+
+* :func:`mlvq_corners` walks the codebook chain as a tree: the level-4 entry is
+  shared by all corners, level 3 by the two ``phi_v`` branches, and so on, so a
+  lookup costs ``1 + 2 + 4 + 8 + 16`` dependent gathers per chain instead of
+  ``16 x 5``;
+* :func:`dense_corners` reads the uncompressed tensor.
+
+All code is written once for every variant: in JIT variants the arrays are
+Dr.Jit arrays and :func:`gather` is ``dr.gather``; in scalar variants they are
+Python numbers and lists.
+"""
+from __future__ import annotations
+
+import itertools
+
+import drjit as dr
+import mitsuba as mi
+
+from compressor import colour
+from compressor import parameterization as param
+
+DIMS = param.LEVEL_DIMS
+_N_SAMPLES = param.N_GRID
+
+
+# ------------------------------------------------------------------- gathers
+def is_scalar() -> bool:
+    """Whether the current variant is a scalar (one sample per call) variant."""
+    return not dr.is_array_v(mi.Float)
+
+
+def gather(table, index, active=True):
+    """Read ``table[index]`` as ``mi.Float`` / ``mi.UInt32`` (0 where inactive).
+
+    ``dr.gather`` of scalar types is unsupported in scalar variants, so there
+    the table is a Python list and is indexed directly.
+    """
+    if isinstance(table, list):
+        return table[int(index)] if active else table[0] * 0
+    dtype = mi.UInt32 if isinstance(table, mi.UInt32) else mi.Float
+    return dr.gather(dtype, table, index, active)
+
+
+def to_uint(x):
+    """Convert a non-negative float (already floored) to ``mi.UInt32``."""
+    return int(x) if is_scalar() else mi.UInt32(x)
+
+
+# ------------------------------------------------------------------- lookup
+def texel_index(uv, height: int, width: int):
+    """Flat texel index ``y * W + x`` of (already transformed) texture coordinates, wrapping."""
+    u = uv[0] - dr.floor(uv[0])
+    v = uv[1] - dr.floor(uv[1])
+    x = dr.minimum(dr.floor(u * width), width - 1)
+    y = dr.minimum(dr.floor(v * height), height - 1)
+    return to_uint(y * width + x)
+
+
+def _clamped_axis(g, n):
+    """Two neighbours and the weight of the second, ``g`` clamped to ``[0, n - 1]``."""
+    g = dr.clip(g, 0.0, n - 1.0)
+    f0 = dr.minimum(dr.floor(g), n - 2.0)
+    return to_uint(f0), to_uint(f0 + 1.0), g - f0
+
+
+def grid_axes(wi, wo):
+    """Corner indices and weights of a (view, light) pair on the grid.
+
+    Parameters
+    ----------
+    wi, wo : mi.Vector3f
+        Local view and light directions.
+
+    Returns
+    -------
+    dict
+        ``{lv: (i0, i1, w1)}`` for the axis of each level (4: ``phi_v``,
+        3: ``theta_v``, 2: ``alpha``, 1: ``beta``); the corner weights are
+        ``1 - w1`` and ``w1``.
+    """
+    xp = param.drjit_ops()
+    gp, gt, ga, gb = param.view_light_to_grid((wi.x, wi.y, wi.z), (wo.x, wo.y, wo.z), xp)
+    fp = dr.floor(gp)
+    wp = gp - fp
+    p0 = dr.select(fp >= param.N_PHI_V, fp - param.N_PHI_V, fp)
+    p0 = dr.select(p0 < 0, p0 + param.N_PHI_V, p0)
+    p1 = dr.select(p0 + 1.0 >= param.N_PHI_V, p0 + 1.0 - param.N_PHI_V, p0 + 1.0)
+    return {
+        4: (to_uint(p0), to_uint(p1), wp),
+        3: _clamped_axis(gt, param.N_THETA_V),
+        2: _clamped_axis(ga, param.N_ALPHA),
+        1: _clamped_axis(gb, param.N_BETA),
+    }
+
+
+CORNERS = tuple(itertools.product((0, 1), repeat=4))
+
+
+def interpolate(fetch, tables, texel, axes, active=True):
+    """Weighted sum of the 16 corners decoded by ``fetch``: RGB as a tuple ``(r, g, b)``."""
+    corners = fetch(tables, texel, axes, active)
+    r = g = b = 0.0
+    for bits in CORNERS:
+        w = 1.0
+        for lv, bit in zip((4, 3, 2, 1), bits):
+            w1 = axes[lv][2]
+            w = w * (w1 if bit else 1.0 - w1)
+        cr, cg, cb = corners[bits]
+        r, g, b = r + w * cr, g + w * cg, b + w * cb
+    return r, g, b
+
+
+# ------------------------------------------------------------------ fetchers
+def mlvq_corners(t, texel, axes, active=True):
+    """Decode the 16 corners from MLVQ tables (a dict from :meth:`MLVQTables.to_variant`).
+
+    ``t`` also holds ``"scheme"`` and ``"model"``.
+    """
+    k = t["scheme"]
+    xp = param.drjit_ops()
+    states = [((), gather(t["tex_idx"], texel, active), gather(t["tex_scale"], texel, active))]
+    for lv in range(4, k, -1):  # upper levels: (index into the level below, scale)
+        dim, new = DIMS[lv], []
+        for bits, idx, s in states:
+            for bit, pos in enumerate(axes[lv][:2]):
+                o = idx * dim + pos
+                new.append((bits + (bit,), gather(t[f"U{lv}_idx"], o, active),
+                            s * gather(t[f"U{lv}_scale"], o, active)))
+        states = new
+    # Codebook M splits every chain into luminance and chroma at level k.
+    states = [(bits, gather(t["M_lum"], idx, active), gather(t["M_chr"], idx, active), s)
+              for bits, idx, s in states]
+    for lv in range(k, 0, -1):
+        dim, new = DIMS[lv], []
+        for bits, li, ci, s in states:
+            for bit, pos in enumerate(axes[lv][:2]):
+                ol, oc = li * dim + pos, ci * dim + pos
+                c_next = gather(t[f"C{lv}_idx"], oc, active)
+                if lv > 1:
+                    new.append((bits + (bit,), gather(t[f"P{lv}_idx"], ol, active), c_next,
+                                s * gather(t[f"P{lv}_scale"], ol, active)))
+                else:
+                    new.append((bits + (bit,), None, c_next, s * gather(t["P1"], ol, active)))
+        states = new
+    out = {}
+    for bits, _, ci, y in states:
+        c1 = gather(t["C0"], ci * 2, active)
+        c2 = gather(t["C0"], ci * 2 + 1, active)
+        out[bits] = colour.lum_chroma_to_rgb(y, (c1, c2), t["model"], xp=xp)
+    return out
+
+
+def _dense_offset(texel, ip, it, ia, ib):
+    """Flat grid-sample index of the resampled tensor (one luminance per sample)."""
+    return (((texel * param.N_PHI_V + ip) * param.N_THETA_V + it) * param.N_ALPHA + ia) * param.N_BETA + ib
+
+
+def dense_corners(t, texel, axes, active=True):
+    """Decode the 16 corners from a resampled tensor (:class:`DenseTables`)."""
+    out = {}
+    for bits in CORNERS:
+        ip, it, ia, ib = (axes[lv][bit] for lv, bit in zip((4, 3, 2, 1), bits))
+        o = _dense_offset(texel, ip, it, ia, ib) * 3
+        out[bits] = tuple(gather(t["rgb"], o + c, active) for c in range(3))
+    return out
+
+
+# ------------------------------------------- luminance tables for the sampler
+def mlvq_view(t, texel, ip, it, active=True):
+    """Walk the luminance chain to the level-2 entry of one view sample.
+
+    Returns
+    -------
+    handle : tuple
+        ``(entry, scale)``: the level-2 entry (``U2`` when the scheme is 1,
+        else ``P2``) and the product of the scales above it, which is the
+        view sample's total luminance (the sum of its 11 x 11 grid values).
+    """
+    k = t["scheme"]
+    idx = gather(t["tex_idx"], texel, active)
+    s = gather(t["tex_scale"], texel, active)
+    for lv, pos in ((4, ip), (3, it)):
+        if lv == k:
+            idx = gather(t["M_lum"], idx, active)
+        name = "U" if lv > k else "P"
+        o = idx * DIMS[lv] + pos
+        s = s * gather(t[f"{name}{lv}_scale"], o, active)
+        idx = gather(t[f"{name}{lv}_idx"], o, active)
+    if k == 2:
+        idx = gather(t["M_lum"], idx, active)
+    return idx, s
+
+
+def mlvq_alpha_masses(t, handle, active=True):
+    """The 11 luminance sums over beta (one per alpha sample) of a view sample."""
+    e, s = handle
+    name = "U2" if t["scheme"] == 1 else "P2"
+    return [s * gather(t[f"{name}_scale"], e * param.N_ALPHA + a, active) for a in range(param.N_ALPHA)]
+
+
+def mlvq_beta_row(t, handle, ia, active=True):
+    """The 11 luminance grid values (one per beta sample) of a view sample's alpha row ``ia``."""
+    e, s = handle
+    o = e * param.N_ALPHA + ia
+    if t["scheme"] == 1:
+        s = s * gather(t["U2_scale"], o, active)
+        row = gather(t["M_lum"], gather(t["U2_idx"], o, active), active)
+    else:
+        s = s * gather(t["P2_scale"], o, active)
+        row = gather(t["P2_idx"], o, active)
+    return [s * gather(t["P1"], row * param.N_BETA + b, active) for b in range(param.N_BETA)]
+
+
+def dense_view(t, texel, ip, it, active=True):
+    """Handle of a view sample in a resampled tensor: ``(view offset, total luminance)``."""
+    ov = (texel * param.N_PHI_V + ip) * param.N_THETA_V + it
+    return ov, gather(t["V"], ov, active)
+
+
+def dense_alpha_masses(t, handle, active=True):
+    ov, _ = handle
+    return [gather(t["A"], ov * param.N_ALPHA + a, active) for a in range(param.N_ALPHA)]
+
+
+def dense_beta_row(t, handle, ia, active=True):
+    ov, _ = handle
+    o = (ov * param.N_ALPHA + ia) * param.N_BETA
+    return [gather(t["Y"], o + b, active) for b in range(param.N_BETA)]
+
+
+#: The fetcher set of each table kind: (corners, view, alpha_masses, beta_row).
+FETCHERS = {
+    "mlvq": (mlvq_corners, mlvq_view, mlvq_alpha_masses, mlvq_beta_row),
+    "resampled": (dense_corners, dense_view, dense_alpha_masses, dense_beta_row),
+}
+
+
+def device_tables(host):
+    """Arrays of the current variant for a :mod:`mitsuba_btf.tables` object, plus its metadata."""
+    t = host.to_variant()
+    t["model"] = host.colour_model
+    t["scheme"] = getattr(host, "scheme", 0)
+    return t
+
+
+def evaluate(host_or_dev, kind, texel, wi, wo, active=True):
+    """RGB BTF value at a texel for local directions (no horizon masking, no scale)."""
+    fetch = FETCHERS[kind][0]
+    return interpolate(fetch, host_or_dev, texel, grid_axes(wi, wo), active)
+
+
+__all__ = ["gather", "texel_index", "grid_axes", "interpolate", "mlvq_corners", "dense_corners",
+           "FETCHERS", "device_tables", "evaluate", "CORNERS"]

@@ -1,0 +1,196 @@
+"""The ``btf`` plugin's ``eval`` against independent decoders, in every variant.
+
+* MLVQ path: at grid points ``eval`` equals the numpy decoder
+  :func:`compressor.codebooks.decode_at` (+ :func:`compressor.colour.lum_chroma_to_rgb`)
+  of the same codebooks, for all four schemes and with shared entries.
+  Tolerance: 2e-5 relative + 1e-6 absolute (float32 interpolation weights
+  at grid points are within ~5e-7 of 0 or 1, and the chain is a product of
+  five float32 factors).
+* Uncompressed path: at grid points ``eval`` equals the resampled tensor;
+  between grid points it equals a multilinear interpolation by
+  ``scipy.interpolate.RegularGridInterpolator`` on the periodically padded
+  tensor (tolerance 1e-4 relative).
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from compressor import codebooks, colour, container
+from compressor import parameterization as param
+
+N_POINTS = 48  # per test: the scalar variant runs Python per sample
+
+
+def _mitsuba():
+    import mitsuba as mi
+
+    import mitsuba_btf  # noqa: F401  (registers btf for the current variant)
+
+    return mi
+
+
+def _grid_points(rng, n, n_texels):
+    """Random grid samples with view and light strictly above the horizon.
+
+    ``theta_v = 0`` is left out: the view azimuth of the normal view is
+    undefined (the plugin takes ``phi_v = 0`` there), so the 16 ``phi_v``
+    samples at ``theta_v = 0`` are not reachable as distinct grid points.
+    """
+    wi, wo = param.grid_directions()
+    wi, wo = wi.reshape(-1, 3), wo.reshape(-1, 3)
+    ok = np.flatnonzero((wi[:, 2] > 1e-3) & (wi[:, 2] < 1 - 1e-6) & (wo[:, 2] > 1e-3))
+    flat = rng.choice(ok, n, replace=False)
+    tex = rng.integers(0, n_texels, n)
+    return tex, flat, wi[flat], wo[flat]
+
+
+def _shared_mlvq(rgb, h, w, scheme):
+    """Exact codebooks, then texels re-pointed so several share one chain (a real MLVQ shape)."""
+    m = codebooks.build_exact(rgb, h, w, scheme=scheme)
+    m.texel_index = m.texel_index[np.arange(h * w) // 2 * 2].copy()  # pairs of texels share
+    m.texel_scale = (m.texel_scale * np.linspace(0.5, 2.0, h * w)).astype(np.float32)
+    return m
+
+
+def test01_registered_for_every_variant_also_after_import():
+    import drjit as dr  # noqa: F401
+    import mitsuba as mi
+
+    import mitsuba_btf  # noqa: F401
+    from mitsuba_btf import batch
+
+    fn = None
+    for v in ("scalar_rgb", "llvm_ad_rgb"):
+        mi.set_variant(v)
+        if fn is None:
+            fn = mitsuba_btf.memory_source(batch.analytic_btf(2, 2))
+        b = mi.load_dict({"type": "btf", "filename": fn})
+        assert "BTFBSDF" in str(b)
+        assert b.flags() & int(mi.BSDFFlags.GlossyReflection)
+
+
+@pytest.mark.parametrize("scheme", [1, 2, 3, 4])
+def test02_mlvq_eval_equals_numpy_decoder_at_grid_points(variant, scheme):
+    mi = _mitsuba()
+    import mitsuba_btf
+    from mitsuba_btf import batch
+
+    rng = np.random.default_rng(scheme)
+    h, w = 2, 3
+    rgb = batch.analytic_rgb(h, w, seed=scheme)
+    m = _shared_mlvq(rgb, h, w, scheme)
+    b = mi.load_dict({"type": "btf", "filename": mitsuba_btf.memory_source(m)})
+    tex, flat, wi, wo = _grid_points(rng, N_POINTS, h * w)
+    ip, it, ia, ib = np.unravel_index(flat, param.GRID_SHAPE)
+    y, c = codebooks.decode_at(m, tex, ip, it, ia, ib)
+    want = colour.lum_chroma_to_rgb(y, c, m.colour_model)
+    got = batch.eval_batch(b, batch.texel_centres(tex, h, w), wi, wo)
+    np.testing.assert_allclose(got, want, rtol=2e-5, atol=1e-6)
+    # Sharing really happened: texels 0 and 1 decode the same chain up to their scale.
+    assert m.texel_index[0] == m.texel_index[1]
+
+
+def test03_resampled_file_equals_tensor_at_grid_points(variant, tmp_path):
+    mi = _mitsuba()
+    from mitsuba_btf import batch
+
+    h, w = 3, 2
+    btf = batch.analytic_btf(h, w, seed=3)
+    path = tmp_path / "analytic.btfc"
+    container.save_btf(path, btf)
+    b = mi.load_dict({"type": "btf", "filename": str(path)})
+    rng = np.random.default_rng(0)
+    tex, flat, wi, wo = _grid_points(rng, N_POINTS, h * w)
+    want = btf.data.reshape(h * w, -1, 3)[tex, flat]
+    got = batch.eval_batch(b, batch.texel_centres(tex, h, w), wi, wo)
+    np.testing.assert_allclose(got, want, rtol=2e-5, atol=1e-6)
+
+
+def _padded_interpolator(tensor):
+    """Independent multilinear interpolator of one texel's (16, 7, 11, 11, 3) tensor."""
+    from scipy.interpolate import RegularGridInterpolator
+
+    padded = np.concatenate([tensor, tensor[:1]], axis=0)  # phi_v periodic: sample 16 == sample 0
+    axes = (np.arange(17.0), np.arange(7.0), np.arange(11.0), np.arange(11.0))
+    return RegularGridInterpolator(axes, padded, method="linear")
+
+
+def test04_interpolation_between_grid_points_is_multilinear(variant):
+    mi = _mitsuba()
+    import mitsuba_btf
+    from mitsuba_btf import batch
+
+    rng = np.random.default_rng(4)
+    btf = batch.analytic_btf(1, 1, seed=4)
+    b = mi.load_dict({"type": "btf", "filename": mitsuba_btf.memory_source(btf)})
+    m = codebooks.build_exact(btf.data.reshape(1, *param.GRID_SHAPE, 3), 1, 1, scheme=2)
+    bm = mi.load_dict({"type": "btf", "filename": mitsuba_btf.memory_source(m)})
+    # Random directions above the horizon, theta_v < 90 deg.
+    n = N_POINTS
+    phi_v = rng.uniform(0, 2 * np.pi, n)
+    theta_v = rng.uniform(0.02, 1.5, n)
+    alpha = rng.uniform(-1.5, 1.5, n)
+    u = rng.uniform(-0.97, 0.97, n)
+    wi, wo = param.angles_to_view_light(phi_v, theta_v, alpha, u)
+    wi, wo = np.stack(wi, -1), np.stack(wo, -1)
+    g = np.stack(param.angles_to_grid(phi_v, theta_v, alpha, u), axis=-1)
+    want = _padded_interpolator(btf.data[0, 0])(g)
+    uv = np.full((n, 2), 0.5)
+    np.testing.assert_allclose(batch.eval_batch(b, uv, wi, wo), want, rtol=1e-4, atol=1e-6)
+    # The MLVQ path interpolates the same way (exact codebooks of the same tensor).
+    np.testing.assert_allclose(batch.eval_batch(bm, uv, wi, wo), want, rtol=1e-4, atol=1e-6)
+
+
+def test05_below_horizon_is_zero_and_tiling_wraps(variant):
+    mi = _mitsuba()
+    import mitsuba_btf
+    from mitsuba_btf import batch
+
+    h, w = 2, 2
+    btf = batch.analytic_btf(h, w, seed=5)
+    fn = mitsuba_btf.memory_source(btf)
+    b = mi.load_dict({"type": "btf", "filename": fn})
+    up = np.array([[0.3, 0.2, 0.9]]) / np.linalg.norm([0.3, 0.2, 0.9])
+    down = up * np.array([1, 1, -1])
+    uv = np.array([[0.25, 0.75]])
+    assert np.all(batch.eval_batch(b, uv, up, down) == 0)
+    assert np.all(batch.eval_batch(b, uv, down, up) == 0)
+    v = batch.eval_batch(b, uv, up, up)
+    assert np.all(v > 0)
+    # Wrap-around: uv + integers selects the same texel; negative uv wraps too.
+    np.testing.assert_array_equal(batch.eval_batch(b, uv + [[3.0, -2.0]], up, up), v)
+    # tile=2 maps uv (0.125, 0.375) onto the texel of (0.25, 0.75); scale multiplies.
+    bt = mi.load_dict({"type": "btf", "filename": fn, "tile": 2.0, "scale": 3.0})
+    np.testing.assert_allclose(batch.eval_batch(bt, [[0.125, 0.375]], up, up), 3.0 * v, rtol=1e-6)
+    # to_uv: a translation by half a texel column picks the neighbouring texel (1, 0) of (0, 0).
+    tr = mi.ScalarTransform4f().translate([0.5, 0.0, 0.0])
+    bu = mi.load_dict({"type": "btf", "filename": fn, "to_uv": tr})
+    got = batch.eval_batch(bu, uv, up, up)
+    np.testing.assert_allclose(got, batch.eval_batch(b, [[0.75, 0.75]], up, up), rtol=1e-6)
+    assert not np.allclose(got, v)
+
+
+def test06_bad_files_are_refused_with_a_clear_message(tmp_path):
+    import mitsuba as mi
+
+    mi.set_variant("scalar_rgb")
+    import mitsuba_btf  # noqa: F401
+
+    measured = container.BTF(
+        data=np.zeros((1, 1, 2, 2, 3), np.float32), kind="measured",
+        views=np.array([[0.1, 0.0], [0.2, 0.0]]), lights=np.array([[0.1, 0.0], [0.2, 0.0]]))
+    path = tmp_path / "measured.btfc"
+    container.save_btf(path, measured)
+    with pytest.raises(Exception) as e:
+        mi.load_dict({"type": "btf", "filename": str(path)})
+    msg = str(e.value)
+    assert "measured.btfc" in msg and "resampled" in msg
+    other = tmp_path / "x.png"
+    other.write_bytes(b"\x89PNG")
+    with pytest.raises(Exception) as e:
+        mi.load_dict({"type": "btf", "filename": str(other)})
+    assert "x.png" in str(e.value) and ".mlvq" in str(e.value)
+    with pytest.raises(Exception) as e:
+        mi.load_dict({"type": "btf"})
+    assert "filename" in str(e.value)
