@@ -174,7 +174,7 @@ def compress_btf(resampled, *, scheme: int, quality):
 
 def write_mlvq(m, path: Path):
     """Write a ``.mlvq`` file (:func:`compressor.mlvq_format.write_mlvq`)."""
-    return _need("compressor.mlvq_format", "write_mlvq")(m, path)
+    return _need("compressor.mlvq_format", "write_mlvq")(path, m)
 
 
 def size_report(m) -> dict:
@@ -384,13 +384,18 @@ def _baselines(stages, cfg, name, resampled, result, ref, out_dir) -> list | Non
 
 
 def baseline_columns(results: list[dict]) -> list:
-    """Table column groups ``FMF``/``PCA`` at the ``cr4`` and ``hc`` budgets, from the baselines' rows."""
+    """Table column groups ``FMF@cr4``, ``FMF@hc``, ``PCA@cr4``, ``PCA@hc`` from the baselines' rows.
+
+    Their flat keys (``fmf_cr4_ratio``, ``fmf_cr4_mssim``, ...) are the names
+    of :data:`compressor.baselines.TABLE_COLUMNS`.
+    """
     groups = {}
     for res in results:
         for row in res.get("baselines") or ():
+            if not row.get("fits"):
+                continue
             title = f"{row['method'].upper()}@{row['budget']}"
-            vals = groups.setdefault(title, {})
-            vals[res["material"]] = {"ratio": row.get("ratio"), "mssim": row.get("mssim")}
+            groups.setdefault(title, {})[res["material"]] = {"ratio": row.get("ratio"), "mssim": row.get("mssim")}
     cols = [("ratio", "C.R.", "ratio"), ("mssim", "MSSIM", "float")]
     return [table.ColumnGroup(t, cols, v) for t, v in sorted(groups.items())]
 

@@ -1,0 +1,112 @@
+"""Table 1 writer (compressor.evaluate.table) against the paper's own numbers and closed forms."""
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from compressor.evaluate import table as T
+
+LDR = ("corduroy", "impalla", "proposte", "pulli", "wallpaper", "wool")
+HDR = ("ceiling", "floor tile", "pink tile", "walkway")
+
+
+@pytest.fixture(scope="module")
+def paper():
+    rows = T.read_paper_table()
+    if not rows:
+        pytest.skip("the paper's text (shared/paper) is not beside this checkout; set MLVQ_PAPER")
+    return rows
+
+
+def _as_ours(prow: dict, name: str) -> dict:
+    """A paper row in the shape table_row produces (our columns only)."""
+    r = {k: prow[k] for k in T.COLUMNS if k in prow}
+    r["time_s"] = prow["time_h"]
+    r["material"] = name
+    return r
+
+
+def test01_reads_every_row_of_the_paper(paper):
+    assert set(LDR + HDR + ("Avg(LDR)", "Avg(HDR)", "Avg")) <= set(paper)
+    avg = paper["Avg"]
+    # The numbers quoted in the notes (mlvq-reference.md section 7).
+    assert (avg["best"], avg["hc"], avg["mssim"], avg["time_h"]) == (631.0, 731.0, 0.823, 3.0)
+    assert paper["wool"]["cr4_2d"] == 239.0 and paper["pink tile"]["cr4_1d"] == 1286.0
+    assert paper["wallpaper"]["best_over_2d"] == pytest.approx(0.29)
+
+
+@pytest.mark.parametrize("group,names", [("Avg(LDR)", LDR), ("Avg(HDR)", HDR), ("Avg", LDR + HDR)])
+def test02_average_row_reproduces_the_papers_averages(paper, group, names):
+    # The paper's averages were formed from its (rounded) rows: our mean of the
+    # same rows must agree within the rounding of the printed numbers.  Two of
+    # its printed averages are not the mean of its rows, and are left out: the
+    # time column (LDR 3.2 h printed, 3.9 h mean) and C.R.1 3D over the HDR rows
+    # (1:187 printed, 1:210 mean), which also enters the overall Avg.
+    avg = T.average_row([_as_ours(paper[n], n) for n in names], group)
+    want = paper[group]
+    skip = {"cr1_3d"} if group != "Avg(LDR)" else set()
+    for k in [f"cr{c}_{s}d" for c in (1, 4) for s in T.SCHEMES] + ["best", "hc"]:
+        if k not in skip:
+            assert avg[k] == pytest.approx(want[k], abs=1.0), k
+    assert avg["mssim"] == pytest.approx(want["mssim"], abs=1e-3)
+    # Gains are formed from the averaged columns, which is how the paper gets them.
+    assert avg["best_over_2d"] == pytest.approx(want["best_over_2d"], abs=0.01)
+    assert avg["hc_over_2d"] == pytest.approx(want["hc_over_2d"], abs=0.01)
+
+
+def _result(name, cr4, hc=None, mssim=0.9):
+    sch = {}
+    for k, v in zip(T.SCHEMES, cr4):
+        if v is not None:
+            sch[k] = {"time_s": float(k), "cr1": v / 3.0, "cr4": v, "hc": (hc or {}).get(k, v * 1.2),
+                      "mssim": mssim - 0.01 * k}
+    return {"material": name, "schemes": sch}
+
+
+def test03_table_row_picks_best_and_forms_gains():
+    r = T.table_row(_result("a", [100.0, 80.0, 120.0, 90.0], hc={3: 150.0}))
+    assert r["best_scheme"] == 3 and r["best"] == 120.0 and r["hc"] == 150.0
+    assert r["best_over_2d"] == pytest.approx(120 / 80 - 1) and r["hc_over_2d"] == pytest.approx(150 / 80 - 1)
+    assert r["time_s"] == pytest.approx(2.5)  # mean of 1, 2, 3, 4
+    assert r["mssim"] == pytest.approx(0.87)  # the best scheme's
+    tie = T.table_row(_result("b", [100.0, 100.0, 50.0, 100.0]))
+    assert tie["best_scheme"] == 1  # ties go to the lower scheme
+    part = T.table_row(_result("c", [None, None, 70.0, None]))
+    assert part["cr4_2d"] is None and part["best_over_2d"] is None and part["best_scheme"] == 3
+
+
+def test04_files_round_trip(tmp_path, paper):
+    results = [_result("wool", [220.0, 239.0, 235.0, 232.0]), _result("metal", [500.0, 400.0, 300.0, 200.0])]
+    results[0]["noise_floor_mssim"] = 0.95
+    group = T.ColumnGroup("FMF@cr4", [("ratio", "C.R.", "ratio"), ("mssim", "MSSIM", "float")],
+                          {"wool": {"ratio": 239.0, "mssim": 0.5}})
+    paths = T.write_table(results, tmp_path / "out", meta={"texels": "8x8"}, extra_columns=[group])
+    assert {p.name for p in (tmp_path / "out").iterdir()} == {"table1.md", "table1.csv", "table1.json"}
+    back = T.read_csv(paths["csv"])
+    assert [r["material"] for r in back] == ["wool", "metal", "Avg"]
+    assert back[0]["best_scheme"] == 2 and back[1]["best_scheme"] == 1
+    assert back[2]["best"] == pytest.approx((239 + 500) / 2)
+    assert back[0]["fmf_cr4_ratio"] == 239.0 and back[1]["fmf_cr4_ratio"] is None
+    assert back[2]["fmf_cr4_mssim"] == 0.5  # averaged over the rows that have it
+    doc = json.loads(paths["json"].read_text())
+    assert doc["rows"][0]["cr4_2d"] == 239.0 and doc["paper"]["Avg"]["best"] == 631.0
+    assert doc["columns"][-2:] == ["fmf_cr4_ratio", "fmf_cr4_mssim"]
+    md = paths["md"].read_text()
+    header = next(line for line in md.splitlines() if line.startswith("| BTF"))
+    assert [c.strip() for c in header.strip("|").split("|")] == T.HEADER + ["FMF@cr4 C.R.", "FMF@cr4 MSSIM"]
+    wool = next(line for line in md.splitlines() if line.startswith("| wool"))
+    assert "**1:239**" in wool and "+0%" in wool and "1:287" in wool  # best bold, HC = 1.2 x 239
+    assert "| paper Avg |" in md and "1:631" in md and "0.823" in md
+    assert "0.950" in md  # the noise floor
+
+
+def test05_missing_paper_gives_no_rows(tmp_path):
+    assert T.read_paper_table(tmp_path / "absent.md") == {}
+    md = T.render_markdown([T.table_row(_result("x", [10.0, 10.0, 10.0, 10.0]))], paper={})
+    assert "MLVQ_PAPER" in md
+
+
+def test06_column_group_rejects_unknown_kind():
+    with pytest.raises(ValueError, match="kind"):
+        T.ColumnGroup("X", [("a", "A", "bogus")], {})
