@@ -1,0 +1,86 @@
+"""Importance sampling of the ``btf`` plugin: Mitsuba's chi-square test and pdf consistency.
+
+``mitsuba.chi2.ChiSquareTest`` compares a histogram of ``sample()`` with the
+integral of ``pdf()`` over the sphere: it fails when the sampler and the pdf
+disagree (or the pdf does not integrate to one).  It runs in the JIT variants
+(it needs wide arrays); a small resolution keeps each run to about a second.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from compressor import codebooks
+from compressor import parameterization as param
+
+#: View directions (theta_v, phi_v) in degrees: normal, between grid samples, grazing.
+VIEWS = [(0.0, 0.0), (33.0, 47.0), (62.0, 200.0), (80.0, 300.0)]
+
+
+def _source(kind, seed=0):
+    import mitsuba_btf
+    from mitsuba_btf import batch
+
+    btf = batch.analytic_btf(2, 2, seed=seed, exponent=12.0)
+    if kind == "resampled":
+        return mitsuba_btf.memory_source(btf)
+    scheme = int(kind[-1])
+    m = codebooks.build_exact(btf.data.reshape(4, *param.GRID_SHAPE, 3), 2, 2, scheme=scheme)
+    return mitsuba_btf.memory_source(m)
+
+
+def _jit_variant():
+    import mitsuba as mi
+
+    mi.set_variant("llvm_ad_rgb")
+    import mitsuba_btf  # noqa: F401
+    return mi
+
+
+@pytest.mark.parametrize("kind", ["resampled", "mlvq1", "mlvq3"])
+@pytest.mark.parametrize("view", VIEWS, ids=[f"tv{t:.0f}_pv{p:.0f}" for t, p in VIEWS])
+def test01_chi2_sampler_matches_pdf(kind, view):
+    mi = _jit_variant()
+    from mitsuba.chi2 import BSDFAdapter, ChiSquareTest, SphericalDomain
+
+    theta, phi = np.radians(view)
+    wi = [float(v) for v in param.spherical_to_local(theta, phi)]
+    sample_func, pdf_func = BSDFAdapter("btf", {"type": "btf", "filename": _source(kind)}, wi=wi,
+                                        uv=[0.3, 0.7])
+    chi2 = ChiSquareTest(domain=SphericalDomain(), sample_func=sample_func, pdf_func=pdf_func,
+                         sample_dim=3, sample_count=200_000, res=48, ires=8, seed=1)
+    assert chi2.run(), chi2.messages
+
+
+def test02_sample_weight_is_eval_over_pdf_and_pdf_integrates_to_one():
+    mi = _jit_variant()
+    import drjit as dr
+
+    from mitsuba_btf import batch
+
+    b = mi.load_dict({"type": "btf", "filename": _source("mlvq2", seed=2)})
+    n = 4096
+    rng = np.random.default_rng(0)
+    wi = np.stack(param.spherical_to_local(np.radians(40.0), np.radians(10.0)), -1)
+    si = dr.zeros(mi.SurfaceInteraction3f, n)
+    si.uv = mi.Point2f(0.2, 0.2)
+    si.wi = mi.Vector3f(*map(float, wi))
+    bs, weight = b.sample(mi.BSDFContext(), si, mi.Float(rng.random(n)), mi.Point2f(rng.random((2, n))))
+    wo = np.stack([np.array(bs.wo[k]) for k in range(3)], -1)
+    assert np.all(wo[:, 2] >= -1e-6)
+    uv = np.full((n, 2), 0.2)
+    wis = np.repeat(wi[None], n, 0)
+    value = batch.eval_batch(b, uv, wis, wo)
+    pdf = batch.pdf_batch(b, uv, wis, wo)
+    np.testing.assert_allclose(np.array(bs.pdf), pdf, rtol=1e-4, atol=1e-6)
+    w = np.stack([np.array(weight[k]) for k in range(3)], -1)
+    ok = pdf > 1e-3
+    np.testing.assert_allclose(w[ok], value[ok] / pdf[ok, None], rtol=1e-4, atol=1e-5)
+    # Monte Carlo integral of the pdf over the hemisphere with uniform directions: 1 within 3%.
+    m = 200_000
+    z = rng.random(m)
+    ph = rng.random(m) * 2 * np.pi
+    r = np.sqrt(1 - z * z)
+    dirs = np.stack([r * np.cos(ph), r * np.sin(ph), z], -1)
+    p = batch.pdf_batch(b, np.full((m, 2), 0.2), np.repeat(wi[None], m, 0), dirs)
+    assert abs(p.mean() * 2 * np.pi - 1.0) < 0.03
