@@ -1,0 +1,50 @@
+"""`mlvq decode`: the written container equals the numpy decoder of the file, texel for texel."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from compressor import codebooks as cbk
+from compressor import mlvq_format as mf
+from compressor import parameterization as param
+from compressor.cli import main
+from compressor.container import GRID_NAME, open_btf
+from mlvq_samples import random_mlvq
+
+
+@pytest.mark.parametrize("scheme, hdr", [(1, False), (2, True), (4, False)])
+def test01_decode_equals_decode_texels(tmp_path, scheme, hdr, capsys):
+    m = random_mlvq(20 + scheme, scheme, hdr, height=3, width=5)
+    src, out = tmp_path / "m.mlvq", tmp_path / "out.btfc"
+    mf.write_mlvq(src, m)
+    # --chunk 4 does not divide 15 texels: the last, partial chunk is exercised too
+    assert main(["decode", str(src), "-o", str(out), "--chunk", "4"]) == 0
+    btf = open_btf(out)
+    assert btf.kind == "resampled" and btf.hdr is hdr and btf.data.dtype == np.float32
+    assert btf.data.shape == (3, 5, *param.GRID_SHAPE, 3)
+    # independent expectation: the reference decoder on the codebooks the file holds
+    want = cbk.decode_texels(mf.quantize_mlvq(m)).reshape(btf.data.shape)
+    np.testing.assert_array_equal(np.asarray(btf.data), want)
+    assert btf.metadata["decoded_from"] == str(src) and btf.metadata["scheme"] == scheme
+    assert "texel" in capsys.readouterr().err  # the tqdm bar reports texels
+
+
+def test02_decode_float16_and_exact_data(tmp_path):
+    rng = np.random.default_rng(0)
+    rgb = rng.random((2, 16, 7, 11, 11, 3)).astype(np.float32)
+    m = cbk.build_exact(rgb, 1, 2, 2)
+    src, out = tmp_path / "m.mlvq", tmp_path / "out.btfc"
+    mf.write_mlvq(src, m)
+    assert main(["decode", str(src), "-o", str(out), "--dtype", "float16", "-q"]) == 0
+    btf = open_btf(out)
+    assert btf.data.dtype == np.float16
+    got = np.asarray(btf.data, dtype=np.float32).reshape(rgb.shape)
+    # 8-bit log scales over 5 levels (1.8 % each) and float16: near the source data
+    assert np.abs(got - rgb).max() < 0.1 * rgb.max()
+    assert GRID_NAME in out.read_bytes()[:4096].decode("latin-1")
+
+
+def test03_decode_missing_file(tmp_path, capsys):
+    rc = main(["decode", str(tmp_path / "nope.mlvq"), "-o", str(tmp_path / "o.btfc")])
+    assert rc == 2 and "nope.mlvq" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []
