@@ -277,11 +277,6 @@ def read_fmf(path, out=None, *, dtype: str = "float32", progress: bool = True,
         to NaN/Inf or beyond the output dtype's range.
     """
     h = read_header(path)
-    u, sv = factors(h)
-    work = np.float64 if h.scalar_size == 8 else np.float32
-    ut = np.ascontiguousarray(u.T, dtype=work)          # nc x rows, the small factor
-    if not np.all(np.isfinite(ut)):
-        raise BTFFormatError(h.path, "U", "finite values", "NaN or Inf")
     nv, nl = len(h.views), len(h.lights)
     shape = (h.height, h.width, nv, nl, 3)
     meta = {"source": os.path.abspath(h.path), "format": "ubo2014-fmf", "setup": h.setup, "sensor": h.sensor,
@@ -294,20 +289,37 @@ def read_fmf(path, out=None, *, dtype: str = "float32", progress: bool = True,
         data = np.lib.stride_tricks.as_strided(np.zeros((), dtype=np.dtype(dtype)), shape, (0,) * 5)
     btf = BTF(data=data, kind="measured", hdr=True, views=h.views, lights=h.lights, metadata=meta)
     if out is None:
-        _reconstruct(h, ut, sv, data, work, progress, block_texels, meta)
+        _reconstruct(h, data, progress, block_texels, meta)
         return btf
     with BTFWriter(out, btf) as w:
-        _reconstruct(h, ut, sv, w.data, work, progress, block_texels, meta)
+        _reconstruct(h, w.data, progress, block_texels, meta)
     # The clamp count is only known after the data; it is reported, not stored in the file.
     w.btf.metadata["clamped_negative"] = meta.get("clamped_negative", 0)
     return w.btf
 
 
-def _reconstruct(h, ut, sv, dst, work, progress, block_texels, meta):
+def iter_blocks(h: FMFHeader, *, block_texels: int = 256, progress: bool = False, limit: float = np.inf):
+    """Reconstruct an FMF file's values in blocks of texel rows, top row first.
+
+    Yields
+    ------
+    y0, y1, values, clamped : int, int, ndarray, int
+        Texel rows ``y0 .. y1 - 1`` as ``(y1 - y0, W, n_views, n_lights, 3)``
+        (float32, or float64 for 8-byte factors), negatives clamped to zero;
+        ``clamped`` counts the clamped values of the block.
+
+    Raises
+    ------
+    BTFFormatError
+        Factors that are or reconstruct to NaN/Inf, or values above ``limit``.
+    """
+    u, sv = factors(h)
+    work = np.float64 if h.scalar_size == 8 else np.float32
+    ut = np.ascontiguousarray(u.T, dtype=work)          # nc x rows, the small factor
+    if not np.all(np.isfinite(ut)):
+        raise BTFFormatError(h.path, "U", "finite values", "NaN or Inf")
     H, W = h.height, h.width
-    limit = float(np.finfo(dst.dtype).max)
     rows_per_block = max(1, block_texels // W)
-    clamped = 0
     for y0 in tqdm(range(0, H, rows_per_block), desc="reconstructing FMF", unit="block", disable=not progress):
         y1 = min(H, y0 + rows_per_block)
         # Stored rows are bottom first: texel row y is stored row H - 1 - y.
@@ -323,10 +335,17 @@ def _reconstruct(h, ut, sv, dst, work, progress, block_texels, meta):
                                  f"NaN or Inf in texel rows {y0}..{y1 - 1}")
         peak = float(vals.max())
         if peak > limit:
-            raise BTFFormatError(h.path, "values", f"at most {limit:g} for {dst.dtype.name} output", f"{peak:g}")
+            raise BTFFormatError(h.path, "values", f"at most {limit:g}", f"{peak:g}")
         neg = vals < 0
-        clamped += int(neg.sum())
+        clamped = int(neg.sum())
         vals[neg] = 0
-        vals = vals.reshape(j1 - j0, W, len(h.views), len(h.lights), 3)
-        dst[y0:y1] = vals[::-1]
+        yield y0, y1, vals.reshape(j1 - j0, W, len(h.views), len(h.lights), 3)[::-1], clamped
+
+
+def _reconstruct(h, dst, progress, block_texels, meta):
+    limit = float(np.finfo(dst.dtype).max)
+    clamped = 0
+    for y0, y1, vals, n in iter_blocks(h, block_texels=block_texels, progress=progress, limit=limit):
+        dst[y0:y1] = vals
+        clamped += n
     meta["clamped_negative"] = clamped

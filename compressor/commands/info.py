@@ -1,0 +1,54 @@
+"""``mlvq info``: describe a BTF input (container, FMF, image folder) or a ``.mlvq`` file."""
+from __future__ import annotations
+
+import json
+
+
+def register(subparsers) -> None:
+    """Add the ``info`` subcommand."""
+    p = subparsers.add_parser(
+        "info", help="describe a BTF (.btfc, UBO2014 .btf, image folder) or a compressed .mlvq file",
+        description="For a BTF: kind (measured or resampled), shape, HDR flag, directions, size on disk and "
+                    "value range (min, max, mean; streamed, never loaded whole). For a .mlvq file: codebook "
+                    "sizes, bytes per section, C.R.1, C.R.4 and Huffman ratios, scheme, quality.")
+    p.add_argument("file", metavar="FILE", help="a .btfc, .btf (FMF), .mlvq file or a folder of BTF images")
+    p.add_argument("--json", action="store_true", help="print one JSON object instead of text")
+    p.add_argument("--no-range", action="store_true",
+                   help="skip the value range (it reads every value: slow for large image folders)")
+    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    p.set_defaults(func=run)
+
+
+def _jsonable(o):
+    """numpy scalars and arrays in ``describe`` dictionaries, for json.dumps."""
+    import numpy as np
+
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    return str(o)
+
+
+def run(args) -> int:
+    """Print the description; returns the exit status."""
+    from ..errors import ConfigError
+    from ..readers import detect
+
+    if detect(args.file) == "mlvq":
+        try:
+            from .. import mlvq_format
+        except ModuleNotFoundError as e:
+            if e.name != "compressor.mlvq_format":
+                raise
+            raise ConfigError(f"{args.file}: .mlvq files need compressor.mlvq_format, which is not installed "
+                              "in this checkout") from None
+        d = mlvq_format.describe(args.file)
+        text = mlvq_format.format_description(d)
+    else:
+        from ..readers.summary import describe_btf, format_btf_description
+
+        d = describe_btf(args.file, value_range=not args.no_range, progress=not args.no_progress)
+        text = format_btf_description(d)
+    print(json.dumps(d, indent=2, default=_jsonable) if args.json else text)
+    return 0
