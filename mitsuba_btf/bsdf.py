@@ -77,7 +77,7 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 
-from compressor.errors import ConfigError
+from compressor.errors import BTFFormatError, ConfigError
 
 from . import decode, sampling, tables
 
@@ -221,7 +221,17 @@ def register(variant=None) -> None:
     cls = _CLASSES.get(mi.variant())
     if cls is None:
         cls = _CLASSES[mi.variant()] = _define(mi.BSDF)
-    mi.register_bsdf("btf", lambda props: cls(props))
+    mi.register_bsdf("btf", lambda props: _construct(cls, props))
+
+
+def _construct(cls, props):
+    # Mitsuba prints the Python traceback of a failing constructor; for bad
+    # input the message alone says everything (file, field, expected, found).
+    try:
+        return cls(props)
+    except (BTFFormatError, ConfigError, OSError) as e:
+        msg = f"{e.filename}: {e.strerror}" if isinstance(e, OSError) and e.filename else str(e)
+        raise RuntimeError(f"btf: {msg}") from None
 
 
 def bsdf_class():

@@ -194,3 +194,65 @@ def test06_bad_files_are_refused_with_a_clear_message(tmp_path):
     with pytest.raises(Exception) as e:
         mi.load_dict({"type": "btf"})
     assert "filename" in str(e.value)
+
+
+def _write_mlvq(tmp_path, scheme=2, name="analytic.mlvq"):
+    from compressor import mlvq_format
+    from mitsuba_btf import batch
+
+    h, w = 2, 2
+    rgb = batch.analytic_rgb(h, w, seed=7)
+    path = tmp_path / name
+    mlvq_format.write_mlvq(path, _shared_mlvq(rgb, h, w, scheme))
+    return path, mlvq_format.read_mlvq(path)
+
+
+@pytest.mark.parametrize("scheme", [1, 4])
+def test07_mlvq_file_eval_equals_numpy_decoder_of_the_file(variant, tmp_path, scheme):
+    mi = _mitsuba()
+    from mitsuba_btf import batch
+
+    path, m = _write_mlvq(tmp_path, scheme)
+    b = mi.load_dict({"type": "btf", "filename": str(path)})
+    rng = np.random.default_rng(7)
+    tex, flat, wi, wo = _grid_points(rng, N_POINTS, m.n_texels)
+    y, c = codebooks.decode_at(m, tex, *np.unravel_index(flat, param.GRID_SHAPE))
+    want = colour.lum_chroma_to_rgb(y, c, m.colour_model)
+    got = batch.eval_batch(b, batch.texel_centres(tex, m.height, m.width), wi, wo)
+    np.testing.assert_allclose(got, want, rtol=2e-5, atol=1e-6)
+
+
+def _rewrite_header(path, out, **changes):
+    """Copy a .mlvq file with header fields changed (length and CRC kept consistent)."""
+    import json
+    import struct
+    import zlib
+
+    raw = path.read_bytes()
+    magic, version, reserved, n, _ = struct.unpack_from("<4sHHII", raw)
+    header = json.loads(raw[16:16 + n])
+    version = changes.pop("version", version)
+    header.update(changes)
+    hb = json.dumps(header).encode()
+    out.write_bytes(struct.pack("<4sHHII", magic, version, reserved, len(hb), zlib.crc32(hb)) + hb + raw[16 + n:])
+    return out
+
+
+def test08_unknown_version_or_parameterization_is_refused_naming_both(tmp_path):
+    import mitsuba as mi
+
+    mi.set_variant("scalar_rgb")
+    import mitsuba_btf  # noqa: F401
+
+    path, _ = _write_mlvq(tmp_path)
+    for field, out, change in (
+            ("version", "v2.mlvq", {"version": 2}),
+            ("parameterization", "grid.mlvq", {"parameterization": "hfm10-24x9x13x13"})):
+        bad = _rewrite_header(path, tmp_path / out, **change)
+        with pytest.raises(RuntimeError) as e:
+            mi.load_dict({"type": "btf", "filename": str(bad)})
+        msg = str(e.value)
+        assert out in msg and field in msg, msg
+        assert "version 1" in msg and "hfm10-16x7x11x11" in msg, msg  # what the plugin understands
+        found = str(change[field])
+        assert found in msg, msg  # and what the file says
