@@ -296,3 +296,40 @@ def test16_run_refuses_measured(tmp_path):
             lights=np.zeros((2, 2)))
     with pytest.raises(ConfigError, match="resampled"):
         baselines.run(m, [10_000], tmp_path, progress=False)
+
+
+# ------------------------------------------------------------------ rate-quality
+def test17_rate_quality_sweep_and_figure(tmp_path):
+    from PIL import Image
+
+    from compressor.baselines import rate_quality as rq
+
+    src = _noisy_btf()
+    T = src.n_texels
+    assert rq.default_components(T) == sorted(set(rq.default_components(T)))
+    assert rq.default_components(T)[0] == 1 and rq.default_components(T)[-1] == T // 2
+    png = tmp_path / "img" / "rate_quality_noisy.png"
+    pts = rq.rate_quality(src, png, material="noisy", components=[1, 3, 8], mlvq=False, progress=False)
+    assert {p["series"] for p in pts} == {"FMF", "PCA"}
+    assert all(p["material"] == "noisy" for p in pts)
+    for series in ("FMF", "PCA"):
+        mine = sorted((p for p in pts if p["series"] == series), key=lambda p: -p["ratio"])
+        assert len(mine) == 3
+        # more bytes (lower ratio) never loses quality
+        assert all(b["rmse"] <= a["rmse"] * (1 + 1e-3) for a, b in zip(mine, mine[1:]))
+        for p, nc in zip(mine, (1, 3, 8)):
+            assert p["bytes"] <= fmf.file_bytes(nc, T)
+            assert p["ratio"] == pytest.approx(baselines.raw_bytes(T, False) / p["bytes"])
+    im = Image.open(png)
+    assert im.format == "PNG" and im.size == (540, 360)
+    assert os.path.getsize(png) < 300_000
+    assert [p.name for p in png.parent.iterdir()] == [png.name]     # atomic: no temporary left
+
+
+def test18_rate_quality_refuses_measured(tmp_path):
+    from compressor.baselines import rate_quality as rq
+
+    m = BTF(data=np.zeros((1, 1, 2, 2, 3), np.float32), kind="measured", views=np.zeros((2, 2)),
+            lights=np.zeros((2, 2)))
+    with pytest.raises(ConfigError, match="resampled"):
+        rq.rate_quality(m, tmp_path / "x.png", material="m", mlvq=False, progress=False)

@@ -1,0 +1,197 @@
+"""Rate-quality sweep: BTF-level SSIM against compression ratio, MLVQ beside FMF and local PCA.
+
+One material, one figure (``docs/img/baselines/rate_quality_<material>.png``):
+
+* FMF and local PCA over a sweep of component counts: every count ``nc`` of
+  :func:`default_components` gives a byte budget ``fmf.file_bytes(nc)``, and
+  both baselines are encoded at that budget by :func:`compressor.baselines.run`
+  (so the two curves are sampled at the same sizes);
+* MLVQ, when the encoder (:func:`compressor.encoder.compress`) is importable,
+  over a few ``--quality`` values per scheme: C.R.4 per scheme, and MLVQ+HC
+  (per quality, the scheme with the largest Huffman-coded ratio).
+
+Every point is measured the same way (:func:`compressor.baselines.metrics.btf_errors`
+against the resampled original): the compressor's vector SSIM, scale-invariant,
+and RMSE.  Ratios are raw UBO2003 bytes (:func:`compressor.sizes.raw_bytes`)
+over the stored bytes: a baseline's whole payload file, MLVQ's C.R.4 or HC
+accounting (:func:`compressor.sizes.size_report`).
+"""
+from __future__ import annotations
+
+import os
+import tempfile
+import time
+
+import numpy as np
+from tqdm import tqdm
+
+from ..atomic import atomic_path
+from ..container import BTF
+from ..errors import ConfigError
+from . import fmf
+from .metrics import btf_errors
+
+#: ``--quality`` values swept for MLVQ by default.
+DEFAULT_QUALITIES = (0.7, 0.8, 0.9, 0.95)
+#: MLVQ schemes swept by default (1D..4D separation).
+DEFAULT_SCHEMES = (1, 2, 3, 4)
+
+
+def default_components(n_texels: int, n_points: int = 7) -> list[int]:
+    """Geometric FMF component counts from 1 to about ``n_texels / 2`` (at most ``n_points``).
+
+    Beyond ``n_texels / 2`` components a factorization stores more than half
+    the texel matrix itself; the ratios there are below what any codec of
+    interest reaches.
+    """
+    top = max(1, n_texels // 2)
+    ncs = np.unique(np.round(np.geomspace(1, top, n_points)).astype(int))
+    return [int(n) for n in ncs]
+
+
+def baseline_points(resampled, *, components=None, methods=("fmf", "pca"), out_dir=None,
+                    progress: bool = True) -> list[dict]:
+    """FMF and local PCA at the byte sizes of FMF with ``components`` components.
+
+    Parameters
+    ----------
+    resampled : compressor.container.BTF
+    components : sequence of int, optional
+        FMF component counts (default :func:`default_components`).
+    methods : sequence of {"fmf", "pca"}
+    out_dir : str, optional
+        Where the decoded ``.btfc`` files go (a temporary folder, removed, if omitted).
+    progress : bool
+
+    Returns
+    -------
+    list of dict
+        ``series`` (``"FMF"``, ``"PCA"``), ``ratio``, ``bytes``, ``ssim``,
+        ``rmse``, ``rel_rmse``, ``encode_s``, ``decode_s``, ``config``.
+    """
+    from . import run
+
+    T = resampled.n_texels
+    components = list(components or default_components(T))
+    budgets = {f"nc{n}": fmf.file_bytes(n, T) for n in components}
+    with tempfile.TemporaryDirectory(prefix="rq-") as tmp:
+        rows = run(resampled, budgets, out_dir or tmp, methods=methods, keep_payload=False, progress=progress)
+    names = {"fmf": "FMF", "pca": "PCA"}
+    return [{"series": names[r["method"]], **{k: r.get(k) for k in
+             ("ratio", "bytes", "ssim", "rmse", "rel_rmse", "encode_s", "decode_s", "config")}}
+            for r in rows if r.get("fits")]
+
+
+def mlvq_points(resampled, *, qualities=DEFAULT_QUALITIES, schemes=DEFAULT_SCHEMES, backend: str = "opencl",
+                progress: bool = True) -> list[dict]:
+    """MLVQ per scheme and quality: C.R.4 points, and per quality the best HC point.
+
+    Returns an empty list when :mod:`compressor.encoder` or :mod:`compressor.sizes`
+    is not importable (the baselines work without the encoder).
+
+    Returns
+    -------
+    list of dict
+        ``series`` (``"MLVQ 1D"`` .. ``"MLVQ 4D"``, ``"MLVQ+HC"``), ``quality``,
+        ``scheme``, ``ratio``, ``bytes``, ``ssim``, ``rmse``, ``rel_rmse``,
+        ``encode_s``, ``decode_s``.
+    """
+    try:
+        from ..codebooks import decode_texels
+        from ..encoder import compress
+        from ..sizes import size_report
+    except ImportError:
+        return []
+    shape = resampled.data.shape
+    pts = []
+    jobs = [(q, k) for q in qualities for k in schemes]
+    for q, k in tqdm(jobs, desc="MLVQ sweep", unit="run", disable=not progress):
+        t0 = time.perf_counter()
+        m = compress(resampled, scheme=k, quality=q, backend=backend, progress=False)
+        enc_s = time.perf_counter() - t0
+        rep = size_report(m)
+        t1 = time.perf_counter()
+        rec = decode_texels(m).reshape(shape)
+        dec_s = time.perf_counter() - t1
+        err = btf_errors(resampled, BTF(data=rec, kind="resampled", hdr=resampled.hdr))
+        base = {"quality": q, "scheme": k, "encode_s": enc_s, "decode_s": dec_s, **err}
+        pts.append({"series": f"MLVQ {k}D", "ratio": rep["cr4"], "bytes": rep["cr4_bytes"], **base})
+        pts.append({"series": "_hc", "ratio": rep["hc"], "bytes": rep["hc_bytes"], **base})
+    hc = [p for p in pts if p["series"] == "_hc"]
+    pts = [p for p in pts if p["series"] != "_hc"]
+    for q in qualities:
+        mine = [p for p in hc if p["quality"] == q]
+        if mine:
+            pts.append({**max(mine, key=lambda p: p["ratio"]), "series": "MLVQ+HC"})
+    return pts
+
+
+_STYLE = {"FMF": ("tab:red", "s", "-"), "PCA": ("tab:purple", "D", "-"),
+          "MLVQ 1D": ("tab:blue", "o", ":"), "MLVQ 2D": ("tab:cyan", "o", ":"),
+          "MLVQ 3D": ("tab:green", "o", ":"), "MLVQ 4D": ("tab:olive", "o", ":"),
+          "MLVQ+HC": ("black", "*", "--")}
+
+
+def plot(points: list[dict], path, title: str) -> str:
+    """SSIM against compression ratio (log axis), one line per series; written atomically as PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.0, 4.0), dpi=90)
+    for name in _STYLE:
+        pts = sorted((p for p in points if p["series"] == name and p.get("ssim") is not None),
+                     key=lambda p: p["ratio"])
+        if not pts:
+            continue
+        colour, marker, ls = _STYLE[name]
+        ax.plot([p["ratio"] for p in pts], [p["ssim"] for p in pts], marker=marker, ls=ls, color=colour,
+                label=name, ms=5 if marker != "*" else 9)
+    ax.set_xscale("log")
+    ax.set_xlabel("compression ratio (raw UBO2003 bytes / stored bytes)")
+    ax.set_ylabel("BTF-level SSIM (vector SSIM, scale-invariant)")
+    ax.set_title(title, fontsize=10)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8, loc="lower left")
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png")
+    plt.close(fig)
+    return os.fspath(path)
+
+
+def rate_quality(resampled, out_png, *, material: str, components=None, qualities=DEFAULT_QUALITIES,
+                 schemes=DEFAULT_SCHEMES, mlvq: bool = True, backend: str = "opencl",
+                 progress: bool = True) -> list[dict]:
+    """Sweep the baselines (and MLVQ, if available) on one material and plot the figure.
+
+    Parameters
+    ----------
+    resampled : compressor.container.BTF
+        Kind ``"resampled"``.
+    out_png : str or os.PathLike
+        The figure, e.g. ``docs/img/baselines/rate_quality_<material>.png``.
+    material : str
+        Name for the title and the rows.
+    components, qualities, schemes
+        Sweep settings (see :func:`baseline_points`, :func:`mlvq_points`).
+    mlvq : bool
+        Include MLVQ (skipped silently when the encoder is not importable).
+    backend : {"opencl", "numpy"}
+        MLVQ encoder backend.
+
+    Returns
+    -------
+    list of dict
+        Every point, with ``material`` added.
+    """
+    if resampled.kind != "resampled":
+        raise ConfigError(f"rate-quality needs a resampled BTF, got kind {resampled.kind!r}")
+    pts = baseline_points(resampled, components=components, progress=progress)
+    if mlvq:
+        pts += mlvq_points(resampled, qualities=qualities, schemes=schemes, backend=backend, progress=progress)
+    for p in pts:
+        p["material"] = material
+    plot(pts, out_png, f"{material}: {resampled.height} x {resampled.width} texels")
+    return pts
