@@ -49,6 +49,9 @@ SCALAR_DTYPES = {2: np.dtype("<f2"), 4: np.dtype("<f4"), 8: np.dtype("<f8")}
 #: Common header bytes before the version-dependent fields.
 COMMON_HEADER = struct.Struct("<II80s80s80sf3f")
 MAX_EXTENSION_VERSION = 2
+#: Largest reconstruction built in memory: an SVD file is far smaller than the BTF it
+#: describes (a 256 x 256 UBO2014 file is ~18 GB as float32), so bigger ones must stream (``out=``).
+MAX_IN_MEMORY = 4 << 30
 
 
 @dataclass
@@ -283,6 +286,10 @@ def read_fmf(path, out=None, *, dtype: str = "float32", progress: bool = True,
             "light_source": h.light_source, "ppmm": h.ppmm, "components": h.n_components,
             "scalar_size": h.scalar_size, "dynamic_range_reduction": h.dynamic_range_reduction,
             "height_map": list(h.height_map.shape) if h.height_map is not None else None}
+    nbytes = int(np.prod(shape, dtype=np.int64)) * np.dtype(dtype).itemsize
+    if out is None and nbytes > MAX_IN_MEMORY:
+        raise BTFFormatError(h.path, "reconstructed size", f"at most {MAX_IN_MEMORY:,} bytes in memory "
+                             "(pass out= to stream into a .btfc)", f"{nbytes:,} bytes for shape {shape}")
     if out is None:
         data = np.empty(shape, dtype=np.dtype(dtype))
     else:
