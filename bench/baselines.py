@@ -1,0 +1,90 @@
+"""Encode and decode time of the FMF and local-PCA baselines beside MLVQ's, measured in one run.
+
+Usage::
+
+    nice .venv/bin/python bench/baselines.py [--input X.resampled.btfc | --texels 8]
+        [--scheme 2] [--quality 0.9] [--backend opencl] [--no-mlvq]
+
+MLVQ (:func:`compressor.encoder.compress`, when importable) compresses the
+material first; the baselines are then encoded at MLVQ's C.R.4 and HC byte
+sizes (:func:`compressor.baselines.run`), so all rows store about the same
+number of bytes.  Printed per row: bytes, ratio, encode and decode seconds, and
+those times as multiples of MLVQ's from this same run, with the BTF-level SSIM
+and relative RMSE.  MLVQ's decode is the numpy reference decoder of the whole
+tensor (:func:`compressor.codebooks.decode_texels`); the baselines' decode is
+their streamed reconstruction into a ``.btfc``.  Without ``--input`` the
+material is the analytic tiles BTF (:mod:`compressor.baselines.analytic`).
+"""
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+import tempfile
+import time
+
+import compressor  # noqa: F401  (Dr.Jit wiring, as every entry point)
+from compressor.baselines import analytic, fmf, run
+from compressor.baselines.metrics import btf_errors, raw_bytes
+from compressor.container import BTF, open_btf
+
+
+def _mlvq(btf, scheme, quality, backend):
+    try:
+        from compressor.codebooks import decode_texels
+        from compressor.encoder import compress
+        from compressor.sizes import size_report
+    except ImportError as e:
+        print(f"MLVQ encoder not importable ({e}); baselines only")
+        return None
+    t0 = time.perf_counter()
+    m = compress(btf, scheme=scheme, quality=quality, backend=backend, progress=True)
+    enc = time.perf_counter() - t0
+    rep = size_report(m)
+    t1 = time.perf_counter()
+    rec = decode_texels(m).reshape(btf.data.shape)
+    dec = time.perf_counter() - t1
+    err = btf_errors(btf, BTF(data=rec, kind="resampled", hdr=btf.hdr))
+    return {"method": f"mlvq-{scheme}d", "budget": "cr4", "bytes": rep["cr4_bytes"], "ratio": rep["cr4"],
+            "hc_bytes": rep["hc_bytes"], "hc": rep["hc"], "encode_s": enc, "decode_s": dec, **err}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--input", help="a resampled .btfc (default: analytic tiles)")
+    ap.add_argument("--texels", type=int, default=8, help="texels per side of the analytic material")
+    ap.add_argument("--scheme", type=int, default=2)
+    ap.add_argument("--quality", type=float, default=0.9)
+    ap.add_argument("--backend", default="opencl", choices=("opencl", "numpy"))
+    ap.add_argument("--no-mlvq", action="store_true", help="baselines only (budgets: FMF with 2 and 4 components)")
+    a = ap.parse_args(argv)
+    print("command:", shlex.join([sys.executable, *sys.argv]))
+    btf = open_btf(a.input) if a.input else analytic.tiles(a.texels)
+    name = btf.metadata.get("material", "?")
+    print(f"material: {name}, {btf.height} x {btf.width} texels, raw {raw_bytes(btf.n_texels, btf.hdr)} bytes")
+    ml = None if a.no_mlvq else _mlvq(btf, a.scheme, a.quality, a.backend)
+    if ml is not None:
+        budgets = {"cr4": int(ml["bytes"]), "hc": int(ml["hc_bytes"])}
+    else:
+        budgets = {"nc2": fmf.file_bytes(2, btf.n_texels), "nc4": fmf.file_bytes(4, btf.n_texels)}
+    with tempfile.TemporaryDirectory(prefix="bench-baselines-") as tmp:
+        rows = run(btf, budgets, tmp, progress=True)
+    hdr = (f"{'method':10} {'budget':6} {'bytes':>10} {'ratio':>8} {'enc s':>8} {'dec s':>8} "
+           f"{'enc/MLVQ':>9} {'dec/MLVQ':>9} {'SSIM':>7} {'relRMSE':>8}")
+    print(hdr)
+    print("-" * len(hdr))
+    for r in ([ml] if ml else []) + rows:
+        if not r.get("fits", True):
+            print(f"{r['method']:10} {r['budget']:6} does not fit (needs {r['min_bytes']} bytes)")
+            continue
+        er = f"{r['encode_s'] / ml['encode_s']:9.3f}" if ml else f"{'-':>9}"
+        dr = f"{r['decode_s'] / ml['decode_s']:9.3f}" if ml else f"{'-':>9}"
+        print(f"{r['method']:10} {r['budget']:6} {int(r['bytes']):10d} {r['ratio']:8.1f} {r['encode_s']:8.3f} "
+              f"{r['decode_s']:8.3f} {er} {dr} {r['ssim']:7.4f} {r['rel_rmse']:8.4f}")
+    if ml:
+        print(f"MLVQ+HC: {int(ml['hc_bytes'])} bytes, ratio {ml['hc']:.1f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
