@@ -333,3 +333,25 @@ def test18_rate_quality_refuses_measured(tmp_path):
             lights=np.zeros((2, 2)))
     with pytest.raises(ConfigError, match="resampled"):
         rq.rate_quality(m, tmp_path / "x.png", material="m", mlvq=False, progress=False)
+
+
+def test19_rate_quality_command(tmp_path, capsys):
+    from compressor.baselines import rate_quality as rq
+    from compressor.container import save_btf
+
+    src = save_btf(tmp_path / "s.btfc", _low_rank_btf(h=2, w=4, rank=2))
+    png, js = tmp_path / "rq.png", tmp_path / "rq.json"
+    assert rq.main(["--input", str(src.path), "--material", "lr", "-o", str(png), "--json", str(js),
+                    "--components", "1", "2", "--no-mlvq"]) == 0
+    import json
+
+    pts = json.loads(js.read_text())
+    assert len(pts) == 4 and png.exists()
+    # rank-2 data: two FMF components reconstruct it to float16 precision
+    two = [p for p in pts if p["series"] == "FMF" and p["config"]["n_components"] == 2][0]
+    assert two["rel_rmse"] < F16_REL and two["ssim"] > 0.999
+    bad = tmp_path / "bad.btfc"
+    bad.write_bytes(b"BTFC" + b"\0" * 4)
+    assert rq.main(["--input", str(bad), "--no-mlvq", "-o", str(tmp_path / "x.png")]) == 2
+    err = capsys.readouterr().err
+    assert str(bad) in err and "error" in err and "Traceback" not in err

@@ -195,3 +195,51 @@ def rate_quality(resampled, out_png, *, material: str, components=None, qualitie
         p["material"] = material
     plot(pts, out_png, f"{material}: {resampled.height} x {resampled.width} texels")
     return pts
+
+
+def main(argv=None) -> int:
+    """``python -m compressor.baselines.rate_quality``: one material's sweep, figure and JSON points.
+
+    Bad input prints ``rate_quality: error: <message>`` and exits with status 2.
+    """
+    import argparse
+    import json
+    import sys
+
+    from ..container import open_btf
+    from ..errors import BTFFormatError
+    from . import analytic
+
+    ap = argparse.ArgumentParser(prog="python -m compressor.baselines.rate_quality",
+                                 description="BTF-level SSIM vs compression ratio: MLVQ, FMF, local PCA.")
+    ap.add_argument("--input", help="a resampled .btfc (default: the analytic tiles material)")
+    ap.add_argument("--texels", type=int, default=8, help="texels per side of the analytic material")
+    ap.add_argument("--material", help="name in the title and file name (default: from the file's metadata)")
+    ap.add_argument("-o", "--output", help="PNG (default docs/img/baselines/rate_quality_<material>.png)")
+    ap.add_argument("--json", help="also write the points here")
+    ap.add_argument("--components", type=int, nargs="+", help="FMF component counts (default: geometric)")
+    ap.add_argument("--qualities", type=float, nargs="+", default=list(DEFAULT_QUALITIES))
+    ap.add_argument("--schemes", type=int, nargs="+", default=list(DEFAULT_SCHEMES))
+    ap.add_argument("--backend", default="opencl", choices=("opencl", "numpy"))
+    ap.add_argument("--no-mlvq", action="store_true")
+    a = ap.parse_args(argv)
+    try:
+        btf = open_btf(a.input) if a.input else analytic.tiles(a.texels)
+        name = a.material or btf.metadata.get("material") or "material"
+        out = a.output or os.path.join("docs", "img", "baselines", f"rate_quality_{name}.png")
+        pts = rate_quality(btf, out, material=name, components=a.components, qualities=a.qualities,
+                           schemes=a.schemes, mlvq=not a.no_mlvq, backend=a.backend)
+    except (BTFFormatError, ConfigError, FileNotFoundError) as e:
+        print(f"rate_quality: error: {e}", file=sys.stderr)
+        return 2
+    if a.json:
+        with atomic_path(a.json) as tmp, open(tmp, "w") as f:
+            json.dump(pts, f, indent=1, default=float)
+    print(f"{out}: {len(pts)} points")
+    for p in sorted(pts, key=lambda p: (p["series"], -p["ratio"])):
+        print(f"  {p['series']:8} ratio {p['ratio']:9.2f}  SSIM {p['ssim']:.4f}  relRMSE {p['rel_rmse']:.4f}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
