@@ -355,3 +355,55 @@ def test17_btfc_through_read_btf_and_unknown_signature(tmp_path):
     _raises(tmp_path, b"GIF89a" + b"\0" * 20, "signature", "z.btf")
     with pytest.raises(FileNotFoundError):
         read_btf(tmp_path / "nothing.btf")
+
+
+# -------------------------------------------------------------------------- mlvq info
+def test18_cli_info_text_and_json(tmp_path, capsys):
+    import json
+
+    from compressor.cli import main
+
+    data = np.random.default_rng(18).random((2, 3, 2, 3, 3)).astype(np.float32)
+    t, p = param.ubo_to_local([0, 30], [0, 90])
+    src = BTF(data=data, kind="measured", views=np.stack([t, p], -1), lights=np.stack([t[[0, 1, 1]], p[[0, 1, 0]]], -1))
+    save_btf(tmp_path / "m.btfc", src)
+    assert main(["info", str(tmp_path / "m.btfc"), "--no-progress"]) == 0
+    text = capsys.readouterr().out
+    assert "measured BTF" in text and "2 x 3 texels" in text and "2 views (theta 0, 30 deg)" in text
+    assert main(["info", str(tmp_path / "m.btfc"), "--json", "--no-progress"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["kind"] == "measured" and d["shape"] == [2, 3, 2, 3, 3] and d["hdr"] is False
+    assert d["values"]["min"] == pytest.approx(float(data.min()))
+    assert d["values"]["max"] == pytest.approx(float(data.max()))
+    assert d["values"]["mean"] == pytest.approx(float(data.mean(dtype=np.float64)), rel=1e-6)
+    assert d["bytes"] == os.path.getsize(tmp_path / "m.btfc")
+    # FMF and an image folder.
+    path = tmp_path / "f.btf"
+    write_fmf(path, _fmf_data(), FMF_VIEWS, FMF_LIGHTS, scalar_size=8)
+    assert main(["info", str(path), "--json", "--no-progress"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["source"] == "fmf" and d["shape"] == list(FMF_SHAPE)
+    assert d["values"]["max"] == pytest.approx(_fmf_data().max(), rel=1e-9)
+    folder = tmp_path / "imgs"
+    images = _write_ubo2003(folder, np.random.default_rng(3))
+    assert main(["info", str(folder), "--json", "--no-progress"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["metadata"] == {"format": "utia", "files": 12}
+    lin = np.stack([_srgb_decode(v) for v in images.values()])
+    assert d["values"]["max"] == pytest.approx(lin.max(), abs=1e-6)
+    assert main(["info", str(folder), "--no-range"]) == 0
+    assert "values" not in capsys.readouterr().out
+
+
+def test19_cli_info_bad_and_mlvq_files(tmp_path, capsys):
+    from compressor.cli import main
+
+    bad = tmp_path / "x.btf"
+    bad.write_bytes(b"!FMF12FCE" + b"\1" * 30)
+    assert main(["info", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("mlvq: error: ") and str(bad) in err and "Traceback" not in err
+    junk = tmp_path / "y.mlvq"
+    junk.write_bytes(b"MLVQ" + b"\0" * 60)
+    assert main(["info", str(junk)]) == 2                    # handed to mlvq_format, which rejects it
+    assert str(junk) in capsys.readouterr().err

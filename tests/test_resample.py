@@ -12,6 +12,7 @@
 from __future__ import annotations
 
 import math
+import os
 import tracemalloc
 
 import numpy as np
@@ -92,7 +93,7 @@ def test02_smooth_lobe_error_as_documented():
 def _measured_btf(h=2, w=3, dset="ubo2003", seed=0):
     """Each texel and channel gets its own bilinear function; returns the BTF and the coefficients."""
     d = param.direction_set(dset)
-    k = np.random.default_rng(seed).uniform(0.1, 0.3, size=(h, w, 3, 6)) * [4, 1, 1, 2, 1, 1]
+    k = np.random.default_rng(seed).uniform(0.1, 0.3, size=(h, w, 3, 6)) * [4, 1, 1, 6, 1, 1]  # positive everywhere
     v, l = d[:, None, :2], d[None, :, :2]
     data = np.empty((h, w, len(d), len(d), 3), np.float32)
     for y in range(h):
@@ -145,3 +146,37 @@ def test05_untriangulable_directions():
     line = np.stack([np.linspace(0, 0.5, 5), np.zeros(5)], -1)
     with pytest.raises(BTFFormatError, match="not on one line"):
         DiskInterpolator(line, "lights", "x")
+
+
+# ------------------------------------------------------------------------ mlvq resample
+def test06_cli_resample_container_fmf_and_folder(tmp_path, capsys):
+    from compressor.cli import main
+    from fmf_writer import write_fmf
+
+    btf, k = _measured_btf(2, 2, seed=6)
+    save_btf(tmp_path / "m.btfc", btf)
+    assert main(["resample", str(tmp_path / "m.btfc"), "-o", str(tmp_path / "r.btfc"), "--no-progress",
+                 "--dtype", "float32"]) == 0
+    assert "wrote" in capsys.readouterr().out
+    ref = resample(btf, dtype="float32", progress=False)
+    np.testing.assert_array_equal(open_btf(tmp_path / "r.btfc").data, ref.data)
+    # FMF input: decoded into a temporary measured container beside OUT, removed afterwards.
+    write_fmf(tmp_path / "f.btf", btf.data.astype(np.float64), btf.views, btf.lights, nc=None, scalar_size=8)
+    out = tmp_path / "sub" / "rf.btfc"
+    assert main(["resample", str(tmp_path / "f.btf"), "-o", str(out), "--no-progress", "--dtype", "float32"]) == 0
+    assert sorted(os.listdir(out.parent)) == ["rf.btfc"]
+    np.testing.assert_allclose(open_btf(out).data, ref.data, rtol=1e-5, atol=1e-6)
+
+
+def test07_cli_resample_bad_input_exits_2_without_traceback(tmp_path, capsys):
+    from compressor.cli import main
+
+    bad = tmp_path / "bad.btfc"
+    bad.write_bytes(b"BTFC\x07\x00" + b"\0" * 40)
+    assert main(["resample", str(bad), "-o", str(tmp_path / "r.btfc")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("mlvq: error: ") and str(bad) in err and "version" in err and "Traceback" not in err
+    assert not (tmp_path / "r.btfc").exists()
+    assert main(["resample", str(tmp_path / "missing.btf"), "-o", str(tmp_path / "r.btfc")]) == 2
+    assert "No such file" in capsys.readouterr().err
+    assert main(["resample", str(bad), "-o", str(tmp_path / "r.btfc"), "--block", "0"]) == 2
