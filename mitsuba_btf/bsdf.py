@@ -212,6 +212,8 @@ def _define(base):
 
 
 _CLASSES: dict = {}
+#: The last bad-input error of a failed construction (Mitsuba wraps it in a RuntimeError).
+LAST_ERROR = None
 
 
 def register(variant=None) -> None:
@@ -230,6 +232,8 @@ def _construct(cls, props):
     try:
         return cls(props)
     except (BTFFormatError, ConfigError, OSError) as e:
+        global LAST_ERROR
+        LAST_ERROR = e  # mitsuba_btf.render re-raises it unwrapped for the CLI
         msg = f"{e.filename}: {e.strerror}" if isinstance(e, OSError) and e.filename else str(e)
         raise RuntimeError(f"btf: {msg}") from None
 

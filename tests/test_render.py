@@ -1,0 +1,142 @@
+"""Rendering with the ``btf`` plugin: bundled scenes, ``mlvq render``, and a furnace-style check.
+
+The physical check: a BTF holding a Lambertian material (``B = rho / pi *
+cos theta_l`` at every grid sample) on a sphere under a constant white
+environment (a furnace) must render as ``rho`` times the albedo that the
+grid's multilinear interpolation of ``cos theta_l = cos(alpha) sqrt(1 - u^2)``
+integrates to.  That integrand is separable on the tensor grid, so its
+integral is the product of two 1D trapezoid sums (closed form below):
+0.9921 (alpha) x 0.9667 (u = sin beta) = 0.9591, i.e. the 11 x 11 light grid
+loses 4.1 % of a diffuse albedo, mostly near grazing beta.  Mitsuba's
+``diffuse`` BSDF in the same scene gives ``rho`` (checked too).
+"""
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+
+from compressor import codebooks, container
+from compressor import parameterization as param
+
+RES = (24, 24)
+
+
+def _llvm():
+    import mitsuba as mi
+
+    mi.set_variant("llvm_ad_rgb")
+    import mitsuba_btf  # noqa: F401
+    return mi
+
+
+@pytest.fixture(scope="module")
+def analytic_btfc(tmp_path_factory):
+    from mitsuba_btf import batch
+
+    path = tmp_path_factory.mktemp("btf") / "analytic.btfc"
+    container.save_btf(path, batch.analytic_btf(4, 4, seed=1, exponent=12.0))
+    return path
+
+
+@pytest.mark.parametrize("scene", ["sphere", "bunny"])
+def test01_bundled_scenes_render_deterministically(scene, analytic_btfc):
+    _llvm()
+    from mitsuba_btf import render
+
+    a = render.render(scene, analytic_btfc, light="point", spp=4, resolution=RES, seed=3, progress=False)
+    b = render.render(scene, analytic_btfc, light="point", spp=4, resolution=RES, seed=3, progress=False)
+    e = render.render(scene, analytic_btfc, light="envmap", spp=4, resolution=RES, seed=3, progress=False)
+    assert a.shape == (RES[1], RES[0], 3) and a.dtype == np.float32
+    assert np.all(np.isfinite(a)) and np.all(a >= 0)
+    np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)  # same seed; film accumulation order may vary
+    assert a.mean() > 0 and e.mean() > a.mean()  # the envmap lights everything, also the background
+
+
+def test02_uncompressed_and_exact_mlvq_render_the_same_image(analytic_btfc):
+    _llvm()
+    import mitsuba_btf
+    from mitsuba_btf import render
+
+    btf = container.open_btf(analytic_btfc)
+    m = codebooks.build_exact(np.asarray(btf.data).reshape(-1, *param.GRID_SHAPE, 3), 4, 4, scheme=3)
+    a = render.render("sphere", analytic_btfc, light="point", spp=8, resolution=RES, progress=False)
+    b = render.render("sphere", mitsuba_btf.memory_source(m), light="point", spp=8, resolution=RES,
+                      progress=False)
+    np.testing.assert_allclose(b, a, rtol=1e-3, atol=1e-4)
+
+
+def test03_lambertian_btf_renders_like_mitsuba_diffuse():
+    mi = _llvm()
+    import mitsuba_btf
+
+    rho = np.array([0.7, 0.5, 0.3])
+    wi, wo = param.grid_directions()
+    lam = (np.clip(wo[..., 2], 0, None) / np.pi)[..., None] * rho
+    btf = container.BTF(data=np.broadcast_to(lam, (1, 1, *lam.shape)).astype(np.float32).copy(), kind="resampled")
+
+    def scene(bsdf):
+        return mi.load_dict({
+            "type": "scene",
+            "integrator": {"type": "path", "max_depth": 2},
+            "sensor": {"type": "perspective", "fov": 25,
+                       "to_world": mi.ScalarTransform4f().look_at(origin=[0, 0, 5], target=[0, 0, 0], up=[0, 1, 0]),
+                       "film": {"type": "hdrfilm", "width": 32, "height": 32, "rfilter": {"type": "box"}},
+                       "sampler": {"type": "independent", "sample_count": 64}},
+            "emitter": {"type": "constant", "radiance": {"type": "rgb", "value": 1.0}},
+            "shape": {"type": "sphere", "bsdf": bsdf},
+        })
+
+    mask = {"type": "diffuse", "reflectance": {"type": "rgb", "value": 0.0}}
+    on_sphere = np.array(mi.render(scene(mask)))[..., 0] < 1e-3  # pixels wholly on the (black) sphere
+    ref = np.array(mi.render(scene({"type": "diffuse", "reflectance": {"type": "rgb", "value": rho.tolist()}})))
+    got = np.array(mi.render(scene({"type": "btf", "filename": mitsuba_btf.memory_source(btf)})))
+    assert on_sphere.sum() > 200
+    r, g = ref[on_sphere].mean(0), got[on_sphere].mean(0)
+    np.testing.assert_allclose(r, rho, rtol=0.02)  # the furnace: a diffuse sphere in a white sky shows rho
+    a = np.linspace(-np.pi / 2, np.pi / 2, param.N_ALPHA)
+    u = np.linspace(-1.0, 1.0, param.N_BETA)
+    grid_albedo = (np.trapezoid(np.cos(a), a) / 2.0) * (np.trapezoid(np.sqrt(1 - u * u), u) / (np.pi / 2))
+    assert abs(grid_albedo - 0.9591) < 1e-3
+    np.testing.assert_allclose(g, r * grid_albedo, rtol=0.015)
+
+
+def test04_cli_writes_png_and_exr_and_reports_bad_files(analytic_btfc, tmp_path, capsys):
+    from compressor import cli
+    from mitsuba_btf import render
+
+    png, exr = tmp_path / "s.png", tmp_path / "s.exr"
+    assert cli.main(["render", "sphere", "--btf", str(analytic_btfc), "-o", str(png), "--res", "16x12",
+                     "--spp", "2", "--light", "point", "--no-progress"]) == 0
+    from PIL import Image
+
+    assert Image.open(png).size == (16, 12)
+    img = np.random.default_rng(0).random((5, 7, 3)).astype(np.float32) * 4
+    render.save_image(exr, img)
+    import mitsuba as mi
+
+    back = np.array(mi.Bitmap(str(exr)), dtype=np.float32)[..., :3]
+    np.testing.assert_allclose(back, img, rtol=1e-6)
+    # A corrupt file: one line naming it, exit status 2, no traceback.
+    bad = tmp_path / "bad.mlvq"
+    bad.write_bytes(b"MLVQ" + b"\0" * 40)
+    capsys.readouterr()
+    assert cli.main(["render", "sphere", "--btf", str(bad), "-o", str(png), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("mlvq: error: ") and "bad.mlvq" in err and "Traceback" not in err
+    assert cli.main(["render", "sphere", "--btf", str(analytic_btfc), "-o", str(png), "--res", "big"]) == 2
+    assert "--res" in capsys.readouterr().err
+
+
+def test05_scene_assets_are_small_and_the_bunny_has_uvs():
+    mi = _llvm()
+    from mitsuba_btf import render
+
+    sizes = sum(os.path.getsize(os.path.join(dp, f)) for dp, _, fs in os.walk(render.SCENES) for f in fs)
+    assert sizes < 2 * 1024 * 1024
+    mesh = mi.load_dict({"type": "ply", "filename": os.path.join(render.SCENES, "bunny.ply")})
+    assert mesh.has_vertex_texcoords() and mesh.has_vertex_normals()
+    uv = np.array(mesh.vertex_texcoords_buffer()).reshape(-1, 2)
+    # Cylindrical projection: u spans one turn (plus the seam copies), v is non-negative.
+    assert uv[:, 0].min() >= 0 and 1.0 <= uv[:, 0].max() <= 1.5 and uv[:, 1].min() >= 0
