@@ -28,6 +28,7 @@ Texel ``(y, x)`` is row ``y``, column ``x``; texture ``u`` runs along ``x``.
 from __future__ import annotations
 
 import json
+import mmap
 import os
 import struct
 import zlib
@@ -287,3 +288,23 @@ def save_btf(path, btf: BTF, chunk_texels: int = 4096) -> BTF:
         for y in range(0, btf.height, rows):
             out.data[y:y + rows] = btf.data[y:y + rows]
     return out.btf
+
+
+def release_pages(arr) -> None:
+    """Drop the resident pages of a memory-mapped array (no-op for other arrays).
+
+    Streaming writers and readers call this after each block, so resident
+    memory stays at one block instead of growing with every page of the file
+    touched.  The data is not lost: for a shared file mapping the kernel
+    keeps (and writes back) the page cache, and a later access reads it again.
+    """
+    if getattr(arr, "mode", None) in ("c", "copyonwrite"):
+        return                                   # private pages: dropping them would lose writes
+    mm = getattr(arr, "_mmap", None)
+    madvise = getattr(mm, "madvise", None)
+    if madvise is None or not hasattr(mmap, "MADV_DONTNEED"):
+        return
+    try:
+        madvise(mmap.MADV_DONTNEED)
+    except (OSError, ValueError):
+        pass

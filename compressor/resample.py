@@ -27,7 +27,7 @@ from scipy.spatial import Delaunay, QhullError
 from tqdm import tqdm
 
 from . import parameterization as param
-from .container import BTF, BTFWriter, save_btf
+from .container import BTF, BTFWriter, release_pages, save_btf
 from .errors import BTFFormatError
 
 METHOD = "barycentric-disk-3x3"
@@ -176,8 +176,10 @@ def resample(measured: BTF, out_path=None, *, dtype: str = "float16", progress: 
             return BTF(data=np.asarray(measured.data, dtype=dt), kind="resampled", hdr=measured.hdr, metadata=meta)
         with BTFWriter(out_path, template) as w:
             rows = max(1, block_texels // W)
-            for y in range(0, H, rows):
+            for y in tqdm(range(0, H, rows), desc="copying", unit="block", disable=not progress):
                 w.data[y:y + rows] = measured.data[y:y + rows]
+                release_pages(w.data)
+                release_pages(measured.data)
         return w.btf
     m = resampling_matrix(measured.view_vectors(), measured.light_vectors(), measured.path)
     nv, nl = measured.data.shape[2], measured.data.shape[3]
@@ -212,6 +214,9 @@ def _apply(m: sp.csr_matrix, measured: BTF, dst, block_texels: int, progress: bo
                 raise BTFFormatError(measured.path, "values", f"at most {limit:g} for {dst.dtype.name} output",
                                      f"{peak:g}")
             dst[y0:y1] = y.reshape(y1 - y0, W, *param.GRID_SHAPE, 3)
+            # Keep resident memory at one block: mapped pages of both files would otherwise pile up.
+            release_pages(dst)
+            release_pages(measured.data)
             bar.update(n)
 
 

@@ -40,7 +40,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from tqdm import tqdm
 
-from ..container import BTF, BTFWriter
+from ..container import BTF, BTFWriter, release_pages
 from ..errors import BTFFormatError
 
 SIGNATURE = b"!FMF12FCE"
@@ -354,5 +354,6 @@ def _reconstruct(h, dst, progress, block_texels, meta):
     clamped = 0
     for y0, y1, vals, n in iter_blocks(h, block_texels=block_texels, progress=progress, limit=limit):
         dst[y0:y1] = vals
+        release_pages(dst)
         clamped += n
     meta["clamped_negative"] = clamped

@@ -28,7 +28,7 @@ from tqdm import tqdm
 
 from .. import parameterization as param
 from ..colour import srgb_to_linear
-from ..container import BTF, BTFWriter
+from ..container import BTF, BTFWriter, release_pages
 from ..errors import BTFFormatError
 
 #: Image extensions and whether they hold linear HDR radiance.
@@ -228,3 +228,4 @@ def _fill(dst, idx, img0, progress, folder):
             raise BTFFormatError(folder, "pixel values", f"at most {limit:g} for {dst.dtype.name} output",
                                  f"{peak:g} in view {_angle_name('v', view)}")
         dst[:, :, v] = buf
+        release_pages(dst)
