@@ -2,9 +2,13 @@
 
 Method (docs/data.md has the derivation and the measured error):
 
-* View and light direction sets are projected to the unit disk,
-  ``(sin theta cos phi, sin theta sin phi)`` (the ``x, y`` of the unit
-  vector), and each is triangulated (Delaunay, :mod:`scipy.spatial`).
+* View and light direction sets are projected to the unit disk with the
+  azimuthal equidistant map ``(theta / 90 deg) (cos phi, sin phi)`` (radius
+  linear in the polar angle), and each is triangulated (Delaunay,
+  :mod:`scipy.spatial`).  Linear interpolation in ``theta`` follows the
+  light-cosine falloff that every BTF value contains far better than
+  interpolation in ``sin theta`` (the orthographic disk): 1.4 % against 3.2 %
+  relative RMS on ``cos theta_l`` alone (docs/data.md).
 * A grid sample's view and light directions
   (:func:`compressor.parameterization.grid_directions`) get barycentric
   weights in their triangles: 3 views x 3 lights = 9 measured values per grid
@@ -30,14 +34,23 @@ from . import parameterization as param
 from .container import BTF, BTFWriter, release_pages, save_btf
 from .errors import BTFFormatError
 
-METHOD = "barycentric-disk-3x3"
+METHOD = "barycentric-equidistant-disk-3x3"
 #: Barycentric coordinates below this are treated as on the triangle (float round-off).
 _TOL = 1e-9
 
 
 def disk(vectors: np.ndarray) -> np.ndarray:
-    """Project unit vectors ``(N, 3)`` to the disk: their ``(x, y)``."""
-    return np.asarray(vectors, dtype=np.float64)[..., :2]
+    """Azimuthal equidistant projection of unit vectors ``(..., 3)`` to the unit disk.
+
+    A direction of polar angle ``theta`` and azimuth ``phi`` maps to
+    ``(theta / (pi / 2)) * (cos phi, sin phi)``: the normal to the centre,
+    the horizon to the unit circle.
+    """
+    v = np.asarray(vectors, dtype=np.float64)
+    r = np.hypot(v[..., 0], v[..., 1])
+    theta = np.arctan2(r, v[..., 2])
+    scale = np.divide(theta / (0.5 * np.pi), r, out=np.zeros_like(r), where=r > 0)
+    return v[..., :2] * scale[..., None]
 
 
 class DiskInterpolator:

@@ -1,6 +1,7 @@
 """Resampling measured directions onto the 16 x 7 x 11 x 11 grid, against analytic BTFs.
 
-* A BTF bilinear in the disk coordinates ``(x, y)`` of view and light is
+* A BTF bilinear in the disk coordinates ``(theta / 90 deg) (cos phi, sin phi)``
+  (azimuthal equidistant) of view and light is
   reproduced exactly (float32 weights: 1e-6) wherever view and light lie in
   the measured hull, and equals the function at the nearest hull-boundary
   point outside it (the clamp).  The hull of both UBO sets is the regular
@@ -23,7 +24,7 @@ from compressor.container import BTF, open_btf, save_btf
 from compressor.errors import BTFFormatError
 from compressor.resample import DiskInterpolator, resample, resampling_matrix
 
-RING = math.sin(math.radians(75.0))          # radius of the outer measured ring in the disk
+RING = 75.0 / 90.0                           # radius of the outer measured ring in the equidistant disk
 N_RING = 24                                  # its azimuths (UBO2003 and UBO2014 alike)
 
 
@@ -47,6 +48,13 @@ def _clamp_to_24gon(p):
     return np.where(inside[..., None], p, proj), inside
 
 
+def _eq(v):
+    """Equidistant disk coordinates of unit vectors (..., 3), from their spherical angles."""
+    theta = np.arccos(np.clip(v[..., 2], -1, 1))
+    phi = np.arctan2(v[..., 1], v[..., 0])
+    return np.stack([np.cos(phi), np.sin(phi)], -1) * (theta / (math.pi / 2))[..., None]
+
+
 def _bilinear(v, l, k=(1.0, 0.3, -0.2, 0.5, 0.4, 0.1)):
     return (k[0] + k[1] * v[..., 0] + k[2] * v[..., 1]) * (k[3] + k[4] * l[..., 0] + k[5] * l[..., 1])
 
@@ -65,14 +73,14 @@ def test01_bilinear_exact_inside_and_clamped_outside(dset):
     np.testing.assert_allclose(np.asarray(m.sum(axis=1)).ravel(), 1.0, atol=1e-6)   # weights sum to one
     assert np.diff(m.indptr).max() <= 9                                            # 3 x 3 samples
     assert m.data.min() >= 0
-    measured = _bilinear(d[:, None, :2], d[None, :, :2])
+    measured = _bilinear(_eq(d)[:, None], _eq(d)[None, :])
     got = (m @ measured.ravel()).reshape(param.GRID_SHAPE)
     wi, wo = param.grid_directions()
-    pv, in_v = _clamp_to_24gon(wi[..., :2])
-    pl, in_l = _clamp_to_24gon(wo[..., :2])
+    pv, in_v = _clamp_to_24gon(_eq(wi))
+    pl, in_l = _clamp_to_24gon(_eq(wo))
     inside = in_v & in_l
     assert 0.3 < inside.mean() < 0.7                                  # both cases really occur
-    np.testing.assert_allclose(got[inside], _bilinear(wi[..., :2], wo[..., :2])[inside], atol=1e-6)
+    np.testing.assert_allclose(got[inside], _bilinear(_eq(wi), _eq(wo))[inside], atol=1e-6)
     np.testing.assert_allclose(got, _bilinear(pv, pl), atol=1e-6)    # the clamp, everywhere
 
 
@@ -82,19 +90,20 @@ def test02_smooth_lobe_error_as_documented():
     got = (m @ _lobe(d[:, None], d[None, :]).ravel()).reshape(param.GRID_SHAPE)
     wi, wo = param.grid_directions()
     exact = _lobe(wi, wo)
-    inside = _clamp_to_24gon(wi[..., :2])[1] & _clamp_to_24gon(wo[..., :2])[1]
+    inside = _clamp_to_24gon(_eq(wi))[1] & _clamp_to_24gon(_eq(wo))[1]
     e = (got - exact)[inside]
     rel_rms = math.sqrt((e ** 2).mean() / (exact[inside] ** 2).mean())
     rel_max = np.abs(e).max() / exact.max()
-    # Measured 0.0635 and 0.149 (docs/data.md); a worse interpolator fails here.
-    assert rel_rms < 0.07 and rel_max < 0.165, (rel_rms, rel_max)
+    # Measured 0.0536 and 0.0975 (docs/data.md); a worse interpolator fails here (the
+    # orthographic sin-theta disk gave 0.0635 and 0.149).
+    assert rel_rms < 0.059 and rel_max < 0.108, (rel_rms, rel_max)
 
 
 def _measured_btf(h=2, w=3, dset="ubo2003", seed=0):
     """Each texel and channel gets its own bilinear function; returns the BTF and the coefficients."""
     d = param.direction_set(dset)
     k = np.random.default_rng(seed).uniform(0.1, 0.3, size=(h, w, 3, 6)) * [4, 1, 1, 6, 1, 1]  # positive everywhere
-    v, l = d[:, None, :2], d[None, :, :2]
+    v, l = _eq(d)[:, None], _eq(d)[None, :]
     data = np.empty((h, w, len(d), len(d), 3), np.float32)
     for y in range(h):
         for x in range(w):
@@ -111,9 +120,9 @@ def test03_resample_streams_into_container(tmp_path):
     out = resample(btf, tmp_path / "r.btfc", dtype="float16", progress=False, block_texels=2)  # 3 blocks
     assert out.kind == "resampled" and out.data.shape == (2, 3, *param.GRID_SHAPE, 3)
     assert isinstance(out.data, np.memmap) and out.data.dtype == np.float16
-    assert out.metadata["resampling"] == "barycentric-disk-3x3" and out.metadata["material"] == "t"
+    assert out.metadata["resampling"] == "barycentric-equidistant-disk-3x3" and out.metadata["material"] == "t"
     wi, wo = param.grid_directions()
-    pv, pl = _clamp_to_24gon(wi[..., :2])[0], _clamp_to_24gon(wo[..., :2])[0]
+    pv, pl = _clamp_to_24gon(_eq(wi))[0], _clamp_to_24gon(_eq(wo))[0]
     for y in range(2):
         for x in range(3):
             for c in range(3):
@@ -180,3 +189,27 @@ def test07_cli_resample_bad_input_exits_2_without_traceback(tmp_path, capsys):
     assert main(["resample", str(tmp_path / "missing.btf"), "-o", str(tmp_path / "r.btfc")]) == 2
     assert "No such file" in capsys.readouterr().err
     assert main(["resample", str(bad), "-o", str(tmp_path / "r.btfc"), "--block", "0"]) == 2
+
+
+def error_table():
+    """Resampling error of analytic BTFs at the grid samples inside the measured hull (docs/data.md)."""
+    d = param.direction_set("ubo2003")
+    m = resampling_matrix(d, d)
+    wi, wo = param.grid_directions()
+    inside = _clamp_to_24gon(_eq(wi))[1] & _clamp_to_24gon(_eq(wo))[1]
+    cases = [("bilinear in disk coordinates", lambda v, l: _bilinear(_eq(v), _eq(l))),
+             ("diffuse: cos theta_l", lambda v, l: np.clip(l[..., 2], 0, None))]
+    cases += [(f"Phong lobe n={n} + 0.1 diffuse", lambda v, l, n=n: _lobe(v, l, n)) for n in (1, 4, 16, 64)]
+    print(f"grid samples inside the hull: {inside.mean():.1%}")
+    print(f"{'BTF':<32} {'rel. RMS':>9} {'max / peak':>11}")
+    for name, f in cases:
+        measured = np.broadcast_to(f(d[:, None], d[None, :]), (len(d), len(d)))
+        got = (m @ measured.ravel()).reshape(param.GRID_SHAPE)
+        exact = np.broadcast_to(f(wi, wo), got.shape)
+        e = (got - exact)[inside]
+        print(f"{name:<32} {math.sqrt((e ** 2).mean() / (exact[inside] ** 2).mean()):>9.4f} "
+              f"{np.abs(e).max() / exact.max():>11.4f}")
+
+
+if __name__ == "__main__":
+    error_table()
