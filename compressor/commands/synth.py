@@ -27,6 +27,9 @@ def register(subparsers) -> None:
     p.add_argument("--layout", choices=("btfc", "ubo2003"), default="btfc",
                    help="btfc: the native measured container; ubo2003: a folder of images per view "
                         "(PNG for LDR, EXR for HDR)")
+    p.add_argument("--directions", type=int, default=None, metavar="N",
+                   help="render only N of the 81 UBO2003 directions (evenly spread over the list) as views "
+                        "and lights: quick looks and tests")
     p.add_argument("--variant", default=None, help="Mitsuba variant (default llvm_ad_rgb, else scalar_rgb)")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     p.set_defaults(func=run)
@@ -34,19 +37,27 @@ def register(subparsers) -> None:
 
 def run(args) -> int:
     """Render and write the BTF; returns the exit status."""
+    import numpy as np
+
+    from ..parameterization import direction_set
     from ..synth.render import render_to_file
 
     if args.texels < 1 or args.texels > 4096:
         raise ConfigError(f"--texels must be between 1 and 4096, got {args.texels}")
     if args.spp is not None and args.spp < 1:
         raise ConfigError(f"--spp must be at least 1, got {args.spp}")
+    dirs = None
+    if args.directions is not None:
+        if not 1 <= args.directions <= 81:
+            raise ConfigError(f"--directions must be between 1 and 81, got {args.directions}")
+        full = direction_set("ubo2003")
+        dirs = full[np.unique(np.round(np.linspace(0, len(full) - 1, args.directions)).astype(int))]
+    kw = dict(views=dirs, lights=dirs, progress=not args.no_progress, variant=args.variant)
     if args.layout == "ubo2003":
         from ..synth.layout import render_to_folder
 
-        render_to_folder(args.output, args.name, args.texels, args.spp, args.seed,
-                         progress=not args.no_progress, variant=args.variant)
+        render_to_folder(args.output, args.name, args.texels, args.spp, args.seed, **kw)
     else:
-        render_to_file(args.output, args.name, args.texels, args.spp, args.seed,
-                       progress=not args.no_progress, variant=args.variant)
+        render_to_file(args.output, args.name, args.texels, args.spp, args.seed, **kw)
     print(f"wrote {args.output}")
     return 0

@@ -3,7 +3,8 @@
 Each material is a periodic height field (one tile = one period of the BTF's
 texel grid, see :mod:`compressor.synth.geometry`) whose grid cells carry a
 label choosing one of a few Mitsuba BSDFs, and whose vertices carry a colour
-that the BSDF reads through a ``mesh_attribute`` texture.  Geometry and colour
+that the BSDFs read as a texture (the :data:`COLOUR` placeholder, replaced by a
+wrapping bitmap of the tile's colours when the scene is built).  Geometry and colour
 depend only on the material (a fixed geometry seed), never on the render seed,
 so two renders with different seeds differ by Monte Carlo noise alone.
 
@@ -24,7 +25,10 @@ from .geometry import Tile, grid, periodic_noise, smoothstep, worley, wrap
 #: exposed so that it reads 0.7 (a well exposed white target), then clamped to [0, 1].
 LDR_EXPOSURE = 0.7 * math.pi
 
-COLOUR = {"type": "mesh_attribute", "name": "vertex_color"}
+#: Placeholder for "this tile's colour" in a BSDF dict; :func:`compressor.synth.render.build_scene`
+#: replaces it with a bitmap texture (Mitsuba's ``mesh_attribute`` cannot serve BSDFs that need
+#: the texture's mean, such as ``roughplastic``).
+COLOUR = {"type": "tile_colour"}
 
 
 @dataclass
@@ -38,7 +42,7 @@ class Material:
     build : callable ``(n) -> Tile``
         The tile's height field, cell labels and vertex colours on an ``n x n`` grid.
     bsdfs : list of dict
-        Mitsuba BSDF dicts, one per label; they read the vertex colour via
+        Mitsuba BSDF dicts, one per label; they read the tile colour via
         :data:`COLOUR`.
     hdr : bool
         High dynamic range: no exposure clamp, stored as float, EXR images.

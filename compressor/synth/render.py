@@ -33,7 +33,8 @@ edge.
 
 Determinism
 -----------
-All random numbers (sample positions inside a texel, BSDF samples for the
+All random numbers (sample positions inside a texel, a jittered Latin
+hypercube; BSDF samples for the
 bounce) come from numpy, seeded by ``(seed, view index)``; Dr.Jit evaluates
 each lane independently, so one seed gives identical bytes on every run.
 
@@ -52,14 +53,12 @@ import numpy as np
 
 from .. import parameterization as param
 from .geometry import tile_mesh_arrays
-from .materials import Material, get_material
+from .materials import COLOUR, Material, get_material
 
 #: Preferred Mitsuba variants, fastest first.
 VARIANTS = ("llvm_ad_rgb", "scalar_rgb")
 #: Lanes (samples x lights) per Dr.Jit kernel launch.
 LANE_BUDGET = 1 << 22
-#: Additive 2D recurrence (the "R2" sequence) used to spread samples inside a texel.
-_R2 = np.array([0.7548776662466927, 0.5698402909980532])
 
 
 def select_variant(variant: str | None = None) -> str:
@@ -95,6 +94,8 @@ def build_scene(material: Material, resolution: int | None = None):
 
     n = int(resolution or material.resolution)
     tile = material.build(n)
+    colour = mi.load_dict({"type": "bitmap", "bitmap": mi.Bitmap(np.ascontiguousarray(tile.colour, np.float32)),
+                           "raw": True, "wrap_mode": "repeat", "filter_type": "bilinear"})
     shapes = {"type": "scene"}
     for label, bsdf in enumerate(material.bsdfs):
         arrays = tile_mesh_arrays(tile, label)
@@ -106,20 +107,34 @@ def build_scene(material: Material, resolution: int | None = None):
         pos9 = (pos[None] + offsets[:, None]).reshape(-1, 3)
         faces9 = (faces[None] + (np.arange(9, dtype=np.uint32) * nv)[:, None, None]).reshape(-1, 3)
         props = mi.Properties()
-        props["bsdf"] = mi.load_dict(bsdf)
+        props["bsdf"] = mi.load_dict(_with_colour(bsdf, colour))
         mesh = mi.Mesh(f"{material.name}-{label}", len(pos9), len(faces9), props=props,
                        has_vertex_normals=True, has_vertex_texcoords=True)
         p = mi.traverse(mesh)
-        p["vertex_positions"] = mi.Float(pos9.ravel())
-        p["faces"] = mi.UInt32(faces9.ravel())
-        p["vertex_normals"] = mi.Float(np.tile(nrm, (9, 1)).ravel())
-        p["vertex_texcoords"] = mi.Float(np.tile(uv, (9, 1)).ravel())
-        mesh.add_attribute("vertex_color", 3, mi.Float(np.tile(col, (9, 1)).ravel()))
+        # Buffers keep their own array types (mi.Float in JIT variants, dynamic arrays in scalar ones).
+        buffers = {
+            "vertex_positions": pos9,
+            "faces": faces9,
+            "vertex_normals": np.tile(nrm, (9, 1)),
+            # Bitmap pixel k has its centre at (k + 0.5) / n: shift so vertex k reads pixel k.
+            "vertex_texcoords": np.tile(uv + 0.5 / n, (9, 1)),
+        }
+        for key, arr in buffers.items():
+            p[key] = type(p[key])(np.ascontiguousarray(arr).ravel())
         p.update()
         shapes[f"label{label}"] = mesh
     if len(shapes) == 1:
         raise ValueError(f"material {material.name!r} has no geometry")
     return mi.load_dict(shapes), float(tile.height.min()), float(tile.height.max())
+
+
+def _with_colour(d, texture):
+    """Copy of a BSDF dict with every :data:`~.materials.COLOUR` placeholder replaced by ``texture``."""
+    if d == COLOUR:
+        return texture
+    if isinstance(d, dict):
+        return {k: _with_colour(v, texture) for k, v in d.items()}
+    return d
 
 
 # ---------------------------------------------------------- per-sample physics
@@ -143,7 +158,11 @@ def _direct(scene, si, wo, active):
     import mitsuba as mi
 
     active = active & si.is_valid() & (dr.dot(si.n, wo) > 0)
-    lit = active & ~scene.ray_test(_spawn_wrapped(si, wo), active)
+    # ``^ True`` negates both a Dr.Jit mask and a Python bool (``~True`` would be -2).
+    lit = active & (scene.ray_test(_spawn_wrapped(si, wo), active) ^ True)
+    if lit is False:
+        # Scalar variants: a missed ray has no BSDF to call (JIT variants mask instead).
+        return mi.Color3f(0.0)
     ctx = mi.BSDFContext()
     f = si.bsdf().eval(ctx, si, si.to_local(wo), lit)
     return dr.select(lit, f, 0.0)
@@ -160,9 +179,13 @@ def _hits(scene, origin, wi, rnd, active=True):
 
     si1 = scene.ray_intersect(mi.Ray3f(origin, -wi), active)
     ok1 = si1.is_valid()
+    if ok1 is False:
+        return si1, None, mi.Color3f(0.0)  # scalar variants: nothing hit, nothing to sample
     bs, w = si1.bsdf().sample(mi.BSDFContext(), si1, rnd[0], mi.Point2f(rnd[1], rnd[2]), ok1)
     d = si1.to_world(bs.wo)
     ok2 = ok1 & (bs.pdf > 0) & (dr.dot(si1.n, d) > 0) & (dr.max(w) > 0)
+    if ok2 is False:
+        return si1, None, mi.Color3f(0.0)
     si2 = scene.ray_intersect(_spawn_wrapped(si1, d), ok2)
     w = dr.select(ok2 & si2.is_valid(), w, 0.0)
     return si1, si2, w
@@ -171,13 +194,18 @@ def _hits(scene, origin, wi, rnd, active=True):
 def _sample_points(n: int, spp: int, rng) -> np.ndarray:
     """Base-plane points ``(n*n*spp, 2)`` in tile units, texel-major (row ``y``, column ``x``).
 
-    Within a texel the ``spp`` points follow the R2 recurrence with a random
-    shift per texel (Cranley-Patterson rotation): well spread for any ``spp``.
+    Within a texel the ``spp`` points form a jittered Latin hypercube: each
+    axis is cut into ``spp`` strata holding one point each, the ``y`` strata in
+    a random order.  Both 1D projections are stratified, which for the smooth
+    colour and slope changes inside a texel cuts the noise well below that of
+    independent points (for any ``spp``, unlike a square grid).
     """
-    shift = rng.random((n * n, 1, 2))
-    k = np.arange(spp)[None, :, None]
-    frac = (shift + 0.5 + k * _R2) % 1.0
-    y, x = np.divmod(np.arange(n * n), n)
+    m = n * n
+    order = np.argsort(rng.random((m, spp)), axis=1)
+    jitter = rng.random((m, spp, 2))
+    k = np.arange(spp)[None, :]
+    frac = np.stack([(k + jitter[..., 0]) / spp, (order + jitter[..., 1]) / spp], axis=-1)
+    y, x = np.divmod(np.arange(m), n)
     pts = (np.stack([x, y], -1)[:, None, :] + frac) / n
     return pts.reshape(-1, 2)
 
@@ -252,9 +280,12 @@ def _render_view_scalar(scene, origins, wi, lights, n, spp, rnd):
     acc = np.zeros((len(origins), len(lights), 3))
     for k, o in enumerate(origins):
         si1, si2, w = _hits(scene, mi.Point3f(*[float(c) for c in o]), wi_v, [float(r) for r in rnd[:, k]])
+        if not si1.is_valid():
+            continue
         for j, wo in enumerate(light_v):
-            acc[k, j] = np.asarray(_direct(scene, si1, wo, True)) + np.asarray(w) * np.asarray(
-                _direct(scene, si2, wo, True))
+            acc[k, j] = np.asarray(_direct(scene, si1, wo, True))
+            if si2 is not None and si2.is_valid():
+                acc[k, j] += np.asarray(w) * np.asarray(_direct(scene, si2, wo, True))
     return acc.reshape(n, n, spp, len(lights), 3).mean(axis=2)
 
 

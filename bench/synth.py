@@ -1,0 +1,62 @@
+"""Rendered materials: time per material, Monte Carlo noise (two seeds), contact sheets.
+
+Run::
+
+    python bench/synth.py [--texels 32] [--materials wool,metal] [--sheets docs/img/materials]
+
+For each material it renders the full UBO2003 81 x 81 set twice (seeds 0 and 1),
+prints the render time and the relative RMS difference between the two seeds
+divided by sqrt(2) (the noise of one render), and writes the contact sheet of
+seed 0.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+import compressor  # noqa: F401  (wires Dr.Jit's libLLVM)
+from compressor.synth.contact import contact_sheet
+from compressor.synth.materials import MATERIALS
+from compressor.synth.render import render_to_file
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--texels", type=int, default=32)
+    ap.add_argument("--spp", type=int, default=None)
+    ap.add_argument("--materials", default=",".join(MATERIALS))
+    ap.add_argument("--sheets", default=None, help="folder for the contact-sheet PNGs")
+    ap.add_argument("--seeds", type=int, default=2, help="1: time only; 2: also the noise")
+    args = ap.parse_args(argv)
+    print(f"{'material':10s} {'texels':>6s} {'spp':>4s} {'seconds':>8s} {'noise (rel. RMS)':>17s}")
+    with tempfile.TemporaryDirectory() as tmp:
+        for name in args.materials.split(","):
+            out = []
+            for seed in range(args.seeds):
+                t0 = time.perf_counter()
+                btf = render_to_file(os.path.join(tmp, f"{name}{seed}.btfc"), name, args.texels, args.spp, seed,
+                                     progress=False)
+                dt = time.perf_counter() - t0
+                out.append(btf)
+            noise = float("nan")
+            if len(out) == 2:
+                a = np.asarray(out[0].data, np.float64)
+                b = np.asarray(out[1].data, np.float64)
+                noise = float(np.sqrt(np.mean((a - b) ** 2) / np.mean(0.5 * (a * a + b * b))) / np.sqrt(2))
+            print(f"{name:10s} {args.texels:6d} {out[0].metadata['spp']:4d} {dt:8.1f} {100 * noise:16.2f}%",
+                  flush=True)
+            if args.sheets:
+                contact_sheet(out[0], os.path.join(args.sheets, f"{name}.png"),
+                              title=f"{name}: {args.texels} texels, {out[0].metadata['spp']} spp, seed 0 "
+                                    f"(rows: view theta/phi, columns: light theta/phi, UBO degrees)")
+            del out
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

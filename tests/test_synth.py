@@ -1,0 +1,227 @@
+"""Rendered materials (`mlvq synth`): closed forms, rectification, tiling, shadows, determinism.
+
+Everything renders a handful of texels with a few samples at a reduced
+direction subset (``views=`` / ``lights=``), so the whole file runs in seconds.
+"""
+from __future__ import annotations
+
+import hashlib
+import math
+
+import numpy as np
+import pytest
+
+import compressor  # noqa: F401  (wires Dr.Jit's libLLVM)
+from compressor import parameterization as param
+from compressor.cli import main as mlvq
+from compressor.container import open_btf
+from compressor.synth.geometry import Tile, grid, normals, periodic_noise
+from compressor.synth.materials import MATERIALS, Material, _diffuse, flat, get_material, heightfield
+from compressor.synth.render import render, render_to_file
+
+D = param.direction_set("ubo2003")
+TH, PH = param.UBO2003_THETA_DEG, param.UBO2003_PHI_DEG
+
+
+def idx(theta, phi):
+    """Index of a UBO2003 direction given in UBO degrees."""
+    hit = np.flatnonzero((TH == theta) & (np.isclose(PH, phi)))
+    assert len(hit) == 1, (theta, phi)
+    return int(hit[0])
+
+
+VIEWS = D[[idx(0, 0), idx(45, 40), idx(75, 0), idx(75, 105)]]
+LIGHTS = D[[idx(0, 0), idx(30, 60), idx(60, 180), idx(75, 195)]]
+
+
+def sha(path):
+    with open(path, "rb") as f:
+        return hashlib.sha256(f.read()).hexdigest()
+
+
+# ----------------------------------------------------------------- closed forms
+def test01_flat_diffuse_closed_form():
+    """A flat Lambertian of albedo a: a cos(theta_l) / pi at every texel and every view."""
+    a = np.array([0.2, 0.5, 0.8])
+    v = render(flat(a), texels=4, spp=2, views=VIEWS, lights=LIGHTS, progress=False)
+    want = a[None, :] * LIGHTS[:, 2:3] / math.pi  # (lights, 3)
+    # No noise: the plane is uniform and a bounce from it never hits anything.
+    np.testing.assert_allclose(v, np.broadcast_to(want, v.shape), rtol=2e-5, atol=1e-7)
+
+
+def _pattern_material():
+    """Flat plane with albedo varying smoothly in u (red) and v (green)."""
+
+    def build(n):
+        x, y = grid(n)
+        a = np.stack([0.5 + 0.3 * np.sin(2 * np.pi * x), 0.5 + 0.3 * np.cos(2 * np.pi * y),
+                      np.full_like(x, 0.4)], -1)
+        return Tile(np.zeros((n, n)), np.zeros((n, n), np.int32), a)
+
+    return Material("pattern", "flat test pattern", build, [_diffuse()], hdr=True, exposure=1.0, spp=16,
+                    resolution=64)
+
+
+def test02_rectified_views_see_the_same_point():
+    """Texel (y, x) is the same surface point in every view: a flat textured plane
+    gives the texel's mean albedo (closed form) x cos / pi, whatever the view."""
+    n = 4
+    v = render(_pattern_material(), texels=n, spp=16, views=VIEWS, lights=LIGHTS[:1], progress=False)
+    x0 = np.arange(n) / n
+    x1 = x0 + 1 / n
+    # Mean of 0.5 + 0.3 sin(2 pi x) and 0.5 + 0.3 cos(2 pi y) over a texel.
+    mean_sin = 0.5 + 0.3 * (np.cos(2 * np.pi * x0) - np.cos(2 * np.pi * x1)) / (2 * np.pi / n)
+    mean_cos = 0.5 + 0.3 * (np.sin(2 * np.pi * x1) - np.sin(2 * np.pi * x0)) / (2 * np.pi / n)
+    red = np.broadcast_to(mean_sin[None, :], (n, n)) / math.pi     # varies along columns (u = x)
+    green = np.broadcast_to(mean_cos[:, None], (n, n)) / math.pi   # varies along rows (v = y)
+    for k in range(len(VIEWS)):
+        # 16 stratified samples per texel: about 0.5 % noise; 2 % is a 4-sigma bound.
+        np.testing.assert_allclose(v[:, :, k, 0, 0], red, rtol=0.02, err_msg=f"view {k}")
+        np.testing.assert_allclose(v[:, :, k, 0, 1], green, rtol=0.02, err_msg=f"view {k}")
+
+
+# ------------------------------------------------------------------ geometry
+def _bumps(n=32, amp=0.08, shift=0, noise=0.3):
+    x, y = grid(n)
+    h = amp * (np.cos(2 * np.pi * x) + 0.5 * np.sin(4 * np.pi * y)) + noise * amp * periodic_noise(n, 0.15, 5)
+    return np.roll(h, shift, axis=(0, 1))
+
+
+def test03_tiles_join_without_edge():
+    """Periodicity: shifting the height field by half a tile shifts the BTF by half
+    its texels.  A missing neighbour tile would blacken oblique views at the edge
+    texels, which the half-tile shift moves to the centre.  Tolerance: the
+    difference between two seeds of the same render (pure noise), times 3."""
+    n, spp = 8, 8
+    kw = dict(texels=n, spp=spp, views=VIEWS, lights=LIGHTS, progress=False)
+    base = render(heightfield(_bumps()), seed=1, **kw)
+    base2 = render(heightfield(_bumps()), seed=2, **kw)
+    moved = render(heightfield(_bumps(shift=16)), seed=1, **kw)
+    rolled = np.roll(moved, -n // 2, axis=(0, 1))
+    noise = np.sqrt(np.mean((base - base2) ** 2))
+    err = np.sqrt(np.mean((base - rolled) ** 2))
+    assert noise > 0
+    assert err < 3 * noise, (err, noise)
+    # Edge texels at the most oblique views are as bright as the interior ones.
+    oblique = base[:, :, 2:]
+    assert oblique[[0, -1]].mean() > 0.6 * oblique[2:-2].mean()
+
+
+def test04_bumps_cast_shadows_at_grazing_light():
+    """Under a 75 deg light a bumpy Lambertian is darker than the flat closed form,
+    although without shadows it would be brighter (its slopes facing the light
+    catch more); at normal light (no cast shadows) it matches the unshadowed
+    integral within the inter-reflection it adds."""
+    a = 0.3
+    res = 64
+    h = _bumps(res, amp=0.12, noise=0.0)  # slopes up to 37 deg; the light is 15 deg above the plane
+    vl = [D[idx(0, 0)]]
+    lights = D[[idx(0, 0), idx(75, 0)]]
+    v = render(heightfield(h, (a, a, a)), texels=4, spp=16, views=vl, lights=lights, progress=False)
+    mean = v[..., 0].mean(axis=(0, 1))[0]  # per light, red channel
+    # Unshadowed direct light from the same height field, averaged over the tile (numpy).
+    nrm = normals(h).reshape(-1, 3)
+    unshadowed = a / math.pi * np.maximum(nrm @ lights.T, 0.0).mean(axis=0)
+    flat_cf = a / math.pi * lights[:, 2]
+    # Measured here: unshadowed 1.16 x flat, rendered 0.84 x flat.
+    assert unshadowed[1] > 1.1 * flat_cf[1]
+    assert mean[1] < 0.9 * flat_cf[1], (mean[1], flat_cf[1])
+    # Overhead light: no cast shadows; one bounce adds about 6 % at albedo 0.3
+    # (the direct term alone, at albedo 0.05, is within 1 % of the numpy integral).
+    assert unshadowed[0] * 0.99 < mean[0] < unshadowed[0] * 1.10, (mean[0], unshadowed[0])
+
+
+def test05_interreflection_brightens_a_white_trench():
+    """One indirect bounce: a white relief gets more light than its direct term alone,
+    a black one does not (same geometry, albedo 0.95 vs 0.05, ratio of values per albedo)."""
+    x, y = grid(32)
+    h = 0.25 * np.abs(np.sin(2 * np.pi * x))  # two steep V-shaped grooves along y (slopes up to 57 deg)
+    kw = dict(texels=4, spp=16, views=[D[idx(0, 0)]], lights=[D[idx(30, 0)]], progress=False)
+    white = render(heightfield(h, (0.95,) * 3), **kw)[..., 0].mean() / 0.95
+    black = render(heightfield(h, (0.05,) * 3), **kw)[..., 0].mean() / 0.05
+    assert white > 1.03 * black, (white, black)
+
+
+# ------------------------------------------------------------ output and flags
+def test06_deterministic_bytes(tmp_path):
+    """Same seed, identical file; another seed differs (Monte Carlo noise only)."""
+    kw = dict(texels=4, spp=2, views=VIEWS[:2], lights=LIGHTS[:3], progress=False)
+    a = render_to_file(tmp_path / "a.btfc", "wool", seed=3, **kw)
+    b = render_to_file(tmp_path / "b.btfc", "wool", seed=3, **kw)
+    c = render_to_file(tmp_path / "c.btfc", "wool", seed=4, **kw)
+    assert sha(a.path) == sha(b.path)
+    assert not np.array_equal(np.asarray(a.data), np.asarray(c.data))
+    assert a.kind == "measured" and a.data.shape == (4, 4, 2, 3, 3)
+    assert a.metadata["material"] == "wool" and a.metadata["seed"] == 3 and a.metadata["spp"] == 2
+    np.testing.assert_allclose(a.view_vectors(), VIEWS[:2], atol=1e-6)
+    np.testing.assert_allclose(a.light_vectors(), LIGHTS[:3], atol=1e-6)
+
+
+def test07_hdr_flag_and_ldr_clamp(tmp_path):
+    """metal is HDR (float32, values above 1 in the highlight); LDR materials stay in [0, 1]."""
+    spec = dict(texels=4, spp=2, views=[D[idx(0, 0)]], lights=[D[idx(0, 0)], D[idx(15, 0)]], progress=False)
+    m = render_to_file(tmp_path / "m.btfc", "metal", **spec)
+    assert get_material("metal").hdr and m.hdr and m.data.dtype == np.float32
+    assert float(np.max(m.data)) > 1.0
+    w = render_to_file(tmp_path / "w.btfc", "tiles", **spec)
+    assert not w.hdr and w.data.dtype == np.float16
+    assert 0.0 <= float(np.min(w.data)) and float(np.max(w.data)) <= 1.0
+
+
+@pytest.mark.parametrize("name", MATERIALS)
+def test08_every_material_renders(name):
+    """Each named material renders finite, non-negative, non-constant values."""
+    v = render(name, texels=4, spp=1, views=VIEWS[:2], lights=LIGHTS[:2], progress=False, resolution=32)
+    assert np.all(np.isfinite(v)) and v.min() >= 0
+    assert v[:, :, 0, 0].std() > 0 and v.max() > 0
+
+
+def test09_scalar_variant_agrees_with_llvm():
+    """The scalar fallback traces the same physics with the same random numbers."""
+    import mitsuba as mi
+
+    if "llvm_ad_rgb" not in mi.variants():
+        pytest.skip("llvm_ad_rgb not available")
+    kw = dict(texels=2, spp=1, views=VIEWS[1:3], lights=LIGHTS[1:3], progress=False)
+    mat = heightfield(_bumps(16))
+    a = render(mat, variant="llvm_ad_rgb", **kw)
+    b = render(mat, variant="scalar_rgb", **kw)
+    mi.set_variant("llvm_ad_rgb")
+    np.testing.assert_allclose(a, b, rtol=1e-3, atol=1e-5)
+
+
+# ------------------------------------------------------------------------ CLI
+def test10_cli_writes_a_container(tmp_path, capsys):
+    out = tmp_path / "f.btfc"
+    assert mlvq(["synth", "fabric", "-o", str(out), "--texels", "2", "--spp", "1", "--seed", "5",
+                 "--no-progress", "--directions", "8"]) == 0
+    b = open_btf(out)
+    assert b.data.shape == (2, 2, 8, 8, 3) and b.metadata["material"] == "fabric" and b.metadata["seed"] == 5
+
+
+def test11_cli_rejects_bad_arguments(tmp_path, capsys):
+    assert mlvq(["synth", "wool", "-o", str(tmp_path / "x.btfc"), "--texels", "0"]) == 2
+    assert "--texels" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as e:
+        mlvq(["synth", "velvet", "-o", str(tmp_path / "x.btfc")])
+    assert e.value.code == 2
+    assert "velvet" in capsys.readouterr().err
+    assert not (tmp_path / "x.btfc").exists()
+
+
+def test12_ubo2003_folder_reads_back(tmp_path):
+    """`--layout ubo2003` goes through the real reader: same values as the container
+    (exact for HDR EXR; within 8-bit sRGB rounding for LDR PNG)."""
+    from compressor.readers.ubo2003 import read_folder
+    from compressor.synth.layout import render_to_folder
+
+    kw = dict(texels=4, spp=1, views=VIEWS[:2], lights=LIGHTS[:3], progress=False, seed=2)
+    for name, atol in (("metal", 0.0), ("leather", 0.5 / 255 * 12.92 * 1.01)):
+        ref = render_to_file(tmp_path / f"{name}.btfc", name, **kw)
+        folder = render_to_folder(tmp_path / name, name, **kw)
+        back = read_folder(folder, progress=False)
+        assert back.hdr == ref.hdr
+        np.testing.assert_allclose(back.views, ref.views, atol=1e-9)
+        np.testing.assert_allclose(back.lights, ref.lights, atol=1e-9)
+        # float16 storage of LDR values adds up to 2^-11 relative.
+        np.testing.assert_allclose(back.data, np.asarray(ref.data, np.float32), atol=atol, rtol=1e-3 if atol else 0)
