@@ -7,7 +7,7 @@
     <default name="max_depth" value="3"/>
     <default name="light" value="envmap"/>
     <default name="env_rotate" value="0"/>
-    <default name="env_scale" value="0.6"/>
+    <default name="env_scale" value="0.7"/>
     <default name="point_intensity" value="60"/>
     <default name="tile" value="6"/>
 

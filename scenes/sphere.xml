@@ -8,7 +8,7 @@
     <default name="max_depth" value="3"/>
     <default name="light" value="envmap"/>
     <default name="env_rotate" value="0"/>
-    <default name="env_scale" value="0.6"/>
+    <default name="env_scale" value="0.7"/>
     <default name="point_intensity" value="60"/>
     <default name="tile_u" value="8"/>
     <default name="tile_v" value="4"/>
@@ -40,6 +40,10 @@
     </bsdf>
 
     <shape type="sphere">
+        <!-- Poles up and down (y), so the uv seam and poles face away from the camera. -->
+        <transform name="to_world">
+            <rotate x="1" angle="-90"/>
+        </transform>
         <ref id="material"/>
     </shape>
 

@@ -5,7 +5,7 @@ Inputs (fetched with ``npm pack``, nothing else is downloaded)::
     npm pack bunny@1.0.1 @pmndrs/assets@1.7.0
     tar xzf bunny-1.0.1.tgz                        # -> package/index.js
     tar xzf pmndrs-assets-1.7.0.tgz package/hdri   # -> package/hdri/*.exr.js
-    python tools/make_scenes.py --bunny package/index.js --hdri package/hdri/studio.exr.js
+    python tools/make_scenes.py --bunny package/index.js --hdri package/hdri/apartment.exr.js
 
 Outputs: ``scenes/bunny.ply`` and ``scenes/envmap.exr``.
 

@@ -1,4 +1,4 @@
-<!-- HDR environment map (studio, from npm @pmndrs/assets; see tools/make_scenes.py). -->
+<!-- HDR environment map (apartment, from npm @pmndrs/assets 1.7.0; see tools/make_scenes.py). -->
 <scene version="3.0.0">
     <emitter type="envmap">
         <string name="filename" value="envmap.exr"/>
