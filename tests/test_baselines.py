@@ -306,8 +306,13 @@ def test17_rate_quality_sweep_and_figure(tmp_path):
 
     src = _noisy_btf()
     T = src.n_texels
-    assert rq.default_components(T) == sorted(set(rq.default_components(T)))
-    assert rq.default_components(T)[0] == 1 and rq.default_components(T)[-1] == T // 2
+    for n in (16, 256, 65536):
+        ncs = rq.default_components(n)
+        assert ncs == sorted(set(ncs)) and ncs[0] == 1
+        raw = baselines.raw_bytes(n, False)
+        # the last count is the largest with ratio >= 2 (or 1 when even that is below 2)
+        assert fmf.file_bytes(ncs[-1], n) * 2 <= raw or ncs == [1]
+        assert fmf.file_bytes(ncs[-1] + 1, n) * 2 > raw
     png = tmp_path / "img" / "rate_quality_noisy.png"
     pts = rq.rate_quality(src, png, material="noisy", components=[1, 3, 8], mlvq=False, progress=False)
     assert {p["series"] for p in pts} == {"FMF", "PCA"}

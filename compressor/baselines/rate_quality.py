@@ -37,14 +37,17 @@ DEFAULT_QUALITIES = (0.7, 0.8, 0.9, 0.95)
 DEFAULT_SCHEMES = (1, 2, 3, 4)
 
 
-def default_components(n_texels: int, n_points: int = 7) -> list[int]:
-    """Geometric FMF component counts from 1 to about ``n_texels / 2`` (at most ``n_points``).
+def default_components(n_texels: int, hdr: bool = False, n_points: int = 6, min_ratio: float = 2.0) -> list[int]:
+    """Geometric FMF component counts from 1 up to the largest whose ratio is still ``min_ratio``.
 
-    Beyond ``n_texels / 2`` components a factorization stores more than half
-    the texel matrix itself; the ratios there are below what any codec of
-    interest reaches.
+    Below a ratio of about 2 a factorization stores as many bytes as the raw
+    data; no codec of interest works there.  At least ``[1]``.
     """
-    top = max(1, n_texels // 2)
+    from .metrics import raw_bytes
+
+    top = 1
+    while top < n_texels and fmf.file_bytes(top + 1, n_texels) * min_ratio <= raw_bytes(n_texels, hdr):
+        top += 1
     ncs = np.unique(np.round(np.geomspace(1, top, n_points)).astype(int))
     return [int(n) for n in ncs]
 
@@ -72,7 +75,7 @@ def baseline_points(resampled, *, components=None, methods=("fmf", "pca"), out_d
     from . import run
 
     T = resampled.n_texels
-    components = list(components or default_components(T))
+    components = list(components or default_components(T, resampled.hdr))
     budgets = {f"nc{n}": fmf.file_bytes(n, T) for n in components}
     with tempfile.TemporaryDirectory(prefix="rq-") as tmp:
         rows = run(resampled, budgets, out_dir or tmp, methods=methods, keep_payload=False, progress=progress)
