@@ -360,3 +360,30 @@ def test19_rate_quality_command(tmp_path, capsys):
     assert rq.main(["--input", str(bad), "--no-mlvq", "-o", str(tmp_path / "x.png")]) == 2
     err = capsys.readouterr().err
     assert str(bad) in err and "error" in err and "Traceback" not in err
+
+
+# ------------------------------------------------------------------ btf plugin
+@pytest.mark.parametrize("method", ["fmf", "pca"])
+def test20_btf_plugin_renders_decoded_baseline(variant, tmp_path, method):
+    """The decoded .btfc goes through the plugin's uncompressed path: eval at grid points = the tensor."""
+    import mitsuba as mi
+
+    import mitsuba_btf  # noqa: F401  (registers btf)
+    from mitsuba_btf import batch
+    from compressor import parameterization as param
+
+    src = _noisy_btf(h=2, w=3)
+    mod = fmf if method == "fmf" else pca
+    kw = {"n_components": 2} if method == "fmf" else {"k": 2, "c": 1}
+    enc = mod.encode(src, path=tmp_path / "b.pay", progress=False, **kw)
+    rec = mod.decode(enc.path, tmp_path / "b.btfc", progress=False)
+    b = mi.load_dict({"type": "btf", "filename": str(rec.path)})
+    wi, wo = (a.reshape(-1, 3) for a in param.grid_directions())
+    ok = np.flatnonzero((wi[:, 2] > 1e-3) & (wi[:, 2] < 1 - 1e-6) & (wo[:, 2] > 1e-3))
+    rng = np.random.default_rng(4)
+    flat = rng.choice(ok, 24, replace=False)
+    tex = rng.integers(0, rec.n_texels, 24)
+    want = np.asarray(rec.data, np.float64).reshape(rec.n_texels, -1, 3)[tex, flat]
+    got = batch.eval_batch(b, batch.texel_centres(tex, rec.height, rec.width), wi[flat], wo[flat])
+    np.testing.assert_allclose(got, want, rtol=2e-5, atol=1e-6)
+    assert np.abs(want).max() > 0
