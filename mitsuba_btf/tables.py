@@ -111,6 +111,14 @@ class MLVQTables(_Tables):
         for lv, L in m.chroma.items():
             h[f"C{lv}_idx"] = u32(L.index)
         h["C0"] = f32(m.chroma_points)
+        for k, a in h.items():
+            # A NaN, Inf or negative scale would put NaN or negative radiance into a render.
+            if a.dtype == np.float32 and a.size and not (np.all(np.isfinite(a)) and (k == "C0" or a.min() >= 0)):
+                raise BTFFormatError(path, k, "finite" + ("" if k == "C0" else ", non-negative") + " values",
+                                     "NaN, Inf or negative values")
+        if h["tex_idx"].size >= 2 ** 32 or max(a.size for a in h.values()) >= 2 ** 32:
+            raise BTFFormatError(path, "codebooks", "fewer than 2**32 values per table (32-bit gathers)",
+                                 f"{max(a.size for a in h.values())} values")
         self.codebook_sizes = m.codebook_sizes()
 
 

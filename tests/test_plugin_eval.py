@@ -256,3 +256,30 @@ def test08_unknown_version_or_parameterization_is_refused_naming_both(tmp_path):
         assert "version 1" in msg and "hfm10-16x7x11x11" in msg, msg  # what the plugin understands
         found = str(change[field])
         assert found in msg, msg  # and what the file says
+
+
+@pytest.mark.parametrize("defect", ["index", "texel_index", "nan_scale", "negative_value"])
+def test09_codebooks_that_could_gather_out_of_bounds_are_refused(defect):
+    import mitsuba as mi
+
+    mi.set_variant("llvm_ad_rgb")
+    import mitsuba_btf
+    from compressor.errors import BTFFormatError
+    from mitsuba_btf import batch
+
+    m = codebooks.build_exact(batch.analytic_rgb(1, 2), 1, 2, scheme=2)
+    if defect == "index":
+        m.lum[2].index[3, 4] = m.lum_values.shape[0]  # one past the end of P1
+        field = "P2.index"
+    elif defect == "texel_index":
+        m.texel_index[1] = 10 ** 6
+        field = "texels.index"
+    elif defect == "nan_scale":
+        m.upper[3].scale[0, 0] = np.nan
+        field = "U3_scale"
+    else:
+        m.lum_values[0, 0] = -1.0
+        field = "P1"
+    with pytest.raises(BTFFormatError) as e:
+        mitsuba_btf.memory_source(m)
+    assert field in str(e.value)
