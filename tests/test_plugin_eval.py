@@ -13,6 +13,8 @@
 """
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 
@@ -68,6 +70,27 @@ def test01_registered_for_every_variant_also_after_import():
         b = mi.load_dict({"type": "btf", "filename": fn})
         assert "BTFBSDF" in str(b)
         assert b.flags() & int(mi.BSDFFlags.GlossyReflection)
+
+
+def test01b_import_before_any_variant_then_set_one(tmp_path):
+    """A fresh interpreter: import first, choose the variant afterwards (the variant callback)."""
+    import subprocess
+    import sys
+
+    code = (
+        "import mitsuba_btf, mitsuba as mi\n"
+        "from mitsuba_btf import batch\n"
+        "assert mi.variant() is None\n"
+        "mi.set_variant('llvm_ad_rgb')\n"
+        "b = mi.load_dict({'type': 'btf', 'filename': mitsuba_btf.memory_source(batch.analytic_btf(1, 1))})\n"
+        "mi.set_variant('scalar_rgb')\n"
+        "b = mi.load_dict({'type': 'btf', 'filename': mitsuba_btf.memory_source(batch.analytic_btf(1, 1))})\n"
+        "print('ok', b.flags())\n")
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    env = dict(os.environ, PYTHONPATH=root + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=tmp_path,
+                       timeout=120)
+    assert r.returncode == 0 and r.stdout.startswith("ok"), r.stderr[-2000:]
 
 
 @pytest.mark.parametrize("scheme", [1, 2, 3, 4])
