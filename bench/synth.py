@@ -20,6 +20,7 @@ import time
 import numpy as np
 
 import compressor  # noqa: F401  (wires Dr.Jit's libLLVM)
+from compressor.parameterization import direction_set
 from compressor.synth.contact import contact_sheet
 from compressor.synth.materials import MATERIALS
 from compressor.synth.render import render_to_file
@@ -32,7 +33,13 @@ def main(argv=None) -> int:
     ap.add_argument("--materials", default=",".join(MATERIALS))
     ap.add_argument("--sheets", default=None, help="folder for the contact-sheet PNGs")
     ap.add_argument("--seeds", type=int, default=2, help="1: time only; 2: also the noise")
+    ap.add_argument("--directions", type=int, default=None,
+                    help="use N of the 81 directions (evenly spread) for views and lights: a cheaper noise estimate")
     args = ap.parse_args(argv)
+    dirs = None
+    if args.directions:
+        full = direction_set("ubo2003")
+        dirs = full[np.unique(np.round(np.linspace(0, len(full) - 1, args.directions)).astype(int))]
     print(f"{'material':10s} {'texels':>6s} {'spp':>4s} {'seconds':>8s} {'noise (rel. RMS)':>17s}")
     with tempfile.TemporaryDirectory() as tmp:
         for name in args.materials.split(","):
@@ -40,7 +47,7 @@ def main(argv=None) -> int:
             for seed in range(args.seeds):
                 t0 = time.perf_counter()
                 btf = render_to_file(os.path.join(tmp, f"{name}{seed}.btfc"), name, args.texels, args.spp, seed,
-                                     progress=False)
+                                     views=dirs, lights=dirs, progress=False)
                 dt = time.perf_counter() - t0
                 out.append(btf)
             noise = float("nan")
@@ -50,7 +57,7 @@ def main(argv=None) -> int:
                 noise = float(np.sqrt(np.mean((a - b) ** 2) / np.mean(0.5 * (a * a + b * b))) / np.sqrt(2))
             print(f"{name:10s} {args.texels:6d} {out[0].metadata['spp']:4d} {dt:8.1f} {100 * noise:16.2f}%",
                   flush=True)
-            if args.sheets:
+            if args.sheets and dirs is None:
                 contact_sheet(out[0], os.path.join(args.sheets, f"{name}.png"),
                               title=f"{name}: {args.texels} texels, {out[0].metadata['spp']} spp, seed 0 "
                                     f"(rows: view theta/phi, columns: light theta/phi, UBO degrees)")

@@ -23,6 +23,8 @@ def register(subparsers) -> None:
                    help="output: a .btfc container, or a folder with --layout ubo2003")
     p.add_argument("--texels", type=int, default=32, help="texels per side of the BTF")
     p.add_argument("--spp", type=int, default=None, help="samples per texel (default: the material's)")
+    p.add_argument("--bounces", type=int, default=None,
+                   help="indirect paths per sample (default: the material's; 0 = direct light only)")
     p.add_argument("--seed", type=int, default=0, help="render seed (same seed, identical output)")
     p.add_argument("--layout", choices=("btfc", "ubo2003"), default="btfc",
                    help="btfc: the native measured container; ubo2003: a folder of images per view "
@@ -46,13 +48,15 @@ def run(args) -> int:
         raise ConfigError(f"--texels must be between 1 and 4096, got {args.texels}")
     if args.spp is not None and args.spp < 1:
         raise ConfigError(f"--spp must be at least 1, got {args.spp}")
+    if args.bounces is not None and args.bounces < 0:
+        raise ConfigError(f"--bounces must be 0 or more, got {args.bounces}")
     dirs = None
     if args.directions is not None:
         if not 1 <= args.directions <= 81:
             raise ConfigError(f"--directions must be between 1 and 81, got {args.directions}")
         full = direction_set("ubo2003")
         dirs = full[np.unique(np.round(np.linspace(0, len(full) - 1, args.directions)).astype(int))]
-    kw = dict(views=dirs, lights=dirs, progress=not args.no_progress, variant=args.variant)
+    kw = dict(views=dirs, lights=dirs, progress=not args.no_progress, variant=args.variant, bounces=args.bounces)
     if args.layout == "ubo2003":
         from ..synth.layout import render_to_folder
 

@@ -66,7 +66,7 @@ class _FolderSink:
 
 def render_to_folder(path, material="wool", texels: int = 32, spp: int | None = None, seed: int = 0, *,
                      views=None, lights=None, progress: bool = True, variant: str | None = None,
-                     resolution: int | None = None) -> str:
+                     resolution: int | None = None, bounces: int | None = None) -> str:
     """Render a material into a UBO2003-layout image folder at ``path``.
 
     The images are written into a temporary folder beside ``path`` that
@@ -83,7 +83,7 @@ def render_to_folder(path, material="wool", texels: int = 32, spp: int | None = 
     try:
         sink = _FolderSink(tmp, (texels, texels, len(views), len(lights), 3), mat.hdr, views, lights)
         render(mat, texels, spp, seed, views=views, lights=lights, out=sink, progress=progress,
-               variant=variant, resolution=resolution)
+               variant=variant, resolution=resolution, bounces=bounces)
         old = None
         if os.path.exists(path):
             old = path + ".old"

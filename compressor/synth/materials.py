@@ -53,6 +53,8 @@ class Material:
         see docs/materials.md).
     resolution : int
         Default vertex grid size of one tile.
+    bounces : int
+        Default indirect paths per sample (see :func:`compressor.synth.render.render_view`).
     """
 
     name: str
@@ -63,6 +65,7 @@ class Material:
     exposure: float = LDR_EXPOSURE
     spp: int = 16
     resolution: int = 128
+    bounces: int = 4
 
 
 def _torus_d(x, y, cx, cy):

@@ -33,10 +33,10 @@ edge.
 
 Determinism
 -----------
-All random numbers (sample positions inside a texel, a jittered Latin
-hypercube; BSDF samples for the
-bounce) come from numpy, seeded by ``(seed, view index)``; Dr.Jit evaluates
-each lane independently, so one seed gives identical bytes on every run.
+The sample positions inside a texel are a fixed jittered Latin hypercube per
+texel, identical in every view and for every seed (:func:`sample_points`);
+the BSDF samples of the bounce, stratified the same way, come from numpy
+seeded by ``(seed, view index)``.  Dr.Jit evaluates each lane independently, so one seed gives identical bytes on every run.
 
 Cost
 ----
@@ -57,6 +57,8 @@ from .materials import COLOUR, Material, get_material
 
 #: Preferred Mitsuba variants, fastest first.
 VARIANTS = ("llvm_ad_rgb", "scalar_rgb")
+#: Largest contribution of one indirect path (a firefly clamp, see :func:`render_view`).
+BOUNCE_CLAMP = 1.0
 #: Lanes (samples x lights) per Dr.Jit kernel launch.
 LANE_BUDGET = 1 << 22
 
@@ -168,44 +170,72 @@ def _direct(scene, si, wo, active):
     return dr.select(lit, f, 0.0)
 
 
-def _hits(scene, origin, wi, rnd, active=True):
-    """First hit, bounce hit and bounce weight for rays along ``-wi``.
+def _first_hit(scene, origin, wi, active=True):
+    """First hit of the rays from ``origin`` along ``-wi``."""
+    import mitsuba as mi
 
-    ``rnd`` holds three uniform numbers per sample for the BSDF sample at the
-    first hit.
+    return scene.ray_intersect(mi.Ray3f(origin, -wi), active)
+
+
+def _bounce(scene, si1, rnd):
+    """Hit and weight of one BSDF-sampled bounce from ``si1``.
+
+    ``rnd`` holds three uniform numbers per lane.  Returns ``(si2, w)``;
+    ``si2`` is ``None`` in scalar variants when there is nothing to trace.
     """
     import drjit as dr
     import mitsuba as mi
 
-    si1 = scene.ray_intersect(mi.Ray3f(origin, -wi), active)
     ok1 = si1.is_valid()
     if ok1 is False:
-        return si1, None, mi.Color3f(0.0)  # scalar variants: nothing hit, nothing to sample
+        return None, mi.Color3f(0.0)  # scalar variants: nothing hit, nothing to sample
     bs, w = si1.bsdf().sample(mi.BSDFContext(), si1, rnd[0], mi.Point2f(rnd[1], rnd[2]), ok1)
     d = si1.to_world(bs.wo)
     ok2 = ok1 & (bs.pdf > 0) & (dr.dot(si1.n, d) > 0) & (dr.max(w) > 0)
     if ok2 is False:
-        return si1, None, mi.Color3f(0.0)
+        return None, mi.Color3f(0.0)
     si2 = scene.ray_intersect(_spawn_wrapped(si1, d), ok2)
-    w = dr.select(ok2 & si2.is_valid(), w, 0.0)
-    return si1, si2, w
+    return si2, dr.select(ok2 & si2.is_valid(), w, 0.0)
 
 
-def _sample_points(n: int, spp: int, rng) -> np.ndarray:
+def _bounce_light(scene, si2, w, wo, clamp):
+    """One bounce path's contribution ``w f cos V`` at ``si2``, clamped to ``clamp`` per channel."""
+    import drjit as dr
+
+    return dr.minimum(w * _direct(scene, si2, wo, True), clamp)
+
+
+def _lhs(m: int, spp: int, dims: int, rng) -> np.ndarray:
+    """``m`` jittered Latin hypercubes of ``spp`` points in ``[0, 1)^dims``, shape ``(m, spp, dims)``.
+
+    Each axis is cut into ``spp`` strata holding one point each (axis 0 in
+    sample order, the others randomly permuted): every 1D projection is
+    stratified, for any ``spp``.
+    """
+    k = np.arange(spp)[None, :]
+    cols = [np.broadcast_to(k, (m, spp))] + [np.argsort(rng.random((m, spp)), axis=1) for _ in range(dims - 1)]
+    strata = np.stack(cols, axis=-1)
+    return (strata + rng.random((m, spp, dims))) / spp
+
+
+#: Seed of the fixed sample pattern inside each texel (not the render seed, see :func:`sample_points`).
+PATTERN_SEED = 0x7E7E1
+
+
+def sample_points(n: int, spp: int) -> np.ndarray:
     """Base-plane points ``(n*n*spp, 2)`` in tile units, texel-major (row ``y``, column ``x``).
 
-    Within a texel the ``spp`` points form a jittered Latin hypercube: each
-    axis is cut into ``spp`` strata holding one point each, the ``y`` strata in
-    a random order.  Both 1D projections are stratified, which for the smooth
-    colour and slope changes inside a texel cuts the noise well below that of
-    independent points (for any ``spp``, unlike a square grid).
+    The ``spp`` points of a texel are a jittered Latin hypercube
+    (:func:`_lhs`), different for every texel but *the same in every view and
+    for every render seed*: each texel value is a fixed quadrature of the
+    texel's footprint, so it changes smoothly with the view and light
+    instead of carrying independent sampling noise in each of the 6561
+    images (noise that vector quantization could not share, see
+    mlvq-reference.md section 1).  The render seed drives the bounce only.
     """
-    m = n * n
-    order = np.argsort(rng.random((m, spp)), axis=1)
-    jitter = rng.random((m, spp, 2))
-    k = np.arange(spp)[None, :]
-    frac = np.stack([(k + jitter[..., 0]) / spp, (order + jitter[..., 1]) / spp], axis=-1)
-    y, x = np.divmod(np.arange(m), n)
+    rng = np.random.default_rng([PATTERN_SEED, n, spp])
+    frac = _lhs(n * n, spp, 2, rng)
+    y, x = np.divmod(np.arange(n * n), n)
     pts = (np.stack([x, y], -1)[:, None, :] + frac) / n
     return pts.reshape(-1, 2)
 
@@ -221,7 +251,8 @@ def _origins(pts: np.ndarray, wi: np.ndarray, h_top: float) -> np.ndarray:
 
 
 # ------------------------------------------------------------------- one view
-def render_view(scene, h_range, wi, lights, n: int, spp: int, rng, *, lane_budget: int = LANE_BUDGET):
+def render_view(scene, h_range, wi, lights, n: int, spp: int, rng, *, bounces: int = 4,
+                clamp: float = 1.0, lane_budget: int = LANE_BUDGET):
     """Values ``(n, n, n_lights, 3)`` (float64, before exposure) for one view.
 
     Parameters
@@ -233,45 +264,64 @@ def render_view(scene, h_range, wi, lights, n: int, spp: int, rng, *, lane_budge
     lights : ndarray (L, 3)
         Light directions (towards the light).
     n, spp : int
-        Texels per side, samples per texel.
+        Texels per side, samples (first hits) per texel.
     rng : numpy.random.Generator
+        Drives the bounce samples.
+    bounces : int
+        Indirect paths per first hit (0: direct light only).
+    clamp : float
+        Largest contribution of one indirect path per channel (a firefly
+        clamp: glossy second hits otherwise dominate the noise).
+    lane_budget : int
+        Largest number of (sample, light) lanes per kernel launch.
     """
     import mitsuba as mi
 
-    pts = _sample_points(n, spp, rng)
+    pts = sample_points(n, spp)
     m = len(pts)
-    rnd = rng.random((3, m))
+    nb = m * bounces
+    # Bounce samples: stratified per texel too (one stratum per path in each dimension).
+    rnd = _lhs(n * n, spp * bounces, 3, rng).reshape(nb, 3).T if bounces else np.zeros((3, 0))
     origins = _origins(pts, np.asarray(wi, float), h_range[1] + 1e-3 + 1e-3 * abs(h_range[1]))
+    lights = np.asarray(lights, dtype=float)
+    n_l = len(lights)
     if mi.variant().startswith("scalar"):
-        return _render_view_scalar(scene, origins, wi, lights, n, spp, rnd)
+        return _render_view_scalar(scene, origins, wi, lights, n, spp, bounces, clamp, rnd)
     import drjit as dr
 
     wi_v = mi.Vector3f(*[float(c) for c in wi])
-    si1, si2, w = _hits(scene, mi.Point3f(*[mi.Float(c) for c in origins.T]), wi_v,
-                        [mi.Float(r) for r in rnd])
-    dr.eval(si1, si2, w)
-    lights = np.asarray(lights, dtype=float)
-    n_l = len(lights)
+    si1 = _first_hit(scene, mi.Point3f(*[mi.Float(c) for c in origins.T]), wi_v)
+    dr.eval(si1)
+    if bounces:
+        # Path j bounces from first hit j // bounces (texel-major order is kept).
+        si1b = dr.gather(type(si1), si1, dr.arange(mi.UInt32, nb) // bounces)
+        si2, w = _bounce(scene, si1b, [mi.Float(r) for r in rnd])
+        dr.eval(si2, w)
     light_v = mi.Vector3f(*[mi.Float(c) for c in lights.T])
-    per_chunk = max(1, min(n_l, lane_budget // m))
+    per_chunk = max(1, min(n_l, lane_budget // (m + nb)))
     out = np.empty((n_l, n * n, 3))
     for l0 in range(0, n_l, per_chunk):
         lc = min(per_chunk, n_l - l0)
         lane = dr.arange(mi.UInt32, lc * m)
-        prim = lane % m
         wo = dr.gather(mi.Vector3f, light_v, lane // m + l0)
-        a = dr.gather(type(si1), si1, prim)
-        b = dr.gather(type(si2), si2, prim)
-        wb = dr.gather(mi.Color3f, w, prim)
-        val = _direct(scene, a, wo, True) + wb * _direct(scene, b, wo, True)
-        arr = np.asarray(val, dtype=np.float64)
-        if arr.shape[0] == 3 and arr.ndim == 2 and arr.shape[1] == lc * m:
-            arr = arr.T
-        out[l0:l0 + lc] = arr.reshape(lc, n * n, spp, 3).mean(axis=2)
+        val = _as_rows(_direct(scene, dr.gather(type(si1), si1, lane % m), wo, True), lc * m).reshape(lc, m, 3)
+        if bounces:
+            lane = dr.arange(mi.UInt32, lc * nb)
+            wo = dr.gather(mi.Vector3f, light_v, lane // nb + l0)
+            ind = _bounce_light(scene, dr.gather(type(si2), si2, lane % nb), dr.gather(mi.Color3f, w, lane % nb),
+                                wo, clamp)
+            val = val + _as_rows(ind, lc * nb).reshape(lc, m, bounces, 3).mean(axis=2)
+        out[l0:l0 + lc] = val.reshape(lc, n * n, spp, 3).mean(axis=2)
     return out.reshape(n_l, n, n, 3).transpose(1, 2, 0, 3)
 
 
-def _render_view_scalar(scene, origins, wi, lights, n, spp, rnd):
+def _as_rows(colour, count: int) -> np.ndarray:
+    """A Dr.Jit ``Color3f`` of ``count`` lanes as a float64 array ``(count, 3)``."""
+    arr = np.asarray(colour, dtype=np.float64)
+    return arr.T if arr.shape == (3, count) and count != 3 else arr.reshape(count, 3)
+
+
+def _render_view_scalar(scene, origins, wi, lights, n, spp, bounces, clamp, rnd):
     """The scalar-variant path: the same physics, one Python call per sample and light."""
     import mitsuba as mi
 
@@ -279,13 +329,15 @@ def _render_view_scalar(scene, origins, wi, lights, n, spp, rnd):
     light_v = [mi.Vector3f(*[float(c) for c in l]) for l in lights]
     acc = np.zeros((len(origins), len(lights), 3))
     for k, o in enumerate(origins):
-        si1, si2, w = _hits(scene, mi.Point3f(*[float(c) for c in o]), wi_v, [float(r) for r in rnd[:, k]])
+        si1 = _first_hit(scene, mi.Point3f(*[float(c) for c in o]), wi_v)
         if not si1.is_valid():
             continue
+        paths = [_bounce(scene, si1, [float(r) for r in rnd[:, k * bounces + b]]) for b in range(bounces)]
         for j, wo in enumerate(light_v):
             acc[k, j] = np.asarray(_direct(scene, si1, wo, True))
-            if si2 is not None and si2.is_valid():
-                acc[k, j] += np.asarray(w) * np.asarray(_direct(scene, si2, wo, True))
+            for si2, w in paths:
+                if si2 is not None and si2.is_valid():
+                    acc[k, j] += np.asarray(_bounce_light(scene, si2, w, wo, clamp)) / bounces
     return acc.reshape(n, n, spp, len(lights), 3).mean(axis=2)
 
 
@@ -304,7 +356,7 @@ def dtype_for(material: Material) -> str:
 def render(material="wool", texels: int = 32, spp: int | None = None, seed: int = 0, *,
            views: np.ndarray | None = None, lights: np.ndarray | None = None, out=None,
            progress: bool = True, variant: str | None = None, resolution: int | None = None,
-           lane_budget: int = LANE_BUDGET) -> np.ndarray:
+           bounces: int | None = None, clamp: float = BOUNCE_CLAMP, lane_budget: int = LANE_BUDGET) -> np.ndarray:
     """Render a material's BTF at the given view and light directions.
 
     Parameters
@@ -329,6 +381,10 @@ def render(material="wool", texels: int = 32, spp: int | None = None, seed: int 
         Mitsuba variant (default: :func:`select_variant`).
     resolution : int, optional
         Vertex grid of the tile (default: the material's).
+    bounces : int, optional
+        Indirect paths per first hit (default: the material's; 0 = direct light only).
+    clamp : float
+        Largest contribution of one indirect path (per unit irradiance, before exposure).
     lane_budget : int
         Largest number of samples x lights traced in one kernel launch.
 
@@ -353,8 +409,9 @@ def render(material="wool", texels: int = 32, spp: int | None = None, seed: int 
     views = param.direction_set("ubo2003") if views is None else np.asarray(views, float).reshape(-1, 3)
     lights = param.direction_set("ubo2003") if lights is None else np.asarray(lights, float).reshape(-1, 3)
     spp = int(spp or mat.spp)
-    if texels < 1 or spp < 1:
-        raise ValueError(f"texels and spp must be positive, got {texels} and {spp}")
+    bounces = mat.bounces if bounces is None else int(bounces)
+    if texels < 1 or spp < 1 or bounces < 0:
+        raise ValueError(f"texels and spp must be positive, bounces non-negative; got {texels}, {spp}, {bounces}")
     scene, h_min, h_max = build_scene(mat, resolution)
     shape = (texels, texels, len(views), len(lights), 3)
     if out is None:
@@ -365,7 +422,8 @@ def render(material="wool", texels: int = 32, spp: int | None = None, seed: int 
     try:
         for v, wi in enumerate(views):
             rng = np.random.default_rng([int(seed), v])
-            vals = render_view(scene, (h_min, h_max), wi, lights, texels, spp, rng, lane_budget=lane_budget)
+            vals = render_view(scene, (h_min, h_max), wi, lights, texels, spp, rng, bounces=bounces, clamp=clamp,
+                               lane_budget=lane_budget)
             out[:, :, v] = finish(vals, mat).astype(out.dtype)
             bar.update(1)
     finally:
@@ -381,7 +439,7 @@ def angles(dirs: np.ndarray) -> np.ndarray:
 
 def render_to_file(path, material="wool", texels: int = 32, spp: int | None = None, seed: int = 0, *,
                    views=None, lights=None, progress: bool = True, variant: str | None = None,
-                   resolution: int | None = None):
+                   resolution: int | None = None, bounces: int | None = None):
     """Render straight into a ``.btfc`` container (kind ``measured``), streamed view by view.
 
     The file appears atomically when the render finishes (Ctrl-C leaves nothing).
@@ -393,7 +451,9 @@ def render_to_file(path, material="wool", texels: int = 32, spp: int | None = No
     views = param.direction_set("ubo2003") if views is None else np.asarray(views, float).reshape(-1, 3)
     lights = param.direction_set("ubo2003") if lights is None else np.asarray(lights, float).reshape(-1, 3)
     spp = int(spp or mat.spp)
+    bounces = mat.bounces if bounces is None else int(bounces)
     meta = {"material": mat.name, "description": mat.description, "seed": int(seed), "spp": spp,
+            "bounces": bounces, "bounce_clamp": BOUNCE_CLAMP,
             "texels": int(texels), "exposure": float(mat.exposure), "source": "mlvq synth",
             "renderer": "mitsuba " + _mitsuba_version(), "geometry_resolution": int(resolution or mat.resolution)}
     # The writer only reads the template's shape and dtype: a zero-strided view costs no memory.
@@ -403,7 +463,7 @@ def render_to_file(path, material="wool", texels: int = 32, spp: int | None = No
                    metadata=meta)
     with BTFWriter(path, template) as w:
         render(mat, texels, spp, seed, views=views, lights=lights, out=w.data, progress=progress,
-               variant=variant, resolution=resolution)
+               variant=variant, resolution=resolution, bounces=bounces)
     return w.btf
 
 
