@@ -47,7 +47,7 @@ from . import parameterization as param
 from .errors import ConfigError
 from .quantize import entry_quantizer, index_bits, scale_bits, texel_quantizer
 from .ssim import vector_ssim
-from .vq_reference import Book, NumpyCore, candidate_stats
+from .vq_reference import ATTRS, Book, NumpyCore, candidate_stats
 
 DIMS = param.LEVEL_DIMS
 #: Samples below a node of each level (level 0: one chroma point).
@@ -110,13 +110,15 @@ def parse_threshold(spec: str):
 
 
 def make_core(backend: str):
-    """The scoring backend: ``"numpy"`` or ``"opencl"``."""
+    """The scoring backend: ``"numpy"``, ``"opencl"`` or ``"opencl-all"`` (every call on the device)."""
     if backend == "numpy":
         return NumpyCore()
-    if backend == "opencl":
+    if backend in ("opencl", "opencl-all"):
         from .vq_opencl import OpenCLCore
 
-        return OpenCLCore()
+        return OpenCLCore(min_work=0) if backend == "opencl-all" else OpenCLCore()
+    if hasattr(backend, "ssim"):
+        return backend
     raise ConfigError(f"unknown backend {backend!r}; use numpy or opencl")
 
 
@@ -231,16 +233,17 @@ class Encoder:
         if lv == 1:
             s = float(x.sum(dtype=np.float64))
             v = (x / s).astype(np.float32) if s > 0 else np.full(11, 1.0 / 11, np.float32)
+            v = self.q.roundtrip(v)  # the file stores level-1 values log-quantized like scales
             return book.append(values=v[None], rl=v[None])
         ch = x.reshape(DIMS[lv], NVEC[lv - 1])
         ci, crl = self.encode_lum(lv - 1, ch, exact)
         sc = self._child_scales(x, crl, lv)
-        rl = (sc[:, None] * crl).reshape(-1)
+        rl = self.core.reconstruct(self.P[lv - 1], ci, sc)
         if not exact and vector_ssim(x[None], rl[None])[0, 0] < self.t[lv]:
             self.fallbacks += 1
             ci, crl = self.encode_lum(lv - 1, ch, True)
             sc = self._child_scales(x, crl, lv)
-            rl = (sc[:, None] * crl).reshape(-1)
+            rl = self.core.reconstruct(self.P[lv - 1], ci, sc)
         return book.append(index=ci[None], scale=sc[None], rl=rl[None])
 
     def encode_chroma(self, lv, c, exact=False):
@@ -249,7 +252,7 @@ class Encoder:
         B = len(c)
         start = book.count
         tol = self.t["chroma"]
-        pre = None if exact or book.count == 0 else self.core.chroma_dist(book, c, book.count)
+        pre = None if exact or book.count == 0 else self.core.chroma_dist(book, c, book.count, tol=tol)
         idx = np.empty(B, np.int64)
         rec = np.empty((B, NVEC[lv], 2), np.float32)
         for j in range(B):
@@ -258,7 +261,7 @@ class Encoder:
                 if pre is not None:
                     e, _ = self._best(pre[j] <= tol, -pre[j])
                 if e < 0 and book.count > start:
-                    d2 = self.host.chroma_dist(book, c[j:j + 1], book.count)[0, start:]
+                    d2 = self.host.chroma_dist(book, c[j:j + 1], book.count, start, tol)[0]
                     e2, _ = self._best(d2 <= tol, -d2)
                     if e2 >= 0:
                         e = start + e2
@@ -272,7 +275,8 @@ class Encoder:
     def _insert_chroma(self, lv, c, exact):
         book = self.C[lv]
         if lv == 0:
-            return book.append(values=c.reshape(1, 2), rc=c.reshape(1, 1, 2))
+            p = c.reshape(1, 2).astype(np.float16).astype(np.float32)  # the file stores chroma points as float16
+            return book.append(values=p, rc=p.reshape(1, 1, 2))
         ci, crc = self.encode_chroma(lv - 1, c.reshape(DIMS[lv], NVEC[lv - 1], 2), exact)
         return book.append(index=ci[None], rc=crc.reshape(1, -1, 2))
 
@@ -285,7 +289,7 @@ class Encoder:
         pre = cd = None
         if not exact and book.count:
             pre = self._lum_scores(book, x)
-            cd = self.core.chroma_dist(book, c, book.count)
+            cd = self.core.chroma_dist(book, c, book.count, tol=tol)
         idx = np.empty(B, np.int64)
         rec = np.empty((B, NVEC[lv]), np.float32)
         rc = np.empty((B, NVEC[lv], 2), np.float32)
@@ -295,7 +299,7 @@ class Encoder:
                 e, sc = self._best((pre[j] >= thr) & (cd[j] <= tol), pre[j])
             if not exact and book.count > start:
                 s2 = self._host_lum(book, x[j:j + 1], start)
-                d2 = self.host.chroma_dist(book, c[j:j + 1], book.count)[0, start:]
+                d2 = self.host.chroma_dist(book, c[j:j + 1], book.count, start, tol)[0]
                 e2, sc2 = self._best((s2 >= thr) & (d2 <= tol), s2)
                 if e2 >= 0 and sc2 > sc:
                     e = start + e2
@@ -320,14 +324,15 @@ class Encoder:
         book = self.U[lv]
         d, n = DIMS[lv], NVEC[lv - 1]
         ch, cc = x.reshape(d, n), c.reshape(d, n, 2)
+        child = self.M if lv - 1 == self.k else self.U[lv - 1]
         ci, crl, crc = self.encode_upper(lv - 1, ch, cc, exact)
         sc = self._child_scales(x, crl, lv)
-        rl = (sc[:, None] * crl).reshape(-1)
+        rl = self.core.reconstruct(child, ci, sc)
         if not exact and vector_ssim(x[None], rl[None])[0, 0] < self.t[lv]:
             self.fallbacks += 1
             ci, crl, crc = self.encode_upper(lv - 1, ch, cc, True)
             sc = self._child_scales(x, crl, lv)
-            rl = (sc[:, None] * crl).reshape(-1)
+            rl = self.core.reconstruct(child, ci, sc)
         return book.append(index=ci[None], scale=sc[None], rl=rl[None], rc=crc.reshape(1, -1, 2))
 
     def encode_texels(self, y, chroma):
@@ -363,7 +368,7 @@ class Encoder:
         return m
 
     # ---------------------------------------------------------------- checkpoints
-    _ATTRS = ("index", "scale", "values", "rl", "f", "mu", "ex2", "nrm2", "rc")
+    _ATTRS = ATTRS
 
     def state(self) -> dict:
         """All books as arrays (for a checkpoint)."""

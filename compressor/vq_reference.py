@@ -26,6 +26,10 @@ from .ssim import K1, K2, WINDOW
 CHUNK_ELEMENTS = 1 << 22
 
 
+#: The per-entry arrays of a :class:`Book` (saved in checkpoints).
+ATTRS = ("index", "scale", "values", "rl", "f", "mu", "ex2", "nrm2", "rc", "cm")
+
+
 class Book:
     """One codebook and its reconstruction cache (host memory).
 
@@ -58,6 +62,7 @@ class Book:
         self.ex2 = np.zeros((0, self.windows), np.float32)
         self.nrm2 = np.zeros(0, np.float32)
         self.rc = np.zeros((0, n, 2), np.float32) if chroma else None
+        self.cm = np.zeros((0, 2), np.float32) if chroma else None  # chroma means: a cheap lower bound
 
     # -------------------------------------------------------------- storage
     def _grow(self, need: int) -> None:
@@ -72,7 +77,7 @@ class Book:
             out[: self.count] = a[: self.count]
             return out
 
-        for attr in ("index", "scale", "values", "rl", "f", "mu", "ex2", "nrm2", "rc"):
+        for attr in ATTRS:
             a = getattr(self, attr)
             if a is not None:
                 setattr(self, attr, g(a))
@@ -100,6 +105,7 @@ class Book:
             self.f[sl], self.mu[sl], self.ex2[sl], self.nrm2[sl] = f, mu, ex2, nrm2
         if rc is not None:
             self.rc[sl] = rc
+            self.cm[sl] = np.asarray(rc, np.float32).mean(axis=1)
         self.count = start + k
         return start
 
@@ -173,6 +179,10 @@ class NumpyCore:
     def rebuild(self, books) -> None:
         """Caches were rebuilt on the host after a resume (nothing to mirror here)."""
 
+    def reconstruct(self, child: Book, idx, scale) -> np.ndarray:
+        """Reconstruction ``(d * m,)`` of a new entry: ``scale[j] * child.rl[idx[j]]`` concatenated."""
+        return (np.asarray(scale, np.float32)[:, None] * child.rl[np.asarray(idx, np.int64)]).reshape(-1)
+
     # -------------------------------------------------------------- scoring
     def ssim(self, book: Book, cand, a, L, stop: int, ids=None) -> np.ndarray:
         """SSIM of candidates against entries.
@@ -220,20 +230,40 @@ class NumpyCore:
         nx = (x.astype(np.float64) ** 2).sum(1)
         out = np.empty((x.shape[0], stop), np.float64)
         step = max(1, CHUNK_ELEMENTS // max(1, book.n))
+        xsum = x.sum(1, dtype=np.float64)
         for e0 in range(0, stop, step):
             e1 = min(stop, e0 + step)
-            y = _scaled(book.rl[e0:e1], book.f[e0:e1])
-            out[:, e0:e1] = nx[:, None] + book.nrm2[None, e0:e1] - 2.0 * (x @ y.T)
+            f = book.f[e0:e1]
+            # (x . rl) * f instead of x . (rl * f): no copy of the entries; zero entries score as ones
+            dot = (x @ book.rl[e0:e1].T).astype(np.float64) * f[None, :]
+            dot[:, f == 0] = xsum[:, None]
+            out[:, e0:e1] = nx[:, None] + book.nrm2[None, e0:e1] - 2.0 * dot
         return out
 
-    def chroma_dist(self, book: Book, cand, stop: int) -> np.ndarray:
-        """Largest absolute chroma difference (C, stop) of candidates ``(C, n, 2)`` and entries."""
-        cand = np.asarray(cand, np.float32).reshape(len(cand), -1)
-        C, m = cand.shape
-        out = np.empty((C, stop), np.float32)
+    def chroma_dist(self, book: Book, cand, stop: int, start: int = 0, tol=None) -> np.ndarray:
+        """Largest absolute chroma difference (C, stop - start) of candidates ``(C, n, 2)`` and entries ``start..stop``.
+
+        With ``tol``, pairs whose chroma means already differ by more than
+        ``tol`` (a lower bound of the largest difference) get that bound
+        instead of the exact value: the match decision is the same.
+        """
+        cand = np.asarray(cand, np.float32)
+        C = len(cand)
+        cm = cand.reshape(C, -1, 2).mean(axis=1)
+        cand = cand.reshape(C, -1)
         rc = book.rc.reshape(book.rc.shape[0], -1)
+        if tol is not None:
+            out = np.abs(cm[:, None, :] - book.cm[None, start:stop]).max(-1)
+            ci, ei = np.nonzero(out <= tol)
+            step = max(1, CHUNK_ELEMENTS // max(1, cand.shape[1]))
+            for p0 in range(0, len(ci), step):
+                c_, e_ = ci[p0:p0 + step], ei[p0:p0 + step]
+                out[c_, e_] = np.abs(cand[c_] - rc[start + e_]).max(-1)
+            return out
+        m = cand.shape[1]
+        out = np.empty((C, stop - start), np.float32)
         step = max(1, CHUNK_ELEMENTS // max(1, C * m))
-        for e0 in range(0, stop, step):
+        for e0 in range(start, stop, step):
             e1 = min(stop, e0 + step)
-            out[:, e0:e1] = np.abs(cand[:, None, :] - rc[None, e0:e1]).max(-1)
+            out[:, e0 - start:e1 - start] = np.abs(cand[:, None, :] - rc[None, e0:e1]).max(-1)
         return out

@@ -1,0 +1,81 @@
+"""``mlvq compress INPUT -o OUT.mlvq``: MLVQ-compress any supported BTF."""
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import tempfile
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "compress", help="compress a BTF into a .mlvq file",
+        description="Compress a BTF (.btfc, UBO2014 .btf, or a UBO2003/UTIA/ATRIUM image folder) with "
+                    "multi-level vector quantization. Measured data is resampled onto the MLVQ grid first. "
+                    "Checkpoints are written to OUT.ckpt while it runs; --resume continues from one.")
+    p.add_argument("input", help="BTF file or image folder")
+    p.add_argument("-o", "--output", required=True, help="output .mlvq file (written atomically)")
+    p.add_argument("--scheme", default="2d", help="luminance/chroma separation level: 1d, 2d, 3d, 4d or best "
+                                                  "(all four, the smallest file wins) [2d]")
+    p.add_argument("--quality", type=float, default=None,
+                   help="target vector SSIM of a texel in (0, 1]; lower levels get stricter thresholds [0.9]")
+    p.add_argument("--threshold", action="append", default=[], metavar="LEVEL=V",
+                   help="expert override of one threshold: LEVEL 1-4 (SSIM) or chroma (tolerance); repeatable")
+    p.add_argument("--backend", choices=("opencl", "numpy"), default="opencl", help="scoring backend [opencl]")
+    p.add_argument("--preselect", type=int, default=None,
+                   help="L2 nearest candidates kept before exact SSIM; 0 = exhaustive search [16]")
+    p.add_argument("--resume", action="store_true", help="continue from OUT.ckpt if it exists")
+    p.add_argument("--checkpoint-every", type=float, default=60.0, metavar="S",
+                   help="seconds between checkpoints [60]")
+    p.add_argument("--no-huffman", action="store_true", help="write every index stream fixed width (C.R.4)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=run)
+
+
+def _terminate_as_interrupt(signum, frame):
+    # SIGTERM unwinds like Ctrl-C, so atomic writers delete their temporary files
+    raise KeyboardInterrupt
+
+
+@contextlib.contextmanager
+def _resampled(path, progress):
+    """The input as a resampled BTF (measured data resampled into a temporary .btfc)."""
+    from ..readers import read_btf
+
+    btf = read_btf(path, progress=progress)
+    if btf.kind == "resampled":
+        yield btf
+        return
+    from ..resample import resample
+
+    with tempfile.TemporaryDirectory(prefix="mlvq-compress-") as tmp:
+        yield resample(btf, os.path.join(tmp, "resampled.btfc"), dtype="float32", progress=progress)
+
+
+def run(args) -> int:
+    from .. import encoder
+    from ..mlvq_format import write_mlvq
+
+    signal.signal(signal.SIGTERM, _terminate_as_interrupt)
+    quality = encoder.DEFAULT_QUALITY if args.quality is None else args.quality
+    overrides = dict(encoder.parse_threshold(t) for t in args.threshold)
+    encoder.thresholds_for(quality, overrides)  # option errors before any work
+    preselect = encoder.DEFAULT_PRESELECT if args.preselect is None else args.preselect
+    ckpt = args.output + ".ckpt"
+    if str(args.scheme).lower() != "best":
+        encoder.parse_scheme(args.scheme)
+    with _resampled(args.input, not args.quiet) as btf:
+        m = encoder.compress(btf, scheme=args.scheme, quality=quality, backend=args.backend,
+                             progress=not args.quiet, checkpoint=ckpt, resume=args.resume,
+                             preselect=preselect, thresholds=overrides, checkpoint_every=args.checkpoint_every)
+    m.metadata["source"] = os.path.basename(os.fspath(args.input))
+    sizes = write_mlvq(args.output, m, huffman=not args.no_huffman)
+    with contextlib.suppress(FileNotFoundError):
+        os.unlink(ckpt)
+    if not args.quiet:
+        from ..sizes import size_report
+
+        rep = size_report(m)
+        print(f"{args.output}: scheme {m.scheme}d, {sizes['total']} bytes, C.R.4 1:{rep['cr4']:.0f}, "
+              f"HC 1:{rep['hc']:.0f}, {m.metadata['time_s']:.1f} s on {m.metadata['device']}")
+    return 0
