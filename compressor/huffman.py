@@ -457,6 +457,40 @@ def _read_tree(buf: bytes, tree_mode: int, alphabet: int, max_len: int, path, fi
     return lengths
 
 
+#: Streams of at most this many sync chunks are decoded symbol by symbol in plain Python:
+#: below a few thousand symbols that beats one numpy step (a dozen small temporaries) per symbol.
+_PY_CHUNKS = 4
+
+
+def _decode_python(coded: bytes, starts, count, sync, can: Canonical, total_bits, path, field, out) -> np.ndarray:
+    """Decode ``count`` symbols chunk by chunk with integer arithmetic; return each chunk's end bit."""
+    from bisect import bisect_right
+
+    L = can.max_len
+    data = coded + b"\0\0\0\0"
+    ends = can.ends.tolist()
+    offset, first, order = can.offset.tolist(), can.first.tolist(), can.order.tolist()
+    frm = int.from_bytes
+    ends_at = []
+    i = 0
+    for c, start in enumerate(starts.tolist()):
+        p = start
+        for _ in range(min(sync, count - i)):
+            b = p >> 3
+            win = ((frm(data[b:b + 4], "big") << (p & 7)) & 0xFFFFFFFF) >> (32 - L)
+            li = bisect_right(ends, win)
+            if li >= L:
+                _fail(path, field, "valid Huffman codes", f"an unassigned code near bit {p}")
+            ln = li + 1
+            out[i] = order[offset[ln] + (win >> (L - ln)) - first[ln]]
+            p += ln
+            if p > total_bits:
+                _fail(path, field, f"codes within {total_bits} coded bits", "a code running past the end")
+            i += 1
+        ends_at.append(p)
+    return np.asarray(ends_at, dtype=np.int64)
+
+
 def decode_stream(buf, count: int, alphabet: int, path=None, field: str = "stream") -> np.ndarray:
     """Read an index stream written by :func:`encode_stream`.
 
@@ -531,6 +565,14 @@ def decode_stream(buf, count: int, alphabet: int, path=None, field: str = "strea
         _fail(path, f"{field}.sync", f"chunk offsets increasing by at least {sync} bits, within {total_bits}",
               "offsets out of order or range")
     can = Canonical.from_lengths(lengths)
+    if n_chunks <= _PY_CHUNKS:
+        out = np.empty(count, dtype=np.uint32)
+        pos_end = _decode_python(bytes(buf[coded_at:]), starts, count, sync, can, total_bits, path, field, out)
+        if n_chunks > 1 and np.any(pos_end[:-1] != starts[1:]):
+            _fail(path, f"{field}.sync", "chunks ending where the next one starts", "a mismatch")
+        if (int(pos_end[-1]) + 7) // 8 != coded_bytes:
+            _fail(path, field, f"{(int(pos_end[-1]) + 7) // 8} coded bytes", f"{coded_bytes} bytes")
+        return out
     L = can.max_len
     data = np.zeros(coded_bytes + 4, dtype=np.uint32)
     data[:coded_bytes] = np.frombuffer(buf[coded_at:], dtype=np.uint8)
