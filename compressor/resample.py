@@ -194,43 +194,135 @@ def resample(measured: BTF, out_path=None, *, dtype: str = "float16", progress: 
                 release_pages(w.data)
                 release_pages(measured.data)
         return w.btf
-    m = resampling_matrix(measured.view_vectors(), measured.light_vectors(), measured.path)
-    nv, nl = measured.data.shape[2], measured.data.shape[3]
-    meta.update({"resampling": METHOD, "resampled_from": measured.path,
-                 "measured_directions": [int(nv), int(nl)]})
+    meta.update({"resampled_from": measured.path})
+    rows = max(1, block_texels // W)
+
+    def blocks():
+        for y0 in range(0, H, rows):
+            y1 = min(H, y0 + rows)
+            yield y0, y1, measured.data[y0:y1]
+            release_pages(measured.data)        # the input's pages too: resident memory stays at one block
+
+    return resample_blocks(blocks(), H, W, measured.view_vectors(), measured.light_vectors(), out_path,
+                           hdr=measured.hdr, metadata=meta, dtype=dtype, progress=progress, path=measured.path)
+
+
+def resample_blocks(blocks, height: int, width: int, views: np.ndarray, lights: np.ndarray, out_path=None, *,
+                    hdr: bool, metadata: dict | None = None, dtype: str = "float16", progress: bool = True,
+                    path=None) -> BTF:
+    """Resample measured values arriving in blocks of texel rows (the streaming core of :func:`resample`).
+
+    Parameters
+    ----------
+    blocks : iterable of (y0, y1, values)
+        Texel rows ``y0 .. y1 - 1`` as ``(y1 - y0, width, n_views, n_lights, 3)``,
+        covering every row once, in any order (e.g. :func:`compressor.readers.fmf.iter_blocks`).
+    height, width : int
+    views, lights : ndarray (N, 3)
+        Measured unit vectors, local frame.
+    out_path : str or os.PathLike, optional
+        Stream into this ``.btfc`` (atomic); ``None`` builds the result in memory.
+    hdr : bool
+    metadata : dict, optional
+        Provenance to keep; the resampling method is added.
+    dtype : {"float16", "float32"}
+    progress : bool
+    path : str, optional
+        Source file named in error messages.
+
+    Returns
+    -------
+    BTF
+        kind ``"resampled"``.
+    """
+    dt = np.dtype(dtype)
+    shape = (height, width, *param.GRID_SHAPE, 3)
+    m = resampling_matrix(views, lights, path)
+    meta = dict(metadata or {})
+    meta.update({"resampling": METHOD, "measured_directions": [len(views), len(lights)]})
     if out_path is None:
         data = np.empty(shape, dtype=dt)
-        _apply(m, measured, data, block_texels, progress)
-        return BTF(data=data, kind="resampled", hdr=measured.hdr, metadata=meta)
+        _apply(m, blocks, data, height * width, progress, path)
+        return BTF(data=data, kind="resampled", hdr=hdr, metadata=meta)
     template = BTF(data=np.lib.stride_tricks.as_strided(np.zeros((), dt), shape, (0,) * 7),
-                   kind="resampled", hdr=measured.hdr, metadata=meta)
+                   kind="resampled", hdr=hdr, metadata=meta)
     with BTFWriter(out_path, template) as w:
-        _apply(m, measured, w.data, block_texels, progress)
+        _apply(m, blocks, w.data, height * width, progress, path)
     return w.btf
 
 
-def _apply(m: sp.csr_matrix, measured: BTF, dst, block_texels: int, progress: bool) -> None:
-    H, W = measured.height, measured.width
-    nv, nl = measured.data.shape[2], measured.data.shape[3]
+def _apply(m: sp.csr_matrix, blocks, dst, total: int, progress: bool, path) -> None:
+    W = dst.shape[1]
     limit = float(np.finfo(dst.dtype).max)
-    rows = max(1, block_texels // W)
-    with tqdm(total=H * W, desc="resampling", unit="texel", unit_scale=True, disable=not progress) as bar:
-        for y0 in range(0, H, rows):
-            y1 = min(H, y0 + rows)
+    done = np.zeros(dst.shape[0], dtype=bool)
+    with tqdm(total=total, desc="resampling", unit="texel", unit_scale=True, disable=not progress) as bar:
+        for y0, y1, values in blocks:
             n = (y1 - y0) * W
-            block = np.asarray(measured.data[y0:y1], dtype=np.float32).reshape(n, nv * nl, 3)
+            block = np.asarray(values, dtype=np.float32).reshape(n, m.shape[1], 3)
             # (pairs, texels * 3): one sparse product resamples every texel and channel of the block.
-            x = np.ascontiguousarray(block.transpose(1, 0, 2)).reshape(nv * nl, n * 3)
+            x = np.ascontiguousarray(block.transpose(1, 0, 2)).reshape(m.shape[1], n * 3)
+            del block
             y = (m @ x).reshape(param.N_GRID, n, 3).transpose(1, 0, 2)
+            del x
             peak = float(y.max())
             if peak > limit:
-                raise BTFFormatError(measured.path, "values", f"at most {limit:g} for {dst.dtype.name} output",
-                                     f"{peak:g}")
+                raise BTFFormatError(path, "values", f"at most {limit:g} for {dst.dtype.name} output", f"{peak:g}")
             dst[y0:y1] = y.reshape(y1 - y0, W, *param.GRID_SHAPE, 3)
-            # Keep resident memory at one block: mapped pages of both files would otherwise pile up.
+            done[y0:y1] = True
+            # Keep resident memory at one block: mapped pages would otherwise pile up.
             release_pages(dst)
-            release_pages(measured.data)
             bar.update(n)
+    if not done.all():
+        raise BTFFormatError(path, "texel rows", f"all {len(done)} rows", f"{int(done.sum())} rows")
 
 
-__all__ = ["resample", "resampling_matrix", "DiskInterpolator", "disk", "METHOD", "save_btf"]
+def resample_file(src, out_path, *, dtype: str = "float16", progress: bool = True, block_texels: int = 512,
+                  keep_measured=None) -> BTF:
+    """Resample any supported BTF input into ``out_path`` (what ``mlvq resample`` runs).
+
+    ``.btfc`` inputs are memory-mapped; UBO2014 FMF files are reconstructed
+    block by block straight into the resampler (no measured copy on disk); image
+    folders are read per view, so they are first decoded into a temporary
+    float32 measured container beside ``out_path`` (``keep_measured`` keeps it
+    under that name), which is removed afterwards.
+
+    Raises
+    ------
+    BTFFormatError
+        Malformed input, or a compressed ``.mlvq`` file.
+    """
+    import contextlib
+    import os
+    import tempfile
+
+    from .readers import detect, fmf, read_btf
+
+    kind = detect(src)
+    if kind == "mlvq":
+        raise BTFFormatError(src, "input", "a measured BTF (.btfc, .btf or image folder)",
+                             "a compressed .mlvq file (use mlvq decode)")
+    if kind == "fmf" and keep_measured is None:
+        h = fmf.read_header(src)
+        vec = lambda a: np.stack(param.spherical_to_local(a[:, 0], a[:, 1]), axis=-1)  # noqa: E731
+        meta = {"source": os.path.abspath(h.path), "format": "ubo2014-fmf", "components": h.n_components,
+                "resampled_from": os.fspath(src)}
+        blocks = ((y0, y1, v) for y0, y1, v, _ in fmf.iter_blocks(h, block_texels=block_texels))
+        return resample_blocks(blocks, h.height, h.width, vec(h.views),
+                               vec(h.lights), out_path, hdr=True, metadata=meta, dtype=dtype, progress=progress,
+                               path=h.path)
+    if kind == "btfc":
+        return resample(read_btf(src), out_path, dtype=dtype, progress=progress, block_texels=block_texels)
+    with contextlib.ExitStack() as stack:
+        tmp = keep_measured
+        if tmp is None:
+            folder = os.path.dirname(os.path.abspath(out_path))
+            os.makedirs(folder, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(prefix=".measured.", suffix=".btfc", dir=folder)
+            os.close(fd)
+            stack.callback(lambda: os.path.exists(tmp) and os.unlink(tmp))
+        # float32 keeps the decoded values exactly as read; the file is memory-mapped, not loaded.
+        measured = read_btf(src, tmp, dtype="float32", progress=progress)
+        return resample(measured, out_path, dtype=dtype, progress=progress, block_texels=block_texels)
+
+
+__all__ = ["resample", "resample_blocks", "resample_file", "resampling_matrix", "DiskInterpolator", "disk", "METHOD", "save_btf"]

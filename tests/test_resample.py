@@ -175,6 +175,27 @@ def test06_cli_resample_container_fmf_and_folder(tmp_path, capsys):
     assert main(["resample", str(tmp_path / "f.btf"), "-o", str(out), "--no-progress", "--dtype", "float32"]) == 0
     assert sorted(os.listdir(out.parent)) == ["rf.btfc"]
     np.testing.assert_allclose(open_btf(out).data, ref.data, rtol=1e-5, atol=1e-6)
+    assert open_btf(out).metadata["format"] == "ubo2014-fmf"
+    # Image folder: decoded into a temporary container (removed), or kept with --keep-measured.
+    from PIL import Image
+
+    folder = tmp_path / "imgs"
+    folder.mkdir()
+    rng = np.random.default_rng(6)
+    for tv, pv in ((0, 0), (30, 0), (30, 120), (60, 240)):
+        for tl, pl in ((0, 0), (15, 60), (45, 180), (75, 300)):
+            Image.fromarray(rng.integers(0, 256, (2, 3, 3), dtype=np.uint8)).save(
+                folder / f"tl{tl:03d}_pl{pl:03d}_tv{tv:03d}_pv{pv:03d}.png")
+    from compressor.readers import read_btf
+
+    want = resample(read_btf(folder, progress=False), dtype="float32", progress=False).data
+    out = tmp_path / "img" / "ri.btfc"
+    assert main(["resample", str(folder), "-o", str(out), "--no-progress", "--dtype", "float32"]) == 0
+    assert sorted(os.listdir(out.parent)) == ["ri.btfc"]
+    np.testing.assert_array_equal(open_btf(out).data, want)
+    keep = tmp_path / "img" / "measured.btfc"
+    assert main(["resample", str(folder), "-o", str(out), "--no-progress", "--keep-measured", str(keep)]) == 0
+    assert open_btf(keep).data.shape == (2, 3, 4, 4, 3)
 
 
 def test07_cli_resample_bad_input_exits_2_without_traceback(tmp_path, capsys):
