@@ -1,9 +1,7 @@
 """The .mlvq format: lossless round trips w.r.t. the quantized codebooks, and every corruption refused."""
 from __future__ import annotations
 
-import json
 import struct
-import zlib
 
 import numpy as np
 import pytest
@@ -242,3 +240,24 @@ def test21_cli_decode_reports_error(tmp_path, good, capsys):
     err = capsys.readouterr().err
     assert rc == 2 and err.startswith("mlvq: error: ") and str(bad) in err and "Traceback" not in err
     assert not (tmp_path / "out.btfc").exists()
+
+
+@pytest.mark.parametrize("what", ["version", "parameterization"])
+def test22_plugin_refuses_unknown_version_or_parameterization(tmp_path, good, what):
+    """Issue 6 item 6: the `btf` plugin loads through read_mlvq and names both version and parameterization."""
+    mi = pytest.importorskip("mitsuba")
+    mi.set_variant("scalar_rgb")
+    import mitsuba_btf  # noqa: F401  (registers `btf`)
+
+    blob = good[1]
+    if what == "version":
+        blob = blob[:4] + struct.pack("<H", 9) + blob[6:]
+    else:
+        blob = _header_edit(blob, lambda h: h.update(parameterization="ubo2014-151x151"))
+    bad = tmp_path / "bad.mlvq"
+    bad.write_bytes(blob)
+    with pytest.raises(Exception) as e:
+        mi.load_dict({"type": "btf", "filename": str(bad)})
+    msg = str(e.value)
+    assert str(bad) in msg and GRID_NAME in msg and "version 1" in msg
+    assert ("version 9" if what == "version" else "ubo2014-151x151") in msg
