@@ -10,6 +10,20 @@ import os
 import tempfile
 
 
+def _umask() -> int:
+    """The process umask, read without changing it where Linux allows (os.umask is not thread-safe)."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except OSError:
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
 @contextlib.contextmanager
 def atomic_path(target, suffix: str | None = None):
     """Yield a temporary path in the target's folder; rename it onto ``target`` on success.
@@ -34,6 +48,8 @@ def atomic_path(target, suffix: str | None = None):
         suffix = os.path.splitext(target)[1]
     fd, tmp = tempfile.mkstemp(prefix="." + os.path.basename(target) + ".", suffix=".part" + suffix, dir=folder)
     os.close(fd)
+    # mkstemp creates 0600; give the output the mode a plain open() would (0666 minus the umask).
+    os.chmod(tmp, 0o666 & ~_umask())
     try:
         yield tmp
         os.replace(tmp, target)
