@@ -48,3 +48,16 @@ def test03_decode_missing_file(tmp_path, capsys):
     rc = main(["decode", str(tmp_path / "nope.mlvq"), "-o", str(tmp_path / "o.btfc")])
     assert rc == 2 and "nope.mlvq" in capsys.readouterr().err
     assert list(tmp_path.iterdir()) == []
+
+
+def test04_failed_decode_leaves_no_file(tmp_path):
+    """A decode that dies after some chunks were written leaves neither the target nor a temporary file."""
+    from compressor.commands.decode import decode_to_btfc
+
+    m = random_mlvq(5, 3, False, height=4, width=4)
+    m.texel_index = m.texel_index.copy()
+    m.texel_index[-1] = 10 ** 6          # unvalidated in-memory codebooks: the last chunk cannot decode
+    out = tmp_path / "out.btfc"
+    with pytest.raises(IndexError):
+        decode_to_btfc(m, out, chunk=4, progress=False)
+    assert list(tmp_path.iterdir()) == []
