@@ -379,7 +379,7 @@ class Encoder:
                 v = getattr(b, a)
                 if v is not None:
                     out[f"{b.name}.{a}"] = v[: b.count]
-        out["pairs"] = np.array(list(self.pairs.items()), np.int64).reshape(-1, 3) if self.pairs else np.zeros((0, 3), np.int64)
+        out["pairs"] = np.array([(a, b, e) for (a, b), e in self.pairs.items()], np.int64).reshape(-1, 3)
         out["fallbacks"] = np.array(self.fallbacks)
         return out
 
@@ -413,7 +413,7 @@ def _config_key(cfg: dict) -> str:
 
 def compress(btf, scheme=2, quality=DEFAULT_QUALITY, backend="opencl", progress=True, checkpoint=None,
              resume=False, preselect=DEFAULT_PRESELECT, thresholds=None, checkpoint_every=60.0,
-             hdr=None, batch=TEXEL_BATCH) -> cbk.MLVQ:
+             hdr=None, batch=TEXEL_BATCH, stop_after=None) -> cbk.MLVQ:
     """Compress a resampled BTF into MLVQ codebooks.
 
     Parameters
@@ -438,6 +438,11 @@ def compress(btf, scheme=2, quality=DEFAULT_QUALITY, backend="opencl", progress=
         Expert overrides for :func:`thresholds_for`.
     hdr : bool, optional
         Defaults to ``btf.hdr`` (False for a bare array).
+    batch : int
+        Texels scored together at the top level (part of the result's definition).
+    stop_after : int, optional
+        Write a checkpoint and raise :class:`KeyboardInterrupt` once this many
+        texels are encoded (a time-boxed run; the tests' interruption).
 
     Returns
     -------
@@ -483,6 +488,11 @@ def compress(btf, scheme=2, quality=DEFAULT_QUALITY, backend="opencl", progress=
             done = b1
             if bar is not None:
                 bar.update(b1 - b0)
+            if stop_after is not None and done >= stop_after and done < N:
+                if checkpoint:
+                    _save_checkpoint(checkpoint, key, enc, tex_idx, tex_scale, done,
+                                     elapsed0 + time.perf_counter() - t0)
+                raise KeyboardInterrupt(f"stopped after {done} texels")
             if checkpoint and done < N and time.monotonic() - last_ckpt >= checkpoint_every:
                 _save_checkpoint(checkpoint, key, enc, tex_idx, tex_scale, done,
                                  elapsed0 + time.perf_counter() - t0)

@@ -1,0 +1,132 @@
+"""The MLVQ encoder: backends agree, decoding keeps the thresholds' promise, every scheme decodes."""
+import numpy as np
+import pytest
+
+from btf_fixtures import synthetic_btf
+from compressor import colour
+from compressor import parameterization as param
+from compressor.codebooks import decode_at, decode_texels
+from compressor.encoder import compress, parse_scheme, parse_threshold, thresholds_for
+from compressor.errors import ConfigError
+from compressor.mlvq_format import quantize_mlvq
+from compressor.ssim import vector_ssim
+
+
+@pytest.fixture(scope="module")
+def small():
+    return synthetic_btf(4, 4, seed=1, repeats=3)
+
+
+def _texel_ssim(ref_rgb, m):
+    """Vector SSIM (up to scale) of each decoded texel's luminance, largest chroma error, texel scale error.
+
+    Chroma is compared as stored (decode_at), not re-derived from clamped RGB.
+    """
+    g = np.meshgrid(*[np.arange(n) for n in param.GRID_SHAPE], indexing="ij")
+    y1, c1 = decode_at(m, np.arange(m.n_texels).reshape(-1, 1, 1, 1, 1), *g)
+    y1, c1 = y1.reshape(m.n_texels, -1), c1.reshape(m.n_texels, -1, 2)
+    y0, c0 = colour.rgb_to_lum_chroma(ref_rgb.reshape(m.n_texels, -1, 3), m.colour_model)
+    s = np.array([vector_ssim(y0[i:i + 1], y1[i:i + 1])[0, 0] for i in range(m.n_texels)])
+    scale_err = np.abs(y1.sum(1) / y0.sum(1) - 1)
+    return s, np.abs(c1 - c0).max(), scale_err
+
+
+def _assert_same_codebooks(a, b, tol):
+    assert a.codebook_sizes() == b.codebook_sizes()
+    np.testing.assert_array_equal(a.texel_index, b.texel_index)
+    np.testing.assert_array_equal(a.M, b.M)
+    for lv in a.lum:
+        np.testing.assert_array_equal(a.lum[lv].index, b.lum[lv].index)
+        np.testing.assert_allclose(a.lum[lv].scale, b.lum[lv].scale, rtol=tol)
+    for lv in a.upper:
+        np.testing.assert_array_equal(a.upper[lv].index, b.upper[lv].index)
+        np.testing.assert_allclose(a.upper[lv].scale, b.upper[lv].scale, rtol=tol)
+    for lv in a.chroma:
+        np.testing.assert_array_equal(a.chroma[lv].index, b.chroma[lv].index)
+    np.testing.assert_allclose(a.lum_values, b.lum_values, rtol=tol)
+    np.testing.assert_allclose(a.chroma_points, b.chroma_points, rtol=tol)
+    np.testing.assert_allclose(a.texel_scale, b.texel_scale, rtol=tol)
+
+
+@pytest.mark.parametrize("scheme", [1, 2, 3, 4])
+def test01_every_scheme_decodes_within_thresholds(small, scheme):
+    q = 0.9
+    m = compress(small, scheme=scheme, quality=q, backend="numpy", progress=False)
+    m.validate()
+    t = thresholds_for(q)
+    s, cerr, serr = _texel_ssim(small, m)
+    # promise: every node's reconstruction has SSIM >= its level's threshold; the texel is level 4
+    assert s.min() >= t[4] - 1e-6, s.min()
+    assert cerr <= t["chroma"] + 1e-3          # float16 chroma points add <= 5e-4
+    assert serr.max() < 0.02                    # 8-bit texel scale quantization (about 1.8 % per step)
+    # repeated texels are shared whole
+    assert m.texel_index[0] == m.texel_index[-1]
+    assert m.metadata["backend"] == "numpy" and m.metadata["thresholds"]["4"] == t[4]
+    # the reconstruction caches were built from quantized values: writing the file changes nothing
+    np.testing.assert_allclose(decode_texels(quantize_mlvq(m)), decode_texels(m), rtol=1e-5, atol=1e-7)
+
+
+@pytest.mark.parametrize("scheme", [1, 2, 4])
+def test02_opencl_builds_the_same_codebooks(small, scheme, cl_ctx):
+    """Identical indices; floats within 1e-6 relative (in practice bit-identical)."""
+    from compressor.vq_opencl import OpenCLCore
+
+    a = compress(small, scheme=scheme, quality=0.9, backend="numpy", progress=False, preselect=4)
+    b = compress(small, scheme=scheme, quality=0.9, backend=OpenCLCore(cl_ctx, min_work=0), progress=False,
+                 preselect=4)
+    assert a.metadata["backend"] == "numpy" and b.metadata["backend"] == "opencl"
+    _assert_same_codebooks(a, b, 1e-6)
+
+
+def test03_quality_trades_size(small):
+    lo = compress(small, scheme=2, quality=0.7, backend="numpy", progress=False)
+    hi = compress(small, scheme=2, quality=0.99, backend="numpy", progress=False)
+    n_lo = sum(v for k, v in lo.codebook_sizes().items() if k != "texels")
+    n_hi = sum(v for k, v in hi.codebook_sizes().items() if k != "texels")
+    assert n_lo < n_hi
+    s_lo, _, _ = _texel_ssim(small, lo)
+    s_hi, _, _ = _texel_ssim(small, hi)
+    assert s_hi.min() >= 0.99 - 1e-6 and s_lo.min() >= 0.7 - 1e-6
+
+
+def test04_exhaustive_and_preselected_keep_the_promise(small):
+    ex = compress(small, scheme=2, quality=0.95, backend="numpy", progress=False, preselect=0)
+    pre = compress(small, scheme=2, quality=0.95, backend="numpy", progress=False, preselect=2)
+    for m in (ex, pre):
+        assert _texel_ssim(small, m)[0].min() >= 0.95 - 1e-6
+
+
+def test05_resume_equals_uninterrupted(small, tmp_path):
+    data = np.concatenate([small, synthetic_btf(4, 4, seed=2)], axis=0)   # 32 texels = 2 batches
+    full = compress(data, scheme=2, backend="numpy", progress=False)
+    ck = tmp_path / "x.ckpt"
+    with pytest.raises(KeyboardInterrupt):
+        compress(data, scheme=2, backend="numpy", progress=False, checkpoint=str(ck), stop_after=16)
+    assert ck.exists()
+    res = compress(data, scheme=2, backend="numpy", progress=False, checkpoint=str(ck), resume=True)
+    _assert_same_codebooks(full, res, 0)
+    with pytest.raises(ConfigError, match="another input or other settings"):
+        compress(data, scheme=2, quality=0.8, backend="numpy", progress=False, checkpoint=str(ck), resume=True)
+
+
+def test06_options():
+    assert thresholds_for(0.9)[4] == 0.9
+    t = thresholds_for(0.9, {2: 0.5, "chroma": 0.1})
+    assert t[2] == 0.5 and t["chroma"] == 0.1 and t[1] > t[3] > t[4]
+    assert parse_threshold("chroma=0.01") == ("chroma", 0.01) and parse_threshold("3=0.9") == (3, 0.9)
+    assert parse_scheme("3d") == 3
+    for bad in (lambda: thresholds_for(1.5), lambda: parse_threshold("x"), lambda: parse_scheme("5d"),
+                lambda: thresholds_for(0.9, {7: 1})):
+        with pytest.raises(ConfigError):
+            bad()
+    with pytest.raises(ConfigError, match="resampled BTF"):
+        compress(np.zeros((2, 2, 3)), backend="numpy", progress=False)
+
+
+def test07_best_keeps_the_smallest(small):
+    from compressor.sizes import size_report
+
+    best = compress(small[:2], scheme="best", quality=0.9, backend="numpy", progress=False)
+    sizes = best.metadata["schemes"]
+    assert set(sizes) == {"1d", "2d", "3d", "4d"}
+    assert size_report(best)["cr4_bytes"] == min(sizes.values())
