@@ -306,3 +306,16 @@ def test09_codebooks_that_could_gather_out_of_bounds_are_refused(defect):
     with pytest.raises(BTFFormatError) as e:
         mitsuba_btf.memory_source(m)
     assert field in str(e.value)
+
+
+def test10_docs_mirror_the_docstring_parameters():
+    import re
+
+    from mitsuba_btf import bsdf
+
+    names = re.findall(r"^ \* - (\w+)$", bsdf.__doc__, re.M)
+    assert names == ["filename", "to_uv", "tile", "scale"]
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    doc = open(os.path.join(root, "docs", "plugin.md"), encoding="utf-8").read()
+    for n in names:
+        assert f"| `{n}` " in doc, n
