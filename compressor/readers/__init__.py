@@ -10,6 +10,8 @@ a folder of images     :mod:`compressor.readers.ubo2003` (UBO2003, UTIA, ATRIUM)
 
 The kind is decided by content (magic bytes), not only by extension, so a
 renamed file still opens or fails with a clear :class:`BTFFormatError`.
+:mod:`compressor.readers.summary` describes any of them for ``mlvq info``.
+Formats, naming and error cases: docs/data.md.
 """
 from __future__ import annotations
 
