@@ -196,6 +196,14 @@ def test06_cli_resample_container_fmf_and_folder(tmp_path, capsys):
     keep = tmp_path / "img" / "measured.btfc"
     assert main(["resample", str(folder), "-o", str(out), "--no-progress", "--keep-measured", str(keep)]) == 0
     assert open_btf(keep).data.shape == (2, 3, 4, 4, 3)
+    # mlvq info on the resampled result.
+    import json
+
+    capsys.readouterr()
+    assert main(["info", str(out), "--json", "--no-progress"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["kind"] == "resampled" and d["directions"] == {"grid": "hfm10-16x7x11x11", "samples_per_texel": 13552}
+    assert d["values"]["max"] == pytest.approx(float(open_btf(out).data.max()))
 
 
 def test07_cli_resample_bad_input_exits_2_without_traceback(tmp_path, capsys):
