@@ -110,7 +110,7 @@ def mlvq_points(resampled, *, qualities=DEFAULT_QUALITIES, schemes=DEFAULT_SCHEM
     jobs = [(q, k) for q in qualities for k in schemes]
     for q, k in tqdm(jobs, desc="MLVQ sweep", unit="run", disable=not progress):
         t0 = time.perf_counter()
-        m = compress(resampled, scheme=k, quality=q, backend=backend, progress=False)
+        m = compress(resampled, scheme=k, quality=q, backend=backend, progress=progress)
         enc_s = time.perf_counter() - t0
         rep = size_report(m)
         t1 = time.perf_counter()
@@ -217,6 +217,7 @@ def main(argv=None) -> int:
                                  description="BTF-level SSIM vs compression ratio: MLVQ, FMF, local PCA.")
     ap.add_argument("--input", help="a resampled .btfc (default: the analytic tiles material)")
     ap.add_argument("--texels", type=int, default=8, help="texels per side of the analytic material")
+    ap.add_argument("--crop", type=int, help="use only the top-left N x N texels (a smaller, faster sweep)")
     ap.add_argument("--material", help="name in the title and file name (default: from the file's metadata)")
     ap.add_argument("-o", "--output", help="PNG (default docs/img/baselines/rate_quality_<material>.png)")
     ap.add_argument("--json", help="also write the points here")
@@ -228,6 +229,9 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     try:
         btf = open_btf(a.input) if a.input else analytic.tiles(a.texels)
+        if a.crop:
+            btf = BTF(data=np.array(btf.data[:a.crop, :a.crop]), kind=btf.kind, hdr=btf.hdr,
+                      metadata={**btf.metadata, "crop": a.crop}, path=btf.path)
         name = a.material or btf.metadata.get("material") or "material"
         out = a.output or os.path.join("docs", "img", "baselines", f"rate_quality_{name}.png")
         pts = rate_quality(btf, out, material=name, components=a.components, qualities=a.qualities,
