@@ -84,3 +84,24 @@ def test02_sample_weight_is_eval_over_pdf_and_pdf_integrates_to_one():
     dirs = np.stack([r * np.cos(ph), r * np.sin(ph), z], -1)
     p = batch.pdf_batch(b, np.full((m, 2), 0.2), np.repeat(wi[None], m, 0), dirs)
     assert abs(p.mean() * 2 * np.pi - 1.0) < 0.03
+
+
+@pytest.mark.parametrize("view", VIEWS, ids=[f"tv{t:.0f}_pv{p:.0f}" for t, p in VIEWS])
+def test03_chi2_on_a_rendered_material_file(view):
+    """The same test on a real file: ``MLVQ_CHI2_MATERIAL=wool-res.btfc`` (or a ``.mlvq``), e.g. from
+    ``mlvq synth wool -o wool.btfc --texels 8 && mlvq resample wool.btfc -o wool-res.btfc``.
+    Rendering a material takes about a minute here, so the default suite skips it."""
+    import os
+
+    path = os.environ.get("MLVQ_CHI2_MATERIAL")
+    if not path:
+        pytest.skip("set MLVQ_CHI2_MATERIAL to a .btfc/.mlvq material file")
+    _jit_variant()
+    from mitsuba.chi2 import BSDFAdapter, ChiSquareTest, SphericalDomain
+
+    theta, phi = np.radians(view)
+    wi = [float(v) for v in param.spherical_to_local(theta, phi)]
+    sample_func, pdf_func = BSDFAdapter("btf", {"type": "btf", "filename": path}, wi=wi, uv=[0.3, 0.7])
+    chi2 = ChiSquareTest(domain=SphericalDomain(), sample_func=sample_func, pdf_func=pdf_func,
+                         sample_dim=3, sample_count=200_000, res=48, ires=8, seed=1)
+    assert chi2.run(), chi2.messages
