@@ -13,7 +13,7 @@ def add_options(p: argparse.ArgumentParser, *, texels: int, spp: int, synth_spp:
                         "the table uses the first (default: the encoder's)")
     p.add_argument("--spp", type=int, default=spp, help="samples per pixel of the scene renders (default: %(default)s)")
     p.add_argument("--synth-spp", type=int, default=synth_spp,
-                   help="samples per pixel of the material renders (default: %(default)s)")
+                   help="samples per texel of the material renders (default: the material's own)")
     p.add_argument("--resolution", type=int, default=resolution,
                    help="width = height of the scene renders in pixels (default: %(default)s)")
     p.add_argument("--seed", type=int, default=0, help="sampler seed of all renders (default: %(default)s)")
@@ -24,6 +24,8 @@ def add_options(p: argparse.ArgumentParser, *, texels: int, spp: int, synth_spp:
     p.add_argument("--baselines", action=argparse.BooleanOptionalAction, default=True,
                    help="FMF and PCA at equal bytes when compressor.baselines is present (default: on)")
     p.add_argument("--cache", default=".cache", help="cache folder for rendered materials and reference renders")
+    p.add_argument("--jobs", type=int, default=None,
+                   help="processes compressing schemes side by side (default: min(2, cores))")
     p.add_argument("--variant", default=None, help="Mitsuba variant of the scene renders (default: the renderer's)")
 
 
@@ -43,6 +45,10 @@ def config_from_args(args):
                               seed=args.seed, schemes=tuple(schemes), resolution=args.resolution,
                               scenes=tuple(args.scenes), lights=tuple(args.lights), baselines=args.baselines,
                               cache_dir=args.cache, variant=args.variant)
+    if args.jobs is not None:
+        if args.jobs < 1:
+            raise ConfigError(f"--jobs must be at least 1, got {args.jobs}")
+        cfg.jobs = args.jobs
     cfg.validate()
     return cfg
 
@@ -74,5 +80,5 @@ def register(subparsers) -> None:
                     "material into the output folder.")
     p.add_argument("--materials", nargs="+", default=["fabric", "wool", "wallpaper", "leather", "tiles", "metal"],
                    help="materials (default: all six)")
-    add_options(p, texels=64, spp=16, synth_spp=64, resolution=128)
+    add_options(p, texels=64, spp=16, synth_spp=None, resolution=128)
     p.set_defaults(func=run)

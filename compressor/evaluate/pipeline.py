@@ -69,8 +69,9 @@ class EvalConfig:
         feed the rate-quality figure.  ``None``: the encoder's default.
     spp : int
         Samples per pixel of the scene renders.
-    synth_spp : int
-        Samples per pixel of the material renders (the BTF's own noise).
+    synth_spp : int or None
+        Samples per texel of the material renders (the BTF's own noise);
+        ``None``: the material's default.
     seed : int
         Sampler seed of every scene render (the noise floor uses ``seed + 1``)
         and of the material renders.
@@ -84,13 +85,15 @@ class EvalConfig:
         Where rendered and resampled materials are cached.
     variant : str or None
         Mitsuba variant for the scene renders (``None``: the renderer's default).
+    jobs : int
+        Processes compressing schemes side by side (default: up to 2 cores).
     """
 
     materials: list = field(default_factory=lambda: ["wool"])
     texels: int = 32
     quality: list = field(default_factory=lambda: [None])
     spp: int = 16
-    synth_spp: int = 64
+    synth_spp: int | None = None
     seed: int = 0
     schemes: tuple = (1, 2, 3, 4)
     resolution: int = 96
@@ -99,6 +102,7 @@ class EvalConfig:
     baselines: bool = True
     cache_dir: str = ".cache"
     variant: str | None = None
+    jobs: int = field(default_factory=lambda: min(2, os.cpu_count() or 1))
 
     def validate(self) -> None:
         """Raise :class:`ConfigError` for settings no stage could run with."""
@@ -106,7 +110,7 @@ class EvalConfig:
             raise ConfigError("evaluate: no materials given")
         for name, v, lo in (("--texels", self.texels, 1), ("--spp", self.spp, 1),
                             ("--synth-spp", self.synth_spp, 1), ("--resolution", self.resolution, 11)):
-            if int(v) < lo:
+            if v is not None and int(v) < lo:
                 raise ConfigError(f"evaluate: {name} must be at least {lo}, got {v}")
         bad = [k for k in self.schemes if int(k) not in (1, 2, 3, 4)]
         if bad or not self.schemes:
@@ -152,8 +156,10 @@ def synth_material(name: str, out_path: Path, *, texels: int, spp: int, seed: in
     from ..readers import read_btf
 
     _need("compressor.commands.synth", "register")  # the synth engineer's command
-    rc = cli.main(["synth", name, "-o", os.fspath(out_path), "--texels", str(texels), "--spp", str(spp),
-                   "--seed", str(seed)])
+    argv = ["synth", name, "-o", os.fspath(out_path), "--texels", str(texels), "--seed", str(seed)]
+    if spp is not None:
+        argv += ["--spp", str(spp)]
+    rc = cli.main(argv)
     if rc:
         raise ConfigError(f"mlvq synth {name} failed with exit status {rc}")
     return read_btf(out_path)
@@ -242,9 +248,9 @@ def ratios(report: dict, n_texels: int, hdr: bool) -> dict:
 
 
 # ----------------------------------------------------------------- caching
-def cache_key(name: str, texels: int, spp: int, seed: int) -> str:
-    """File stem of a cached material: everything its render depends on."""
-    return f"{name}-t{texels}-spp{spp}-s{seed}"
+def cache_key(name: str, texels: int, spp, seed: int) -> str:
+    """File stem of a cached material: everything its render depends on (``spp`` None: the material's)."""
+    return f"{name}-t{texels}-spp{'default' if spp is None else spp}-s{seed}"
 
 
 def _image_cache(cache_dir: Path, btf_path: Path, **settings) -> Path:
@@ -328,25 +334,22 @@ def evaluate_material(name: str, cfg: EvalConfig, out_dir: Path, stages: Stages 
               "noise_floor_mssim": floor["mssim"], "noise_floor_images": floor["mssim_images"],
               "schemes": {}, "rate_quality": []}
     tests = {}
-    for qi, q in enumerate(cfg.quality):
-        for k in tqdm(cfg.schemes, desc=f"{name}: schemes (quality {q})", leave=False):
-            t0 = time.perf_counter()
-            m = stages.compress(resampled, scheme=int(k), quality=q)
-            t = time.perf_counter() - t0
-            qtag = "" if q is None else f"-q{q:g}"
-            path = files / f"{name}-{k}d{qtag}.mlvq"
-            stages.write(m, path)
-            sizes = ratios(stages.sizes(m), n_texels, hdr)
-            rendered = {key: stages.render(key[0], path, light=key[1], spp=cfg.spp, resolution=cfg.resolution,
-                                           seed=cfg.seed, variant=cfg.variant) for key in imgs}
-            sc = score(ref, rendered)
-            entry = {"time_s": t, **sizes, **sc, "file": os.fspath(path), "quality": q,
-                     "codebooks": _codebook_sizes(m)}
-            result["rate_quality"].append({"material": name, "scheme": int(k), "quality": q,
-                                           "cr4": sizes["cr4"], "hc": sizes["hc"], "mssim": sc["mssim"]})
-            if qi == 0:
-                result["schemes"][int(k)] = entry
-                tests[int(k)] = rendered
+    jobs = [(qi, q, int(k), files / f"{name}-{k}d{'' if q is None else f'-q{q:g}'}.mlvq")
+            for qi, q in enumerate(cfg.quality) for k in cfg.schemes]
+    compressed = _compress_all(stages, cfg, resampled, res_path, jobs, name)
+    for (qi, q, k, path), (m, t) in zip(jobs, compressed):
+        sizes = ratios(stages.sizes(m), n_texels, hdr)
+        rendered = {key: stages.render(key[0], path, light=key[1], spp=cfg.spp, resolution=cfg.resolution,
+                                       seed=cfg.seed, variant=cfg.variant)
+                    for key in tqdm(imgs, desc=f"{name}: renders of {k}D", leave=False)}
+        sc = score(ref, rendered)
+        entry = {"time_s": t, **sizes, **sc, "file": os.fspath(path), "quality": q,
+                 "codebooks": _codebook_sizes(m)}
+        result["rate_quality"].append({"material": name, "scheme": k, "quality": q,
+                                       "cr4": sizes["cr4"], "hc": sizes["hc"], "mssim": sc["mssim"]})
+        if qi == 0:
+            result["schemes"][k] = entry
+            tests[k] = rendered
     best = table.table_row(result)["best_scheme"]
     result["best_scheme"] = best
     fig = out_dir / f"{name}.png"
@@ -359,6 +362,44 @@ def evaluate_material(name: str, cfg: EvalConfig, out_dir: Path, stages: Stages 
     if cfg.baselines and stages.baselines is not None:
         result["baselines"] = _baselines(stages, cfg, name, resampled, result, ref, out_dir)
     return result
+
+
+def _compress_job(job):
+    """One (scheme, quality) compression in a worker process: default stages, file written there."""
+    res_path, k, q, path = job
+    from ..container import open_btf
+
+    t0 = time.perf_counter()
+    m = compress_btf(open_btf(res_path), scheme=k, quality=q)
+    t = time.perf_counter() - t0
+    write_mlvq(m, path)
+    return m, t
+
+
+def _compress_all(stages: Stages, cfg: EvalConfig, resampled, res_path, jobs, name) -> list:
+    """``(codebooks, seconds)`` per job, in ``cfg.jobs`` processes when the default stages are used.
+
+    Schemes are independent, so on a multi-core machine they run side by
+    side; each one's time is its own wall time (longer than alone, since the
+    processes share the cores).
+    """
+    default = stages.compress is compress_btf and stages.write is write_mlvq
+    if cfg.jobs > 1 and len(jobs) > 1 and default:
+        import multiprocessing as mp
+
+        work = [(os.fspath(res_path), k, q, os.fspath(path)) for _, q, k, path in jobs]
+        with mp.get_context("spawn").Pool(min(cfg.jobs, len(jobs))) as pool:
+            return list(tqdm(pool.imap(_compress_job, work), total=len(work),
+                             desc=f"{name}: compress {len(work)} schemes x qualities ({cfg.jobs} processes)",
+                             leave=False))
+    out = []
+    for _, q, k, path in tqdm(jobs, desc=f"{name}: compress", leave=False):
+        t0 = time.perf_counter()
+        m = stages.compress(resampled, scheme=k, quality=q)
+        t = time.perf_counter() - t0
+        stages.write(m, path)
+        out.append((m, t))
+    return out
 
 
 def _codebook_sizes(m) -> dict | None:
@@ -425,9 +466,10 @@ def evaluate(cfg: EvalConfig, out_dir, stages: Stages | None = None) -> dict:
         figures.rate_quality(rq, points, {r["material"]: r["noise_floor_mssim"] for r in results})
     wall = time.perf_counter() - t0
     meta = {"materials": ", ".join(cfg.materials), "texels": f"{cfg.texels}x{cfg.texels}",
-            "material spp": cfg.synth_spp, "render spp": cfg.spp, "resolution": f"{cfg.resolution}x{cfg.resolution}",
+            "material spp": "default" if cfg.synth_spp is None else cfg.synth_spp, "render spp": cfg.spp, "resolution": f"{cfg.resolution}x{cfg.resolution}",
             "seed": cfg.seed, "quality": ", ".join("default" if q is None else f"{q:g}" for q in cfg.quality),
-            "schemes": " ".join(f"{k}D" for k in cfg.schemes), "wall time": f"{wall:.0f} s"}
+            "schemes": " ".join(f"{k}D" for k in cfg.schemes), "compression processes": cfg.jobs,
+            "wall time": f"{wall:.0f} s"}
     paths = table.write_table(results, out_dir, meta=meta, extra={"config": _json_cfg(cfg), "rate_quality": points},
                               extra_columns=baseline_columns(results))
     return {"table": {k: os.fspath(v) for k, v in paths.items()}, "figures": [r["figure"] for r in results],

@@ -1,0 +1,109 @@
+"""The evaluation pipeline end to end on a tiny BTF: real renders, a lossless encoder, real files.
+
+The stages that are slow at any size (material synthesis, the threshold
+encoder) are replaced by real, fast implementations with known outcomes:
+an analytic glossy BTF (``mitsuba_btf.batch.analytic_btf``) and the lossless
+no-sharing oracle ``compressor.codebooks.build_exact``.  Everything else is
+the production path: resampling copy, the ``.mlvq`` writer, the size
+accounting, ``mitsuba_btf.render`` of the sphere scene, the MSSIM and the
+table and figure writers.
+"""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from compressor import codebooks, sizes
+from compressor.errors import ConfigError
+from compressor.evaluate import pipeline as P
+from compressor.evaluate import table as T
+
+TEXELS = 2
+
+
+def _synth(name, out_path, *, texels, spp, seed):
+    from mitsuba_btf.batch import analytic_btf
+
+    return analytic_btf(texels, texels, seed=7)
+
+
+def _exact(resampled, *, scheme, quality):
+    data = np.asarray(resampled.data, dtype=np.float32)
+    return codebooks.build_exact(data.reshape(resampled.n_texels, -1, 3), resampled.height, resampled.width,
+                                 scheme, hdr=resampled.hdr)
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("eval")
+    cfg = P.EvalConfig(materials=["analytic"], texels=TEXELS, spp=4, resolution=24, seed=3, schemes=(2, 4),
+                       scenes=("sphere",), lights=("point",), baselines=False, cache_dir=str(tmp / "cache"),
+                       variant="llvm_ad_rgb", jobs=1)
+    calls = []
+
+    def render(*a, **kw):
+        calls.append(a[1])
+        return P.render_image(*a, **kw)
+
+    stages = P.Stages(synth=_synth, compress=_exact, render=render)
+    out = P.evaluate(cfg, tmp / "results", stages)
+    return cfg, stages, out, tmp, calls
+
+
+def test01_writes_table_and_figure(run):
+    cfg, _, out, tmp, _ = run
+    res = tmp / "results"
+    assert {p.name for p in res.iterdir()} >= {"table1.md", "table1.csv", "table1.json", "analytic.png"}
+    rows = T.read_csv(out["table"]["csv"])
+    assert [r["material"] for r in rows] == ["analytic"]
+    doc = json.loads((res / "table1.json").read_text())
+    assert doc["config"]["schemes"] == [2, 4] and doc["rows"][0]["cr4_1d"] is None
+    assert (res / "analytic.png").stat().st_size < 300_000
+
+
+def test02_ratios_are_the_size_reports(run):
+    # Independent: the raw size over the bytes of the format engineer's accounting.
+    _, _, out, _, _ = run
+    res = out["results"][0]
+    assert set(res["schemes"]) == {2, 4}
+    for k, e in res["schemes"].items():
+        from compressor import mlvq_format
+
+        rep = sizes.size_report(mlvq_format.read_mlvq(e["file"]))
+        raw = sizes.raw_bytes(TEXELS * TEXELS, False)
+        assert e["cr4"] == pytest.approx(raw / rep["cr4_bytes"]) and e["hc"] == pytest.approx(raw / rep["hc_bytes"])
+    row = T.read_csv(out["table"]["csv"])[0]
+    assert row["best"] == max(e["cr4"] for e in res["schemes"].values())
+
+
+def test03_lossless_encoder_scores_near_one(run):
+    # build_exact stores the BTF without sharing; only the format's scale
+    # quantization differs from the uncompressed render, with the same seed.
+    _, _, out, _, _ = run
+    res = out["results"][0]
+    for e in res["schemes"].values():
+        assert e["mssim"] > 0.97
+    # A second seed differs by Monte Carlo noise alone: below 1, above chance.
+    assert 0.0 < res["noise_floor_mssim"] < 1.0
+
+
+def test04_reference_renders_are_cached(run):
+    cfg, stages, _, tmp, calls = run
+    n = len(calls)
+    out2 = P.evaluate(cfg, tmp / "results2", stages)
+    refs = [c for c in calls[n:] if str(c).endswith(".btfc")]
+    assert refs == []  # reference and noise-floor renders came from the cache
+    assert out2["results"][0]["noise_floor_mssim"] == run[2]["results"][0]["noise_floor_mssim"]
+
+
+def test05_bad_settings_are_config_errors():
+    with pytest.raises(ConfigError, match="schemes"):
+        P.EvalConfig(schemes=(5,)).validate()
+    with pytest.raises(ConfigError, match="quality"):
+        P.EvalConfig(quality=[1.5]).validate()
+    with pytest.raises(ConfigError, match="scene"):
+        P.EvalConfig(scenes=("teapot",)).validate()
+    with pytest.raises(ConfigError, match="size report"):
+        P.ratios({"cr4": 3.0}, 4, False)
