@@ -4,7 +4,7 @@ from __future__ import annotations
 from . import evaluate as _evaluate
 
 #: Demo size: small enough for a few minutes on 2 cores.
-DEMO = dict(texels=16, spp=8, synth_spp=None, resolution=64)
+DEMO = dict(texels=8, spp=16, synth_spp=None, resolution=64)
 
 
 def run(args) -> int:

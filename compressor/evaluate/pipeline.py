@@ -459,21 +459,29 @@ def evaluate(cfg: EvalConfig, out_dir, stages: Stages | None = None) -> dict:
     results = []
     for name in tqdm(cfg.materials, desc="materials"):
         results.append(evaluate_material(name, cfg, out_dir, stages))
+        if len(results) < len(cfg.materials):  # a long run keeps its finished rows if stopped
+            _write(cfg, out_dir, results, time.perf_counter() - t0)
+    wall = time.perf_counter() - t0
+    paths, rq, points = _write(cfg, out_dir, results, wall)
+    return {"table": {k: os.fspath(v) for k, v in paths.items()}, "figures": [r["figure"] for r in results],
+            "rate_quality": None if rq is None else os.fspath(rq), "results": results, "wall_s": wall}
+
+
+def _write(cfg: EvalConfig, out_dir: Path, results: list, wall: float):
     points = [p for r in results for p in r["rate_quality"]]
     rq = None
     if len(cfg.quality) > 1:
         rq = out_dir / "rate_quality.png"
         figures.rate_quality(rq, points, {r["material"]: r["noise_floor_mssim"] for r in results})
-    wall = time.perf_counter() - t0
     meta = {"materials": ", ".join(cfg.materials), "texels": f"{cfg.texels}x{cfg.texels}",
             "material spp": "default" if cfg.synth_spp is None else cfg.synth_spp, "render spp": cfg.spp, "resolution": f"{cfg.resolution}x{cfg.resolution}",
             "seed": cfg.seed, "quality": ", ".join("default" if q is None else f"{q:g}" for q in cfg.quality),
             "schemes": " ".join(f"{k}D" for k in cfg.schemes), "compression processes": cfg.jobs,
             "wall time": f"{wall:.0f} s"}
+    meta["materials done"] = f"{len(results)} of {len(cfg.materials)}"
     paths = table.write_table(results, out_dir, meta=meta, extra={"config": _json_cfg(cfg), "rate_quality": points},
                               extra_columns=baseline_columns(results))
-    return {"table": {k: os.fspath(v) for k, v in paths.items()}, "figures": [r["figure"] for r in results],
-            "rate_quality": None if rq is None else os.fspath(rq), "results": results, "wall_s": wall}
+    return paths, rq, points
 
 
 def _json_cfg(cfg: EvalConfig) -> dict:
