@@ -174,6 +174,17 @@ def quantize_mlvq(m: MLVQ) -> MLVQ:
     )
 
 
+def _json_default(x):
+    """numpy scalars and arrays in an encoder's metadata, as plain JSON values."""
+    if isinstance(x, np.generic):
+        return x.item()
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if isinstance(x, os.PathLike):
+        return os.fspath(x)
+    raise TypeError(f"metadata value of type {type(x).__name__} is not JSON serializable")
+
+
 def _q_json(q: LogQuantizer) -> dict:
     return {"kind": "log", "lo": float(q.lo), "hi": float(q.hi), "bits": int(q.bits)}
 
@@ -249,7 +260,7 @@ def write_mlvq(path, m: MLVQ, *, huffman: bool = True) -> dict:
         "sections": sections,
         "metadata": m.metadata,
     }
-    raw = json.dumps(header, separators=(",", ":")).encode()
+    raw = json.dumps(header, separators=(",", ":"), default=_json_default).encode()
     with atomic_open(path) as f:
         f.write(_PREFIX.pack(MAGIC, VERSION, 0, len(raw), zlib.crc32(raw)))
         f.write(raw)

@@ -261,3 +261,11 @@ def test22_plugin_refuses_unknown_version_or_parameterization(tmp_path, good, wh
     msg = str(e.value)
     assert str(bad) in msg and GRID_NAME in msg and "version 1" in msg
     assert ("version 9" if what == "version" else "ubo2014-151x151") in msg
+
+
+def test23_numpy_metadata(tmp_path):
+    m = random_mlvq(8, 1, False)
+    m.metadata.update(time_s=np.float64(1.5), n=np.int64(3), thresholds=np.array([0.9, 0.8]))
+    p = tmp_path / "m.mlvq"
+    mf.write_mlvq(p, m)
+    assert mf.read_mlvq(p).metadata == {**m.metadata, "time_s": 1.5, "n": 3, "thresholds": [0.9, 0.8]}
