@@ -48,12 +48,14 @@ def gather(table, index, active=True):
     """Read ``table[index]`` as ``mi.Float`` / ``mi.UInt32`` (0 where inactive).
 
     ``dr.gather`` of scalar types is unsupported in scalar variants, so there
-    the table is a Python list and is indexed directly.
+    the table is a Python list and is indexed directly.  Half-float tables
+    (uncompressed float16 containers) are gathered as such and widened.
     """
     if isinstance(table, list):
         return table[int(index)] if active else table[0] * 0
-    dtype = mi.UInt32 if isinstance(table, mi.UInt32) else mi.Float
-    return dr.gather(dtype, table, index, active)
+    if isinstance(table, (mi.UInt32, mi.Float)):
+        return dr.gather(type(table), table, index, active)
+    return mi.Float(dr.gather(type(table), table, index, active))
 
 
 def to_uint(x):

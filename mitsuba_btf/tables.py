@@ -63,8 +63,9 @@ class _Tables:
             # Scalar variants: plain Python lists index fastest per sample.
             return {k: a.tolist() for k, a in self.host.items()}
         out = {}
+        half = dr.float16_array_t(mi.Float)
         for k, a in self.host.items():
-            out[k] = mi.UInt32(a) if a.dtype == np.uint32 else mi.Float(a)
+            out[k] = mi.UInt32(a) if a.dtype == np.uint32 else half(a) if a.dtype == np.float16 else mi.Float(a)
         return out
 
 
@@ -126,9 +127,15 @@ class DenseTables(_Tables):
     """Flat tables of a resampled tensor ``(H, W, 16, 7, 11, 11, 3)``.
 
     Keys: ``rgb`` (the tensor, C order), ``Y`` (its luminance in the file's
-    colour model, one float per grid sample), ``A`` (``Y`` summed over beta:
+    colour model, one value per grid sample), ``A`` (``Y`` summed over beta:
     one float per alpha row) and ``V`` (summed over alpha and beta: one float
     per view sample), the same sums the MLVQ scale chain holds.
+
+    ``rgb`` and ``Y`` keep the file's precision: a float16 container stays
+    float16 on the device (gathered as half floats and widened), which halves
+    the memory of reference renders (a 256 x 256 material is 5.3 GB in float16,
+    10.7 GB in float32).  The tables are built texel row by texel row, so the
+    host never holds a float32 copy of a float16 file.
     """
 
     kind = "resampled"
@@ -139,20 +146,31 @@ class DenseTables(_Tables):
         want = (*param.GRID_SHAPE, 3)
         if btf.data.ndim != 7 or tuple(btf.data.shape[2:]) != want:
             raise BTFFormatError(path, "shape", f"(H, W, {', '.join(map(str, want))})", f"{btf.data.shape}")
+        if btf.data.size >= 2 ** 32:
+            raise BTFFormatError(path, "shape", "fewer than 2**32 values (32-bit gathers)", f"{btf.data.size} values")
         model = colour.default_model(btf.hdr)
         super().__init__(path, btf.height, btf.width, btf.hdr, model)
-        rgb = np.asarray(btf.data, dtype=np.float32)
-        if not np.all(np.isfinite(rgb)):
-            raise BTFFormatError(path, "data", "finite values", "NaN or Inf")
-        rgb = np.maximum(rgb, 0.0)
-        y, _ = colour.rgb_to_lum_chroma(rgb, model)
+        dt = np.float16 if np.dtype(btf.data.dtype) == np.float16 else np.float32
+        H, W = btf.height, btf.width
+        n_view = param.N_PHI_V * param.N_THETA_V
+        rgb = np.empty((H, W, *want), dtype=dt)
+        Y = np.empty((H, W, *param.GRID_SHAPE), dtype=dt)
+        A = np.empty((H, W, *param.GRID_SHAPE[:3]), dtype=np.float32)
+        for y in range(H):
+            row = np.asarray(btf.data[y], dtype=np.float32)
+            if not np.all(np.isfinite(row)):
+                raise BTFFormatError(path, "data", "finite values", f"NaN or Inf in texel row {y}")
+            row = np.maximum(row, 0.0)
+            lum, _ = colour.rgb_to_lum_chroma(row, model)
+            rgb[y] = row
+            Y[y] = lum
+            # The sums are taken from the stored (possibly rounded) luminance so that
+            # the sampler's marginals match the rows it samples from.
+            A[y] = Y[y].astype(np.float32).sum(axis=-1, dtype=np.float64)
         self.host["rgb"] = rgb.reshape(-1)
-        self.host["Y"] = y.reshape(-1)
-        a = y.sum(axis=-1, dtype=np.float64)
-        self.host["A"] = a.astype(np.float32).reshape(-1)
-        self.host["V"] = a.sum(axis=-1).astype(np.float32).reshape(-1)
-        if self.host["rgb"].size >= 2 ** 32:
-            raise BTFFormatError(path, "shape", "fewer than 2**32 values (32-bit gathers)", f"{rgb.size} values")
+        self.host["Y"] = Y.reshape(-1)
+        self.host["A"] = A.reshape(-1)
+        self.host["V"] = A.reshape(H * W * n_view, param.N_ALPHA).sum(axis=-1, dtype=np.float64).astype(np.float32)
 
 
 def load(filename) -> _Tables:

@@ -114,18 +114,20 @@ def test02_mlvq_eval_equals_numpy_decoder_at_grid_points(variant, scheme):
     assert m.texel_index[0] == m.texel_index[1]
 
 
-def test03_resampled_file_equals_tensor_at_grid_points(variant, tmp_path):
+@pytest.mark.parametrize("dtype", ["float32", "float16"])
+def test03_resampled_file_equals_tensor_at_grid_points(variant, tmp_path, dtype):
     mi = _mitsuba()
     from mitsuba_btf import batch
 
     h, w = 3, 2
     btf = batch.analytic_btf(h, w, seed=3)
+    btf.data = btf.data.astype(dtype)  # float16 files stay half floats on the device
     path = tmp_path / "analytic.btfc"
     container.save_btf(path, btf)
     b = mi.load_dict({"type": "btf", "filename": str(path)})
     rng = np.random.default_rng(0)
     tex, flat, wi, wo = _grid_points(rng, N_POINTS, h * w)
-    want = btf.data.reshape(h * w, -1, 3)[tex, flat]
+    want = btf.data.reshape(h * w, -1, 3)[tex, flat].astype(np.float64)
     got = batch.eval_batch(b, batch.texel_centres(tex, h, w), wi, wo)
     np.testing.assert_allclose(got, want, rtol=2e-5, atol=1e-6)
 
