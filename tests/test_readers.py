@@ -407,3 +407,51 @@ def test19_cli_info_bad_and_mlvq_files(tmp_path, capsys):
     junk.write_bytes(b"MLVQ" + b"\0" * 60)
     assert main(["info", str(junk)]) == 2                    # handed to mlvq_format, which rejects it
     assert str(junk) in capsys.readouterr().err
+
+
+# ---------------------------------------------------------- fuzz: RGBE and .btfc headers
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+_SMALL_FUZZ = settings(max_examples=120, deadline=2000, derandomize=True, database=None,
+                       suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+
+
+def _mutate(blob: bytes, data) -> bytes:
+    b = bytearray(blob)
+    for pos, x in data.draw(st.lists(st.tuples(st.integers(0, len(b) - 1), st.integers(1, 255)), max_size=4)):
+        b[pos] ^= x
+    return bytes(b[:data.draw(st.integers(0, len(b)))]) if data.draw(st.booleans()) else bytes(b)
+
+
+@_SMALL_FUZZ
+@given(data=st.data())
+def test20_fuzz_rgbe(tmp_path, data):
+    src = tmp_path / "src.hdr"
+    if not src.exists():
+        write_rgbe(src, np.random.default_rng(0).random((3, 9, 3)) * 5, rle=True)
+    path = tmp_path / "case.hdr"
+    path.write_bytes(_mutate(src.read_bytes(), data))
+    try:
+        img = read_rgbe(path)
+    except BTFFormatError as e:
+        assert str(path) in str(e)
+        return
+    assert img.ndim == 3 and img.shape[2] == 3 and np.all(np.isfinite(img)) and img.min() >= 0
+
+
+@_SMALL_FUZZ
+@given(data=st.data())
+def test21_fuzz_btfc_header(tmp_path, data):
+    src = tmp_path / "src.btfc"
+    if not src.exists():
+        save_btf(src, BTF(data=np.ones((1, 2, 2, 2, 3), np.float16), kind="measured", views=np.zeros((2, 2)),
+                          lights=np.ones((2, 2))))
+    path = tmp_path / "case.btfc"
+    path.write_bytes(_mutate(src.read_bytes(), data))       # 240 bytes: mostly prefix and JSON header
+    try:
+        b = open_btf(path)
+    except BTFFormatError as e:
+        assert str(path) in str(e)
+        return
+    assert b.data.shape[-1] == 3
