@@ -140,3 +140,15 @@ def test05_scene_assets_are_small_and_the_bunny_has_uvs():
     uv = np.array(mesh.vertex_texcoords_buffer()).reshape(-1, 2)
     # Cylindrical projection: u spans one turn (plus the seam copies), v is non-negative.
     assert uv[:, 0].min() >= 0 and 1.0 <= uv[:, 0].max() <= 1.5 and uv[:, 1].min() >= 0
+
+
+def test06_scalar_variant_renders_like_llvm(analytic_btfc):
+    """The scalar variant (Python per sample) renders the same picture; direct light only, so the
+    two variants' different random streams only move pixel positions within the filter (5 %)."""
+    from mitsuba_btf import render
+
+    kw = dict(light="point", spp=64, resolution=(8, 8), progress=False, max_depth=2)
+    s = render.render("sphere", analytic_btfc, variant="scalar_rgb", **kw)
+    v = render.render("sphere", analytic_btfc, variant="llvm_ad_rgb", **kw)
+    assert np.all(np.isfinite(s)) and s.mean() > 0
+    np.testing.assert_allclose(s.mean(axis=(0, 1)), v.mean(axis=(0, 1)), rtol=0.05)
