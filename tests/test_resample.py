@@ -240,5 +240,50 @@ def error_table():
               f"{np.abs(e).max() / exact.max():>11.4f}")
 
 
+def figure(path):
+    """Plot the n = 4 lobe through the specular peak (u = 0): exact, interpolated, grid samples."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from compressor.atomic import atomic_path
+    from compressor.resample import disk
+
+    d = param.direction_set("ubo2003")
+    measured = _lobe(d[:, None], d[None, :])
+    di = DiskInterpolator(disk(d))
+    m = resampling_matrix(d, d)
+    grid = (m @ measured.ravel()).reshape(param.GRID_SHAPE)
+    alpha = np.radians(np.linspace(-90, 90, 361))
+    fig, axes = plt.subplots(1, 4, figsize=(12, 2.8), sharey=True)
+    for ax, k in zip(axes, (0, 2, 4, 6)):
+        tv = param.THETA_V[k]
+        wi, wo = param.angles_to_view_light(np.zeros_like(alpha), np.full_like(alpha, tv), alpha, np.zeros_like(alpha))
+        wi, wo = np.stack(wi, -1), np.stack(wo, -1)
+        vi, vw = di.weights(disk(wi))
+        li, lw = di.weights(disk(wo))
+        interp = sum(vw[:, a] * lw[:, b] * measured[vi[:, a], li[:, b]] for a in range(3) for b in range(3))
+        deg = np.degrees(alpha)
+        ax.plot(deg, _lobe(wi, wo), "k-", lw=1, label="exact")
+        ax.plot(deg, interp, "C0-", lw=1, label="interpolated (3 x 3)")
+        ax.plot(np.degrees(param.ALPHA), grid[0, k, :, 5], "C1o", ms=4, label="grid samples")
+        ax.axvspan(75, 90, color="0.9")
+        ax.axvspan(-90, -75, color="0.9")
+        ax.set_title(f"theta_v = {np.degrees(tv):.0f} deg, u = 0", fontsize=9)
+        ax.set_xlabel("alpha (deg)")
+    axes[0].set_ylabel("B (Phong n=4 + 0.1) cos")
+    axes[0].legend(fontsize=7, loc="upper left")
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=80)
+    plt.close(fig)
+
+
 if __name__ == "__main__":
-    error_table()
+    import sys
+
+    if len(sys.argv) > 2 and sys.argv[1] == "--figure":
+        figure(sys.argv[2])
+    else:
+        error_table()
