@@ -178,3 +178,26 @@ def test09_corrupt_streams_refused():
                 hc.decode_stream(bytes(data), v.size + 100, 100, path="f.mlvq")
             else:
                 hc.decode_stream(blob, v.size, 100, path="f.mlvq")
+
+
+_BIG = np.minimum(np.random.default_rng(9).geometric(0.15, 12_000) - 1, 299).astype(np.uint32)
+_BIG_DATA = hc.encode_stream(_BIG, 300)
+
+
+@settings(max_examples=150, deadline=2000, derandomize=True)
+@given(st.lists(st.tuples(st.integers(0, 10 ** 9), st.integers(1, 255)), min_size=1, max_size=6),
+       st.integers(0, 10 ** 9), st.booleans())
+def test10_fuzz_chunked_decoder(flips, cut, truncate):
+    """Damaged multi-chunk streams (the vectorized numpy path): a valid stream or BTFFormatError, nothing else."""
+    assert _BIG_DATA[0] == hc.HUFFMAN and -(-_BIG.size // hc.sync_for(_BIG.size)) > 4
+    blob = bytearray(_BIG_DATA)
+    for pos, x in flips:
+        blob[pos % len(blob)] ^= x
+    if truncate:
+        blob = blob[:cut % len(blob)]
+    try:
+        v = hc.decode_stream(bytes(blob), _BIG.size, 300, path="s.mlvq")
+    except BTFFormatError as e:
+        assert "s.mlvq" in str(e)
+        return
+    assert v.shape == _BIG.shape and int(v.max()) < 300
