@@ -115,8 +115,30 @@ def index_streams(m: MLVQ) -> dict:
 
 
 # ------------------------------------------------------------------ quantization
+def check_shapes(m: MLVQ) -> None:
+    """Shapes :meth:`MLVQ.validate` leaves out: scales beside their indices, level-1 values, chroma points.
+
+    Raises
+    ------
+    ValueError
+        Naming the array.
+    """
+    for group in ("lum", "upper"):
+        for lv, L in getattr(m, group).items():
+            if L.scale is None or np.shape(L.scale) != np.shape(L.index):
+                raise ValueError(f"MLVQ.{group}[{lv}].scale: expected shape {np.shape(L.index)}, "
+                                 f"found {None if L.scale is None else np.shape(L.scale)}")
+    if np.ndim(m.lum_values) != 2 or np.shape(m.lum_values)[1] != DIMS[1]:
+        raise ValueError(f"MLVQ.lum_values: expected shape (n, {DIMS[1]}), found {np.shape(m.lum_values)}")
+    if np.ndim(m.chroma_points) != 2 or np.shape(m.chroma_points)[1] != 2:
+        raise ValueError(f"MLVQ.chroma_points: expected shape (n, 2), found {np.shape(m.chroma_points)}")
+    if np.shape(m.texel_scale) != (m.n_texels,):
+        raise ValueError(f"MLVQ.texel_scale: expected {m.n_texels} values, found shape {np.shape(m.texel_scale)}")
+
+
 def _check_values(m: MLVQ) -> None:
     """Refuse NaN, Inf or negative scales and values before they are quantized (garbage codes)."""
+    check_shapes(m)
     arrays = {"texel_scale": m.texel_scale, "lum_values": m.lum_values, "chroma_points": m.chroma_points}
     arrays.update({f"P{lv}.scale": L.scale for lv, L in m.lum.items()})
     arrays.update({f"U{lv}.scale": L.scale for lv, L in m.upper.items()})

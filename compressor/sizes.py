@@ -58,9 +58,10 @@ def size_report(m: MLVQ, huffman_bytes: dict | None = None) -> dict:
     >>> rep = size_report(m)                  # doctest: +SKIP
     >>> print(f"C.R.4 1:{rep['cr4']:.0f}, HC 1:{rep['hc']:.0f}")
     """
-    from .mlvq_format import CODES, FLOAT16, INDEX, _section_specs, _streams
+    from .mlvq_format import CODES, FLOAT16, INDEX, _section_specs, _streams, check_shapes
 
     m.validate()
+    check_shapes(m)
     sb = scale_bits(m.hdr)
     streams = _streams(m)
     out = {}

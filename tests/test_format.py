@@ -269,3 +269,15 @@ def test23_numpy_metadata(tmp_path):
     p = tmp_path / "m.mlvq"
     mf.write_mlvq(p, m)
     assert mf.read_mlvq(p).metadata == {**m.metadata, "time_s": 1.5, "n": 3, "thresholds": [0.9, 0.8]}
+
+
+def test24_writer_refuses_bad_shapes(tmp_path):
+    m = random_mlvq(9, 3, False)
+    m.upper[4].scale = m.upper[4].scale[:, :-1]
+    with pytest.raises(ValueError, match=r"upper\[4\].scale"):
+        mf.write_mlvq(tmp_path / "m.mlvq", m)
+    m = random_mlvq(9, 3, False)
+    m.texel_scale = m.texel_scale[:-1]
+    with pytest.raises(ValueError, match="texel_scale"):
+        mf.write_mlvq(tmp_path / "m.mlvq", m)
+    assert list(tmp_path.iterdir()) == []
