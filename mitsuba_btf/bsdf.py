@@ -133,7 +133,7 @@ def _define(base):
             v = si.uv.x * a[1, 0] + si.uv.y * a[1, 1] + a[1, 2]
             return decode.texel_index((u, v), self.host.height, self.host.width)
 
-        def _eval(self, texel, wi, wo, axes, active):
+        def _eval(self, texel, axes, active):
             r, g, b = decode.interpolate(self.fetchers[0], self.t, texel, axes, active)
             return mi.Color3f(r, g, b) * self.scale
 
@@ -148,7 +148,7 @@ def _define(base):
             wi = si.wi
             active = active & (wi.z > 0.0) & (wo.z > 0.0)
             texel = self._texel(si)
-            value = self._eval(texel, wi, wo, decode.grid_axes(wi, wo), active)
+            value = self._eval(texel, decode.grid_axes(wi, wo), active)
             return dr.select(active, value, mi.Color3f(0.0))
 
         def pdf(self, ctx, si, wo, active=True):
@@ -167,7 +167,7 @@ def _define(base):
             active = active & (wi.z > 0.0) & (wo.z > 0.0)
             texel = self._texel(si)
             axes = decode.grid_axes(wi, wo)
-            value = dr.select(active, self._eval(texel, wi, wo, axes, active), mi.Color3f(0.0))
+            value = dr.select(active, self._eval(texel, axes, active), mi.Color3f(0.0))
             return value, sampling.pdf(self.fetchers, self.t, texel, wi, wo, axes, active)
 
         def sample(self, ctx, si, sample1, sample2, active=True):
@@ -183,7 +183,7 @@ def _define(base):
             wo = mi.Vector3f(x, y, z)
             active = active & (wo.z > 0.0)
             axes = decode.grid_axes(wi, wo)
-            value = self._eval(texel, wi, wo, axes, active)
+            value = self._eval(texel, axes, active)
             pdf = sampling.pdf(self.fetchers, self.t, texel, wi, wo, axes, active)
             bs.wo = wo
             bs.pdf = pdf
