@@ -16,7 +16,7 @@ one stream payload (also in ``docs/format.md``)::
          u8   max_len    longest code, 1 .. MAX_LEN
          u8   tree_mode  0 = dense, 1 = sparse
          u16  reserved   0
-         u32  sync       symbols per sync chunk
+         u32  sync       symbols per sync chunk, always sync_for(count)
          u32  tree_bytes
          tree_bytes      code lengths (see below)
          u32 x (K - 1)   bit offset of chunks 1 .. K-1 in the coded bits, K = ceil(count / sync)
@@ -31,7 +31,9 @@ byte), then their ``k`` lengths at 5 bits each (padded to a byte):
 The sync offsets let the decoder run all chunks side by side with numpy (one
 vectorized step per symbol of a chunk instead of one Python step per symbol);
 they cost ``4 (K - 1)`` bytes, with ``K <= 1024`` up to a million symbols
-(about 0.3 % of the coded bits), and are counted in the Huffman size.
+(about 0.3 % of the coded bits), and are counted in the Huffman size.  Streams
+of at most four chunks (a few thousand symbols) are decoded symbol by symbol in
+plain Python instead, which is faster there than one numpy step per symbol.
 """
 from __future__ import annotations
 
