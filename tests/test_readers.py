@@ -407,6 +407,15 @@ def test19_cli_info_bad_and_mlvq_files(tmp_path, capsys):
     junk.write_bytes(b"MLVQ" + b"\0" * 60)
     assert main(["info", str(junk)]) == 2                    # handed to mlvq_format, which rejects it
     assert str(junk) in capsys.readouterr().err
+    # A real .mlvq (the committed regression file): text and JSON from compressor.mlvq_format.
+    import json
+
+    real = os.path.join(os.path.dirname(__file__), "data", "regression_wool.mlvq")
+    assert main(["info", real, "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["file_bytes"] == os.path.getsize(real) and d["scheme"] in (1, 2, 3, 4)
+    assert main(["info", real]) == 0
+    assert "C.R.4" in capsys.readouterr().out
 
 
 # ---------------------------------------------------------- fuzz: RGBE and .btfc headers
