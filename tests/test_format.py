@@ -1,6 +1,7 @@
 """The .mlvq format: lossless round trips w.r.t. the quantized codebooks, and every corruption refused."""
 from __future__ import annotations
 
+import os
 import struct
 
 import numpy as np
@@ -281,3 +282,15 @@ def test24_writer_refuses_bad_shapes(tmp_path):
     with pytest.raises(ValueError, match="texel_scale"):
         mf.write_mlvq(tmp_path / "m.mlvq", m)
     assert list(tmp_path.iterdir()) == []
+
+
+def test25_reader_needs_no_opencl(tmp_path, good):
+    """The plugin's reader path never imports pyopencl (a fresh interpreter, so other tests cannot mask it)."""
+    import subprocess
+    import sys
+
+    code = ("import sys; from compressor import mlvq_format as mf; mf.read_mlvq(sys.argv[1]); "
+            "mf.describe(sys.argv[1]); print('pyopencl' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code, str(good[0])], capture_output=True, text=True,
+                         cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))), check=True)
+    assert out.stdout.strip().splitlines()[-1] == "False"
