@@ -8,6 +8,8 @@
 2. Render time of the bunny (``scenes/bunny.xml``, envmap) with ``btf``
    against the same scene with Mitsuba's ``diffuse``: the ratio is the
    price of the BTF material in a full path tracer.
+3. Sampling efficiency: the relative standard deviation of ``eval / pdf``
+   for the plugin's sampler and for cosine-weighted sampling, per view.
 
 Run in ``llvm_ad_rgb`` and, where a CUDA device exists, ``cuda_ad_rgb``::
 
@@ -119,6 +121,34 @@ def bench_floor(table_size, gathers, n, repeat, coherent=False):
     return _timed(run, repeat)
 
 
+def sampling_efficiency(bsdf, n, views_deg=((10, 0), (40, 30), (70, 200))):
+    """Relative standard deviation of the albedo estimator: btf sampler vs cosine sampling.
+
+    For a fixed view, ``E[eval / pdf]`` over sampled lights is the directional
+    albedo; the relative standard deviation of ``eval / pdf`` (luminance) is the
+    noise per sample.  Returns ``[(theta_v, phi_v, rsd_btf, rsd_cosine)]``.
+    """
+    import drjit as dr
+    import mitsuba as mi
+    import numpy as np
+
+    out = []
+    for t, p in views_deg:
+        t_r, p_r = np.radians(t), np.radians(p)
+        si = dr.zeros(mi.SurfaceInteraction3f, n)
+        si.uv = mi.Point2f(0.37, 0.61)
+        si.wi = mi.Vector3f(float(np.sin(t_r) * np.cos(p_r)), float(np.sin(t_r) * np.sin(p_r)), float(np.cos(t_r)))
+        rng = mi.PCG32(n, dr.arange(mi.UInt64, n))
+        s1, s2 = rng.next_float32(), mi.Point2f(rng.next_float32(), rng.next_float32())
+        _, w = bsdf.sample(mi.BSDFContext(), si, s1, s2)
+        wb = np.array(mi.luminance(w))
+        wo = mi.warp.square_to_cosine_hemisphere(s2)
+        v = bsdf.eval(mi.BSDFContext(), si, wo)
+        wc = np.array(mi.luminance(v) / dr.maximum(mi.warp.square_to_cosine_hemisphere_pdf(wo), 1e-12))
+        out.append((t, p, wb.std() / wb.mean(), wc.std() / wc.mean()))
+    return out
+
+
 def diffuse_scene_xml():
     """``scenes/bunny.xml`` with the btf material replaced by Mitsuba's diffuse."""
     import re
@@ -193,6 +223,7 @@ def main(argv=None):
         t_coh = bench_floor(table, g, args.n, args.repeat, coherent=True)
         t_trace = bench_eval(bsdf, 1, args.repeat)
         t_btf, t_dif = bench_render(src, args.spp, args.res, args.repeat)
+        eff = sampling_efficiency(bsdf, 200_000)
         print(f"\n[{v}] material: {what}; tables {table * 4 / 1e6:.1f} MB; {g} gathers per eval")
         print(f"  btf eval         : {args.n / t_eval / 1e6:8.2f} M evals/s  ({t_eval * 1e3:.1f} ms)")
         print(f"  gather floor     : {args.n / t_floor / 1e6:8.2f} M lanes/s  ({g} random gathers each, "
@@ -203,6 +234,9 @@ def main(argv=None):
         print(f"  ratio eval time / coherent-gather time : {t_eval / t_coh:6.2f}")
         print(f"  (eval times include tracing the Python BSDF: {t_trace * 1e3:.1f} ms for a 1-lane call)")
         print(f"  bunny render     : btf {t_btf:.2f} s, diffuse {t_dif:.2f} s, ratio {t_btf / t_dif:.2f}")
+        for t, p, rb, rc in eff:
+            print(f"  sampling, view ({t:2d}, {p:3d}) deg: relative std of eval/pdf {rb:.3f} (btf sampler) vs "
+                  f"{rc:.3f} (cosine), variance ratio {(rc / rb) ** 2:.1f}")
     return 0
 
 
