@@ -28,7 +28,7 @@ RING = 75.0 / 90.0                           # radius of the outer measured ring
 N_RING = 24                                  # its azimuths (UBO2003 and UBO2014 alike)
 
 
-def _clamp_to_24gon(p):
+def _clamp_to_24gon(p, ring=RING):
     """Closed-form projection of disk points (..., 2) onto the regular 24-gon of the 75 deg ring.
 
     A point in the wedge between vertices k and k + 1 is nearest to that edge
@@ -40,7 +40,7 @@ def _clamp_to_24gon(p):
     mid = (k + 0.5) * step                                   # centre angle of the edge's wedge
     n = np.stack([np.cos(mid), np.sin(mid)], -1)             # outward normal
     t = np.stack([-np.sin(mid), np.cos(mid)], -1)            # edge direction
-    apothem, half = RING * math.cos(step / 2), RING * math.sin(step / 2)
+    apothem, half = ring * math.cos(step / 2), ring * math.sin(step / 2)
     d = (p * n).sum(-1) - apothem                            # > 0 outside that edge
     inside = d <= 1e-12
     along = np.clip((p * t).sum(-1), -half, half)            # foot clamped to the edge's ends
@@ -220,16 +220,30 @@ def test07_cli_resample_bad_input_exits_2_without_traceback(tmp_path, capsys):
     assert main(["resample", str(bad), "-o", str(tmp_path / "r.btfc"), "--block", "0"]) == 2
 
 
-def error_table():
-    """Resampling error of analytic BTFs at the grid samples inside the measured hull (docs/data.md)."""
+def error_table(projection: str = "equidistant"):
+    """Resampling error of analytic BTFs at the grid samples inside the measured hull (docs/data.md).
+
+    ``projection="orthographic"`` swaps the resampler's disk for ``(sin theta cos phi,
+    sin theta sin phi)``, the alternative docs/data.md compares against.
+    """
+    import compressor.resample as rs
+
     d = param.direction_set("ubo2003")
-    m = resampling_matrix(d, d)
     wi, wo = param.grid_directions()
-    inside = _clamp_to_24gon(_eq(wi))[1] & _clamp_to_24gon(_eq(wo))[1]
-    cases = [("bilinear in disk coordinates", lambda v, l: _bilinear(_eq(v), _eq(l))),
+    if projection == "orthographic":
+        saved, rs.disk = rs.disk, (lambda v: np.asarray(v, dtype=np.float64)[..., :2])
+        ring, to_disk = math.sin(math.radians(75.0)), (lambda v: v[..., :2])
+    else:
+        saved, ring, to_disk = rs.disk, RING, _eq
+    try:
+        m = rs.resampling_matrix(d, d)
+    finally:
+        rs.disk = saved
+    inside = _clamp_to_24gon(to_disk(wi), ring)[1] & _clamp_to_24gon(to_disk(wo), ring)[1]
+    cases = [("bilinear in disk coordinates", lambda v, l: _bilinear(to_disk(v), to_disk(l))),
              ("diffuse: cos theta_l", lambda v, l: np.clip(l[..., 2], 0, None))]
     cases += [(f"Phong lobe n={n} + 0.1 diffuse", lambda v, l, n=n: _lobe(v, l, n)) for n in (1, 4, 16, 64)]
-    print(f"grid samples inside the hull: {inside.mean():.1%}")
+    print(f"{projection} disk; grid samples inside the hull: {inside.mean():.1%}")
     print(f"{'BTF':<32} {'rel. RMS':>9} {'max / peak':>11}")
     for name, f in cases:
         measured = np.broadcast_to(f(d[:, None], d[None, :]), (len(d), len(d)))
@@ -285,5 +299,7 @@ if __name__ == "__main__":
 
     if len(sys.argv) > 2 and sys.argv[1] == "--figure":
         figure(sys.argv[2])
+    elif len(sys.argv) > 1 and sys.argv[1] == "--orthographic":
+        error_table("orthographic")
     else:
         error_table()
