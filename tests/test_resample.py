@@ -220,6 +220,15 @@ def test07_cli_resample_bad_input_exits_2_without_traceback(tmp_path, capsys):
     assert main(["resample", str(bad), "-o", str(tmp_path / "r.btfc"), "--block", "0"]) == 2
 
 
+def test08_failed_resample_leaves_no_file(tmp_path):
+    btf, _ = _measured_btf(3, 2, seed=8)
+    btf.data[2, 1] = 1e6                                     # beyond float16 in the last block only
+    with pytest.raises(BTFFormatError, match="at most 65504") as e:
+        resample(btf, tmp_path / "r.btfc", dtype="float16", progress=False, block_texels=2)
+    assert "values" in str(e.value)
+    assert os.listdir(tmp_path) == []                        # no output, no temporary
+
+
 def error_table(projection: str = "equidistant"):
     """Resampling error of analytic BTFs at the grid samples inside the measured hull (docs/data.md).
 
