@@ -120,7 +120,7 @@ def _define(base):
             self.kind = self.host.kind
             self.fetchers = decode.FETCHERS[self.kind]
             self.t = decode.device_tables(self.host)
-            self.uv = _uv_matrix(props)
+            self.uv = [[float(x) for x in row] for row in _uv_matrix(props)]  # Python floats: plain arithmetic
             self.scale = float(props.get("scale", 1.0))
             flags = mi.BSDFFlags.GlossyReflection | mi.BSDFFlags.FrontSide
             self.m_components = [flags]
@@ -129,8 +129,8 @@ def _define(base):
         # ------------------------------------------------------------ helpers
         def _texel(self, si):
             a = self.uv
-            u = si.uv.x * a[0, 0] + si.uv.y * a[0, 1] + a[0, 2]
-            v = si.uv.x * a[1, 0] + si.uv.y * a[1, 1] + a[1, 2]
+            u = si.uv.x * a[0][0] + si.uv.y * a[0][1] + a[0][2]
+            v = si.uv.x * a[1][0] + si.uv.y * a[1][1] + a[1][2]
             return decode.texel_index((u, v), self.host.height, self.host.width)
 
         def _eval(self, texel, axes, active):

@@ -59,8 +59,14 @@ def gather(table, index, active=True):
 
 
 def to_uint(x):
-    """Convert a non-negative float (already floored) to ``mi.UInt32``."""
-    return int(x) if is_scalar() else mi.UInt32(x)
+    """Convert a non-negative float (already floored and clamped above) to ``mi.UInt32``.
+
+    NaN (from a NaN uv or direction) becomes 0, so no lane, active or not, can
+    form an out-of-bounds index: every caller clamps the upper end already.
+    """
+    if is_scalar():
+        return int(x) if x >= 0 else 0
+    return mi.UInt32(dr.select(x >= 0, x, 0.0))
 
 
 # ------------------------------------------------------------------- lookup

@@ -321,3 +321,18 @@ def test10_docs_mirror_the_docstring_parameters():
     doc = open(os.path.join(root, "docs", "plugin.md"), encoding="utf-8").read()
     for n in names:
         assert f"| `{n}` " in doc, n
+
+
+def test11_non_finite_inputs_never_index_out_of_bounds(variant):
+    mi = _mitsuba()
+    import mitsuba_btf
+    from mitsuba_btf import batch
+
+    b = mi.load_dict({"type": "btf", "filename": mitsuba_btf.memory_source(batch.analytic_btf(2, 2))})
+    nan, inf = float("nan"), float("inf")
+    uv = np.array([[nan, 0.5], [inf, -inf], [1e30, -1e30], [0.5, 0.5]])
+    up = np.array([0.0, 0.0, 1.0])
+    wi = np.array([up, up, up, [nan, nan, nan]])
+    v = batch.eval_batch(b, uv, wi, np.repeat(up[None], 4, 0))
+    assert v.shape == (4, 3)  # no crash; finite where the directions are finite
+    assert np.all(np.isfinite(v[:3]))
