@@ -235,8 +235,9 @@ def main(argv=None):
         print(f"  (eval times include tracing the Python BSDF: {t_trace * 1e3:.1f} ms for a 1-lane call)")
         print(f"  bunny render     : btf {t_btf:.2f} s, diffuse {t_dif:.2f} s, ratio {t_btf / t_dif:.2f}")
         for t, p, rb, rc in eff:
-            print(f"  sampling, view ({t:2d}, {p:3d}) deg: relative std of eval/pdf {rb:.3f} (btf sampler) vs "
-                  f"{rc:.3f} (cosine), variance ratio {(rc / rb) ** 2:.1f}")
+            ratio = f"variance ratio {(rc / rb) ** 2:.1f}" if rb > 1e-4 else "sampler exact to float precision"
+            print(f"  sampling, view ({t:2d}, {p:3d}) deg: relative std of eval/pdf {rb:.3g} (btf sampler) vs "
+                  f"{rc:.3f} (cosine), {ratio}")
     return 0
 
 
