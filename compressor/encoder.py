@@ -172,7 +172,7 @@ class Encoder:
             return np.zeros((len(x), 0))
         if self.preselect and stop > self.preselect:
             d = self.core.l2(book, x, a, stop)
-            ids = np.argsort(d, axis=1, kind="stable")[:, : self.preselect]
+            ids = np.sort(np.argpartition(d, self.preselect - 1, axis=1)[:, : self.preselect], axis=1)
             s = self.core.ssim(book, x, a, L, stop, ids=ids)
             out = np.full((len(x), stop), -np.inf)
             np.put_along_axis(out, ids, s, axis=1)
