@@ -3,7 +3,8 @@
 Usage::
 
     nice .venv/bin/python bench/baselines.py [--input X.resampled.btfc | --texels 8]
-        [--scheme 2] [--quality 0.9] [--backend opencl] [--no-mlvq]
+        [--scheme 2] [--quality 0.9] [--backend opencl] [--no-mlvq] [--crop N]
+    nice .venv/bin/python bench/baselines.py --input X.resampled.btfc --points POINTS.json [--crop N]
 
 MLVQ (:func:`compressor.encoder.compress`, when importable) compresses the
 material first; the baselines are then encoded at MLVQ's C.R.4 and HC byte
@@ -14,6 +15,10 @@ and relative RMSE.  MLVQ's decode is the numpy reference decoder of the whole
 tensor (:func:`compressor.codebooks.decode_texels`); the baselines' decode is
 their streamed reconstruction into a ``.btfc``.  Without ``--input`` the
 material is the analytic tiles BTF (:mod:`compressor.baselines.analytic`).
+
+With ``--points`` (the JSON of ``python -m compressor.baselines.rate_quality``)
+no MLVQ is run: the baselines are encoded at exactly the bytes of every MLVQ
+point there and a markdown head-to-head table is printed (docs/baselines.md).
 """
 from __future__ import annotations
 
@@ -22,6 +27,10 @@ import shlex
 import sys
 import tempfile
 import time
+
+import json
+
+import numpy as np
 
 import compressor  # noqa: F401  (Dr.Jit wiring, as every entry point)
 from compressor.baselines import analytic, fmf, run
@@ -49,6 +58,31 @@ def _mlvq(btf, scheme, quality, backend):
             "hc_bytes": rep["hc_bytes"], "hc": rep["hc"], "encode_s": enc, "decode_s": dec, **err}
 
 
+def head_to_head(btf, points_json) -> int:
+    """Baselines at exactly the bytes of every MLVQ point of a rate-quality JSON; a markdown table."""
+    with open(points_json) as f:
+        pts = [p for p in json.load(f) if p["series"].startswith("MLVQ")]
+    budgets = {f"p{i}": int(np.floor(p["bytes"])) for i, p in enumerate(pts)}
+    with tempfile.TemporaryDirectory(prefix="bench-baselines-") as tmp:
+        rows = run(btf, budgets, tmp, progress=True)
+    by = {(r["method"], r["budget"]): r for r in rows}
+
+    def cell(r):
+        if not r.get("fits"):
+            return "does not fit"
+        cfg = r["config"]
+        what = f"nc={cfg['n_components']}" if r["method"] == "fmf" else f"k={cfg['k']}, c={cfg['c']}"
+        return f"{r['ssim']:.4f} / {r['rel_rmse']:.3f} ({what})"
+
+    print("| MLVQ | quality | bytes | ratio | MLVQ SSIM / rel. RMSE | FMF SSIM / rel. RMSE | PCA SSIM / rel. RMSE |")
+    print("|---|---|---|---|---|---|---|")
+    for i, p in enumerate(pts):
+        name = p["series"] + (f" ({p['scheme']}D)" if p["series"] == "MLVQ+HC" else "")
+        print(f"| {name} | {p['quality']} | {budgets[f'p{i}']} | {p['ratio']:.1f} | {p['ssim']:.4f} / "
+              f"{p['rel_rmse']:.3f} | {cell(by[('fmf', f'p{i}')])} | {cell(by[('pca', f'p{i}')])} |")
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--input", help="a resampled .btfc (default: analytic tiles)")
@@ -57,9 +91,17 @@ def main(argv=None) -> int:
     ap.add_argument("--quality", type=float, default=0.9)
     ap.add_argument("--backend", default="opencl", choices=("opencl", "numpy"))
     ap.add_argument("--no-mlvq", action="store_true", help="baselines only (budgets: FMF with 2 and 4 components)")
+    ap.add_argument("--crop", type=int, help="use only the top-left N x N texels")
+    ap.add_argument("--points", help="MLVQ points (JSON of python -m compressor.baselines.rate_quality): "
+                                     "print the baselines at each point's bytes as a markdown table instead")
     a = ap.parse_args(argv)
     print("command:", shlex.join([sys.executable, *sys.argv]))
     btf = open_btf(a.input) if a.input else analytic.tiles(a.texels)
+    if a.crop:
+        btf = BTF(data=np.array(btf.data[:a.crop, :a.crop]), kind=btf.kind, hdr=btf.hdr,
+                  metadata={**btf.metadata, "crop": a.crop})
+    if a.points:
+        return head_to_head(btf, a.points)
     name = btf.metadata.get("material", "?")
     print(f"material: {name}, {btf.height} x {btf.width} texels, raw {raw_bytes(btf.n_texels, btf.hdr)} bytes")
     ml = None if a.no_mlvq else _mlvq(btf, a.scheme, a.quality, a.backend)
