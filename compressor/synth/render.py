@@ -292,25 +292,36 @@ def render_view(scene, h_range, wi, lights, n: int, spp: int, rng, *, bounces: i
     wi_v = mi.Vector3f(*[float(c) for c in wi])
     si1 = _first_hit(scene, mi.Point3f(*[mi.Float(c) for c in origins.T]), wi_v)
     dr.eval(si1)
+    k = 0
     if bounces:
         # Path j bounces from first hit j // bounces (texel-major order is kept).
         si1b = dr.gather(type(si1), si1, dr.arange(mi.UInt32, nb) // bounces)
         si2, w = _bounce(scene, si1b, [mi.Float(r) for r in rnd])
-        dr.eval(si2, w)
+        # Most bounce rays of a shallow relief escape to the sky: trace lights only for
+        # the paths that hit something (compacted), and add them back by owner.
+        keep = np.flatnonzero(np.asarray(si2.is_valid() & (dr.max(w) > 0), dtype=bool))
+        k = len(keep)
+        owner = keep // bounces
+        if k:
+            si2 = dr.gather(type(si2), si2, mi.UInt32(keep))
+            w = dr.gather(mi.Color3f, w, mi.UInt32(keep))
+            dr.eval(si2, w)
     light_v = mi.Vector3f(*[mi.Float(c) for c in lights.T])
-    per_chunk = max(1, min(n_l, lane_budget // (m + nb)))
+    per_chunk = max(1, min(n_l, lane_budget // (m + k)))
     out = np.empty((n_l, n * n, 3))
     for l0 in range(0, n_l, per_chunk):
         lc = min(per_chunk, n_l - l0)
         lane = dr.arange(mi.UInt32, lc * m)
         wo = dr.gather(mi.Vector3f, light_v, lane // m + l0)
-        val = _as_rows(_direct(scene, dr.gather(type(si1), si1, lane % m), wo, True), lc * m).reshape(lc, m, 3)
-        if bounces:
-            lane = dr.arange(mi.UInt32, lc * nb)
-            wo = dr.gather(mi.Vector3f, light_v, lane // nb + l0)
-            ind = _bounce_light(scene, dr.gather(type(si2), si2, lane % nb), dr.gather(mi.Color3f, w, lane % nb),
-                                wo, clamp)
-            val = val + _as_rows(ind, lc * nb).reshape(lc, m, bounces, 3).mean(axis=2)
+        val = _as_rows(_direct(scene, dr.gather(type(si1), si1, lane % m), wo, True), lc * m)
+        if k:
+            lane = dr.arange(mi.UInt32, lc * k)
+            wo = dr.gather(mi.Vector3f, light_v, lane // k + l0)
+            ind = _as_rows(_bounce_light(scene, dr.gather(type(si2), si2, lane % k),
+                                         dr.gather(mi.Color3f, w, lane % k), wo, clamp), lc * k)
+            target = (np.arange(lc)[:, None] * m + owner[None, :]).ravel()
+            for c in range(3):
+                val[:, c] += np.bincount(target, weights=ind[:, c], minlength=lc * m) / bounces
         out[l0:l0 + lc] = val.reshape(lc, n * n, spp, 3).mean(axis=2)
     return out.reshape(n_l, n, n, 3).transpose(1, 2, 0, 3)
 
