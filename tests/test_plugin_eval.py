@@ -336,3 +336,45 @@ def test11_non_finite_inputs_never_index_out_of_bounds(variant):
     v = batch.eval_batch(b, uv, wi, np.repeat(up[None], 4, 0))
     assert v.shape == (4, 3)  # no crash; finite where the directions are finite
     assert np.all(np.isfinite(v[:3]))
+
+
+def test12_corrupted_mlvq_files_load_cleanly_or_are_refused(tmp_path):
+    """Issue 6 item 3 from the plugin's side: random byte flips and truncations of a .mlvq either
+    load (and then every evaluation is finite: no out-of-range gather) or are refused with the
+    one-line ``btf: <file>: <field>: expected ..., found ...`` message.  60 cases."""
+    from hypothesis import HealthCheck, given, settings
+    from hypothesis import strategies as st
+
+    import mitsuba as mi
+
+    mi.set_variant("llvm_ad_rgb")
+    import mitsuba_btf  # noqa: F401
+    from mitsuba_btf import batch
+
+    path, _ = _write_mlvq(tmp_path, scheme=3, name="good.mlvq")
+    raw = path.read_bytes()
+    rng = np.random.default_rng(12)
+    n = 256
+    wi = np.stack(param.spherical_to_local(rng.uniform(0, 1.4, n), rng.uniform(0, 6.28, n)), -1)
+    wo = np.stack(param.spherical_to_local(rng.uniform(0, 1.4, n), rng.uniform(0, 6.28, n)), -1)
+    uv = rng.random((n, 2))
+    bad = tmp_path / "bad.mlvq"
+
+    @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+    @given(flips=st.lists(st.tuples(st.integers(0, len(raw) - 1), st.integers(1, 255)), max_size=4),
+           cut=st.one_of(st.none(), st.integers(0, len(raw) - 1)))
+    def check(flips, cut):
+        data = bytearray(raw)
+        for pos, x in flips:
+            data[pos] ^= x
+        if cut is not None:
+            data = data[:cut]
+        bad.write_bytes(bytes(data))
+        try:
+            b = mi.load_dict({"type": "btf", "filename": str(bad)})
+        except RuntimeError as e:
+            assert "btf: " in str(e) and "bad.mlvq" in str(e), str(e)[-300:]
+            return
+        assert np.all(np.isfinite(batch.eval_batch(b, uv, wi, wo)))
+
+    check()
