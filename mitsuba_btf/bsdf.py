@@ -120,6 +120,9 @@ def _define(base):
             self.kind = self.host.kind
             self.fetchers = decode.FETCHERS[self.kind]
             self.t = decode.device_tables(self.host)
+            if not decode.is_scalar() and not self.filename.startswith("memory:"):
+                # The device arrays are copies: a 256 x 256 reference container is gigabytes.
+                self.host.release()
             self.uv = [[float(x) for x in row] for row in _uv_matrix(props)]  # Python floats: plain arithmetic
             self.scale = float(props.get("scale", 1.0))
             flags = mi.BSDFFlags.GlossyReflection | mi.BSDFFlags.FrontSide

@@ -51,8 +51,15 @@ class _Tables:
 
     @property
     def nbytes(self) -> int:
-        """Bytes held by the flat tables."""
-        return int(sum(a.nbytes for a in self.host.values()))
+        """Bytes of the flat tables (also after :meth:`release`)."""
+        if self.host:
+            return int(sum(a.nbytes for a in self.host.values()))
+        return getattr(self, "_released_nbytes", 0)
+
+    def release(self) -> None:
+        """Drop the host arrays once a JIT variant holds its own copy (halves peak memory)."""
+        self._released_nbytes = self.nbytes
+        self.host = {}
 
     def to_variant(self):
         """Return a dict of the tables as arrays of the current Mitsuba variant."""
