@@ -322,6 +322,7 @@ def resample_file(src, out_path, *, dtype: str = "float16", progress: bool = Tru
             stack.callback(lambda: os.path.exists(tmp) and os.unlink(tmp))
         # float32 keeps the decoded values exactly as read; the file is memory-mapped, not loaded.
         measured = read_btf(src, tmp, dtype="float32", progress=progress)
+        measured.path = os.fspath(src)          # provenance and errors name the input, not the temporary
         return resample(measured, out_path, dtype=dtype, progress=progress, block_texels=block_texels)
 
 

@@ -71,7 +71,7 @@ def _expected_dirs(dirs):
 def test01_ubo2003_png_folder_round_trip(tmp_path):
     images = _write_ubo2003(tmp_path, np.random.default_rng(1))
     btf = read_btf(tmp_path, progress=False)
-    assert btf.kind == "measured" and not btf.hdr
+    assert btf.kind == "measured" and not btf.hdr and btf.metadata["format"] == "ubo2003"
     assert btf.data.shape == (H, W, len(VIEWS), len(LIGHTS), 3)
     views, lights = sorted(VIEWS), sorted(LIGHTS)
     np.testing.assert_allclose(btf.views, _expected_dirs(VIEWS), atol=1e-12)
@@ -388,7 +388,7 @@ def test18_cli_info_text_and_json(tmp_path, capsys):
     images = _write_ubo2003(folder, np.random.default_rng(3))
     assert main(["info", str(folder), "--json", "--no-progress"]) == 0
     d = json.loads(capsys.readouterr().out)
-    assert d["metadata"] == {"format": "utia", "files": 12}
+    assert d["metadata"] == {"format": "ubo2003", "files": 12}        # one folder per view
     lin = np.stack([_srgb_decode(v) for v in images.values()])
     assert d["values"]["max"] == pytest.approx(lin.max(), abs=1e-6)
     assert main(["info", str(folder), "--no-range"]) == 0

@@ -193,6 +193,7 @@ def test06_cli_resample_container_fmf_and_folder(tmp_path, capsys):
     assert main(["resample", str(folder), "-o", str(out), "--no-progress", "--dtype", "float32"]) == 0
     assert sorted(os.listdir(out.parent)) == ["ri.btfc"]
     np.testing.assert_array_equal(open_btf(out).data, want)
+    assert open_btf(out).metadata["resampled_from"] == str(folder)
     keep = tmp_path / "img" / "measured.btfc"
     assert main(["resample", str(folder), "-o", str(out), "--no-progress", "--keep-measured", str(keep)]) == 0
     assert open_btf(keep).data.shape == (2, 3, 4, 4, 3)

@@ -62,6 +62,7 @@ def scan(folder) -> dict:
     folder = os.fspath(folder)
     files: dict = {}
     exts = set()
+    view_folders = False
     for root, dirs, names in os.walk(folder):
         dirs.sort()
         for name in sorted(names):
@@ -74,6 +75,7 @@ def scan(folder) -> dict:
             tl, pl, tv, pv = (float(g) for g in m.groups())
             path = os.path.join(root, name)
             fm = _FOLDER.match(os.path.basename(root))
+            view_folders |= fm is not None
             if fm is not None and (float(fm.group(1)), float(fm.group(2))) != (tv, pv):
                 raise BTFFormatError(path, "view folder", f"files of view tv{fm.group(1)} pv{fm.group(2)}",
                                      f"view tv{m.group(3)} pv{m.group(4)}")
@@ -96,7 +98,8 @@ def scan(folder) -> dict:
         more = f" and {len(missing) - 5} more" if len(missing) > 5 else ""
         raise BTFFormatError(folder, "images", f"{len(views)} x {len(lights)} (view, light) images",
                              f"{len(missing)} missing: {shown}{more}")
-    fmt = {".jpg": "ubo2003", ".png": "utia", ".exr": "utia", ".hdr": "atrium"}[ext]
+    # One folder per view is the UBO2003 layout whatever the image type (our synth writes PNG/EXR there).
+    fmt = "ubo2003" if view_folders else {".jpg": "ubo2003", ".png": "utia", ".exr": "utia", ".hdr": "atrium"}[ext]
     return {"views": views, "lights": lights, "files": files, "ext": ext, "hdr": EXTENSIONS[ext], "format": fmt}
 
 
