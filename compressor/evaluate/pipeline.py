@@ -364,6 +364,31 @@ def evaluate_material(name: str, cfg: EvalConfig, out_dir: Path, stages: Stages 
     return result
 
 
+def _identity(path) -> dict:
+    st = os.stat(path)
+    return {"path": os.fspath(Path(path).resolve()), "size": st.st_size, "mtime_ns": st.st_mtime_ns}
+
+
+def _tag(m, res_path, k, q, t) -> None:
+    # Recorded in the file's metadata, so a rerun can reuse a finished compression.
+    m.metadata = {**(m.metadata or {}), "evaluate": {"source": _identity(res_path), "scheme": k, "quality": q,
+                                                     "time_s": t}}
+
+
+def _reusable(res_path, k, q, path):
+    """``(codebooks, seconds)`` of an earlier run's file for the same source, scheme and quality, else None."""
+    if not Path(path).is_file():
+        return None
+    try:
+        m = _need("compressor.mlvq_format", "read_mlvq")(path)
+    except Exception:  # an unreadable or foreign file is simply redone
+        return None
+    ev = (m.metadata or {}).get("evaluate") or {}
+    if ev.get("source") == _identity(res_path) and ev.get("scheme") == k and ev.get("quality") == q:
+        return m, float(ev["time_s"])
+    return None
+
+
 def _compress_job(job):
     """One (scheme, quality) compression in a worker process: default stages, file written there."""
     res_path, k, q, path = job
@@ -372,6 +397,7 @@ def _compress_job(job):
     t0 = time.perf_counter()
     m = compress_btf(open_btf(res_path), scheme=k, quality=q)
     t = time.perf_counter() - t0
+    _tag(m, res_path, k, q, t)
     write_mlvq(m, path)
     return m, t
 
@@ -381,24 +407,33 @@ def _compress_all(stages: Stages, cfg: EvalConfig, resampled, res_path, jobs, na
 
     Schemes are independent, so on a multi-core machine they run side by
     side; each one's time is its own wall time (longer than alone, since the
-    processes share the cores).
+    processes share the cores).  With the default stages a file left by an
+    earlier run for the same resampled source, scheme and quality is reused
+    (its recorded time kept), so a stopped run resumes where it was.
     """
     default = stages.compress is compress_btf and stages.write is write_mlvq
-    if cfg.jobs > 1 and len(jobs) > 1 and default:
+    out = [(_reusable(res_path, k, q, path) if default else None) for _, q, k, path in jobs]
+    todo = [i for i, r in enumerate(out) if r is None]
+    if default and cfg.jobs > 1 and len(todo) > 1:
         import multiprocessing as mp
 
-        work = [(os.fspath(res_path), k, q, os.fspath(path)) for _, q, k, path in jobs]
-        with mp.get_context("spawn").Pool(min(cfg.jobs, len(jobs))) as pool:
-            return list(tqdm(pool.imap(_compress_job, work), total=len(work),
+        work = [(os.fspath(res_path), jobs[i][2], jobs[i][1], os.fspath(jobs[i][3])) for i in todo]
+        with mp.get_context("spawn").Pool(min(cfg.jobs, len(work))) as pool:
+            done = list(tqdm(pool.imap(_compress_job, work), total=len(work),
                              desc=f"{name}: compress {len(work)} schemes x qualities ({cfg.jobs} processes)",
                              leave=False))
-    out = []
-    for _, q, k, path in tqdm(jobs, desc=f"{name}: compress", leave=False):
+        for i, r in zip(todo, done):
+            out[i] = r
+        return out
+    for i in tqdm(todo, desc=f"{name}: compress", leave=False):
+        _, q, k, path = jobs[i]
         t0 = time.perf_counter()
         m = stages.compress(resampled, scheme=k, quality=q)
         t = time.perf_counter() - t0
+        if default:
+            _tag(m, res_path, k, q, t)
         stages.write(m, path)
-        out.append((m, t))
+        out[i] = (m, t)
     return out
 
 
