@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from compressor import codebooks
+from compressor import codebooks, container
 from compressor import parameterization as param
 
 #: View directions (theta_v, phi_v) in degrees: normal, between grid samples, grazing.
@@ -84,6 +84,44 @@ def test02_sample_weight_is_eval_over_pdf_and_pdf_integrates_to_one():
     dirs = np.stack([r * np.cos(ph), r * np.sin(ph), z], -1)
     p = batch.pdf_batch(b, np.full((m, 2), 0.2), np.repeat(wi[None], m, 0), dirs)
     assert abs(p.mean() * 2 * np.pi - 1.0) < 0.03
+
+
+@pytest.fixture(scope="module")
+def rendered_wool(tmp_path_factory):
+    """A tiny rendered material: ``mlvq synth wool`` (4 x 4 texels, 12 of the 81 directions) resampled.
+
+    About 10 s here; the rendered micro-geometry (fibres, shadowing, sheen) gives
+    a far less smooth PDF than the analytic material."""
+    from compressor import cli
+
+    d = tmp_path_factory.mktemp("wool")
+    measured, resampled = d / "wool.btfc", d / "wool-res.btfc"
+    assert cli.main(["synth", "wool", "-o", str(measured), "--texels", "4", "--spp", "4", "--directions", "12",
+                     "--no-progress"]) == 0
+    assert cli.main(["resample", str(measured), "-o", str(resampled), "--no-progress"]) == 0
+    return resampled
+
+
+@pytest.mark.parametrize("kind", ["resampled", "mlvq2"])
+@pytest.mark.parametrize("view", VIEWS[1:3], ids=[f"tv{t:.0f}_pv{p:.0f}" for t, p in VIEWS[1:3]])
+def test04_chi2_on_a_rendered_material(rendered_wool, kind, view):
+    mi = _jit_variant()
+    import mitsuba_btf
+    from mitsuba.chi2 import BSDFAdapter, ChiSquareTest, SphericalDomain
+
+    src = str(rendered_wool)
+    if kind == "mlvq2":
+        btf = container.open_btf(rendered_wool)
+        m = codebooks.build_exact(np.asarray(btf.data, dtype=np.float32).reshape(-1, *param.GRID_SHAPE, 3),
+                                  btf.height, btf.width, scheme=2)
+        src = mitsuba_btf.memory_source(m)
+    theta, phi = np.radians(view)
+    wi = [float(v) for v in param.spherical_to_local(theta, phi)]
+    sample_func, pdf_func = BSDFAdapter("btf", {"type": "btf", "filename": src}, wi=wi, uv=[0.6, 0.1])
+    chi2 = ChiSquareTest(domain=SphericalDomain(), sample_func=sample_func, pdf_func=pdf_func,
+                         sample_dim=3, sample_count=200_000, res=48, ires=8, seed=2)
+    assert chi2.run(), chi2.messages
+    assert mi.variant() == "llvm_ad_rgb"
 
 
 @pytest.mark.parametrize("view", VIEWS, ids=[f"tv{t:.0f}_pv{p:.0f}" for t, p in VIEWS])
