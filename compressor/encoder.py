@@ -34,6 +34,7 @@ Thresholds from ``quality`` (documented in docs/compressor.md)::
 """
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
@@ -107,6 +108,38 @@ def parse_threshold(spec: str):
         return key, float(v)
     except ValueError:
         raise ConfigError(f"--threshold {spec!r}: expected LEVEL=VALUE with LEVEL 1-4 or chroma") from None
+
+
+@contextlib.contextmanager
+def single_thread_blas():
+    """Run numpy's BLAS on one thread inside the block.
+
+    The encoder makes many thousands of tiny matrix products; OpenBLAS starting
+    its threads for each costs up to 30x their run time on a loaded 2-core
+    machine (measured: 8 ms instead of 0.26 ms for an 11 x 11 by 11 x 4540
+    product).  Uses the thread setter of numpy's bundled scipy-openblas; does
+    nothing where that is not the BLAS.
+    """
+    import ctypes
+    import glob
+
+    lib = get = set_ = None
+    libdir = os.path.join(os.path.dirname(np.__file__), os.pardir, "numpy.libs")
+    for path in glob.glob(os.path.join(libdir, "libscipy_openblas*.so")):
+        try:
+            lib = ctypes.CDLL(path)
+            get, set_ = lib.scipy_openblas_get_num_threads64_, lib.scipy_openblas_set_num_threads64_
+        except (OSError, AttributeError):
+            lib = None
+    if lib is None:
+        yield
+        return
+    before = get()
+    set_(ctypes.c_int(1))
+    try:
+        yield
+    finally:
+        set_(ctypes.c_int(before))
 
 
 def make_core(backend: str):
@@ -286,21 +319,28 @@ class Encoder:
         B = len(x)
         start = book.count
         thr, tol = self.t[lv], self.t["chroma"]
-        pre = cd = None
+        pre = None
         if not exact and book.count:
             pre = self._lum_scores(book, x)
-            cd = self.core.chroma_dist(book, c, book.count, tol=tol)
+            # chroma only where the luminance already matches (most pairs fail there first)
+            ok = pre >= thr
+            ci, ei = np.nonzero(ok)
+            if len(ci):
+                ok[ci, ei] = self.host.chroma_pairs(book, c, ci, ei) <= tol
         idx = np.empty(B, np.int64)
         rec = np.empty((B, NVEC[lv]), np.float32)
         rc = np.empty((B, NVEC[lv], 2), np.float32)
         for j in range(B):
             e, sc = -1, -np.inf
             if pre is not None:
-                e, sc = self._best((pre[j] >= thr) & (cd[j] <= tol), pre[j])
+                e, sc = self._best(ok[j], pre[j])
             if not exact and book.count > start:
                 s2 = self._host_lum(book, x[j:j + 1], start)
-                d2 = self.host.chroma_dist(book, c[j:j + 1], book.count, start, tol)[0]
-                e2, sc2 = self._best((s2 >= thr) & (d2 <= tol), s2)
+                ok2 = s2 >= thr
+                (e_,) = np.nonzero(ok2)
+                if len(e_):
+                    ok2[e_] = self.host.chroma_pairs(book, c[j:j + 1], np.zeros_like(e_), start + e_) <= tol
+                e2, sc2 = self._best(ok2, s2)
                 if e2 >= 0 and sc2 > sc:
                     e = start + e2
             if e < 0:
@@ -478,7 +518,9 @@ def compress(btf, scheme=2, quality=DEFAULT_QUALITY, backend="opencl", progress=
         from tqdm import tqdm
 
         bar = tqdm(total=N, initial=done, unit="texel", desc=f"mlvq {k}d", smoothing=0.1)
+    blas = contextlib.ExitStack()
     try:
+        blas.enter_context(single_thread_blas())
         for b0 in range(done, N, batch):
             b1 = min(N, b0 + batch)
             rgb = np.asarray(data[b0:b1], dtype=np.float32).reshape(b1 - b0, -1, 3)
@@ -498,6 +540,7 @@ def compress(btf, scheme=2, quality=DEFAULT_QUALITY, backend="opencl", progress=
                                  elapsed0 + time.perf_counter() - t0)
                 last_ckpt = time.monotonic()
     finally:
+        blas.close()
         if bar is not None:
             bar.close()
     meta = {"encoder": "mlvq-online-vq", "quality": float(quality), "thresholds": cfg["thresholds"],

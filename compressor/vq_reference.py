@@ -235,9 +235,24 @@ class NumpyCore:
             e1 = min(stop, e0 + step)
             f = book.f[e0:e1]
             # (x . rl) * f instead of x . (rl * f): no copy of the entries; zero entries score as ones
-            dot = (x @ book.rl[e0:e1].T).astype(np.float64) * f[None, :]
+            dot = (book.rl[e0:e1] @ x.T).T.astype(np.float64) * f[None, :]
             dot[:, f == 0] = xsum[:, None]
             out[:, e0:e1] = nx[:, None] + book.nrm2[None, e0:e1] - 2.0 * dot
+        return out
+
+    def chroma_pairs(self, book: Book, cand, ci, ei) -> np.ndarray:
+        """Largest absolute chroma difference of the pairs ``(cand[ci[p]], entry ei[p])`` (P,).
+
+        Used where the luminance test already rejected most entries: only the
+        survivors need their chroma compared (an exact result, the same on every backend).
+        """
+        cand = np.asarray(cand, np.float32).reshape(len(cand), -1)
+        rc = book.rc.reshape(book.rc.shape[0], -1)
+        out = np.empty(len(ci), np.float32)
+        step = max(1, CHUNK_ELEMENTS // max(1, cand.shape[1]))
+        for p0 in range(0, len(ci), step):
+            c_, e_ = ci[p0:p0 + step], ei[p0:p0 + step]
+            out[p0:p0 + step] = np.abs(cand[c_] - rc[e_]).max(-1)
         return out
 
     def chroma_dist(self, book: Book, cand, stop: int, start: int = 0, tol=None) -> np.ndarray:

@@ -1,0 +1,152 @@
+"""Benchmark of the MLVQ encoder on a rendered material, all figures from one run.
+
+* texels/s of the OpenCL encoder beside the numpy reference (same input, same
+  settings, run one after the other in this process): the ratio;
+* per scheme: C.R.4, HC, texel vector SSIM (mean, min) and relative RMS error
+  of the decoded RGB;
+* preselected (L2 top-K) against exhaustive search: ratio and error;
+* a rate-quality plot (C.R.4 against mean texel SSIM over several --quality
+  values) written to docs/img/rate_quality.png.
+
+Usage::
+
+    POCL_MAX_PTHREAD_COUNT=1 nice .venv/bin/python bench/compress.py --material wool --texels 8 [--crop 4]
+    .venv/bin/python bench/compress.py --input some.resampled.btfc
+
+Nothing here is a test: numbers depend on the machine and its load.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+from compressor import colour
+from compressor import parameterization as param
+from compressor.codebooks import decode_at, decode_texels
+from compressor.encoder import DEFAULT_QUALITY, compress
+from compressor.sizes import size_report
+from compressor.ssim import vector_ssim
+
+
+def load(args):
+    """The resampled tensor (H, W, 16, 7, 11, 11, 3) float32 and its HDR flag."""
+    from compressor.readers import read_btf
+    from compressor.resample import resample
+
+    path = args.input
+    tmp = None
+    if path is None:
+        tmp = tempfile.mkdtemp(prefix="bench-compress-")
+        path = os.path.join(tmp, f"{args.material}.btfc")
+        subprocess.run([sys.executable, "-m", "compressor.cli", "synth", args.material, "--texels", str(args.texels),
+                        "-o", path, "--no-progress"], check=True)
+    btf = read_btf(path, progress=False)
+    if btf.kind != "resampled":
+        btf = resample(btf, None, dtype="float32", progress=False)
+    data = np.asarray(btf.data, np.float32)
+    if args.crop:
+        data = data[: args.crop, : args.crop]
+    return np.ascontiguousarray(data), bool(btf.hdr)
+
+
+def errors(data, m):
+    """Mean and min texel vector SSIM of the luminance, and relative RMS error of the RGB."""
+    n = m.n_texels
+    g = np.meshgrid(*[np.arange(k) for k in param.GRID_SHAPE], indexing="ij")
+    y1, _ = decode_at(m, np.arange(n).reshape(-1, 1, 1, 1, 1), *g)
+    y0, _ = colour.rgb_to_lum_chroma(data.reshape(n, -1, 3), m.colour_model)
+    s = np.array([vector_ssim(y0[i:i + 1], y1.reshape(n, -1)[i:i + 1])[0, 0] for i in range(n)])
+    rec = decode_texels(m).reshape(data.shape)
+    rel = float(np.sqrt(np.mean((rec - data) ** 2)) / np.sqrt(np.mean(data ** 2)))
+    return float(s.mean()), float(s.min()), rel
+
+
+def run(data, hdr, **kw):
+    t = time.perf_counter()
+    m = compress(data, hdr=hdr, progress=False, **kw)
+    return m, time.perf_counter() - t
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--material", default="wool")
+    ap.add_argument("--texels", type=int, default=8, help="rendered size (texels per side)")
+    ap.add_argument("--input", help="use this BTF instead of rendering")
+    ap.add_argument("--crop", type=int, default=0, help="use only the top-left CROP x CROP texels")
+    ap.add_argument("--quality", type=float, default=DEFAULT_QUALITY)
+    ap.add_argument("--sweep", default="0.7,0.8,0.9,0.95", help="qualities of the rate-quality plot")
+    ap.add_argument("--plot", default=os.path.join(os.path.dirname(__file__), "..", "docs", "img", "rate_quality.png"))
+    ap.add_argument("--skip", default="", help="comma list of parts to skip: backends,schemes,preselect,sweep")
+    args = ap.parse_args(argv)
+    skip = set(filter(None, args.skip.split(",")))
+    data, hdr = load(args)
+    N = data.shape[0] * data.shape[1]
+    print(f"input: {args.input or args.material} {data.shape[0]}x{data.shape[1]} texels, hdr={hdr}, "
+          f"quality {args.quality}")
+
+    if "backends" not in skip:
+        m_np, t_np = run(data, hdr, scheme=2, quality=args.quality, backend="numpy")
+        m_cl, t_cl = run(data, hdr, scheme=2, quality=args.quality, backend="opencl")
+        same = bool(np.array_equal(m_np.texel_index, m_cl.texel_index)
+                    and m_np.codebook_sizes() == m_cl.codebook_sizes())
+        print(f"backends (scheme 2d): numpy {N / t_np:.2f} texels/s, opencl {N / t_cl:.2f} texels/s "
+              f"({m_cl.metadata['device']}), ratio opencl/numpy {t_np / t_cl:.2f}x, same codebooks: {same}")
+
+    if "schemes" not in skip:
+        print("scheme  C.R.4     HC       SSIM mean  SSIM min  rel.RMS   time s")
+        for k in (1, 2, 3, 4):
+            m, t = run(data, hdr, scheme=k, quality=args.quality, backend="numpy")
+            rep = size_report(m)
+            s_mean, s_min, rel = errors(data, m)
+            print(f"{k}d      1:{rep['cr4']:<7.0f} 1:{rep['hc']:<6.0f} {s_mean:.4f}     {s_min:.4f}    "
+                  f"{rel:.4f}    {t:.1f}")
+
+    if "preselect" not in skip:
+        print("search       C.R.4     SSIM mean  rel.RMS   time s")
+        for name, pre in (("exhaustive", 0), ("L2 top-16", 16)):
+            m, t = run(data, hdr, scheme=2, quality=args.quality, backend="numpy", preselect=pre)
+            rep = size_report(m)
+            s_mean, _, rel = errors(data, m)
+            print(f"{name:<12} 1:{rep['cr4']:<7.0f} {s_mean:.4f}     {rel:.4f}    {t:.1f}")
+
+    if "sweep" not in skip:
+        qs = [float(q) for q in args.sweep.split(",")]
+        pts = {}
+        for k in (1, 2, 3, 4):
+            for q in qs:
+                m, _ = run(data, hdr, scheme=k, quality=q, backend="numpy")
+                pts.setdefault(k, []).append((size_report(m)["cr4"], errors(data, m)[0], q))
+                print(f"sweep {k}d quality {q}: C.R.4 1:{pts[k][-1][0]:.0f}, SSIM {pts[k][-1][1]:.4f}")
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        from compressor.atomic import atomic_path
+
+        fig, ax = plt.subplots(figsize=(5, 3.4), dpi=100)
+        for k, p in pts.items():
+            ax.plot([a for a, _, _ in p], [b for _, b, _ in p], "o-", label=f"{k}D")
+        for a, b, q in pts[2]:
+            ax.annotate(f"q={q}", (a, b), fontsize=7, textcoords="offset points", xytext=(3, -9))
+        ax.set_xscale("log")
+        ax.set_xlabel("compression ratio C.R.4 (1:x)")
+        ax.set_ylabel("mean texel vector SSIM")
+        ax.set_title(f"{args.input and os.path.basename(args.input) or args.material}, "
+                     f"{data.shape[0]}x{data.shape[1]} texels", fontsize=9)
+        ax.grid(True, alpha=0.3)
+        ax.legend(title="scheme", fontsize=8)
+        fig.tight_layout()
+        with atomic_path(args.plot) as tmp:
+            fig.savefig(tmp)
+        print(f"wrote {os.path.normpath(args.plot)}")
+
+
+if __name__ == "__main__":
+    main()
