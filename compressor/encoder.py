@@ -56,9 +56,9 @@ NVEC = {0: 1, 1: 11, 2: 121, 3: 847, 4: 13552}
 #: Default user quality.
 DEFAULT_QUALITY = 0.9
 #: Each level below is this much closer to SSIM 1 than the one above.
-SHRINK = 0.5
+SHRINK = 0.75
 #: Chroma tolerance per unit of (1 - quality).
-CHROMA_TOL = 0.2
+CHROMA_TOL = 0.5
 #: Default candidates kept by the L2 preselection before exact SSIM (0: exhaustive).
 DEFAULT_PRESELECT = 16
 #: Texels scored together at the top level.
@@ -86,7 +86,7 @@ def thresholds_for(quality: float, overrides: dict | None = None) -> dict:
     Examples
     --------
     >>> thresholds_for(0.9)[4], round(thresholds_for(0.9)[1], 4), round(thresholds_for(0.9)["chroma"], 4)
-    (0.9, 0.9875, 0.02)
+    (0.9, 0.9578, 0.05)
     """
     if not (0.0 < quality <= 1.0):
         raise ConfigError(f"--quality must be in (0, 1], got {quality}")
