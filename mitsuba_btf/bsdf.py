@@ -112,19 +112,23 @@ def _define(base):
 
     class BTFBSDF(base):
         def __init__(self, props):
-            base.__init__(self, props)
-            if not "filename" in props:
+            # Everything that can fail runs before the base constructor: that one
+            # registers the instance with Dr.Jit, and a half-built registered
+            # instance would be traced by every later BSDF call of the variant.
+            if "filename" not in props:
                 raise ConfigError("btf: the parameter 'filename' (a .mlvq or resampled .btfc file) is required")
-            self.filename = str(props.get("filename"))
-            self.host = _load_tables(self.filename)
-            self.kind = self.host.kind
+            filename = str(props.get("filename"))
+            host = _load_tables(filename)
+            uv = [[float(x) for x in row] for row in _uv_matrix(props)]  # Python floats: plain arithmetic
+            scale = float(props.get("scale", 1.0))
+            t = decode.device_tables(host)
+            base.__init__(self, props)
+            self.filename, self.host, self.kind, self.t = filename, host, host.kind, t
             self.fetchers = decode.FETCHERS[self.kind]
-            self.t = decode.device_tables(self.host)
-            if not decode.is_scalar() and not self.filename.startswith("memory:"):
+            if not decode.is_scalar() and not filename.startswith("memory:"):
                 # The device arrays are copies: a 256 x 256 reference container is gigabytes.
                 self.host.release()
-            self.uv = [[float(x) for x in row] for row in _uv_matrix(props)]  # Python floats: plain arithmetic
-            self.scale = float(props.get("scale", 1.0))
+            self.uv, self.scale = uv, scale
             flags = mi.BSDFFlags.GlossyReflection | mi.BSDFFlags.FrontSide
             self.m_components = [flags]
             self.m_flags = flags
@@ -236,7 +240,7 @@ def _construct(cls, props):
         return cls(props)
     except (BTFFormatError, ConfigError, OSError) as e:
         global LAST_ERROR
-        LAST_ERROR = e  # mitsuba_btf.render re-raises it unwrapped for the CLI
+        LAST_ERROR = e.with_traceback(None)  # re-raised unwrapped by mitsuba_btf.render; keeps no frames alive
         msg = f"{e.filename}: {e.strerror}" if isinstance(e, OSError) and e.filename else str(e)
         raise RuntimeError(f"btf: {msg}") from None
 

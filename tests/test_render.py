@@ -152,3 +152,22 @@ def test06_scalar_variant_renders_like_llvm(analytic_btfc):
     v = render.render("sphere", analytic_btfc, variant="llvm_ad_rgb", **kw)
     assert np.all(np.isfinite(s)) and s.mean() > 0
     np.testing.assert_allclose(s.mean(axis=(0, 1)), v.mean(axis=(0, 1)), rtol=0.05)
+
+
+def test07_a_refused_file_leaves_no_half_built_bsdf_behind(tmp_path, analytic_btfc):
+    """A failed construction must not leave an instance in Dr.Jit's registry: every later
+    BSDF call of the variant (any scene, any material) would trace it and fail."""
+    mi = _llvm()
+    bad = tmp_path / "bad.mlvq"
+    bad.write_bytes(b"MLVQ" + b"\0" * 12)
+    for _ in range(2):
+        with pytest.raises(RuntimeError):
+            mi.load_dict({"type": "btf", "filename": str(bad)})
+    scene = mi.load_dict({
+        "type": "scene", "integrator": {"type": "path", "max_depth": 2},
+        "sensor": {"type": "perspective", "film": {"type": "hdrfilm", "width": 8, "height": 8},
+                   "to_world": mi.ScalarTransform4f().look_at(origin=[0, 0, 5], target=[0, 0, 0], up=[0, 1, 0])},
+        "emitter": {"type": "constant"},
+        "shape": {"type": "sphere", "bsdf": {"type": "diffuse"}}})
+    img = np.array(mi.render(scene, spp=2))
+    assert np.all(np.isfinite(img)) and img.mean() > 0
