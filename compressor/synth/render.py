@@ -13,12 +13,14 @@ base-plane point in every view, as in a measured BTF after registration.
 
 At the first hit ``x1`` the value is
 
-    ``f(x1, -ray, wo) cos(theta_o) V(x1, wo)``           (direct light)
-    ``+ w1 f(x2, ..., wo) cos V(x2, wo)``                (one indirect bounce)
+    ``f(x1, -ray, wo) cos(theta_o) V(x1, wo)``                   (direct light)
+    ``+ mean_j min(w_j f(x2_j, ..., wo) cos V(x2_j, wo), clamp)``  (one indirect bounce)
 
 where ``f cos`` is Mitsuba's ``BSDF.eval`` (it includes the cosine at the
-micro-surface), ``V`` a shadow ray, and ``x2`` the hit of a BSDF-sampled ray
-from ``x1`` with sample weight ``w1``.  The light is a directional beam of unit
+micro-surface), ``V`` a shadow ray, and ``x2_j`` the hits of ``bounces``
+BSDF-sampled rays from ``x1`` with sample weights ``w_j``; ``clamp`` (1 per
+unit irradiance) cuts the rare glossy second hits that would otherwise
+dominate the noise.  The light is a directional beam of unit
 irradiance (perpendicular to the beam), so the value is reflected radiance per
 unit irradiance: the project's convention (:mod:`compressor.container`).
 A flat Lambertian plane of albedo ``a`` gives ``a cos(theta_l) / pi``.
@@ -41,13 +43,13 @@ seeded by ``(seed, view index)``.  Dr.Jit evaluates each lane independently, so 
 Cost
 ----
 Primary and bounce hits depend on the view only, so they are traced once per
-view and gathered for every light; each light then costs two shadow rays and
-two BSDF evaluations per sample.  Lanes are processed in chunks of at most
-``lane_budget`` (lights x samples), which bounds memory for 256 x 256 texels.
+view and gathered for every light; each light then costs one shadow ray and
+one BSDF evaluation per first hit and per bounce path that hit geometry
+(escaped paths are dropped before the light loop).  Lanes are processed in
+chunks of at most ``lane_budget`` (lights x samples), which bounds memory for
+256 x 256 texels.
 """
 from __future__ import annotations
-
-import math
 
 import numpy as np
 
@@ -252,7 +254,7 @@ def _origins(pts: np.ndarray, wi: np.ndarray, h_top: float) -> np.ndarray:
 
 # ------------------------------------------------------------------- one view
 def render_view(scene, h_range, wi, lights, n: int, spp: int, rng, *, bounces: int = 4,
-                clamp: float = 1.0, lane_budget: int = LANE_BUDGET):
+                clamp: float = BOUNCE_CLAMP, lane_budget: int = LANE_BUDGET):
     """Values ``(n, n, n_lights, 3)`` (float64, before exposure) for one view.
 
     Parameters
