@@ -146,7 +146,7 @@ def rate_quality(path, points: list[dict], noise_floor: dict | None = None) -> N
         ``{"material", "scheme", "quality", "cr4", "mssim"}``.
     noise_floor : dict, optional
         Material -> MSSIM of two uncompressed renders with different seeds
-        (drawn as a dotted line: the best a compressed render can score).
+        (a dotted line: the scale of the Monte Carlo noise at this spp).
     """
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6.4, 4.4))
@@ -161,12 +161,18 @@ def rate_quality(path, points: list[dict], noise_floor: dict | None = None) -> N
             for p in pts:
                 ax.annotate(f"q{p['quality']:g}", (p["cr4"], p["mssim"]), fontsize=6, alpha=0.7,
                             xytext=(2, 2), textcoords="offset points")
+    ax.set_xscale("log")
+    # Plain 1:N labels; log minor ticks would print 2x10^0 ... over each other.
+    from matplotlib.ticker import LogLocator, NullFormatter, ScalarFormatter
+
+    ax.xaxis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
+    ax.xaxis.set_major_formatter(ScalarFormatter())
+    ax.xaxis.set_minor_formatter(NullFormatter())
     for mat, v in (noise_floor or {}).items():
         if v is not None:
             ax.axhline(v, ls=":", color="grey", lw=1)
-            ax.annotate(f"{mat} noise floor", (ax.get_xlim()[0], v), fontsize=6, color="grey",
-                        xytext=(2, -8), textcoords="offset points")
-    ax.set_xscale("log")
+            ax.annotate(f"{mat}: two seeds of the uncompressed render", (0.01, v), xycoords=("axes fraction", "data"),
+                        fontsize=6, color="grey", xytext=(2, 2), textcoords="offset points")
     ax.set_xlabel("C.R.4 (1:N, log scale)")
     ax.set_ylabel("MSSIM of renders")
     ax.set_title("Rate against quality (--quality sweep)", fontsize=10)

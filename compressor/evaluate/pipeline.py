@@ -511,7 +511,8 @@ def _write(cfg: EvalConfig, out_dir: Path, results: list, wall: float):
     meta = {"materials": ", ".join(cfg.materials), "texels": f"{cfg.texels}x{cfg.texels}",
             "material spp": "default" if cfg.synth_spp is None else cfg.synth_spp, "render spp": cfg.spp, "resolution": f"{cfg.resolution}x{cfg.resolution}",
             "seed": cfg.seed, "quality": ", ".join("default" if q is None else f"{q:g}" for q in cfg.quality),
-            "schemes": " ".join(f"{k}D" for k in cfg.schemes), "compression processes": cfg.jobs,
+            "schemes": " ".join(f"{k}D" for k in cfg.schemes),
+            "images": ", ".join(f"{sc}/{li}" for sc, li in _images(cfg)), "compression processes": cfg.jobs,
             "wall time": f"{wall:.0f} s"}
     meta["materials done"] = f"{len(results)} of {len(cfg.materials)}"
     paths = table.write_table(results, out_dir, meta=meta, extra={"config": _json_cfg(cfg), "rate_quality": points},

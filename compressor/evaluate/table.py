@@ -281,8 +281,9 @@ def render_markdown(rows: list[dict], *, paper: dict | None = None, meta: dict |
                  "machine, the paper's in hours for 256 x 256 texels on a GTX 780 Ti). "
                  "Bold: the best C.R.4; HC: Huffman-coded index streams of the best scheme; "
                  "best/2D and HC/2D: gain over the 2D separation of HFM10; MSSIM: the best scheme's "
-                 "bunny and sphere renders (environment map and point light) against the "
-                 "uncompressed renders, averaged over the four images. Average rows: arithmetic mean "
+                 "renders (every scene and light of the settings above) against the "
+                 "uncompressed renders with the same sampler seed, averaged over the images. "
+                 "Average rows: arithmetic mean "
                  "of each column, gains formed from the averaged columns (as the paper's Avg rows). "
                  "Paper rows: read from shared/paper (10 Bonn BTFs at 256 x 256 texels)."
                  if paper else
@@ -302,7 +303,9 @@ def render_markdown(rows: list[dict], *, paper: dict | None = None, meta: dict |
             parts.append(f"| {res['material']} | " + " | ".join(ms)
                          + f" | {'–' if nf is None else f'{nf:.3f}'} | {ts or '–'} |")
         parts += ["", "Noise floor: MSSIM of two renders of the uncompressed BTF with different sampler "
-                  "seeds at the same spp, the best any compressed render can score at this sample count."]
+                  "seeds at the same spp: the scale of the Monte Carlo noise. Compressed renders share the "
+                  "reference's seed, so their noise is correlated with it and their MSSIM measures the "
+                  "BTF's difference; it can lie above this value."]
     return "\n".join(parts) + "\n"
 
 
