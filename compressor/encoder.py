@@ -46,7 +46,7 @@ from . import codebooks as cbk
 from . import colour
 from . import parameterization as param
 from .errors import ConfigError
-from .quantize import entry_quantizer, index_bits, scale_bits, texel_quantizer
+from .quantize import entry_quantizer, texel_quantizer
 from .ssim import vector_ssim
 from .vq_reference import ATTRS, Book, NumpyCore, candidate_stats
 
@@ -588,46 +588,10 @@ def _load_checkpoint(path, key, enc, tex_idx, tex_scale):
 
 # ====================================================================== sizes and best
 def cr4_bytes(m: cbk.MLVQ) -> float:
-    """Size in bytes with C.R.4 accounting (mlvq-reference.md section 7).
+    """Size in bytes with C.R.4 accounting (:func:`compressor.sizes.size_report`)."""
+    from .sizes import size_report
 
-    Uses :func:`compressor.sizes.size_report` when it exists; otherwise every
-    scale and every P1 value in ``scale_bits`` bits, every chroma coordinate in
-    ``scale_bits`` bits, every index in ``ceil(log2(child codebook size))`` bits.
-    """
-    try:
-        from .sizes import size_report
-
-        rep = size_report(m)
-        for key in ("cr4_bytes", "bytes_cr4"):
-            if key in rep:
-                return float(rep[key])
-        if "cr4" in rep and isinstance(rep["cr4"], dict) and "bytes" in rep["cr4"]:
-            return float(rep["cr4"]["bytes"])
-    except ImportError:
-        pass
-    sb = scale_bits(m.hdr)
-    bits = m.lum_values.size * sb + m.chroma_points.size * sb
-    k = m.scheme
-    n_lum = {1: m.lum_values.shape[0]}
-    for lv in range(2, k + 1):
-        bits += m.lum[lv].index.size * (index_bits(n_lum[lv - 1]) + sb)
-        n_lum[lv] = m.lum[lv].n
-    n_chr = {0: m.chroma_points.shape[0]}
-    for lv in range(1, k + 1):
-        bits += m.chroma[lv].index.size * index_bits(n_chr[lv - 1])
-        n_chr[lv] = m.chroma[lv].n
-    bits += m.M.shape[0] * (index_bits(n_lum[k]) + index_bits(n_chr[k]))
-    n_up = m.M.shape[0]
-    for lv in range(k + 1, 5):
-        bits += m.upper[lv].index.size * (index_bits(n_up) + sb)
-        n_up = m.upper[lv].n
-    bits += m.n_texels * (index_bits(n_up) + sb)
-    return bits / 8.0
-
-
-def raw_bytes(m: cbk.MLVQ) -> float:
-    """Raw size as in the notes: 81 x 81 x 3 bytes per texel, x1.5 for HDR."""
-    return m.n_texels * 81 * 81 * 3 * (1.5 if m.hdr else 1.0)
+    return float(size_report(m)["cr4_bytes"])
 
 
 def _compress_one(args):
