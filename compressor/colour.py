@@ -101,7 +101,11 @@ def lum_chroma_to_rgb(y, chroma, model: str, xp=None):
         v4 = 4.0 * c2 + 1e-12  # v' > 0.01 for any real colour; guards a corrupt chroma point
         X = y * 9.0 * c1 / v4
         Z = y * (12.0 - 3.0 * c1 - 20.0 * c2) / v4
-        m = _XYZ_TO_SRGB
+        # Python floats, not numpy scalars: a numpy scalar times a Dr.Jit array
+        # converts the array through __array__, which evaluates it (not
+        # permitted while Mitsuba traces a render loop).
+        m = _XYZ_TO_SRGB.tolist()
+        m = {(i, j): float(m[i][j]) for i in range(3) for j in range(3)}
         r = m[0, 0] * X + m[0, 1] * y + m[0, 2] * Z
         g = m[1, 0] * X + m[1, 1] * y + m[1, 2] * Z
         b = m[2, 0] * X + m[2, 1] * y + m[2, 2] * Z
