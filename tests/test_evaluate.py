@@ -26,7 +26,9 @@ TEXELS = 2
 def _synth(name, out_path, *, texels, spp, seed):
     from mitsuba_btf.batch import analytic_btf
 
-    return analytic_btf(texels, texels, seed=7)
+    # HDR: the LogLuv decoding path inside a traced render (the regression
+    # tests cover the LDR one).
+    return analytic_btf(texels, texels, seed=7, hdr=True)
 
 
 def _exact(resampled, *, scheme, quality):
@@ -72,7 +74,7 @@ def test02_ratios_are_the_size_reports(run):
         from compressor import mlvq_format
 
         rep = sizes.size_report(mlvq_format.read_mlvq(e["file"]))
-        raw = sizes.raw_bytes(TEXELS * TEXELS, False)
+        raw = sizes.raw_bytes(TEXELS * TEXELS, True)
         assert e["cr4"] == pytest.approx(raw / rep["cr4_bytes"]) and e["hc"] == pytest.approx(raw / rep["hc_bytes"])
     row = T.read_csv(out["table"]["csv"])[0]
     assert row["best"] == max(e["cr4"] for e in res["schemes"].values())
