@@ -596,6 +596,10 @@ def cr4_bytes(m: cbk.MLVQ) -> float:
 
 def _compress_one(args):
     data, hdr, k, kw = args
+    if isinstance(data, str):  # a file: each process memory-maps it instead of receiving a pickled copy
+        from .container import open_btf
+
+        data = open_btf(data)
     return compress(data, scheme=k, hdr=hdr, progress=False, **kw)
 
 
@@ -606,10 +610,13 @@ def compress_best(btf, quality=DEFAULT_QUALITY, backend="opencl", progress=True,
     The winner's ``metadata["schemes"]`` records every scheme's C.R.4 bytes.
     """
     hdr = bool(getattr(btf, "hdr", False) if hdr is None else hdr)
-    data = np.asarray(btf if isinstance(btf, np.ndarray) else btf.data)
+    path = getattr(btf, "path", None)
+    data = path if path and getattr(btf, "kind", None) == "resampled" else np.asarray(
+        btf if isinstance(btf, np.ndarray) else btf.data)
     kw = dict(quality=quality, backend=backend, preselect=preselect, thresholds=thresholds)
     jobs = [(data, hdr, k, kw) for k in cbk.SCHEMES]
     procs = processes if processes is not None else min(4, os.cpu_count() or 1)
+    t0 = time.perf_counter()
     if procs > 1:
         import multiprocessing as mp
 
@@ -626,4 +633,5 @@ def compress_best(btf, quality=DEFAULT_QUALITY, backend="opencl", progress=True,
     best = results[int(np.argmin(sizes))]
     best.metadata["schemes"] = {f"{m.scheme}d": s for m, s in zip(results, sizes)}
     best.metadata["scheme_choice"] = "best"
+    best.metadata["time_s_all_schemes"] = time.perf_counter() - t0
     return best
