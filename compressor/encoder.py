@@ -524,6 +524,12 @@ def compress(btf, scheme=2, quality=DEFAULT_QUALITY, backend="opencl", progress=
         for b0 in range(done, N, batch):
             b1 = min(N, b0 + batch)
             rgb = np.asarray(data[b0:b1], dtype=np.float32).reshape(b1 - b0, -1, 3)
+            if not np.isfinite(rgb).all():
+                from .errors import BTFFormatError
+
+                bad = b0 + int(np.nonzero(~np.isfinite(rgb).all(axis=(1, 2)))[0][0])
+                raise BTFFormatError(getattr(btf, "path", None), "data", "finite radiance values",
+                                     f"NaN or Inf in texel {bad} (row {bad // W}, column {bad % W})")
             y, c = core.colour(rgb, model)
             idx, ts = enc.encode_texels(np.ascontiguousarray(y), np.ascontiguousarray(c))
             tex_idx[b0:b1], tex_scale[b0:b1] = idx, ts

@@ -78,6 +78,13 @@ def test03_bad_input_is_a_clear_error(tmp_path, capsys):
     assert "--quality" in capsys.readouterr().err
     assert main(["compress", str(bad), "-o", str(out), "--scheme", "7d"]) == 2
     assert main(["compress", str(tmp_path / "missing.btfc"), "-o", str(out)]) == 2
+    nan = synthetic_btf(2, 2, seed=8)
+    nan[1, 0, 3, 2, 1, 1, 0] = np.nan
+    save_btf(tmp_path / "nan.btfc", BTF(data=nan, kind="resampled"))
+    capsys.readouterr()
+    assert main(["compress", str(tmp_path / "nan.btfc"), "-o", str(out), "--backend", "numpy", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "nan.btfc" in err and "NaN or Inf in texel 2 (row 1, column 0)" in err
     assert not out.exists()
 
 

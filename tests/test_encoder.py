@@ -130,3 +130,13 @@ def test07_best_keeps_the_smallest(small):
     sizes = best.metadata["schemes"]
     assert set(sizes) == {"1d", "2d", "3d", "4d"}
     assert size_report(best)["cr4_bytes"] == min(sizes.values())
+
+
+def test08_hdr_uses_its_colour_model_and_keeps_the_promise():
+    data = synthetic_btf(2, 4, seed=6, hdr=True)
+    m = compress(data, scheme=2, quality=0.9, backend="numpy", progress=False, hdr=True)
+    assert m.hdr and m.colour_model == "luv-ratio"
+    s, cerr, serr = _texel_ssim(data, m)
+    assert s.min() >= 0.9 - 1e-6 and cerr <= thresholds_for(0.9)["chroma"] + 1e-3
+    assert serr.max() < 1e-3                    # 16-bit scales
+    np.testing.assert_allclose(decode_texels(quantize_mlvq(m)), decode_texels(m), rtol=1e-5, atol=1e-6)
