@@ -387,3 +387,27 @@ def test20_btf_plugin_renders_decoded_baseline(variant, tmp_path, method):
     got = batch.eval_batch(b, batch.texel_centres(tex, rec.height, rec.width), wi[flat], wo[flat])
     np.testing.assert_allclose(got, want, rtol=2e-5, atol=1e-6)
     assert np.abs(want).max() > 0
+
+
+def test21_rate_quality_with_mlvq(tmp_path):
+    """MLVQ beside the baselines on a tiny analytic material (4 texels: fast in numpy)."""
+    from compressor.baselines import analytic
+    from compressor.baselines import rate_quality as rq
+
+    src = analytic.tiles(2, noise=0.0)
+    assert np.asarray(src.data).min() >= 0 and src.kind == "resampled"
+    pts = rq.rate_quality(src, tmp_path / "rq.png", material="t2", qualities=(0.9,), schemes=(2, 4),
+                          backend="numpy", components=[1], progress=False)
+    series = {p["series"] for p in pts}
+    assert series == {"FMF", "PCA", "MLVQ 2D", "MLVQ 4D", "MLVQ+HC"}
+    raw = baselines.raw_bytes(src.n_texels, src.hdr)
+    cr4 = {p["scheme"]: p for p in pts if p["series"].startswith("MLVQ ")}
+    (hc,) = [p for p in pts if p["series"] == "MLVQ+HC"]
+    for p in list(cr4.values()) + [hc]:
+        assert p["ratio"] == pytest.approx(raw / p["bytes"])
+        assert p["encode_s"] > 0 and p["decode_s"] > 0
+    # HC never stores more than C.R.4; the HC point is one scheme's file, with that file's quality
+    assert hc["bytes"] <= cr4[hc["scheme"]]["bytes"]
+    assert hc["ssim"] == cr4[hc["scheme"]]["ssim"]
+    # the encoder keeps every texel within its SSIM threshold (0.9); the per-channel score stays near it
+    assert all(p["ssim"] > 0.85 for p in cr4.values())
