@@ -152,6 +152,11 @@ def plot(points: list[dict], path, title: str) -> str:
         ax.plot([p["ratio"] for p in pts], [p["ssim"] for p in pts], marker=marker, ls=ls, color=colour,
                 label=name, ms=5 if marker != "*" else 9)
     ax.set_xscale("log")
+    from matplotlib.ticker import FixedLocator, FuncFormatter, NullFormatter
+
+    ax.xaxis.set_major_locator(FixedLocator([m * 10.0 ** e for e in range(-1, 6) for m in (1, 2, 5)]))
+    ax.xaxis.set_major_formatter(FuncFormatter(lambda x, _: f"{x:g}"))
+    ax.xaxis.set_minor_formatter(NullFormatter())
     ax.set_xlabel("compression ratio (raw UBO2003 bytes / stored bytes)")
     ax.set_ylabel("BTF-level SSIM (vector SSIM, scale-invariant)")
     ax.set_title(title, fontsize=10)
@@ -194,9 +199,11 @@ def rate_quality(resampled, out_png, *, material: str, components=None, qualitie
     pts = baseline_points(resampled, components=components, progress=progress)
     if mlvq:
         pts += mlvq_points(resampled, qualities=qualities, schemes=schemes, backend=backend, progress=progress)
+    size = f"{resampled.height} x {resampled.width}"
     for p in pts:
         p["material"] = material
-    plot(pts, out_png, f"{material}: {resampled.height} x {resampled.width} texels")
+        p["texels"] = size
+    plot(pts, out_png, f"{material}: {size} texels")
     return pts
 
 
@@ -226,7 +233,16 @@ def main(argv=None) -> int:
     ap.add_argument("--schemes", type=int, nargs="+", default=list(DEFAULT_SCHEMES))
     ap.add_argument("--backend", default="opencl", choices=("opencl", "numpy"))
     ap.add_argument("--no-mlvq", action="store_true")
+    ap.add_argument("--replot", metavar="JSON", help="only redraw the figure from the points of an earlier --json")
     a = ap.parse_args(argv)
+    if a.replot:
+        with open(a.replot) as f:
+            pts = json.load(f)
+        name = a.material or (pts[0]["material"] if pts else "material")
+        out = a.output or os.path.join("docs", "img", "baselines", f"rate_quality_{name}.png")
+        title = f"{name}: {pts[0].get('texels', '?')} texels" if pts and "texels" in pts[0] else name
+        print(plot(pts, out, title))
+        return 0
     try:
         btf = open_btf(a.input) if a.input else analytic.tiles(a.texels)
         if a.crop:
