@@ -225,3 +225,13 @@ def test12_ubo2003_folder_reads_back(tmp_path):
         np.testing.assert_allclose(back.lights, ref.lights, atol=1e-9)
         # float16 storage of LDR values adds up to 2^-11 relative.
         np.testing.assert_allclose(back.data, np.asarray(ref.data, np.float32), atol=atol, rtol=1e-3 if atol else 0)
+
+
+def test13_failed_render_leaves_no_file(tmp_path, capsys):
+    """A render that fails (here: an unusable variant) leaves neither the output nor a temporary file."""
+    out = tmp_path / "w.btfc"
+    assert mlvq(["synth", "wool", "-o", str(out), "--texels", "2", "--spp", "1", "--directions", "2",
+                 "--variant", "scalar_spectral", "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("mlvq: error:") and "scalar_spectral" in err
+    assert list(tmp_path.iterdir()) == []

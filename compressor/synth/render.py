@@ -54,6 +54,7 @@ from __future__ import annotations
 import numpy as np
 
 from .. import parameterization as param
+from ..errors import ConfigError
 from .geometry import tile_mesh_arrays
 from .materials import COLOUR, Material, get_material
 
@@ -78,7 +79,11 @@ def select_variant(variant: str | None = None) -> str:
     if variant is None:
         variant = next((v for v in VARIANTS if v in have), None)
         if variant is None:
-            raise RuntimeError(f"no usable Mitsuba variant; need one of {VARIANTS}, have {have}")
+            raise ConfigError(f"no usable Mitsuba variant: need one of {', '.join(VARIANTS)}, "
+                              f"this Mitsuba has {', '.join(have)}")
+    elif variant not in have or not variant.endswith("_rgb"):
+        raise ConfigError(f"Mitsuba variant {variant!r} cannot render a BTF here; "
+                          f"use an RGB variant of {', '.join(v for v in have if v.endswith('_rgb'))}")
     if mi.variant() != variant:
         mi.set_variant(variant)
     return variant
