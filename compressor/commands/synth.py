@@ -1,8 +1,6 @@
 """``mlvq synth``: render one of the project's materials into a BTF."""
 from __future__ import annotations
 
-import argparse
-
 from ..errors import ConfigError
 
 
@@ -15,20 +13,19 @@ def register(subparsers) -> None:
         "synth", help="render a tileable micro-geometry material into a BTF (81 x 81 UBO2003 directions)",
         description="Render a material with Mitsuba 3 at the UBO2003 81 views x 81 lights: directional light "
                     "of unit irradiance, rectified orthographic views, 3 x 3 neighbouring tiles; values are "
-                    "reflected radiance per unit irradiance (light cosine included). Materials: " + listing,
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                    "reflected radiance per unit irradiance (light cosine included). Materials: " + listing)
     p.add_argument("name", nargs="?", default=DEFAULT, choices=MATERIALS, metavar="NAME",
-                   help="material: " + ", ".join(MATERIALS))
+                   help="material: " + ", ".join(MATERIALS) + " (default: %(default)s)")
     p.add_argument("-o", "--output", required=True, metavar="OUT",
                    help="output: a .btfc container, or a folder with --layout ubo2003")
-    p.add_argument("--texels", type=int, default=32, help="texels per side of the BTF")
+    p.add_argument("--texels", type=int, default=32, help="texels per side of the BTF (default: %(default)s)")
     p.add_argument("--spp", type=int, default=None, help="samples per texel (default: the material's)")
     p.add_argument("--bounces", type=int, default=None,
                    help="indirect paths per sample (default: the material's; 0 = direct light only)")
-    p.add_argument("--seed", type=int, default=0, help="render seed (same seed, identical output)")
+    p.add_argument("--seed", type=int, default=0, help="render seed; the same seed gives identical output (default: %(default)s)")
     p.add_argument("--layout", choices=("btfc", "ubo2003"), default="btfc",
                    help="btfc: the native measured container; ubo2003: a folder of images per view "
-                        "(PNG for LDR, EXR for HDR)")
+                        "(PNG for LDR, EXR for HDR); default: %(default)s")
     p.add_argument("--directions", type=int, default=None, metavar="N",
                    help="render only N of the 81 UBO2003 directions (evenly spread over the list) as views "
                         "and lights: quick looks and tests")

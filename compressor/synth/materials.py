@@ -49,12 +49,14 @@ class Material:
     exposure : float
         Factor applied to radiance per unit irradiance before storing.
     spp : int
-        Default sub-samples per texel (chosen for about 1 % relative RMS noise,
-        see docs/materials.md).
+        Default samples (first hits) per texel: a fixed quadrature of the
+        texel's footprint (see :func:`compressor.synth.render.sample_points`).
     resolution : int
         Default vertex grid size of one tile.
     bounces : int
-        Default indirect paths per sample (see :func:`compressor.synth.render.render_view`).
+        Default indirect paths per sample (see :func:`compressor.synth.render.render_view`);
+        the Monte Carlo noise falls as one over its square root (0.7 to 2.5 %
+        relative RMS at 4, docs/materials.md).
     """
 
     name: str
