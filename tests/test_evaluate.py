@@ -109,3 +109,12 @@ def test05_bad_settings_are_config_errors():
         P.EvalConfig(scenes=("teapot",)).validate()
     with pytest.raises(ConfigError, match="size report"):
         P.ratios({"cr4": 3.0}, 4, False)
+
+
+def test06_cli_rejects_unknown_material_without_traceback(tmp_path, capsys):
+    from compressor import cli
+
+    rc = cli.main(["evaluate", "--materials", "nosuch", "-o", str(tmp_path / "r"), "--cache", str(tmp_path / "c")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "unknown material(s) nosuch" in err and "wool" in err and "Traceback" not in err
+    assert not (tmp_path / "r").exists()  # nothing written before the check

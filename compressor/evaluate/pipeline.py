@@ -488,6 +488,8 @@ def evaluate(cfg: EvalConfig, out_dir, stages: Stages | None = None) -> dict:
     """
     cfg.validate()
     stages = stages or Stages()
+    if stages.synth is synth_material:
+        _check_materials(cfg.materials)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
@@ -500,6 +502,17 @@ def evaluate(cfg: EvalConfig, out_dir, stages: Stages | None = None) -> dict:
     paths, rq, points = _write(cfg, out_dir, results, wall)
     return {"table": {k: os.fspath(v) for k, v in paths.items()}, "figures": [r["figure"] for r in results],
             "rate_quality": None if rq is None else os.fspath(rq), "results": results, "wall_s": wall}
+
+
+def _check_materials(names) -> None:
+    """Unknown material names fail before any work, listing the known ones."""
+    try:
+        from ..synth.materials import MATERIALS
+    except ImportError:
+        return  # synth_material itself reports the missing stage
+    unknown = [n for n in names if n not in MATERIALS]
+    if unknown:
+        raise ConfigError(f"evaluate: unknown material(s) {', '.join(unknown)}; known: {', '.join(MATERIALS)}")
 
 
 def _write(cfg: EvalConfig, out_dir: Path, results: list, wall: float):
