@@ -140,3 +140,15 @@ def test08_hdr_uses_its_colour_model_and_keeps_the_promise():
     assert s.min() >= 0.9 - 1e-6 and cerr <= thresholds_for(0.9)["chroma"] + 1e-3
     assert serr.max() < 1e-3                    # 16-bit scales
     np.testing.assert_allclose(decode_texels(quantize_mlvq(m)), decode_texels(m), rtol=1e-5, atol=1e-6)
+
+
+def test09_backends_agree_with_large_codebooks(cl_ctx):
+    """Noisy data and strict low-level thresholds: thousands of P1 entries, preselection active."""
+    from compressor.vq_opencl import OpenCLCore
+
+    data = synthetic_btf(1, 2, seed=9, repeats=0, noise=0.15)
+    kw = dict(scheme=2, progress=False, preselect=4, thresholds={1: 0.998, 2: 0.99, "chroma": 0.1})
+    a = compress(data, backend="numpy", **kw)
+    b = compress(data, backend=OpenCLCore(cl_ctx, min_work=0), **kw)
+    assert 200 < a.codebook_sizes()["P1"] < 2464          # some sharing, far from none or all
+    _assert_same_codebooks(a, b, 1e-6)
