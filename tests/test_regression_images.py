@@ -1,7 +1,7 @@
 """Image-diff regression: renders of a sphere from a checked-in .mlvq against checked-in references.
 
-The data in ``tests/data/`` comes from ``tools/make_regression_data.py``: an
-8 x 8 texel ``wool`` material compressed in the 2D scheme, and 64 x 64, 8 spp,
+The data in ``tests/data/`` comes from ``tools/make_regression_data.py``: a
+4 x 4 texel ``wool`` material compressed in the 2D scheme, and 64 x 64, 4 spp,
 seed 0 renders of a sphere under a point light and an environment map, per
 variant.  Rendering the same file with the same seed must reproduce them:
 
@@ -12,7 +12,7 @@ variant.  Rendering the same file with the same seed must reproduce them:
 
 Same variant, same seed and same file give the same samples, so the renders
 agree up to floating-point reordering (measured: MSSIM 1.0, max error below
-1e-5 relative); the tolerances leave room for other CPUs and compilers while
+1e-4 relative); the tolerances leave room for other CPUs and compilers while
 a decoder that reads the grid wrongly (e.g. two axes swapped) fails them by
 far (measured in the closing note of the evaluation issue).
 """

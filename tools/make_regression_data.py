@@ -42,10 +42,10 @@ TEXELS = 4
 TILE = 8.0
 
 
-def reference_path(light: str, variant: str) -> Path:
+def reference_path(light: str, variant: str, data: Path = DATA) -> Path:
     """The stored reference image of one light and variant (CUDA uses the LLVM one)."""
     v = "llvm_ad_rgb" if variant.startswith("cuda") else variant
-    return DATA / f"regression_sphere_{light}_{v}.npy"
+    return Path(data) / f"regression_sphere_{light}_{v}.npy"
 
 
 def environment(width: int = 32, height: int = 16) -> np.ndarray:
@@ -122,11 +122,15 @@ def make_mlvq(out: Path) -> dict:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--keep-mlvq", action="store_true", help="reuse the existing .mlvq, re-render the references")
+    ap.add_argument("--out", type=Path, default=DATA,
+                    help="folder to write into (default: tests/data; another folder for a trial run)")
     args = ap.parse_args(argv)
-    DATA.mkdir(parents=True, exist_ok=True)
-    if not (args.keep_mlvq and MLVQ_FILE.is_file()):
-        rep = make_mlvq(MLVQ_FILE)
-        print(f"wrote {MLVQ_FILE} ({MLVQ_FILE.stat().st_size} bytes, C.R.4 1:{rep['cr4']:.0f})")
+    data = args.out
+    data.mkdir(parents=True, exist_ok=True)
+    mlvq_file = data / MLVQ_FILE.name
+    if not (args.keep_mlvq and mlvq_file.is_file()):
+        rep = make_mlvq(mlvq_file)
+        print(f"wrote {mlvq_file} ({mlvq_file.stat().st_size} bytes, C.R.4 1:{rep['cr4']:.1f})")
     import mitsuba as mi
 
     from compressor.atomic import atomic_path
@@ -136,8 +140,8 @@ def main(argv=None) -> int:
             print(f"skipping {variant}: not in this Mitsuba build", file=sys.stderr)
             continue
         for light in LIGHTS:
-            img = render_sphere(MLVQ_FILE, light, variant)
-            path = reference_path(light, variant)
+            img = render_sphere(mlvq_file, light, variant)
+            path = reference_path(light, variant, data)
             with atomic_path(path, suffix=".npy") as tmp:
                 np.save(tmp, img)
             print(f"wrote {path}  mean {img.mean():.4f}  max {img.max():.3f}")
