@@ -1,7 +1,7 @@
 """The OpenCL encoder core: the same methods as :class:`compressor.vq_reference.NumpyCore`, on a device.
 
 Each codebook's reconstruction cache is mirrored into device buffers that grow
-geometrically; :meth:`OpenCLCore.commit` uploads the entries a batch added.
+geometrically; entries are uploaded when a kernel first needs them.
 Kernels (``kernels/*.cl``): ``ssim.cl`` scores a batch of candidates against
 all entries (and the L2 preselection and chroma distances), ``decode.cl``
 decodes new entries into reconstruction caches, ``colour.cl`` converts colour.
@@ -101,12 +101,20 @@ class OpenCLCore:
         return f
 
     def commit(self, book: Book, start: int) -> None:
-        """Upload entries ``start..count`` of ``book`` (reallocating when the device copy is full)."""
+        """Entries ``start..count`` of ``book`` are final; they are uploaded when a kernel first needs them.
+
+        Uploading lazily keeps books that are only ever scored on the host
+        (calls below ``min_work``) off the device entirely.
+        """
+
+    def _sync(self, book: Book) -> "_Mirror":
+        """Upload the entries the device copy lacks (reallocating when it is full); return the mirror."""
         cl = self.cl
         m = self.mirrors.setdefault(book.name, _Mirror())
         n = book.count
+        start = m.count
         if n <= m.count:
-            return
+            return m
         if n > m.cap:
             cap = max(64, m.cap)
             while cap < n:
@@ -115,17 +123,15 @@ class OpenCLCore:
                 row = a[0].nbytes if a.ndim > 1 else a.itemsize
                 m.bufs[name] = cl.Buffer(self.ctx, cl.mem_flags.READ_WRITE, cap * row)
             m.cap, m.count, start = cap, 0, 0
-        start = min(start, m.count)
         for name, a in self._fields(book):
             row = a[0].nbytes if a.ndim > 1 else a.itemsize
             cl.enqueue_copy(self.queue, m.bufs[name], np.ascontiguousarray(a[start:n]), dst_offset=start * row)
         m.count = n
+        return m
 
     def rebuild(self, books) -> None:
-        """Upload every book from scratch (after a resume)."""
+        """Forget every device copy (after a resume); books are uploaded again when next needed."""
         self.mirrors.clear()
-        for b in books:
-            self.commit(b, 0)
 
     # -------------------------------------------------------------- kernels
     def colour(self, rgb, model):
@@ -171,8 +177,7 @@ class OpenCLCore:
         work = cand.shape[0] * (stop if ids is None else np.shape(ids)[1]) * book.n
         if work < self.min_work:
             return self.host.ssim(book, cand, a, L, stop, ids)
-        m = self.mirrors[book.name]
-        assert stop <= m.count, "entries must be committed before they are scored"
+        m = self._sync(book)
         x, mux, ex2x, cc = self._cand(cand, a, L)
         C = x.shape[0]
         args = [self._to_dev(x), self._to_dev(mux), self._to_dev(ex2x), self._to_dev(cc),
@@ -194,7 +199,7 @@ class OpenCLCore:
         """Squared L2 distances (C, stop) of mean-one vectors (kernel ``l2_all``)."""
         if cand.shape[0] * stop * book.n < self.min_work:
             return self.host.l2(book, cand, a, stop)
-        m = self.mirrors[book.name]
+        m = self._sync(book)
         x = _scaled(np.asarray(cand, np.float32), a)
         nx = (x.astype(np.float64) ** 2).sum(1).astype(self.real)
         out, ob = self._out((x.shape[0], stop), self.real)
@@ -208,7 +213,7 @@ class OpenCLCore:
         """Largest absolute chroma difference (C, stop) (kernel ``chroma_dist``; exact, ``tol`` unused)."""
         if len(cand) * stop * book.n * 2 < self.min_work:
             return self.host.chroma_dist(book, cand, stop, 0, tol)
-        m = self.mirrors[book.name]
+        m = self._sync(book)
         cand = np.ascontiguousarray(cand, np.float32).reshape(len(cand), -1)
         out, ob = self._out((cand.shape[0], stop), np.float32)
         if out.size:
@@ -223,7 +228,7 @@ class OpenCLCore:
         d, n = len(idx), child.n
         if d * n < self.min_work:
             return self.host.reconstruct(child, idx, scale)
-        m = self.mirrors[child.name]
+        m = self._sync(child)
         out, ob = self._out((d, n), np.float32)
         self.k["reconstruct"](self.queue, (d, n), None, m.bufs["rl"], self._to_dev(idx),
                               self._to_dev(np.asarray(scale, np.float32)), np.int32(n), ob)
