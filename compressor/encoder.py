@@ -142,8 +142,30 @@ def single_thread_blas():
         set_(ctypes.c_int(before))
 
 
+def auto_backend() -> str:
+    """``"opencl"`` where a GPU OpenCL device exists or ``MLVQ_OPENCL_DEVICE`` names one, else ``"numpy"``.
+
+    On a CPU-only machine the OpenCL device (PoCL) shares the cores numpy uses
+    and was measured slower than numpy (docs/compressor.md).
+    """
+    from . import opencl
+
+    if os.environ.get(opencl.ENV_VAR, "").strip():
+        return "opencl"
+    try:
+        import pyopencl as cl
+
+        if any(d.type & cl.device_type.GPU for _, d in opencl.list_devices()):
+            return "opencl"
+    except Exception:  # no OpenCL at all: the reference backend still works
+        pass
+    return "numpy"
+
+
 def make_core(backend: str):
-    """The scoring backend: ``"numpy"``, ``"opencl"`` or ``"opencl-all"`` (every call on the device)."""
+    """The scoring backend: ``"auto"``, ``"numpy"``, ``"opencl"`` or ``"opencl-all"`` (every call on the device)."""
+    if backend == "auto":
+        backend = auto_backend()
     if backend == "numpy":
         return NumpyCore()
     if backend in ("opencl", "opencl-all"):
@@ -451,7 +473,7 @@ def _config_key(cfg: dict) -> str:
     return hashlib.sha256(json.dumps(cfg, sort_keys=True).encode()).hexdigest()[:16]
 
 
-def compress(btf, scheme=2, quality=DEFAULT_QUALITY, backend="opencl", progress=True, checkpoint=None,
+def compress(btf, scheme=2, quality=DEFAULT_QUALITY, backend="auto", progress=True, checkpoint=None,
              resume=False, preselect=DEFAULT_PRESELECT, thresholds=None, checkpoint_every=60.0,
              hdr=None, batch=TEXEL_BATCH, stop_after=None) -> cbk.MLVQ:
     """Compress a resampled BTF into MLVQ codebooks.
@@ -465,7 +487,8 @@ def compress(btf, scheme=2, quality=DEFAULT_QUALITY, backend="opencl", progress=
         the smallest C.R.4 size (see :func:`compress_best`).
     quality : float
         The one knob, in (0, 1]; see :func:`thresholds_for`.
-    backend : {"opencl", "numpy"}
+    backend : {"auto", "opencl", "numpy"}
+        ``"auto"``: :func:`auto_backend` (OpenCL where there is a GPU, numpy otherwise).
     progress : bool
         tqdm bar with texels/s and ETA.
     checkpoint : str, optional
@@ -609,7 +632,7 @@ def _compress_one(args):
     return compress(data, scheme=k, hdr=hdr, progress=False, **kw)
 
 
-def compress_best(btf, quality=DEFAULT_QUALITY, backend="opencl", progress=True, preselect=DEFAULT_PRESELECT,
+def compress_best(btf, quality=DEFAULT_QUALITY, backend="auto", progress=True, preselect=DEFAULT_PRESELECT,
                   thresholds=None, hdr=None, processes=None) -> cbk.MLVQ:
     """All four schemes at the same thresholds (in parallel processes where cores allow); the smallest C.R.4 wins.
 

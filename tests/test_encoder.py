@@ -152,3 +152,17 @@ def test09_backends_agree_with_large_codebooks(cl_ctx):
     b = compress(data, backend=OpenCLCore(cl_ctx, min_work=0), **kw)
     assert 200 < a.codebook_sizes()["P1"] < 2464          # some sharing, far from none or all
     _assert_same_codebooks(a, b, 1e-6)
+
+
+def test10_auto_backend_picks_opencl_only_with_a_gpu(monkeypatch):
+    from compressor import opencl
+    from compressor.encoder import auto_backend, make_core
+
+    monkeypatch.delenv(opencl.ENV_VAR, raising=False)
+    import pyopencl as cl
+
+    has_gpu = any(d.type & cl.device_type.GPU for _, d in opencl.list_devices())
+    assert auto_backend() == ("opencl" if has_gpu else "numpy")
+    assert make_core("auto").name == auto_backend()
+    monkeypatch.setenv(opencl.ENV_VAR, "cpu")
+    assert auto_backend() == "opencl"

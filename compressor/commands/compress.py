@@ -21,7 +21,9 @@ def register(subparsers) -> None:
                    help="target vector SSIM of a texel in (0, 1]; lower levels get stricter thresholds [0.9]")
     p.add_argument("--threshold", action="append", default=[], metavar="LEVEL=V",
                    help="expert override of one threshold: LEVEL 1-4 (SSIM) or chroma (tolerance); repeatable")
-    p.add_argument("--backend", choices=("opencl", "numpy"), default="opencl", help="scoring backend [opencl]")
+    p.add_argument("--backend", choices=("auto", "opencl", "numpy"), default="auto",
+                   help="scoring backend; auto = opencl where a GPU exists (or MLVQ_OPENCL_DEVICE is set), "
+                        "else numpy [auto]")
     p.add_argument("--preselect", type=int, default=None,
                    help="L2 nearest candidates kept before exact SSIM; 0 = exhaustive search [16]")
     p.add_argument("--resume", action="store_true", help="continue from OUT.ckpt if it exists")
