@@ -449,7 +449,7 @@ class Encoder:
         """Restore books saved by :meth:`state`."""
         for b in self.books():
             n = int(st[f"{b.name}.count"])
-            b.count = 0
+            b.truncate(0)
             b._grow(n)
             for a in self._ATTRS:
                 if getattr(b, a) is not None:

@@ -63,6 +63,9 @@ class Book:
         self.nrm2 = np.zeros(0, np.float32)
         self.rc = np.zeros((0, n, 2), np.float32) if chroma else None
         self.cm = np.zeros((0, 2), np.float32) if chroma else None  # chroma means: a cheap lower bound
+        # derived caches, filled lazily from the arrays above (so checkpoints need not hold them)
+        self._yn, self._yn_count = None, 0  # rl scaled to mean one (zero entries: ones), (cap, n)
+        self._rct, self._rct_count = None, 0  # rc flattened and transposed, (2 n, cap)
 
     # -------------------------------------------------------------- storage
     def _grow(self, need: int) -> None:
@@ -112,6 +115,43 @@ class Book:
     def truncate(self, count: int) -> None:
         """Forget entries from ``count`` on (used when resuming)."""
         self.count = count
+        self._yn_count = min(self._yn_count, count)
+        self._rct_count = min(self._rct_count, count)
+
+    def normalized(self) -> np.ndarray:
+        """Entries ``0..count`` scaled to mean one, zero entries as ones: rows of a ``(cap, n)`` float32 matrix.
+
+        The same values :func:`_scaled` computes, kept so that scoring does not
+        rebuild them on every call.
+        """
+        n0, n1 = self._yn_count, self.count
+        if self._yn is None or self._yn.shape[0] < n1:
+            yn = np.empty((max(n1, self.cap), self.n), np.float32)
+            if n0:
+                yn[:n0] = self._yn[:n0]
+            self._yn = yn
+        if n1 > n0:
+            self._yn[n0:n1] = _scaled(self.rl[n0:n1], self.f[n0:n1])
+            self._yn_count = n1
+        return self._yn
+
+    def chroma_t(self) -> np.ndarray:
+        """Chroma reconstructions of entries ``0..count`` flattened, as columns of a ``(2 n, cap)`` float32 matrix.
+
+        Entries along the contiguous axis make the largest-difference reduction
+        an elementwise maximum over rows (vectorized) instead of a reduction of
+        many short rows.
+        """
+        n0, n1 = self._rct_count, self.count
+        if self._rct is None or self._rct.shape[1] < n1:
+            rct = np.empty((2 * self.n, max(n1, self.cap)), np.float32)
+            if n0:
+                rct[:, :n0] = self._rct[:, :n0]
+            self._rct = rct
+        if n1 > n0:
+            self._rct[:, n0:n1] = self.rc[n0:n1].reshape(n1 - n0, -1).T
+            self._rct_count = n1
+        return self._rct
 
 
 def lum_stats(rl: np.ndarray):
@@ -207,8 +247,7 @@ class NumpyCore:
         mux, ex2x = x64.mean(-1), (x64 * x64).mean(-1)
         if ids is not None:
             ids = np.asarray(ids, dtype=np.int64)
-            y = (book.rl[ids] * book.f[ids][..., None]).reshape(C, ids.shape[1], W, WINDOW)
-            y[book.f[ids] == 0] = 1.0
+            y = book.normalized()[ids].reshape(C, ids.shape[1], W, WINDOW)
             exy = np.einsum("cwi,ckwi->ckw", x, y, dtype=np.float64) / WINDOW
             return _ssim_from_moments(mux[:, None], ex2x[:, None], book.mu[ids].astype(np.float64),
                                       book.ex2[ids].astype(np.float64), exy, L[:, None, None])
@@ -217,7 +256,7 @@ class NumpyCore:
         xt = np.ascontiguousarray(x.transpose(1, 0, 2))  # (W, C, 11)
         for e0 in range(0, stop, step):
             e1 = min(stop, e0 + step)
-            y = _scaled(book.rl[e0:e1], book.f[e0:e1]).reshape(e1 - e0, W, WINDOW)
+            y = book.normalized()[e0:e1].reshape(e1 - e0, W, WINDOW)
             exy = np.matmul(xt, y.transpose(1, 2, 0)).transpose(1, 2, 0) / np.float32(WINDOW)  # (C, E, W)
             out[:, e0:e1] = _ssim_from_moments(mux[:, None], ex2x[:, None], book.mu[None, e0:e1].astype(np.float64),
                                                book.ex2[None, e0:e1].astype(np.float64), exy.astype(np.float64),
@@ -264,21 +303,29 @@ class NumpyCore:
         """
         cand = np.asarray(cand, np.float32)
         C = len(cand)
-        cm = cand.reshape(C, -1, 2).mean(axis=1)
-        cand = cand.reshape(C, -1)
-        rc = book.rc.reshape(book.rc.shape[0], -1)
         if tol is not None:
-            out = np.abs(cm[:, None, :] - book.cm[None, start:stop]).max(-1)
-            ci, ei = np.nonzero(out <= tol)
-            step = max(1, CHUNK_ELEMENTS // max(1, cand.shape[1]))
-            for p0 in range(0, len(ci), step):
-                c_, e_ = ci[p0:p0 + step], ei[p0:p0 + step]
-                out[c_, e_] = np.abs(cand[c_] - rc[start + e_]).max(-1)
-            return out
-        m = cand.shape[1]
+            cm = cand.reshape(C, -1, 2).mean(axis=1)
+            bound = np.abs(cm[:, None, :] - book.cm[None, start:stop]).max(-1)
+            keep = bound <= tol
+            if not keep.any():
+                return bound
+            # the rendered materials have few chroma points, so most pairs pass the bound: scoring
+            # every pair by broadcasting is cheaper than gathering the survivors (same float32 values)
+            exact = self._chroma_all(book, cand.reshape(C, -1), stop, start)
+            return np.where(keep, exact, bound)
+        return self._chroma_all(book, cand.reshape(C, -1), stop, start)
+
+    def _chroma_all(self, book: Book, cand, stop: int, start: int) -> np.ndarray:
+        """Largest absolute difference (C, stop - start) of flat candidates ``(C, m)`` and entries ``start..stop``."""
+        C, m = cand.shape
+        rct = book.chroma_t()
         out = np.empty((C, stop - start), np.float32)
         step = max(1, CHUNK_ELEMENTS // max(1, C * m))
+        tmp = np.empty((C, m, min(step, stop - start)), np.float32)
         for e0 in range(start, stop, step):
             e1 = min(stop, e0 + step)
-            out[:, e0 - start:e1 - start] = np.abs(cand[:, None, :] - rc[None, e0:e1]).max(-1)
+            t = tmp[:, :, : e1 - e0]
+            np.subtract(cand[:, :, None], rct[None, :, e0:e1], out=t)
+            np.abs(t, out=t)
+            np.max(t, axis=1, out=out[:, e0 - start:e1 - start])
         return out
