@@ -219,10 +219,9 @@ class Encoder:
         return [*self.P.values(), *self.C.values(), self.M, *self.U.values()]
 
     # ---------------------------------------------------------------- scoring
-    def _lum_scores(self, book, x):
+    def _lum_scores(self, book, x, a, L):
         """Rounded SSIM (B, count) of candidates against a book's existing entries (-inf where pruned)."""
         stop = book.count
-        a, L = candidate_stats(x)
         if stop == 0:
             return np.zeros((len(x), 0))
         if self.preselect and stop > self.preselect:
@@ -234,19 +233,29 @@ class Encoder:
             return np.round(out, SCORE_DECIMALS)
         return np.round(self.core.ssim(book, x, a, L, stop), SCORE_DECIMALS)
 
-    def _host_lum(self, book, x, start):
-        """Rounded SSIM of one candidate ``(1, n)`` against entries ``start..count`` (host, numpy)."""
-        a, L = candidate_stats(x)
-        ids = np.arange(start, book.count)[None]
-        return np.round(self.host.ssim(book, x, a, L, book.count, ids=ids)[0], SCORE_DECIMALS)
+    def _host_lum(self, book, prep, L, j, start):
+        """Rounded SSIM of candidate ``j`` of a prepared batch against entries ``start..count`` (host, numpy)."""
+        return np.round(self.host.ssim_range(book, prep, L, j, start, book.count), SCORE_DECIMALS)
 
     def _best(self, ok, score):
         """Index of the best valid score (ties: lowest index), or -1."""
-        if not ok.any():
-            return -1, -np.inf
         s = np.where(ok, score, -np.inf)
         i = int(np.argmax(s))
+        if s[i] == -np.inf:  # no valid score (valid ones are finite)
+            return -1, -np.inf
         return i, s[i]
+
+    @staticmethod
+    def _best_rows(ok, score):
+        """:meth:`_best` of every row: indices (B,) (-1 where none) and scores (B,)."""
+        B = len(ok)
+        if ok.shape[1] == 0:
+            return np.full(B, -1, np.int64), np.full(B, -np.inf)
+        s = np.where(ok, score, -np.inf)
+        i = np.argmax(s, axis=1)
+        sc = s[np.arange(B), i]
+        i[sc == -np.inf] = -1
+        return i, sc
 
     # ---------------------------------------------------------------- levels
     def _child_scales(self, x, children_rl, lv):
@@ -264,15 +273,21 @@ class Encoder:
         B = len(x)
         start = book.count
         thr = self.t[lv]
-        pre = None if exact else self._lum_scores(book, x)
+        if not exact:
+            a, L = candidate_stats(x)
+            pre = self._lum_scores(book, x, a, L)
+            pe, psc = self._best_rows(pre >= thr, pre)
+            prep = None
         idx = np.empty(B, np.int64)
         rec = np.empty((B, NVEC[lv]), np.float32)
         for j in range(B):
             e = -1
             if not exact:
-                e, sc = self._best(pre[j] >= thr, pre[j])
+                e, sc = int(pe[j]), psc[j]
                 if book.count > start:
-                    s2 = self._host_lum(book, x[j:j + 1], start)
+                    if prep is None:
+                        prep = self.host.prepare(book, x, a)
+                    s2 = self._host_lum(book, prep, L, j, start)
                     e2, sc2 = self._best(s2 >= thr, s2)
                     if e2 >= 0 and sc2 > sc:
                         e = start + e2
@@ -310,11 +325,13 @@ class Encoder:
         pre = None if exact or book.count == 0 else self.core.chroma_dist(book, c, book.count, tol=tol)
         idx = np.empty(B, np.int64)
         rec = np.empty((B, NVEC[lv], 2), np.float32)
+        if pre is not None:
+            pe, _ = self._best_rows(pre <= tol, -pre)
         for j in range(B):
             e = -1
             if not exact:
                 if pre is not None:
-                    e, _ = self._best(pre[j] <= tol, -pre[j])
+                    e = int(pe[j])
                 if e < 0 and book.count > start:
                     d2 = self.host.chroma_dist(book, c[j:j + 1], book.count, start, tol)[0]
                     e2, _ = self._best(d2 <= tol, -d2)
@@ -341,23 +358,28 @@ class Encoder:
         B = len(x)
         start = book.count
         thr, tol = self.t[lv], self.t["chroma"]
-        pre = None
+        pre = prep = None
+        if not exact:
+            a, L = candidate_stats(x)
         if not exact and book.count:
-            pre = self._lum_scores(book, x)
+            pre = self._lum_scores(book, x, a, L)
             # chroma only where the luminance already matches (most pairs fail there first)
             ok = pre >= thr
             ci, ei = np.nonzero(ok)
             if len(ci):
                 ok[ci, ei] = self.host.chroma_pairs(book, c, ci, ei) <= tol
+            pe, psc = self._best_rows(ok, pre)
         idx = np.empty(B, np.int64)
         rec = np.empty((B, NVEC[lv]), np.float32)
         rc = np.empty((B, NVEC[lv], 2), np.float32)
         for j in range(B):
             e, sc = -1, -np.inf
             if pre is not None:
-                e, sc = self._best(ok[j], pre[j])
+                e, sc = int(pe[j]), psc[j]
             if not exact and book.count > start:
-                s2 = self._host_lum(book, x[j:j + 1], start)
+                if prep is None:
+                    prep = self.host.prepare(book, x, a)
+                s2 = self._host_lum(book, prep, L, j, start)
                 ok2 = s2 >= thr
                 (e_,) = np.nonzero(ok2)
                 if len(e_):

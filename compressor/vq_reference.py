@@ -224,6 +224,32 @@ class NumpyCore:
         return (np.asarray(scale, np.float32)[:, None] * child.rl[np.asarray(idx, np.int64)]).reshape(-1)
 
     # -------------------------------------------------------------- scoring
+    def prepare(self, book: Book, cand, a):
+        """Candidates scaled to mean one ``(C, W, 11)`` float32 and their window means and second moments (float64).
+
+        Computed once per batch for :meth:`ssim_range` (row by row the values
+        :meth:`ssim` computes).
+        """
+        C = len(cand)
+        x = _scaled(np.asarray(cand, np.float32), a).reshape(C, book.windows, WINDOW)
+        x64 = x.astype(np.float64)
+        return x, np.add.reduce(x64, -1) / WINDOW, np.add.reduce(x64 * x64, -1) / WINDOW
+
+    def ssim_range(self, book: Book, prep, L, j: int, start: int, stop: int) -> np.ndarray:
+        """SSIM (stop - start,) of candidate ``j`` of a :meth:`prepare`'d batch against entries ``start..stop``.
+
+        The same values as ``ssim(..., ids=[range(start, stop)])`` for that one
+        candidate, without recomputing its statistics: the encoder calls this
+        once per sibling for the entries earlier siblings inserted.
+        """
+        x, mux, ex2x = prep
+        W = book.windows
+        y = book.normalized()[start:stop].reshape(1, stop - start, W, WINDOW)
+        exy = np.einsum("cwi,ckwi->ckw", x[j][None], y, dtype=np.float64) / WINDOW
+        return _ssim_from_moments(mux[j][None, None], ex2x[j][None, None],
+                                  book.mu[start:stop].astype(np.float64)[None],
+                                  book.ex2[start:stop].astype(np.float64)[None], exy, L[j:j + 1, None, None])[0]
+
     def ssim(self, book: Book, cand, a, L, stop: int, ids=None) -> np.ndarray:
         """SSIM of candidates against entries.
 
@@ -244,7 +270,7 @@ class NumpyCore:
         W = book.windows
         x = _scaled(np.asarray(cand, np.float32), a).reshape(C, W, WINDOW)
         x64 = x.astype(np.float64)
-        mux, ex2x = x64.mean(-1), (x64 * x64).mean(-1)
+        mux, ex2x = np.add.reduce(x64, -1) / WINDOW, np.add.reduce(x64 * x64, -1) / WINDOW  # = mean(-1), less overhead
         if ids is not None:
             ids = np.asarray(ids, dtype=np.int64)
             y = book.normalized()[ids].reshape(C, ids.shape[1], W, WINDOW)
