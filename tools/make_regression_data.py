@@ -4,7 +4,7 @@ What it writes, and how:
 
 * ``regression_wool.mlvq``: the ``wool`` material rendered at 4 x 4 texels
   (``mlvq synth``, seed 0), resampled onto the MLVQ grid and compressed with
-  the default (OpenCL) encoder in the 2D scheme at quality 0.9 (the whole chain of the
+  the default encoder in the 2D scheme at quality 0.9 (the whole chain of the
   project, so the file is a real one);
 * ``regression_sphere_<light>_<variant>.npy``: linear RGB float32 renders of
   the sphere scene of :func:`sphere_scene` (64 x 64 pixels, 4 spp, sampler
