@@ -415,10 +415,10 @@ def _compress_all(stages: Stages, cfg: EvalConfig, resampled, res_path, jobs, na
     out = [(_reusable(res_path, k, q, path) if default else None) for _, q, k, path in jobs]
     todo = [i for i, r in enumerate(out) if r is None]
     if default and cfg.jobs > 1 and len(todo) > 1:
-        import multiprocessing as mp
+        from ..workers import spawn_pool
 
         work = [(os.fspath(res_path), jobs[i][2], jobs[i][1], os.fspath(jobs[i][3])) for i in todo]
-        with mp.get_context("spawn").Pool(min(cfg.jobs, len(work))) as pool:
+        with spawn_pool(min(cfg.jobs, len(work))) as pool:
             done = list(tqdm(pool.imap(_compress_job, work), total=len(work),
                              desc=f"{name}: compress {len(work)} schemes x qualities ({cfg.jobs} processes)",
                              leave=False))
