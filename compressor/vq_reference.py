@@ -26,6 +26,9 @@ from .ssim import K1, K2, WINDOW
 CHUNK_ELEMENTS = 1 << 22
 
 
+#: Chroma rows scored for every entry before the rest is scored for the entries still within tolerance.
+PRUNE_ROWS = 16
+
 #: The per-entry arrays of a :class:`Book` (saved in checkpoints).
 ATTRS = ("index", "scale", "values", "rl", "f", "mu", "ex2", "nrm2", "rc", "cm")
 
@@ -65,7 +68,8 @@ class Book:
         self.cm = np.zeros((0, 2), np.float32) if chroma else None  # chroma means: a cheap lower bound
         # derived caches, filled lazily from the arrays above (so checkpoints need not hold them)
         self._yn, self._yn_count = None, 0  # rl scaled to mean one (zero entries: ones), (cap, n)
-        self._rct, self._rct_count = None, 0  # rc flattened and transposed, (2 n, cap)
+        self._rct, self._rct_count = None, 0  # rc flattened and transposed, (2 n, cap), rows in chroma_perm order
+        self.chroma_perm = _spread_order(2 * n)
 
     # -------------------------------------------------------------- storage
     def _grow(self, need: int) -> None:
@@ -140,7 +144,8 @@ class Book:
 
         Entries along the contiguous axis make the largest-difference reduction
         an elementwise maximum over rows (vectorized) instead of a reduction of
-        many short rows.
+        many short rows.  Rows are in ``chroma_perm`` order (samples spread over
+        the vector first), so that the first rows already give a tight lower bound.
         """
         n0, n1 = self._rct_count, self.count
         if self._rct is None or self._rct.shape[1] < n1:
@@ -149,9 +154,15 @@ class Book:
                 rct[:, :n0] = self._rct[:, :n0]
             self._rct = rct
         if n1 > n0:
-            self._rct[:, n0:n1] = self.rc[n0:n1].reshape(n1 - n0, -1).T
+            self._rct[:, n0:n1] = self.rc[n0:n1].reshape(n1 - n0, -1).T[self.chroma_perm]
             self._rct_count = n1
         return self._rct
+
+
+def _spread_order(m: int) -> np.ndarray:
+    """Row order ``0, 16, 32, ..., 1, 17, ...`` of ``m`` rows: a prefix samples the whole vector."""
+    step = min(m, 16)
+    return np.concatenate([np.arange(o, m, step) for o in range(step)])
 
 
 def lum_stats(rl: np.ndarray):
@@ -293,16 +304,25 @@ class NumpyCore:
         """Squared L2 distances (C, stop) between candidates and entries, both scaled to mean 1."""
         x = _scaled(np.asarray(cand, np.float32), a)
         nx = (x.astype(np.float64) ** 2).sum(1)
-        out = np.empty((x.shape[0], stop), np.float64)
+        C = x.shape[0]
+        out = np.empty((C, stop), np.float64)
         step = max(1, CHUNK_ELEMENTS // max(1, book.n))
         xsum = x.sum(1, dtype=np.float64)
+        dot = np.empty((C, min(step, stop)), np.float64)
         for e0 in range(0, stop, step):
             e1 = min(stop, e0 + step)
             f = book.f[e0:e1]
-            # (x . rl) * f instead of x . (rl * f): no copy of the entries; zero entries score as ones
-            dot = (book.rl[e0:e1] @ x.T).T.astype(np.float64) * f[None, :]
-            dot[:, f == 0] = xsum[:, None]
-            out[:, e0:e1] = nx[:, None] + book.nrm2[None, e0:e1] - 2.0 * dot
+            dt = dot[:, : e1 - e0]
+            o = out[:, e0:e1]
+            # (x . rl) * f instead of x . (rl * f): no copy of the entries; zero entries score as ones.
+            # In place, the same operations in the same order as nx + nrm2 - 2 * dot.
+            np.multiply((book.rl[e0:e1] @ x.T).T, f[None, :], out=dt, dtype=np.float64)
+            (z,) = np.nonzero(f == 0)
+            if len(z):
+                dt[:, z] = xsum[:, None]
+            np.multiply(dt, 2.0, out=dt)
+            np.add(nx[:, None], book.nrm2[None, e0:e1], out=o)
+            np.subtract(o, dt, out=o)
         return out
 
     def chroma_pairs(self, book: Book, cand, ci, ei) -> np.ndarray:
@@ -331,20 +351,48 @@ class NumpyCore:
         C = len(cand)
         if tol is not None:
             cm = cand.reshape(C, -1, 2).mean(axis=1)
-            bound = np.abs(cm[:, None, :] - book.cm[None, start:stop]).max(-1)
+            d = np.abs(cm[:, None, :] - book.cm[None, start:stop])
+            bound = np.maximum(d[..., 0], d[..., 1])  # = max(-1): no reduction of length-2 rows
             keep = bound <= tol
             if not keep.any():
                 return bound
-            # the rendered materials have few chroma points, so most pairs pass the bound: scoring
-            # every pair by broadcasting is cheaper than gathering the survivors (same float32 values)
-            exact = self._chroma_all(book, cand.reshape(C, -1), stop, start)
-            return np.where(keep, exact, bound)
+            return np.where(keep, self._chroma_pruned(book, cand.reshape(C, -1), stop, start, tol, keep), bound)
         return self._chroma_all(book, cand.reshape(C, -1), stop, start)
+
+    def _chroma_pruned(self, book: Book, cand, stop: int, start: int, tol, keep) -> np.ndarray:
+        """Largest absolute differences, exact where ``<= tol``; elsewhere some value ``> tol``.
+
+        The maximum over a subset of samples is a lower bound of the maximum
+        over all of them (exactly, in float32): the first ``PRUNE_ROWS`` rows
+        (samples spread over the vector) are scored for every entry, the rest
+        only for entries some candidate is still within ``tol`` of.  The
+        rendered materials have few chroma points: most pairs pass the
+        chroma-mean bound but miss the tolerance within those first samples.
+        """
+        C, m = cand.shape
+        rct = book.chroma_t()
+        cand = cand[:, book.chroma_perm]
+        r = min(m, PRUNE_ROWS)
+        out = np.empty((C, stop - start), np.float32)
+        step = max(1, CHUNK_ELEMENTS // max(1, C * r))
+        for e0 in range(start, stop, step):
+            e1 = min(stop, e0 + step)
+            out[:, e0 - start:e1 - start] = np.abs(cand[:, :r, None] - rct[None, :r, e0:e1]).max(axis=1)
+        if r == m:
+            return out
+        (cols,) = np.nonzero(((out <= tol) & keep).any(0))
+        step = max(1, CHUNK_ELEMENTS // max(1, C * (m - r)))
+        for p0 in range(0, len(cols), step):
+            c_ = cols[p0:p0 + step]
+            rest = np.abs(cand[:, r:, None] - rct[None, r:, start + c_]).max(axis=1)
+            out[:, c_] = np.maximum(out[:, c_], rest)
+        return out
 
     def _chroma_all(self, book: Book, cand, stop: int, start: int) -> np.ndarray:
         """Largest absolute difference (C, stop - start) of flat candidates ``(C, m)`` and entries ``start..stop``."""
         C, m = cand.shape
         rct = book.chroma_t()
+        cand = cand[:, book.chroma_perm]
         out = np.empty((C, stop - start), np.float32)
         step = max(1, CHUNK_ELEMENTS // max(1, C * m))
         tmp = np.empty((C, m, min(step, stop - start)), np.float32)
