@@ -76,27 +76,34 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--input", required=True, help="resampled .btfc")
     ap.add_argument("--rev", default="f448080", help="git revision to compare against (default: before the speed-ups)")
+    ap.add_argument("--new", default=None, help="git revision to measure instead of the working tree")
     ap.add_argument("--scheme", type=int, default=2)
     ap.add_argument("--crop", type=int, default=0, help="use the top-left CROP x CROP texels (0: all)")
     ap.add_argument("--repeat", type=int, default=2)
     args = ap.parse_args(argv)
     tmp = tempfile.mkdtemp(prefix="bench-encoder-speed-")
-    old = os.path.join(tmp, "old")
-    os.makedirs(old)
-    arch = subprocess.run(["git", "-C", ROOT, "archive", args.rev, "compressor"], check=True, capture_output=True).stdout
-    subprocess.run(["tar", "-x", "-C", old], input=arch, check=True)
+    def tree(rev, name):
+        path = os.path.join(tmp, name)
+        os.makedirs(path)
+        arch = subprocess.run(["git", "-C", ROOT, "archive", rev, "compressor"], check=True, capture_output=True).stdout
+        subprocess.run(["tar", "-x", "-C", path], input=arch, check=True)
+        return path
+
+    old = tree(args.rev, "old")
+    new = tree(args.new, "new") if args.new else ROOT
+    new_name = args.new or "working tree"
     rates = {"old": [], "new": []}
     outs = {}
     for r in range(args.repeat):
-        for name, tree in (("old", old), ("new", ROOT)):
+        for name, path in (("old", old), ("new", new)):
             out = os.path.join(tmp, f"{name}{r}.npz")
-            res = subprocess.run([sys.executable, "-c", CHILD, tree, args.input, out, str(args.scheme), str(args.crop)],
+            res = subprocess.run([sys.executable, "-c", CHILD, path, args.input, out, str(args.scheme), str(args.crop)],
                                  check=True, capture_output=True, text=True, cwd=tmp)
             info = json.loads(res.stdout.strip().splitlines()[-1])
             rate = info["texels"] / info["seconds"]
             rates[name].append(rate)
             outs[name] = out
-            print(f"run {r + 1} {name:3s} ({args.rev if name == 'old' else 'working tree'}): "
+            print(f"run {r + 1} {name:3s} ({args.rev if name == 'old' else new_name}): "
                   f"{info['seconds']:7.1f} s  {rate:6.2f} texels/s", flush=True)
     bad = same_codebooks(outs["old"], outs["new"])
     ratio = statistics.median(n / o for n, o in zip(rates["new"], rates["old"]))
