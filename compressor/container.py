@@ -30,7 +30,6 @@ from __future__ import annotations
 import json
 import mmap
 import os
-import struct
 import zlib
 from dataclasses import dataclass, field
 
@@ -39,10 +38,10 @@ import numpy as np
 from . import parameterization as param
 from .atomic import atomic_path
 from .errors import BTFFormatError
+from .prefix import PREFIX, pack_prefix, read_prefix
 
 MAGIC = b"BTFC"
 VERSION = 1
-_PREFIX = struct.Struct("<4sHHII")
 _ALIGN = 64
 KINDS = ("measured", "resampled")
 DTYPES = ("float16", "float32")
@@ -157,7 +156,7 @@ def _validate_header(path, h: dict) -> None:
 
 def _encode_header(btf_header: dict) -> tuple[bytes, int]:
     raw = json.dumps(btf_header, separators=(",", ":")).encode()
-    offset = _PREFIX.size + len(raw)
+    offset = PREFIX.size + len(raw)
     offset += (-offset) % _ALIGN
     return raw, offset
 
@@ -179,17 +178,9 @@ def open_btf(path, mode: str = "r") -> BTF:
     path = os.fspath(path)
     size = os.path.getsize(path)
     with open(path, "rb") as f:
-        prefix = f.read(_PREFIX.size)
-        if len(prefix) < _PREFIX.size:
-            raise BTFFormatError(path, "file size", f"at least {_PREFIX.size} bytes", f"{len(prefix)} bytes")
-        magic, version, _, hlen, crc = _PREFIX.unpack(prefix)
-        if magic != MAGIC:
-            raise BTFFormatError(path, "magic", repr(MAGIC), repr(magic))
-        if version != VERSION:
-            raise BTFFormatError(path, "version", str(VERSION), str(version))
-        if hlen > min(MAX_HEADER, size - _PREFIX.size):
-            raise BTFFormatError(path, "header length", f"at most {size - _PREFIX.size} bytes", f"{hlen} bytes")
-        raw = f.read(hlen)
+        version, _, raw, crc = read_prefix(f, path, MAGIC, MAX_HEADER, size)
+    if version != VERSION:
+        raise BTFFormatError(path, "version", str(VERSION), str(version))
     if zlib.crc32(raw) != crc:
         raise BTFFormatError(path, "header checksum", f"CRC-32 {crc:08x}", f"{zlib.crc32(raw):08x}")
     try:
@@ -199,7 +190,7 @@ def open_btf(path, mode: str = "r") -> BTF:
     if not isinstance(h, dict):
         raise BTFFormatError(path, "header", "a JSON object", type(h).__name__)
     _validate_header(path, h)
-    offset = _PREFIX.size + hlen
+    offset = PREFIX.size + len(raw)
     offset += (-offset) % _ALIGN
     dtype = np.dtype(h["dtype"]).newbyteorder("<")
     nbytes = int(np.prod(h["shape"], dtype=np.int64)) * dtype.itemsize
@@ -237,9 +228,9 @@ class BTFWriter:
         header = template.header()
         raw, offset = _encode_header(header)
         with open(self._tmp, "wb") as f:
-            f.write(_PREFIX.pack(MAGIC, VERSION, 0, len(raw), zlib.crc32(raw)))
+            f.write(pack_prefix(MAGIC, VERSION, raw))
             f.write(raw)
-            f.write(b"\0" * (offset - _PREFIX.size - len(raw)))
+            f.write(b"\0" * (offset - PREFIX.size - len(raw)))
             nbytes = int(np.prod(header["shape"], dtype=np.int64)) * np.dtype(header["dtype"]).itemsize
             f.truncate(offset + nbytes)
         self.data = np.memmap(self._tmp, dtype=np.dtype(header["dtype"]).newbyteorder("<"), mode="r+",

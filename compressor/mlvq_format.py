@@ -32,7 +32,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import struct
 import zlib
 from dataclasses import replace
 
@@ -45,11 +44,11 @@ from .atomic import atomic_open
 from .codebooks import DIMS, SCHEMES, MLVQ, Level
 from .container import GRID_NAME
 from .errors import BTFFormatError
+from .prefix import PREFIX, pack_prefix, read_prefix
 from .quantize import LogQuantizer, entry_quantizer, index_bits, scale_bits, texel_quantizer
 
 MAGIC = b"MLVQ"
 VERSION = 1
-_PREFIX = struct.Struct("<4sHHII")
 #: Largest header accepted, so a corrupt length cannot make the reader allocate gigabytes.
 MAX_HEADER = 16 << 20
 #: Section encodings.
@@ -284,12 +283,12 @@ def write_mlvq(path, m: MLVQ, *, huffman: bool = True) -> dict:
     }
     raw = json.dumps(header, separators=(",", ":"), default=_json_default).encode()
     with atomic_open(path) as f:
-        f.write(_PREFIX.pack(MAGIC, VERSION, 0, len(raw), zlib.crc32(raw)))
+        f.write(pack_prefix(MAGIC, VERSION, raw))
         f.write(raw)
         for data in payloads:
             f.write(data)
     out = {s["name"]: s["bytes"] for s in sections}
-    out["prefix+header"] = _PREFIX.size + len(raw)
+    out["prefix+header"] = PREFIX.size + len(raw)
     out["total"] = out["prefix+header"] + offset
     return out
 
@@ -339,17 +338,10 @@ def read_header(path) -> tuple[dict, int, bytes]:
     path = os.fspath(path)
     size = os.path.getsize(path)
     with open(path, "rb") as f:
-        prefix = f.read(_PREFIX.size)
-        if len(prefix) < _PREFIX.size:
-            raise BTFFormatError(path, "file size", f"at least {_PREFIX.size} bytes", f"{len(prefix)} bytes")
-        magic, version, reserved, hlen, crc = _PREFIX.unpack(prefix)
-        if magic != MAGIC:
-            raise BTFFormatError(path, "magic", repr(MAGIC), repr(magic))
-        if hlen > min(MAX_HEADER, size - _PREFIX.size):
-            raise BTFFormatError(path, "header length", f"at most {min(MAX_HEADER, size - _PREFIX.size)} bytes",
-                                 f"{hlen} bytes")
-        raw = f.read(hlen)
-        blob = prefix + raw + f.read()
+        version, reserved, raw, crc = read_prefix(f, path, MAGIC, MAX_HEADER, size)
+        hlen = len(raw)
+        f.seek(0)
+        blob = f.read()  # the whole file: section offsets count from its start
     h = None
     if zlib.crc32(raw) == crc:
         try:
@@ -375,7 +367,7 @@ def read_header(path) -> tuple[dict, int, bytes]:
         raise BTFFormatError(path, "header.parameterization", understood,
                              f"version {version} with parameterization {param_found!r}, "
                              f"grid {h.get('grid_shape')!r}"[:200])
-    return h, _PREFIX.size + hlen, blob
+    return h, PREFIX.size + hlen, blob
 
 
 def _validate_sections(path, h: dict, data_start: int, file_size: int) -> list:

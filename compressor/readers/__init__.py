@@ -20,10 +20,9 @@ import os
 from ..container import MAGIC as BTFC_MAGIC
 from ..container import BTF, open_btf, save_btf
 from ..errors import BTFFormatError
+from ..mlvq_format import MAGIC as MLVQ_MAGIC
 from . import fmf, ubo2003
 
-#: First bytes of a ``.mlvq`` file (owned by :mod:`compressor.mlvq_format`).
-MLVQ_MAGIC_PREFIX = b"MLVQ"
 
 
 def detect(path) -> str:
@@ -45,7 +44,7 @@ def detect(path) -> str:
         return "btfc"
     if head.startswith(fmf.SIGNATURE):
         return "fmf"
-    if head.startswith(MLVQ_MAGIC_PREFIX):
+    if head.startswith(MLVQ_MAGIC):
         return "mlvq"
     raise BTFFormatError(path, "signature",
                          f"{BTFC_MAGIC!r} (.btfc), {fmf.SIGNATURE!r} (UBO2014 .btf) or an image folder",
