@@ -112,7 +112,7 @@ class Book:
             self.f[sl], self.mu[sl], self.ex2[sl], self.nrm2[sl] = f, mu, ex2, nrm2
         if rc is not None:
             self.rc[sl] = rc
-            self.cm[sl] = np.asarray(rc, np.float32).mean(axis=1)
+            self.cm[sl] = _mean(np.asarray(rc, np.float32), 1)
         self.count = start + k
         return start
 
@@ -159,6 +159,12 @@ class Book:
         return self._rct
 
 
+def _mean(a: np.ndarray, axis: int) -> np.ndarray:
+    """``a.mean(axis)`` computed the way numpy computes it (sum, then divide by the count as intp), without its overhead."""
+    ret = np.add.reduce(a, axis=axis)
+    return np.true_divide(ret, np.intp(a.shape[axis]), out=ret, casting="unsafe")
+
+
 def _spread_order(m: int) -> np.ndarray:
     """Row order ``0, 16, 32, ..., 1, 17, ...`` of ``m`` rows: a prefix samples the whole vector."""
     step = min(m, 16)
@@ -178,8 +184,8 @@ def lum_stats(rl: np.ndarray):
     y = rl * f[:, None]
     y[s <= 0] = 1.0
     yw = y.reshape(len(y), -1, WINDOW).astype(np.float64)
-    mu = yw.mean(-1)
-    ex2 = (yw * yw).mean(-1)
+    mu = _mean(yw, -1)
+    ex2 = _mean(yw * yw, -1)
     return f, mu.astype(np.float32), ex2.astype(np.float32), (yw * yw).sum((1, 2)).astype(np.float32)
 
 
@@ -210,7 +216,7 @@ def _ssim_from_moments(mux, ex2x, muy, ex2y, exy, L):
     vy = ex2y - muy * muy
     cxy = exy - mux * muy
     s = (2 * mux * muy + c1) * (2 * cxy + c2) / ((mux * mux + muy * muy + c1) * (vx + vy + c2))
-    return s.mean(-1)
+    return _mean(s, -1)
 
 
 class NumpyCore:
@@ -350,7 +356,7 @@ class NumpyCore:
         cand = np.asarray(cand, np.float32)
         C = len(cand)
         if tol is not None:
-            cm = cand.reshape(C, -1, 2).mean(axis=1)
+            cm = _mean(cand.reshape(C, -1, 2), 1)
             d = np.abs(cm[:, None, :] - book.cm[None, start:stop])
             bound = np.maximum(d[..., 0], d[..., 1])  # = max(-1): no reduction of length-2 rows
             keep = bound <= tol
