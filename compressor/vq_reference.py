@@ -26,8 +26,8 @@ from .ssim import K1, K2, WINDOW
 CHUNK_ELEMENTS = 1 << 22
 
 
-#: Chroma rows scored for every entry before the rest is scored for the entries still within tolerance.
-PRUNE_ROWS = 16
+#: Chroma rows scored in stages: the first for every entry, the next only for entries still within tolerance.
+PRUNE_ROWS = (8, 32)
 
 #: The per-entry arrays of a :class:`Book` (saved in checkpoints).
 ATTRS = ("index", "scale", "values", "rl", "f", "mu", "ex2", "nrm2", "rc", "cm")
@@ -166,8 +166,8 @@ def _mean(a: np.ndarray, axis: int) -> np.ndarray:
 
 
 def _spread_order(m: int) -> np.ndarray:
-    """Row order ``0, 16, 32, ..., 1, 17, ...`` of ``m`` rows: a prefix samples the whole vector."""
-    step = min(m, 16)
+    """Row order ``0, s, 2 s, ..., 1, 1 + s, ...`` (odd ``s`` about ``m / 8``) of ``m`` rows: a prefix samples the whole vector."""
+    step = max(1, m // 8) | 1  # odd: alternates the two chroma channels
     return np.concatenate([np.arange(o, m, step) for o in range(step)])
 
 
@@ -369,16 +369,17 @@ class NumpyCore:
         """Largest absolute differences, exact where ``<= tol``; elsewhere some value ``> tol``.
 
         The maximum over a subset of samples is a lower bound of the maximum
-        over all of them (exactly, in float32): the first ``PRUNE_ROWS`` rows
-        (samples spread over the vector) are scored for every entry, the rest
-        only for entries some candidate is still within ``tol`` of.  The
-        rendered materials have few chroma points: most pairs pass the
-        chroma-mean bound but miss the tolerance within those first samples.
+        over all of them (exactly, in float32): rows (samples spread over the
+        vector) are scored in the stages of ``PRUNE_ROWS``, the first for every
+        entry, each next one only for the entries some candidate is still
+        within ``tol`` of.  The rendered materials have few chroma points: most
+        pairs pass the chroma-mean bound but miss the tolerance within the
+        first few samples.
         """
         C, m = cand.shape
         rct = book.chroma_t()
         cand = cand[:, book.chroma_perm]
-        r = min(m, PRUNE_ROWS)
+        r = min(m, PRUNE_ROWS[0])
         out = np.empty((C, stop - start), np.float32)
         step = max(1, CHUNK_ELEMENTS // max(1, C * r))
         for e0 in range(start, stop, step):
@@ -387,11 +388,21 @@ class NumpyCore:
         if r == m:
             return out
         (cols,) = np.nonzero(((out <= tol) & keep).any(0))
-        step = max(1, CHUNK_ELEMENTS // max(1, C * (m - r)))
-        for p0 in range(0, len(cols), step):
-            c_ = cols[p0:p0 + step]
-            rest = np.abs(cand[:, r:, None] - rct[None, r:, start + c_]).max(axis=1)
-            out[:, c_] = np.maximum(out[:, c_], rest)
+        run = out[:, cols]
+        for r1 in (*PRUNE_ROWS[1:], m):
+            r1 = min(m, r1)
+            if r1 <= r or not len(cols):
+                continue
+            step = max(1, CHUNK_ELEMENTS // max(1, C * (r1 - r)))
+            for p0 in range(0, len(cols), step):
+                c_ = cols[p0:p0 + step]
+                rest = np.abs(cand[:, r:r1, None] - rct[None, r:r1, start + c_]).max(axis=1)
+                np.maximum(run[:, p0:p0 + step], rest, out=run[:, p0:p0 + step])
+            r = r1
+            out[:, cols] = run
+            if r < m:
+                alive = ((run <= tol) & keep[:, cols]).any(0)
+                cols, run = cols[alive], run[:, alive]
         return out
 
     def _chroma_all(self, book: Book, cand, stop: int, start: int) -> np.ndarray:
