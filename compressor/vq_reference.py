@@ -69,6 +69,7 @@ class Book:
         # derived caches, filled lazily from the arrays above (so checkpoints need not hold them)
         self._yn, self._yn_count = None, 0  # rl scaled to mean one (zero entries: ones), (cap, n)
         self._rct, self._rct_count = None, 0  # rc flattened and transposed, (2 n, cap), rows in chroma_perm order
+        self._cmt = None  # cm transposed, (2, cap), filled with _rct
         self.chroma_perm = _spread_order(2 * n)
 
     # -------------------------------------------------------------- storage
@@ -152,9 +153,13 @@ class Book:
             rct = np.empty((2 * self.n, max(n1, self.cap)), np.float32)
             if n0:
                 rct[:, :n0] = self._rct[:, :n0]
-            self._rct = rct
+            cmt = np.empty((2, rct.shape[1]), np.float32)
+            if n0:
+                cmt[:, :n0] = self._cmt[:, :n0]
+            self._rct, self._cmt = rct, cmt
         if n1 > n0:
             self._rct[:, n0:n1] = self.rc[n0:n1].reshape(n1 - n0, -1).T[self.chroma_perm]
+            self._cmt[:, n0:n1] = self.cm[n0:n1].T
             self._rct_count = n1
         return self._rct
 
@@ -357,8 +362,10 @@ class NumpyCore:
         C = len(cand)
         if tol is not None:
             cm = _mean(cand.reshape(C, -1, 2), 1)
-            d = np.abs(cm[:, None, :] - book.cm[None, start:stop])
-            bound = np.maximum(d[..., 0], d[..., 1])  # = max(-1): no reduction of length-2 rows
+            book.chroma_t()
+            cmt = book._cmt
+            # = abs(cm - book.cm).max(-1), on contiguous rows
+            bound = np.maximum(np.abs(cm[:, 0, None] - cmt[0, start:stop]), np.abs(cm[:, 1, None] - cmt[1, start:stop]))
             keep = bound <= tol
             if not keep.any():
                 return bound

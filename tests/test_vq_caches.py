@@ -54,6 +54,7 @@ def test_truncate_refreshes_derived_caches():
     np.testing.assert_array_equal(b.normalized()[: b.count], y)
     flat = np.concatenate([rc[:10], rc2]).reshape(b.count, -1)
     np.testing.assert_array_equal(b.chroma_t()[:, : b.count], flat.T[b.chroma_perm])
+    np.testing.assert_array_equal(b._cmt[:, : b.count], np.concatenate([rc[:10], rc2]).mean(axis=1).T)
 
 
 def test_mean_is_numpys_mean_bitwise():
