@@ -669,9 +669,9 @@ def compress_best(btf, quality=DEFAULT_QUALITY, backend="auto", progress=True, p
     procs = processes if processes is not None else min(4, os.cpu_count() or 1)
     t0 = time.perf_counter()
     if procs > 1:
-        import multiprocessing as mp
+        from .workers import spawn_pool
 
-        with mp.get_context("spawn").Pool(procs) as pool:
+        with spawn_pool(procs) as pool:
             it = pool.imap(_compress_one, jobs)
             if progress:
                 from tqdm import tqdm
