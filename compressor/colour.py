@@ -138,8 +138,16 @@ def srgb_to_linear(v):
 def linear_to_srgb(v):
     """Encode linear values with the sRGB curve (inverse of :func:`srgb_to_linear`).
 
-    Input is clipped to ``[0, 1]``; returns float32 in ``[0, 1]``.
+    Input is clipped to ``[0, 1]``.  Returns float64 for float64 input (the
+    image metrics want full precision) and float32 otherwise, in ``[0, 1]``.
     """
-    v = np.clip(np.asarray(v, dtype=np.float32), 0.0, 1.0)
-    return np.where(v <= 0.0031308, v * np.float32(12.92),
-                    np.float32(1.055) * v ** np.float32(1 / 2.4) - np.float32(0.055)).astype(np.float32)
+    v = np.asarray(v)
+    dt = np.float64 if v.dtype == np.float64 else np.float32
+    v = np.clip(v.astype(dt, copy=False), 0.0, 1.0)
+    return np.where(v <= dt(0.0031308), v * dt(12.92),
+                    dt(1.055) * v ** dt(1 / 2.4) - dt(0.055)).astype(dt)
+
+
+def linear_to_srgb8(v) -> np.ndarray:
+    """Linear values to 8-bit sRGB codes (clipped to ``[0, 1]``, rounded to nearest), uint8."""
+    return np.rint(linear_to_srgb(v) * 255.0).astype(np.uint8)

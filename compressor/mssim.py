@@ -23,6 +23,8 @@ from __future__ import annotations
 import numpy as np
 from scipy import ndimage
 
+from .colour import linear_to_srgb, linear_to_srgb8
+
 #: Gaussian window: sigma and half-width (11 x 11 window).
 SIGMA = 1.5
 RADIUS = 5
@@ -34,10 +36,17 @@ DATA_RANGE = 255.0
 LUMA_709 = (0.2126, 0.7152, 0.0722)
 
 
-def srgb_encode(linear) -> np.ndarray:
-    """The sRGB transfer curve (IEC 61966-2-1) of values in ``[0, 1]``."""
-    x = np.clip(np.asarray(linear, dtype=np.float64), 0.0, 1.0)
-    return np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1.0 / 2.4) - 0.055)
+def _linear_rgb(img) -> np.ndarray:
+    """``img`` as float64 ``(H, W, 3)`` (grey images repeated), refusing bad shapes and non-finite values."""
+    a = np.asarray(img, dtype=np.float64)
+    if a.ndim == 2:
+        a = np.repeat(a[..., None], 3, axis=-1)
+    if a.ndim != 3 or a.shape[-1] < 3:
+        raise ValueError(f"expected an image of shape (H, W, 3) or (H, W), got {a.shape}")
+    a = a[..., :3]
+    if not np.all(np.isfinite(a)):
+        raise ValueError("image contains NaN or infinite values")
+    return a
 
 
 def tonemap_rgb8(img, exposure: float = 0.0) -> np.ndarray:
@@ -55,16 +64,7 @@ def tonemap_rgb8(img, exposure: float = 0.0) -> np.ndarray:
     ValueError
         Wrong shape or non-finite values.
     """
-    a = np.asarray(img, dtype=np.float64)
-    if a.ndim == 2:
-        a = np.repeat(a[..., None], 3, axis=-1)
-    if a.ndim != 3 or a.shape[-1] < 3:
-        raise ValueError(f"expected an image of shape (H, W, 3) or (H, W), got {a.shape}")
-    a = a[..., :3]
-    if not np.all(np.isfinite(a)):
-        raise ValueError("image contains NaN or infinite values")
-    enc = srgb_encode(a * (2.0 ** exposure))
-    return np.rint(enc * 255.0).astype(np.uint8)
+    return linear_to_srgb8(_linear_rgb(img) * (2.0 ** exposure))
 
 
 def tonemap_luma(img, exposure: float = 0.0) -> np.ndarray:
@@ -73,15 +73,7 @@ def tonemap_luma(img, exposure: float = 0.0) -> np.ndarray:
     See the module docstring for the exact steps; both images of a comparison
     go through this same function.
     """
-    a = np.asarray(img, dtype=np.float64)
-    if a.ndim == 2:
-        a = np.repeat(a[..., None], 3, axis=-1)
-    if a.ndim != 3 or a.shape[-1] < 3:
-        raise ValueError(f"expected an image of shape (H, W, 3) or (H, W), got {a.shape}")
-    if not np.all(np.isfinite(a[..., :3])):
-        raise ValueError("image contains NaN or infinite values")
-    enc = srgb_encode(a[..., :3] * (2.0 ** exposure))
-    luma = enc @ np.asarray(LUMA_709)
+    luma = linear_to_srgb(_linear_rgb(img) * (2.0 ** exposure)) @ np.asarray(LUMA_709)
     return np.rint(np.clip(luma, 0.0, 1.0) * 255.0).astype(np.uint8)
 
 

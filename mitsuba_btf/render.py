@@ -153,7 +153,7 @@ def save_image(path, img) -> None:
     img : ndarray (H, W, 3)
         Linear RGB.
     """
-    from compressor.colour import linear_to_srgb
+    from compressor.colour import linear_to_srgb8
 
     path = os.fspath(path)
     ext = os.path.splitext(path)[1].lower()
@@ -169,6 +169,6 @@ def save_image(path, img) -> None:
         from PIL import Image
 
         with atomic_path(path, suffix=".png") as tmp:
-            Image.fromarray(np.round(linear_to_srgb(img) * 255).astype(np.uint8), "RGB").save(tmp, format="PNG")
+            Image.fromarray(linear_to_srgb8(img), "RGB").save(tmp, format="PNG")
     else:
         raise ConfigError(f"{path}: output must end in .png or .exr")

@@ -35,7 +35,7 @@ def auto_exposure(reference, target: float = 0.8, percentile: float = 99.0) -> f
     reference gets 0.
     """
     ref = np.asarray(reference, dtype=np.float64)
-    lum = ref[..., :3] @ np.array([0.2126, 0.7152, 0.0722]) if ref.ndim == 3 else ref
+    lum = ref[..., :3] @ np.asarray(_mssim.LUMA_709) if ref.ndim == 3 else ref
     hi = float(np.percentile(lum, percentile)) if lum.size else 0.0
     if not math.isfinite(hi) or hi <= 0:
         return 0.0

@@ -5,7 +5,7 @@ import numpy as np
 
 from .. import parameterization as param
 from ..atomic import atomic_path
-from ..colour import linear_to_srgb
+from ..colour import linear_to_srgb8
 
 #: Rows: views (UBO degrees theta, phi); columns: lights.  Light azimuth 180 deg
 #: from the view's puts the mirror direction in reach (highlights); the last
@@ -31,7 +31,7 @@ def tone_map(rgb: np.ndarray, hdr: bool, white: float = 1.0) -> np.ndarray:
     if hdr:
         v = v / white
         v = v / (1.0 + v)
-    return np.round(np.clip(linear_to_srgb(np.clip(v, 0, 1)), 0, 1) * 255).astype(np.uint8)
+    return linear_to_srgb8(v)
 
 
 def contact_sheet(btf, path, *, views=SHEET_VIEWS, lights=SHEET_LIGHTS, cell: int = 96, gap: int = 4,

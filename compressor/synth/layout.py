@@ -18,7 +18,7 @@ import tempfile
 import numpy as np
 
 from .. import parameterization as param
-from ..colour import linear_to_srgb
+from ..colour import linear_to_srgb8
 from .materials import get_material
 from .render import render
 
@@ -61,7 +61,7 @@ class _FolderSink:
             else:
                 from PIL import Image
 
-                Image.fromarray(np.round(linear_to_srgb(img) * 255).astype(np.uint8)).save(path)
+                Image.fromarray(linear_to_srgb8(img)).save(path)
 
 
 def render_to_folder(path, material="wool", texels: int = 32, spp: int | None = None, seed: int = 0, *,
