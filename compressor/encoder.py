@@ -52,7 +52,9 @@ from .vq_reference import ATTRS, Book, NumpyCore, candidate_stats
 
 DIMS = param.LEVEL_DIMS
 #: Samples below a node of each level (level 0: one chroma point).
-NVEC = {0: 1, 1: 11, 2: 121, 3: 847, 4: 13552}
+NVEC = {0: 1}
+for _lv in (1, 2, 3, 4):
+    NVEC[_lv] = NVEC[_lv - 1] * DIMS[_lv]
 #: Default user quality.
 DEFAULT_QUALITY = 0.9
 #: Each level below is this much closer to SSIM 1 than the one above.
