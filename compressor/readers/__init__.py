@@ -47,7 +47,8 @@ def detect(path) -> str:
     if head.startswith(MLVQ_MAGIC):
         return "mlvq"
     raise BTFFormatError(path, "signature",
-                         f"{BTFC_MAGIC!r} (.btfc), {fmf.SIGNATURE!r} (UBO2014 .btf) or an image folder",
+                         f"{BTFC_MAGIC!r} (.btfc), {fmf.SIGNATURE!r} (UBO2014 .btf), {MLVQ_MAGIC!r} (.mlvq) "
+                         "or an image folder",
                          repr(head[:10]))
 
 
