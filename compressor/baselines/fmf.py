@@ -97,10 +97,7 @@ def encode(resampled, byte_budget: int | None = None, *, path, n_components: int
         The budget is too small for a single component, or bad options.
     """
     t_start = time.perf_counter()
-    if resampled.kind != "resampled":
-        raise ConfigError(f"FMF baseline needs a resampled BTF, got kind {resampled.kind!r}")
-    if scalar_size not in payload.SCALARS:
-        raise ConfigError(f"scalar_size must be 2 or 4, got {scalar_size}")
+    payload.check_input(resampled, scalar_size, "FMF")
     T = resampled.n_texels
     if n_components is None:
         if byte_budget is None:

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..atomic import atomic_open
-from ..errors import BTFFormatError
+from ..errors import BTFFormatError, ConfigError
 
 HEADER = struct.Struct("<4sHBBIIIIIf")
 assert HEADER.size == 32
@@ -60,6 +60,20 @@ class Header:
         flags = (FLAG_HDR if self.hdr else 0) | (FLAG_DRR if self.drr else 0) | (FLAG_F32 if self.out_float32 else 0)
         return HEADER.pack(self.magic, VERSION, self.scalar_size, flags, self.height, self.width,
                            self.a, self.b, self.rows, self.unit)
+
+
+def check_input(resampled, scalar_size: int, codec: str) -> None:
+    """Refuse what neither codec can encode: a non-resampled BTF or an unknown scalar size.
+
+    Raises
+    ------
+    ConfigError
+        Naming ``codec`` and what was found.
+    """
+    if resampled.kind != "resampled":
+        raise ConfigError(f"{codec} baseline needs a resampled BTF, got kind {resampled.kind!r}")
+    if scalar_size not in SCALARS:
+        raise ConfigError(f"scalar_size must be 2 or 4, got {scalar_size}")
 
 
 def choose_unit(max_abs: float, scalar_size: int) -> float:

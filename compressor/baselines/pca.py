@@ -192,10 +192,7 @@ def encode(resampled, byte_budget: int | None = None, *, path, k: int | None = N
         No configuration fits the budget, or bad options.
     """
     t_start = time.perf_counter()
-    if resampled.kind != "resampled":
-        raise ConfigError(f"local PCA baseline needs a resampled BTF, got kind {resampled.kind!r}")
-    if scalar_size not in payload.SCALARS:
-        raise ConfigError(f"scalar_size must be 2 or 4, got {scalar_size}")
+    payload.check_input(resampled, scalar_size, "local PCA")
     T = resampled.n_texels
     if factorization is None or factorization.matrix.drr != drr:
         rank = None if T * lowrank.ROWS * 8 <= lowrank.GRAM_LIMIT else 256
