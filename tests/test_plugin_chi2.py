@@ -37,19 +37,23 @@ def _jit_variant():
     return mi
 
 
-@pytest.mark.parametrize("kind", ["resampled", "mlvq1", "mlvq3"])
-@pytest.mark.parametrize("view", VIEWS, ids=[f"tv{t:.0f}_pv{p:.0f}" for t, p in VIEWS])
-def test01_chi2_sampler_matches_pdf(kind, view):
-    mi = _jit_variant()
+def _run_chi2(filename, view, uv, seed):
+    """Mitsuba's chi-square test of the btf sampler on ``filename`` seen from ``view`` (degrees)."""
     from mitsuba.chi2 import BSDFAdapter, ChiSquareTest, SphericalDomain
 
     theta, phi = np.radians(view)
     wi = [float(v) for v in param.spherical_to_local(theta, phi)]
-    sample_func, pdf_func = BSDFAdapter("btf", {"type": "btf", "filename": _source(kind)}, wi=wi,
-                                        uv=[0.3, 0.7])
+    sample_func, pdf_func = BSDFAdapter("btf", {"type": "btf", "filename": filename}, wi=wi, uv=uv)
     chi2 = ChiSquareTest(domain=SphericalDomain(), sample_func=sample_func, pdf_func=pdf_func,
-                         sample_dim=3, sample_count=200_000, res=48, ires=8, seed=1)
+                         sample_dim=3, sample_count=200_000, res=48, ires=8, seed=seed)
     assert chi2.run(), chi2.messages
+
+
+@pytest.mark.parametrize("kind", ["resampled", "mlvq1", "mlvq3"])
+@pytest.mark.parametrize("view", VIEWS, ids=[f"tv{t:.0f}_pv{p:.0f}" for t, p in VIEWS])
+def test01_chi2_sampler_matches_pdf(kind, view):
+    _jit_variant()
+    _run_chi2(_source(kind), view, uv=[0.3, 0.7], seed=1)
 
 
 def test02_sample_weight_is_eval_over_pdf_and_pdf_integrates_to_one():
@@ -107,7 +111,6 @@ def rendered_wool(tmp_path_factory):
 def test04_chi2_on_a_rendered_material(rendered_wool, kind, view):
     mi = _jit_variant()
     import mitsuba_btf
-    from mitsuba.chi2 import BSDFAdapter, ChiSquareTest, SphericalDomain
 
     src = str(rendered_wool)
     if kind == "mlvq2":
@@ -115,12 +118,7 @@ def test04_chi2_on_a_rendered_material(rendered_wool, kind, view):
         m = codebooks.build_exact(np.asarray(btf.data, dtype=np.float32).reshape(-1, *param.GRID_SHAPE, 3),
                                   btf.height, btf.width, scheme=2)
         src = mitsuba_btf.memory_source(m)
-    theta, phi = np.radians(view)
-    wi = [float(v) for v in param.spherical_to_local(theta, phi)]
-    sample_func, pdf_func = BSDFAdapter("btf", {"type": "btf", "filename": src}, wi=wi, uv=[0.6, 0.1])
-    chi2 = ChiSquareTest(domain=SphericalDomain(), sample_func=sample_func, pdf_func=pdf_func,
-                         sample_dim=3, sample_count=200_000, res=48, ires=8, seed=2)
-    assert chi2.run(), chi2.messages
+    _run_chi2(src, view, uv=[0.6, 0.1], seed=2)
     assert mi.variant() == "llvm_ad_rgb"
 
 
@@ -135,11 +133,4 @@ def test03_chi2_on_a_rendered_material_file(view):
     if not path:
         pytest.skip("set MLVQ_CHI2_MATERIAL to a .btfc/.mlvq material file")
     _jit_variant()
-    from mitsuba.chi2 import BSDFAdapter, ChiSquareTest, SphericalDomain
-
-    theta, phi = np.radians(view)
-    wi = [float(v) for v in param.spherical_to_local(theta, phi)]
-    sample_func, pdf_func = BSDFAdapter("btf", {"type": "btf", "filename": path}, wi=wi, uv=[0.3, 0.7])
-    chi2 = ChiSquareTest(domain=SphericalDomain(), sample_func=sample_func, pdf_func=pdf_func,
-                         sample_dim=3, sample_count=200_000, res=48, ires=8, seed=1)
-    assert chi2.run(), chi2.messages
+    _run_chi2(path, view, uv=[0.3, 0.7], seed=1)
