@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import itertools
 import json
 import os
 import time
@@ -63,6 +64,11 @@ SHRINK = 0.75
 CHROMA_TOL = 0.5
 #: Default candidates kept by the L2 preselection before exact SSIM (0: exhaustive).
 DEFAULT_PRESELECT = 16
+#: Entries searched per codebook: the most recent this many (0: all).  A
+#: texel's neighbours were encoded shortly before it (raster order), so its
+#: matches are mostly among recent entries; bounding the search keeps the
+#: cost per texel from growing with the codebooks (docs/compressor.md).
+DEFAULT_WINDOW = 16384
 #: Texels scored together at the top level.
 TEXEL_BATCH = 16
 #: Scores are rounded to this many decimals before choosing the best match, so
@@ -179,6 +185,41 @@ def make_core(backend: str):
     raise ConfigError(f"unknown backend {backend!r}; use numpy or opencl")
 
 
+# ====================================================================== chroma tries
+def _trie_insert(trie: dict, row, entry: int) -> None:
+    """Add ``entry`` under its child-index tuple ``row``: nested dicts by position, a list of entries at the end."""
+    row = [int(i) for i in row]
+    node = trie
+    for i in row[:-1]:
+        node = node.setdefault(i, {})
+    node.setdefault(row[-1], []).append(entry)
+
+
+def _trie_matches(trie: dict, children: list) -> dict:
+    """``{entry: distance}`` of the entries whose tuple takes, at every position, one of that child's matches.
+
+    ``children[p]`` maps the child entries (or points) within the tolerance of
+    child ``p`` to their distances; an entry's distance is the largest of its
+    children's.  Only prefixes present in the trie are followed.
+    """
+    out = {}
+    last = len(children) - 1
+    stack = [(trie, 0, 0.0)]
+    while stack:
+        node, pos, dist = stack.pop()
+        for cid, cd in children[pos].items():
+            nxt = node.get(cid)
+            if nxt is None:
+                continue
+            dd = cd if cd > dist else dist
+            if pos == last:
+                for e in nxt:
+                    out[e] = dd
+            else:
+                stack.append((nxt, pos + 1, dd))
+    return out
+
+
 # ====================================================================== encoder
 class Encoder:
     """Codebooks under construction for one scheme, and the walk that fills them.
@@ -195,14 +236,18 @@ class Encoder:
     core : NumpyCore or OpenCLCore
     preselect : int
         Candidates kept by the L2 preselection (0 = exhaustive SSIM).
+    window : int
+        Only the most recent ``window`` entries of a codebook are searched
+        (0 = all of them).  Exhaustive search (``preselect`` 0) searches all.
     """
 
-    def __init__(self, scheme, hdr, model, thresholds, core, preselect=DEFAULT_PRESELECT):
+    def __init__(self, scheme, hdr, model, thresholds, core, preselect=DEFAULT_PRESELECT, window=DEFAULT_WINDOW):
         self.k, self.hdr, self.model = int(scheme), bool(hdr), model
         self.t = thresholds
         self.core = core
         self.host = NumpyCore()
         self.preselect = int(preselect or 0)
+        self.window = int(window or 0)
         self.q = entry_quantizer(self.hdr)
         k = self.k
         self.P = {1: Book("P1", 11, 0, lum=True, chroma=False, scaled=False)}
@@ -216,19 +261,31 @@ class Encoder:
                   for lv in range(k + 1, 5)}
         self.pairs: dict = {}
         self.fallbacks = 0
+        #: per chroma level >= 1: a trie of the entries' child-index tuples (see _trie_insert)
+        self.chroma_trie = {lv: {} for lv in range(1, k + 1)}
 
     def books(self) -> list:
         return [*self.P.values(), *self.C.values(), self.M, *self.U.values()]
 
     # ---------------------------------------------------------------- scoring
+    def _first(self, book) -> int:
+        """The first entry of ``book`` a search looks at (:attr:`window`)."""
+        if self.window and self.preselect:
+            return max(0, book.count - self.window)
+        return 0
+
     def _lum_scores(self, book, x, a, L):
         """Rounded SSIM (B, count) of candidates against a book's existing entries (-inf where pruned)."""
         stop = book.count
         if stop == 0:
             return np.zeros((len(x), 0))
+        lo = self._first(book)
         if self.preselect and stop > self.preselect:
-            d = self.core.l2(book, x, a, stop)
-            ids = np.sort(np.argpartition(d, self.preselect - 1, axis=1)[:, : self.preselect], axis=1)
+            if lo + self.preselect >= stop:
+                ids = np.broadcast_to(np.arange(lo, stop), (len(x), stop - lo))
+            else:
+                d = self.core.l2(book, x, a, stop, start=lo)
+                ids = lo + np.sort(np.argpartition(d, self.preselect - 1, axis=1)[:, : self.preselect], axis=1)
             s = self.core.ssim(book, x, a, L, stop, ids=ids)
             out = np.full((len(x), stop), -np.inf)
             np.put_along_axis(out, ids, s, axis=1)
@@ -324,15 +381,20 @@ class Encoder:
         B = len(c)
         start = book.count
         tol = self.t["chroma"]
-        pre = None if exact or book.count == 0 else self.core.chroma_dist(book, c, book.count, tol=tol)
+        lo = self._first(book)
+        pre = pe = None
+        if not exact and book.count and lv >= 1:
+            pe = self._chroma_lookup(lv, c, lo)
+        elif not exact and book.count:
+            pre = self.core.chroma_dist(book, c, book.count, start=lo, tol=tol)
+            pe, _ = self._best_rows(pre <= tol, -pre)
+            pe[pe >= 0] += lo
         idx = np.empty(B, np.int64)
         rec = np.empty((B, NVEC[lv], 2), np.float32)
-        if pre is not None:
-            pe, _ = self._best_rows(pre <= tol, -pre)
         for j in range(B):
             e = -1
             if not exact:
-                if pre is not None:
+                if pe is not None:
                     e = int(pe[j])
                 if e < 0 and book.count > start:
                     d2 = self.host.chroma_dist(book, c[j:j + 1], book.count, start, tol)[0]
@@ -352,7 +414,47 @@ class Encoder:
             p = c.reshape(1, 2).astype(np.float16).astype(np.float32)  # the file stores chroma points as float16
             return book.append(values=p, rc=p.reshape(1, 1, 2))
         ci, crc = self.encode_chroma(lv - 1, c.reshape(DIMS[lv], NVEC[lv - 1], 2), exact)
-        return book.append(index=ci[None], rc=crc.reshape(1, -1, 2))
+        e = book.append(index=ci[None], rc=crc.reshape(1, -1, 2))
+        _trie_insert(self.chroma_trie[lv], ci, e)
+        return e
+
+    # ---------------------------------------------------------------- chroma by index
+    def _chroma_lookup(self, lv, c, lo):
+        """The match :meth:`encode_chroma`'s scan by value would find, found through child-index tuples.
+
+        An entry of ``C_lv`` reconstructs the chroma points its index chain
+        ends in, so a node is within the tolerance of it exactly when every
+        sample is within the tolerance of the entry's point for it.  Each
+        sample's points within the tolerance (usually one: the rendered
+        materials have 4-12 points) give the child tuples a matching entry can
+        have, level by level; the tables of :attr:`chroma_table` turn tuples
+        into entries.  Same distances (float32 largest differences), same
+        choice (nearest among entries ``lo..count``, ties to the lowest index)
+        as the scan, for a few table lookups instead of a pass over the book.
+
+        Returns
+        -------
+        ndarray (B,) int64
+            The entry, -1 where none is within the tolerance.
+        """
+        tol = self.t["chroma"]
+        P = self.C[0]
+        s = np.asarray(c, np.float32).reshape(-1, 2)
+        d = np.abs(s[:, None, :] - P.values[None, : P.count]).max(-1)
+        rr, cc = np.nonzero(d <= tol)
+        opts = [{} for _ in range(len(s))]
+        for r, p, v in zip(rr.tolist(), cc.tolist(), d[rr, cc].tolist()):
+            opts[r][p] = v
+        for level in range(1, lv + 1):
+            trie, dd = self.chroma_trie[level], DIMS[level]
+            opts = [_trie_matches(trie, opts[n0:n0 + dd]) for n0 in range(0, len(opts), dd)]
+        stop = self.C[lv].count
+        out = np.full(len(c), -1, np.int64)
+        for j, o in enumerate(opts):
+            best = min(((dist, e) for e, dist in o.items() if lo <= e < stop), default=None)
+            if best is not None:
+                out[j] = best[1]
+        return out
 
     def encode_upper(self, lv, x, c, exact=False):
         """Encode joint (luminance, chroma) nodes at level ``lv >= k`` (``U_lv`` or ``M``)."""
@@ -480,6 +582,11 @@ class Encoder:
                     getattr(b, a)[:n] = st[f"{b.name}.{a}"]
             b.count = n
         self.pairs = {(int(r[0]), int(r[1])): int(r[2]) for r in st["pairs"]}
+        for lv, trie in self.chroma_trie.items():
+            trie.clear()
+            book = self.C[lv]
+            for e, row in enumerate(book.index[: book.count]):
+                _trie_insert(trie, row, e)
         self.fallbacks = int(st["fallbacks"])
         self.core.rebuild(self.books())
 
@@ -499,7 +606,8 @@ def _config_key(cfg: dict) -> str:
 
 def compress(btf, scheme=2, quality=DEFAULT_QUALITY, backend="auto", progress=True, checkpoint=None,
              resume=False, preselect=DEFAULT_PRESELECT, thresholds=None, checkpoint_every=60.0,
-             hdr=None, batch=TEXEL_BATCH, stop_after=None) -> cbk.MLVQ:
+             hdr=None, batch=TEXEL_BATCH, stop_after=None, window=DEFAULT_WINDOW, jobs=1, bands=None,
+             on_progress=None, keep_raw_scales=False) -> cbk.MLVQ:
     """Compress a resampled BTF into MLVQ codebooks.
 
     Parameters
@@ -521,6 +629,9 @@ def compress(btf, scheme=2, quality=DEFAULT_QUALITY, backend="auto", progress=Tr
         Continue from ``checkpoint`` if it exists (must have the same input and settings).
     preselect : int
         L2 preselection size before exact SSIM; 0 = exhaustive.
+    window : int
+        Search only the most recent ``window`` entries of each codebook (0: all;
+        ignored by exhaustive search).
     thresholds : dict, optional
         Expert overrides for :func:`thresholds_for`.
     hdr : bool, optional
@@ -530,6 +641,16 @@ def compress(btf, scheme=2, quality=DEFAULT_QUALITY, backend="auto", progress=Tr
     stop_after : int, optional
         Write a checkpoint and raise :class:`KeyboardInterrupt` once this many
         texels are encoded (a time-boxed run; the tests' interruption).
+    jobs : int
+        Processes: encode row bands side by side, each band with its own
+        codebooks, and merge them (:mod:`compressor.parts`); 1: one process.
+    bands : int, optional
+        Row bands (default ``jobs``); more bands than jobs bound the memory.
+    on_progress : callable, optional
+        Called with the number of texels done after every batch.
+    keep_raw_scales : bool
+        Keep the unquantized texel scales in ``metadata["texel_scale_raw"]``
+        (for :func:`compressor.parts.merge`).
 
     Returns
     -------
@@ -538,8 +659,15 @@ def compress(btf, scheme=2, quality=DEFAULT_QUALITY, backend="auto", progress=Tr
     """
     if str(scheme).lower() == "best":
         return compress_best(btf, quality=quality, backend=backend, progress=progress, preselect=preselect,
-                             thresholds=thresholds, hdr=hdr)
+                             thresholds=thresholds, hdr=hdr, window=window)
     k = parse_scheme(scheme)
+    if (jobs and int(jobs) > 1) or (bands and int(bands) > 1):
+        from .parts import compress_parts
+
+        _texels(btf)  # shape errors before any process starts
+        return compress_parts(btf, int(jobs or 1), bands_=bands, progress=progress, checkpoint=checkpoint, resume=resume, hdr=hdr,
+                              scheme=k, quality=quality, backend=backend, preselect=preselect, window=window,
+                              thresholds=thresholds, checkpoint_every=checkpoint_every, batch=batch)
     hdr = bool(getattr(btf, "hdr", False) if hdr is None else hdr)
     data = _texels(btf)
     H, W = (btf if isinstance(btf, np.ndarray) else btf.data).shape[:2]
@@ -547,8 +675,9 @@ def compress(btf, scheme=2, quality=DEFAULT_QUALITY, backend="auto", progress=Tr
     model = colour.default_model(hdr)
     t = thresholds_for(quality, thresholds)
     core = make_core(backend)
-    enc = Encoder(k, hdr, model, t, core, preselect)
+    enc = Encoder(k, hdr, model, t, core, preselect, window)
     cfg = {"scheme": k, "quality": quality, "thresholds": {str(a): b for a, b in t.items()}, "preselect": int(preselect),
+           "window": int(window or 0) if preselect else 0,
            "hdr": hdr, "shape": [int(s) for s in data.shape], "batch": batch,
            "probe": float(np.asarray(data[:: max(1, N // 7)], np.float64).sum())}
     key = _config_key(cfg)
@@ -583,6 +712,8 @@ def compress(btf, scheme=2, quality=DEFAULT_QUALITY, backend="auto", progress=Tr
             done = b1
             if bar is not None:
                 bar.update(b1 - b0)
+            if on_progress is not None:
+                on_progress(done)
             if stop_after is not None and done >= stop_after and done < N:
                 if checkpoint:
                     _save_checkpoint(checkpoint, key, enc, tex_idx, tex_scale, done,
@@ -599,8 +730,12 @@ def compress(btf, scheme=2, quality=DEFAULT_QUALITY, backend="auto", progress=Tr
     meta = {"encoder": "mlvq-online-vq", "quality": float(quality), "thresholds": cfg["thresholds"],
             "time_s": elapsed0 + time.perf_counter() - t0, "backend": core.name,
             "device": getattr(core, "device", "host numpy"), "preselect": int(preselect),
+            "window": cfg["window"],
             "fallbacks": enc.fallbacks}
-    return enc.to_mlvq(int(H), int(W), tex_idx, tex_scale, meta)
+    m = enc.to_mlvq(int(H), int(W), tex_idx, tex_scale, meta)
+    if keep_raw_scales:
+        m.metadata["texel_scale_raw"] = tex_scale
+    return m
 
 
 def parse_scheme(scheme) -> int:
@@ -657,7 +792,7 @@ def _compress_one(args):
 
 
 def compress_best(btf, quality=DEFAULT_QUALITY, backend="auto", progress=True, preselect=DEFAULT_PRESELECT,
-                  thresholds=None, hdr=None, processes=None) -> cbk.MLVQ:
+                  thresholds=None, hdr=None, processes=None, window=DEFAULT_WINDOW) -> cbk.MLVQ:
     """All four schemes at the same thresholds (in parallel processes where cores allow); the smallest C.R.4 wins.
 
     The winner's ``metadata["schemes"]`` records every scheme's C.R.4 bytes.
@@ -666,7 +801,7 @@ def compress_best(btf, quality=DEFAULT_QUALITY, backend="auto", progress=True, p
     path = getattr(btf, "path", None)
     data = path if path and getattr(btf, "kind", None) == "resampled" else np.asarray(
         btf if isinstance(btf, np.ndarray) else btf.data)
-    kw = dict(quality=quality, backend=backend, preselect=preselect, thresholds=thresholds)
+    kw = dict(quality=quality, backend=backend, preselect=preselect, thresholds=thresholds, window=window)
     jobs = [(data, hdr, k, kw) for k in cbk.SCHEMES]
     procs = processes if processes is not None else min(4, os.cpu_count() or 1)
     t0 = time.perf_counter()

@@ -195,10 +195,10 @@ class OpenCLCore:
             self.cl.enqueue_copy(self.queue, out, ob)
         return out.astype(np.float64)
 
-    def l2(self, book: Book, cand, a, stop: int) -> np.ndarray:
-        """Squared L2 distances (C, stop) of mean-one vectors (kernel ``l2_all``)."""
-        if cand.shape[0] * stop * book.n < self.min_work:
-            return self.host.l2(book, cand, a, stop)
+    def l2(self, book: Book, cand, a, stop: int, start: int = 0) -> np.ndarray:
+        """Squared L2 distances (C, stop - start) of mean-one vectors (kernel ``l2_all``)."""
+        if cand.shape[0] * (stop - start) * book.n < self.min_work:
+            return self.host.l2(book, cand, a, stop, start)
         m = self._sync(book)
         x = _scaled(np.asarray(cand, np.float32), a)
         nx = (x.astype(np.float64) ** 2).sum(1).astype(self.real)
@@ -207,12 +207,12 @@ class OpenCLCore:
             self.k["l2_all"](self.queue, (x.shape[0], stop), None, self._to_dev(x), self._to_dev(nx), m.bufs["rl"],
                              m.bufs["f"], m.bufs["nrm2"], np.int32(book.n), np.int32(stop), ob)
             self.cl.enqueue_copy(self.queue, out, ob)
-        return out.astype(np.float64)
+        return out[:, start:].astype(np.float64)  # the kernel scores from entry 0
 
     def chroma_dist(self, book: Book, cand, stop: int, start: int = 0, tol=None) -> np.ndarray:
-        """Largest absolute chroma difference (C, stop) (kernel ``chroma_dist``; exact, ``tol`` unused)."""
-        if len(cand) * stop * book.n * 2 < self.min_work:
-            return self.host.chroma_dist(book, cand, stop, 0, tol)
+        """Largest absolute chroma difference (C, stop - start) (kernel ``chroma_dist``; exact, ``tol`` unused)."""
+        if len(cand) * (stop - start) * book.n * 2 < self.min_work:
+            return self.host.chroma_dist(book, cand, stop, start, tol)
         m = self._sync(book)
         cand = np.ascontiguousarray(cand, np.float32).reshape(len(cand), -1)
         out, ob = self._out((cand.shape[0], stop), np.float32)
@@ -220,7 +220,7 @@ class OpenCLCore:
             self.k["chroma_dist"](self.queue, (cand.shape[0], stop), None, self._to_dev(cand), m.bufs["rc"],
                                   np.int32(cand.shape[1]), np.int32(stop), ob)
             self.cl.enqueue_copy(self.queue, out, ob)
-        return out
+        return out[:, start:]  # the kernel scores from entry 0
 
     def reconstruct(self, child: Book, idx, scale) -> np.ndarray:
         """Reconstruction ``(d * m,)`` of a new entry from committed children (kernel ``reconstruct``)."""

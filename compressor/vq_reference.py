@@ -311,20 +311,20 @@ class NumpyCore:
                                                L[:, None, None])
         return out
 
-    def l2(self, book: Book, cand, a, stop: int) -> np.ndarray:
-        """Squared L2 distances (C, stop) between candidates and entries, both scaled to mean 1."""
+    def l2(self, book: Book, cand, a, stop: int, start: int = 0) -> np.ndarray:
+        """Squared L2 distances (C, stop - start) between candidates and entries ``start..stop``, both scaled to mean 1."""
         x = _scaled(np.asarray(cand, np.float32), a)
         nx = (x.astype(np.float64) ** 2).sum(1)
         C = x.shape[0]
-        out = np.empty((C, stop), np.float64)
+        out = np.empty((C, stop - start), np.float64)
         step = max(1, CHUNK_ELEMENTS // max(1, book.n))
         xsum = x.sum(1, dtype=np.float64)
-        dot = np.empty((C, min(step, stop)), np.float64)
-        for e0 in range(0, stop, step):
+        dot = np.empty((C, min(step, max(0, stop - start))), np.float64)
+        for e0 in range(start, stop, step):
             e1 = min(stop, e0 + step)
             f = book.f[e0:e1]
             dt = dot[:, : e1 - e0]
-            o = out[:, e0:e1]
+            o = out[:, e0 - start:e1 - start]
             # (x . rl) * f instead of x . (rl * f): no copy of the entries; zero entries score as ones.
             # In place, the same operations in the same order as nx + nrm2 - 2 * dot.
             np.multiply((book.rl[e0:e1] @ x.T).T, f[None, :], out=dt, dtype=np.float64)
@@ -394,22 +394,22 @@ class NumpyCore:
             out[:, e0 - start:e1 - start] = np.abs(cand[:, :r, None] - rct[None, :r, e0:e1]).max(axis=1)
         if r == m:
             return out
-        (cols,) = np.nonzero(((out <= tol) & keep).any(0))
-        run = out[:, cols]
+        # later stages only for the (candidate, entry) pairs still within tol: each pair's rows gathered
+        ci, ei = np.nonzero((out <= tol) & keep)
         for r1 in (*PRUNE_ROWS[1:], m):
             r1 = min(m, r1)
-            if r1 <= r or not len(cols):
+            if r1 <= r or not len(ci):
                 continue
-            step = max(1, CHUNK_ELEMENTS // max(1, C * (r1 - r)))
-            for p0 in range(0, len(cols), step):
-                c_ = cols[p0:p0 + step]
-                rest = np.abs(cand[:, r:r1, None] - rct[None, r:r1, start + c_]).max(axis=1)
-                np.maximum(run[:, p0:p0 + step], rest, out=run[:, p0:p0 + step])
+            step = max(1, CHUNK_ELEMENTS // max(1, r1 - r))
+            part = np.empty(len(ci), np.float32)
+            for p0 in range(0, len(ci), step):
+                c_, e_ = ci[p0:p0 + step], ei[p0:p0 + step]
+                part[p0:p0 + step] = np.abs(cand[c_, r:r1] - rct[r:r1, start + e_].T).max(axis=1)
+            np.maximum(out[ci, ei], part, out=part)
+            out[ci, ei] = part
             r = r1
-            out[:, cols] = run
-            if r < m:
-                alive = ((run <= tol) & keep[:, cols]).any(0)
-                cols, run = cols[alive], run[:, alive]
+            alive = part <= tol
+            ci, ei = ci[alive], ei[alive]
         return out
 
     def _chroma_all(self, book: Book, cand, stop: int, start: int) -> np.ndarray:

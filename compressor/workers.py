@@ -20,7 +20,7 @@ def _init_worker() -> None:
     tqdm.set_lock(threading.RLock())
 
 
-def spawn_pool(processes: int):
+def spawn_pool(processes: int, tasks_per_worker: int | None = None):
     """A ``multiprocessing`` pool of ``processes`` freshly spawned workers.
 
     ``spawn`` rather than ``fork``: the parent may hold OpenCL contexts and
@@ -30,10 +30,13 @@ def spawn_pool(processes: int):
     ----------
     processes : int
         Number of worker processes.
+    tasks_per_worker : int, optional
+        Replace a worker by a fresh one after this many tasks (memory-heavy
+        tasks give their memory back to the system); default: never.
 
     Returns
     -------
     multiprocessing.pool.Pool
         Use it as a context manager.
     """
-    return mp.get_context("spawn").Pool(processes, initializer=_init_worker)
+    return mp.get_context("spawn").Pool(processes, initializer=_init_worker, maxtasksperchild=tasks_per_worker)

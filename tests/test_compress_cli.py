@@ -129,3 +129,19 @@ def test04_signal_leaves_no_partial_file_and_resume_matches(tmp_path, sig):
         ref = quantize_mlvq(compress(data, scheme=2, backend="numpy", progress=False))
         _same(read_mlvq(out), ref)
         assert not os.path.exists(ckpt)
+
+
+def test05_bands_on_several_processes(resampled, tmp_path, capsys):
+    """--jobs/--bands through the CLI: the file is the encoder's merged bands; bad counts are clear errors."""
+    src, data = resampled
+    out = tmp_path / "b.mlvq"
+    assert main(["compress", str(src), "-o", str(out), "--backend", "numpy", "--jobs", "2", "--bands", "3",
+                 "--quiet"]) == 0
+    got = read_mlvq(out)
+    _same(got, quantize_mlvq(compress(data, scheme=2, backend="numpy", progress=False, jobs=1, bands=3)))
+    assert got.metadata["bands"] == 3 and got.metadata["jobs"] == 2
+    assert not [p for p in os.listdir(tmp_path) if ".ckpt" in p]
+    for bad in (["--jobs", "0"], ["--bands", "0"], ["--window", "-1"]):
+        capsys.readouterr()
+        assert main(["compress", str(src), "-o", str(tmp_path / "x.mlvq"), *bad]) == 2
+        assert "--jobs and --bands >= 1" in capsys.readouterr().err

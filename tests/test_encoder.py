@@ -166,3 +166,45 @@ def test10_auto_backend_picks_opencl_only_with_a_gpu(monkeypatch):
     assert make_core("auto").name == auto_backend()
     monkeypatch.setenv(opencl.ENV_VAR, "cpu")
     assert auto_backend() == "opencl"
+
+
+def test11_search_window(cl_ctx):
+    """Only the most recent entries are searched: a window wider than every book changes nothing,
+    a narrow one still keeps every threshold's promise, and both backends search the same entries."""
+    from compressor.vq_opencl import OpenCLCore
+
+    data = synthetic_btf(1, 2, seed=9, repeats=0, noise=0.15)
+    kw = dict(scheme=2, progress=False, preselect=4, thresholds={1: 0.998, 2: 0.99, "chroma": 0.1})
+    full = compress(data, backend="numpy", window=0, **kw)
+    _assert_same_codebooks(full, compress(data, backend="numpy", window=10 ** 6, **kw), 0)
+    narrow = compress(data, backend="numpy", window=64, **kw)
+    assert narrow.metadata["window"] == 64
+    # fewer entries to reuse: the level-1 book can only grow
+    assert narrow.codebook_sizes()["P1"] > full.codebook_sizes()["P1"]
+    s, cerr, _ = _texel_ssim(data, narrow)
+    assert s.min() >= thresholds_for(0.9)[4] - 1e-6 and cerr <= 0.1 + 1e-3
+    _assert_same_codebooks(narrow, compress(data, backend=OpenCLCore(cl_ctx, min_work=0), window=64, **kw), 1e-6)
+
+
+def test12_bands_merge_into_one_file(small):
+    """--jobs: row bands encoded apart and merged decode texel by texel as each band alone."""
+    from compressor.parts import bands
+
+    assert bands(5, 2) == [(0, 2), (2, 5)] and bands(1, 4) == [(0, 1)]
+    m = compress(small, scheme=3, backend="numpy", progress=False, jobs=2)
+    m.validate()
+    top = compress(small[:2], scheme=3, backend="numpy", progress=False)
+    bottom = compress(small[2:], scheme=3, backend="numpy", progress=False)
+    sizes = {k: v for k, v in m.codebook_sizes().items() if k != "texels"}
+    assert sizes == {k: top.codebook_sizes()[k] + bottom.codebook_sizes()[k] for k in sizes}
+    assert m.metadata["jobs"] == 2 and m.metadata["bands"] == 2 and len(m.metadata["band_time_s"]) == 2
+    # more bands than processes: each band in a fresh process, the same merged file as one process per band
+    m3 = compress(small, scheme=3, backend="numpy", progress=False, jobs=1, bands=2)
+    _assert_same_codebooks(m, m3, 0)
+
+    def shapes(x):  # decoded texels scaled to sum 1: the merged file requantizes texel scales jointly
+        d = decode_texels(x).reshape(x.n_texels, -1)
+        return d / d.sum(1, keepdims=True)
+
+    np.testing.assert_allclose(shapes(m), np.concatenate([shapes(top), shapes(bottom)]), rtol=1e-5, atol=1e-9)
+    assert _texel_ssim(small, m)[0].min() >= 0.9 - 1e-6

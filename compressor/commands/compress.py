@@ -26,6 +26,14 @@ def register(subparsers) -> None:
                         "else numpy [auto]")
     p.add_argument("--preselect", type=int, default=None,
                    help="L2 nearest candidates kept before exact SSIM; 0 = exhaustive search [16]")
+    p.add_argument("--window", type=int, default=None, metavar="N",
+                   help="search only the N most recent entries of each codebook; 0 = all [16384]")
+    p.add_argument("--jobs", type=int, default=1, metavar="N",
+                   help="encode N row bands in parallel processes, each with its own codebooks, "
+                        "and merge them into one file [1]")
+    p.add_argument("--bands", type=int, default=None, metavar="N",
+                   help="row bands encoded apart (default: --jobs); more bands than jobs bound the memory, "
+                        "since a process holds one band's codebooks at a time")
     p.add_argument("--resume", action="store_true", help="continue from OUT.ckpt if it exists")
     p.add_argument("--checkpoint-every", type=float, default=60.0, metavar="S",
                    help="seconds between checkpoints [60]")
@@ -63,17 +71,26 @@ def run(args) -> int:
     overrides = dict(encoder.parse_threshold(t) for t in args.threshold)
     encoder.thresholds_for(quality, overrides)  # option errors before any work
     preselect = encoder.DEFAULT_PRESELECT if args.preselect is None else args.preselect
+    window = encoder.DEFAULT_WINDOW if args.window is None else args.window
+    if window < 0 or preselect < 0 or args.jobs < 1 or (args.bands is not None and args.bands < 1):
+        from ..errors import ConfigError
+
+        raise ConfigError("--window and --preselect must be >= 0, --jobs and --bands >= 1")
     ckpt = args.output + ".ckpt"
     if str(args.scheme).lower() != "best":
         encoder.parse_scheme(args.scheme)
     with _resampled(args.input, not args.quiet) as btf:
         m = encoder.compress(btf, scheme=args.scheme, quality=quality, backend=args.backend,
                              progress=not args.quiet, checkpoint=ckpt, resume=args.resume,
-                             preselect=preselect, thresholds=overrides, checkpoint_every=args.checkpoint_every)
+                             preselect=preselect, thresholds=overrides, checkpoint_every=args.checkpoint_every,
+                             window=window, jobs=args.jobs, bands=args.bands)
     m.metadata["source"] = os.path.basename(os.fspath(args.input))
     sizes = write_mlvq(args.output, m, huffman=not args.no_huffman)
-    with contextlib.suppress(FileNotFoundError):
-        os.unlink(ckpt)
+    from ..parts import checkpoint_files
+
+    for f in checkpoint_files(ckpt, max(args.jobs, args.bands or 1)):
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(f)
     if not args.quiet:
         from ..sizes import size_report
 

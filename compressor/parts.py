@@ -1,0 +1,171 @@
+"""Compress a BTF in parts on several cores, then merge their codebooks into one file.
+
+The online encoder (:mod:`compressor.encoder`) is sequential: every texel is
+matched against the entries the texels before it created.  ``--jobs N``
+splits the texel rows into bands (``--bands``, default ``N``), encodes each
+band with its own codebooks in ``N`` spawned processes, and concatenates the codebooks level by
+level, offsetting every index by the entries of the bands before it.  The
+merged file decodes every texel exactly as its band's codebooks did, so the
+per-texel error promise of the thresholds holds unchanged; what it costs is
+sharing across bands (entries that a later band would have reused are
+repeated), measured in docs/compressor.md.
+
+Each band checkpoints to ``CHECKPOINT.partP`` and resumes from it.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from . import codebooks as cbk
+from .quantize import texel_quantizer
+
+
+def bands(height: int, parts: int) -> list:
+    """Row ranges ``[(r0, r1), ...]`` splitting ``height`` rows into ``parts`` near-equal bands (no empty ones)."""
+    parts = max(1, min(int(parts), int(height)))
+    edges = np.linspace(0, height, parts + 1).round().astype(int)
+    return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:])]
+
+
+def _offset(level: cbk.Level, by: int) -> cbk.Level:
+    return cbk.Level(level.index + np.uint32(by), level.scale)
+
+
+def merge(parts: list, raw_scales: list, metadata: dict | None = None) -> cbk.MLVQ:
+    """One :class:`compressor.codebooks.MLVQ` from the codebooks of row bands, in row order.
+
+    Parameters
+    ----------
+    parts : list of MLVQ
+        Same scheme, colour model and width; each band's own codebooks.
+    raw_scales : list of ndarray
+        Each band's texel scales before quantization (the merged file
+        quantizes them over their joint range).
+    metadata : dict, optional
+        Metadata of the result (default: the first band's).
+    """
+    first = parts[0]
+    k = first.scheme
+    for p in parts[1:]:
+        if (p.scheme, p.colour_model, p.width, p.hdr) != (k, first.colour_model, first.width, first.hdr):
+            raise ValueError("bands differ in scheme, colour model, width or range")
+    books = {"P1": [], "C0": [], "M": []}
+    books.update({f"P{lv}": [] for lv in first.lum})
+    books.update({f"C{lv}": [] for lv in first.chroma})
+    books.update({f"U{lv}": [] for lv in first.upper})
+    tex = []
+    off = {name: 0 for name in books}
+    top = "U4" if k < 4 else "M"
+    lum_top = f"P{k}" if k > 1 else "P1"
+    for p in parts:
+        books["P1"].append(p.lum_values)
+        books["C0"].append(p.chroma_points)
+        for lv, L in p.lum.items():
+            books[f"P{lv}"].append(_offset(L, off["P1" if lv == 2 else f"P{lv - 1}"]))
+        for lv, L in p.chroma.items():
+            books[f"C{lv}"].append(_offset(L, off["C0" if lv == 1 else f"C{lv - 1}"]))
+        books["M"].append(p.M + np.array([off[lum_top], off[f"C{k}"]], np.uint32))
+        for lv, L in p.upper.items():
+            books[f"U{lv}"].append(_offset(L, off["M" if lv == k + 1 else f"U{lv - 1}"]))
+        tex.append(p.texel_index + np.uint32(off[top]))
+        for name, n in p.codebook_sizes().items():
+            if name in off:
+                off[name] += n
+
+    def cat(levels):
+        scale = None if levels[0].scale is None else np.concatenate([L.scale for L in levels])
+        return cbk.Level(np.concatenate([L.index for L in levels]), scale)
+
+    raw = np.concatenate([np.asarray(r, np.float64) for r in raw_scales])
+    tq = texel_quantizer(raw, first.hdr)
+    meta = dict(first.metadata if metadata is None else metadata)
+    meta["texel_scale_range"] = [tq.lo, tq.hi]
+    return cbk.MLVQ(
+        scheme=k, hdr=first.hdr, colour_model=first.colour_model, height=sum(p.height for p in parts),
+        width=first.width, texel_index=np.concatenate(tex), texel_scale=tq.roundtrip(raw).astype(np.float32),
+        lum_values=np.concatenate(books["P1"]), lum={lv: cat(books[f"P{lv}"]) for lv in first.lum},
+        chroma_points=np.concatenate(books["C0"]), chroma={lv: cat(books[f"C{lv}"]) for lv in first.chroma},
+        M=np.concatenate(books["M"]), upper={lv: cat(books[f"U{lv}"]) for lv in first.upper}, metadata=meta)
+
+
+def _band(args):
+    """Worker: compress rows ``r0..r1`` of the input (memory-mapped from its file when it has one)."""
+    source, r0, r1, hdr, kw, status, p = args
+    from .encoder import compress
+
+    if isinstance(source, str):
+        from .container import open_btf
+
+        source = open_btf(source).data
+    data = source[r0:r1]
+
+    def report(done):
+        status[p] = done
+
+    m = compress(data, hdr=hdr, progress=False, on_progress=report, keep_raw_scales=True, **kw)
+    raw = m.metadata.pop("texel_scale_raw")
+    return m, raw
+
+
+def compress_parts(btf, jobs: int, *, bands_: int | None = None, progress=True, checkpoint=None, resume=False,
+                   hdr=None, **kw) -> cbk.MLVQ:
+    """:func:`compressor.encoder.compress` on row bands in ``jobs`` parallel processes, merged by :func:`merge`.
+
+    Parameters
+    ----------
+    jobs : int
+        Processes encoding bands side by side.
+    bands_ : int, optional
+        Number of row bands (default ``jobs``).  More bands than processes
+        bound the memory: a process holds one band's codebooks at a time
+        (each band is encoded in a fresh process).
+    kw
+        :func:`compressor.encoder.compress`'s settings (scheme, quality,
+        backend, preselect, window, thresholds, checkpoint_every, batch).
+    """
+    import multiprocessing as mp
+
+    from .workers import spawn_pool
+
+    data = btf if isinstance(btf, np.ndarray) else btf.data
+    H, W = data.shape[:2]
+    hdr = bool(getattr(btf, "hdr", False) if hdr is None else hdr)
+    path = getattr(btf, "path", None)
+    source = path if path and getattr(btf, "kind", None) == "resampled" else np.asarray(data)
+    rows = bands(H, bands_ or jobs)
+    t0 = time.perf_counter()
+    with mp.get_context("spawn").Manager() as manager:
+        status = manager.list([0] * len(rows))
+        jobs_args = []
+        for p, (r0, r1) in enumerate(rows):
+            pkw = dict(kw, checkpoint=f"{checkpoint}.part{p}" if checkpoint else None, resume=resume)
+            jobs_args.append((source, r0, r1, hdr, pkw, status, p))
+        bar = None
+        if progress:
+            from tqdm import tqdm
+
+            bar = tqdm(total=H * W, unit="texel", desc=f"mlvq {len(rows)} bands", smoothing=0.1)
+        with spawn_pool(min(int(jobs), len(rows)), tasks_per_worker=1) as pool:
+            pending = pool.map_async(_band, jobs_args, chunksize=1)
+            while not pending.ready():
+                pending.wait(0.5)
+                if bar is not None:
+                    bar.n = int(sum(status))
+                    bar.refresh()
+            results = pending.get()
+        if bar is not None:
+            bar.n = H * W
+            bar.close()
+    parts = [m for m, _ in results]
+    meta = dict(parts[0].metadata)
+    meta.update({"time_s": time.perf_counter() - t0, "jobs": min(int(jobs), len(rows)), "bands": len(rows),
+                 "fallbacks": int(sum(m.metadata.get("fallbacks", 0) for m in parts)),
+                 "band_time_s": [m.metadata["time_s"] for m in parts]})
+    return merge(parts, [r for _, r in results], meta)
+
+
+def checkpoint_files(checkpoint: str, parts: int) -> list:
+    """The checkpoint files :func:`compress_parts` may leave for ``--resume`` (one per band)."""
+    return [checkpoint] + [f"{checkpoint}.part{p}" for p in range(max(1, parts))]
