@@ -5,6 +5,8 @@
 * per scheme: C.R.4, HC, texel vector SSIM (mean, min) and relative RMS error
   of the decoded RGB;
 * preselected (L2 top-K) against exhaustive search: ratio and error;
+* one codebook set against row bands merged (``--bands-list``, scheme 2d):
+  ratio, error and time side by side;
 * a rate-quality plot (C.R.4 against mean texel SSIM over several --quality
   values) written to docs/img/rate_quality.png.
 
@@ -82,7 +84,9 @@ def main(argv=None):
     ap.add_argument("--quality", type=float, default=DEFAULT_QUALITY)
     ap.add_argument("--sweep", default="0.7,0.8,0.9,0.95", help="qualities of the rate-quality plot")
     ap.add_argument("--plot", default=os.path.join(os.path.dirname(__file__), "..", "docs", "img", "rate_quality.png"))
-    ap.add_argument("--skip", default="", help="comma list of parts to skip: backends,schemes,preselect,sweep")
+    ap.add_argument("--bands-list", default="1,4", help="band counts compared side by side (scheme 2d)")
+    ap.add_argument("--jobs", type=int, default=1, help="processes for the band runs")
+    ap.add_argument("--skip", default="", help="comma list of parts to skip: backends,schemes,preselect,bands,sweep")
     args = ap.parse_args(argv)
     skip = set(filter(None, args.skip.split(",")))
     data, hdr = load(args)
@@ -114,6 +118,16 @@ def main(argv=None):
             rep = size_report(m)
             s_mean, _, rel = errors(data, m)
             print(f"{name:<12} 1:{rep['cr4']:<7.0f} {s_mean:.4f}     {rel:.4f}    {t:.1f}")
+
+    if "bands" not in skip:
+        print("bands  C.R.4     HC       SSIM mean  rel.RMS   time s   biggest book")
+        for nb in (int(b) for b in args.bands_list.split(",")):
+            m, t = run(data, hdr, scheme=2, quality=args.quality, backend="numpy", bands=nb, jobs=args.jobs)
+            rep = size_report(m)
+            s_mean, _, rel = errors(data, m)
+            big = max((v, k) for k, v in m.codebook_sizes().items() if k != "texels")
+            print(f"{nb:<6} 1:{rep['cr4']:<7.1f} 1:{rep['hc']:<6.1f} {s_mean:.4f}     {rel:.4f}    {t:<8.1f} "
+                  f"{big[1]} {big[0]}")
 
     if "sweep" not in skip:
         qs = [float(q) for q in args.sweep.split(",")]

@@ -658,6 +658,9 @@ def compress(btf, scheme=2, quality=DEFAULT_QUALITY, backend="auto", progress=Tr
         With ``metadata`` holding quality, thresholds, time_s, backend, device.
     """
     if str(scheme).lower() == "best":
+        if (jobs and int(jobs) > 1) or (bands and int(bands) > 1):
+            raise ConfigError("--scheme best already runs the four schemes in parallel processes; "
+                              "use --jobs/--bands with one scheme")
         return compress_best(btf, quality=quality, backend=backend, progress=progress, preselect=preselect,
                              thresholds=thresholds, hdr=hdr, window=window)
     k = parse_scheme(scheme)

@@ -141,7 +141,9 @@ def test05_bands_on_several_processes(resampled, tmp_path, capsys):
     _same(got, quantize_mlvq(compress(data, scheme=2, backend="numpy", progress=False, jobs=1, bands=3)))
     assert got.metadata["bands"] == 3 and got.metadata["jobs"] == 2
     assert not [p for p in os.listdir(tmp_path) if ".ckpt" in p]
-    for bad in (["--jobs", "0"], ["--bands", "0"], ["--window", "-1"]):
+    for bad, msg in ((["--jobs", "0"], "--jobs and --bands >= 1"), (["--bands", "0"], "--jobs and --bands >= 1"),
+                     (["--window", "-1"], "--window and --preselect must be >= 0"),
+                     (["--scheme", "best", "--jobs", "2"], "use --jobs/--bands with one scheme")):
         capsys.readouterr()
         assert main(["compress", str(src), "-o", str(tmp_path / "x.mlvq"), *bad]) == 2
-        assert "--jobs and --bands >= 1" in capsys.readouterr().err
+        assert msg in capsys.readouterr().err
