@@ -382,12 +382,12 @@ class Encoder:
         start = book.count
         tol = self.t["chroma"]
         lo = self._first(book)
-        pre = pe = None
+        pe = None
         if not exact and book.count and lv >= 1:
             pe = self._chroma_lookup(lv, c, lo)
         elif not exact and book.count:
-            pre = self.core.chroma_dist(book, c, book.count, start=lo, tol=tol)
-            pe, _ = self._best_rows(pre <= tol, -pre)
+            d = self.core.chroma_dist(book, c, book.count, start=lo, tol=tol)
+            pe, _ = self._best_rows(d <= tol, -d)
             pe[pe >= 0] += lo
         idx = np.empty(B, np.int64)
         rec = np.empty((B, NVEC[lv], 2), np.float32)
