@@ -427,7 +427,7 @@ class Encoder:
         sample is within the tolerance of the entry's point for it.  Each
         sample's points within the tolerance (usually one: the rendered
         materials have 4-12 points) give the child tuples a matching entry can
-        have, level by level; the tables of :attr:`chroma_table` turn tuples
+        have, level by level; the tries of :attr:`chroma_trie` turn tuples
         into entries.  Same distances (float32 largest differences), same
         choice (nearest among entries ``lo..count``, ties to the lowest index)
         as the scan, for a few table lookups instead of a pass over the book.
@@ -657,19 +657,20 @@ def compress(btf, scheme=2, quality=DEFAULT_QUALITY, backend="auto", progress=Tr
     compressor.codebooks.MLVQ
         With ``metadata`` holding quality, thresholds, time_s, backend, device.
     """
+    banded = (jobs and int(jobs) > 1) or (bands and int(bands) > 1)
     if str(scheme).lower() == "best":
-        if (jobs and int(jobs) > 1) or (bands and int(bands) > 1):
+        if banded:
             raise ConfigError("--scheme best already runs the four schemes in parallel processes; "
                               "use --jobs/--bands with one scheme")
         return compress_best(btf, quality=quality, backend=backend, progress=progress, preselect=preselect,
                              thresholds=thresholds, hdr=hdr, window=window)
     k = parse_scheme(scheme)
-    if (jobs and int(jobs) > 1) or (bands and int(bands) > 1):
+    if banded:
         from .parts import compress_parts
 
         _texels(btf)  # shape errors before any process starts
-        return compress_parts(btf, int(jobs or 1), bands_=bands, progress=progress, checkpoint=checkpoint, resume=resume, hdr=hdr,
-                              scheme=k, quality=quality, backend=backend, preselect=preselect, window=window,
+        return compress_parts(btf, int(jobs or 1), bands_=bands, progress=progress, checkpoint=checkpoint,
+                              resume=resume, hdr=hdr, scheme=k, quality=quality, backend=backend, preselect=preselect, window=window,
                               thresholds=thresholds, checkpoint_every=checkpoint_every, batch=batch)
     hdr = bool(getattr(btf, "hdr", False) if hdr is None else hdr)
     data = _texels(btf)
@@ -785,13 +786,26 @@ def cr4_bytes(m: cbk.MLVQ) -> float:
     return float(size_report(m)["cr4_bytes"])
 
 
-def _compress_one(args):
-    data, hdr, k, kw = args
-    if isinstance(data, str):  # a file: each process memory-maps it instead of receiving a pickled copy
+def worker_source(btf):
+    """What to send a worker process: the path of a resampled ``.btfc`` (each worker memory-maps it) or the array."""
+    path = getattr(btf, "path", None)
+    if path and getattr(btf, "kind", None) == "resampled":
+        return path
+    return np.asarray(btf if isinstance(btf, np.ndarray) else btf.data)
+
+
+def open_worker_source(source):
+    """A :func:`worker_source` opened in the worker: the memory-mapped BTF (its path names the file in errors) or the array."""
+    if isinstance(source, str):
         from .container import open_btf
 
-        data = open_btf(data)
-    return compress(data, scheme=k, hdr=hdr, progress=False, **kw)
+        return open_btf(source)
+    return source
+
+
+def _compress_one(args):
+    data, hdr, k, kw = args
+    return compress(open_worker_source(data), scheme=k, hdr=hdr, progress=False, **kw)
 
 
 def compress_best(btf, quality=DEFAULT_QUALITY, backend="auto", progress=True, preselect=DEFAULT_PRESELECT,
@@ -801,9 +815,7 @@ def compress_best(btf, quality=DEFAULT_QUALITY, backend="auto", progress=True, p
     The winner's ``metadata["schemes"]`` records every scheme's C.R.4 bytes.
     """
     hdr = bool(getattr(btf, "hdr", False) if hdr is None else hdr)
-    path = getattr(btf, "path", None)
-    data = path if path and getattr(btf, "kind", None) == "resampled" else np.asarray(
-        btf if isinstance(btf, np.ndarray) else btf.data)
+    data = worker_source(btf)
     kw = dict(quality=quality, backend=backend, preselect=preselect, thresholds=thresholds, window=window)
     jobs = [(data, hdr, k, kw) for k in cbk.SCHEMES]
     procs = processes if processes is not None else min(4, os.cpu_count() or 1)

@@ -93,13 +93,10 @@ def merge(parts: list, raw_scales: list, metadata: dict | None = None) -> cbk.ML
 def _band(args):
     """Worker: compress rows ``r0..r1`` of the input (memory-mapped from its file when it has one)."""
     source, r0, r1, hdr, kw, status, p = args
-    from .encoder import compress
+    from .encoder import compress, open_worker_source
 
-    if isinstance(source, str):
-        from .container import open_btf
-
-        source = open_btf(source).data
-    data = source[r0:r1]
+    src = open_worker_source(source)
+    data = (src if isinstance(src, np.ndarray) else src.data)[r0:r1]
 
     def report(done):
         status[p] = done
@@ -127,13 +124,13 @@ def compress_parts(btf, jobs: int, *, bands_: int | None = None, progress=True, 
     """
     import multiprocessing as mp
 
+    from .encoder import worker_source
     from .workers import spawn_pool
 
     data = btf if isinstance(btf, np.ndarray) else btf.data
     H, W = data.shape[:2]
     hdr = bool(getattr(btf, "hdr", False) if hdr is None else hdr)
-    path = getattr(btf, "path", None)
-    source = path if path and getattr(btf, "kind", None) == "resampled" else np.asarray(data)
+    source = worker_source(btf)
     rows = bands(H, bands_ or jobs)
     t0 = time.perf_counter()
     with mp.get_context("spawn").Manager() as manager:
