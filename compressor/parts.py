@@ -10,10 +10,17 @@ per-texel error promise of the thresholds holds unchanged; what it costs is
 sharing across bands (entries that a later band would have reused are
 repeated), measured in docs/compressor.md.
 
-Each band checkpoints to ``CHECKPOINT.partP`` and resumes from it.
+Each band checkpoints to ``CHECKPOINT.partP`` while it runs.  A finished band
+is saved to ``CHECKPOINT.partP.done`` (its codebooks, a few hundred kB, in
+place of the checkpoint with its caches), so ``--resume`` after an
+interruption redoes only the bands that had not finished.
 """
 from __future__ import annotations
 
+import contextlib
+import hashlib
+import json
+import os
 import time
 
 import numpy as np
@@ -90,19 +97,97 @@ def merge(parts: list, raw_scales: list, metadata: dict | None = None) -> cbk.ML
         M=np.concatenate(books["M"]), upper={lv: cat(books[f"U{lv}"]) for lv in first.upper}, metadata=meta)
 
 
+# ---------------------------------------------------------------------- finished bands
+_SETTINGS_NOT_IN_KEY = ("checkpoint", "resume", "checkpoint_every")
+
+
+def _band_key(data, r0, r1, hdr, kw) -> str:
+    """What a finished band's result depends on: its rows, the settings and a probe of its data."""
+    n = data.shape[0] * data.shape[1]
+    flat = data.reshape(n, -1)
+    probe = float(np.asarray(flat[:: max(1, n // 7)], np.float64).sum())
+    settings = sorted((k, repr(v)) for k, v in kw.items() if k not in _SETTINGS_NOT_IN_KEY)
+    text = repr((int(r0), int(r1), [int(x) for x in data.shape], bool(hdr), settings, probe))
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def save_band(path, key: str, m: cbk.MLVQ, raw) -> None:
+    """Write a finished band (codebooks and unquantized texel scales) atomically to ``path`` (npz)."""
+    from .atomic import atomic_path
+
+    arrays = {"key": np.array(key), "raw": np.asarray(raw, np.float64),
+              "head": np.array(json.dumps({"scheme": m.scheme, "hdr": bool(m.hdr), "colour_model": m.colour_model,
+                                           "height": m.height, "width": m.width})),
+              "meta": np.array(json.dumps(m.metadata)), "texel_index": m.texel_index, "texel_scale": m.texel_scale,
+              "lum_values": m.lum_values, "chroma_points": m.chroma_points, "M": m.M}
+    for group, levels in (("lum", m.lum), ("chroma", m.chroma), ("upper", m.upper)):
+        for lv, L in levels.items():
+            arrays[f"{group}{lv}_index"] = L.index
+            if L.scale is not None:
+                arrays[f"{group}{lv}_scale"] = L.scale
+    with atomic_path(path, suffix=".npz") as tmp:
+        np.savez(tmp, **arrays)
+
+
+def load_band(path, key: str):
+    """``(MLVQ, raw scales)`` of a band saved by :func:`save_band`; a clear error if it is another run's."""
+    from .errors import BTFFormatError, ConfigError
+
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            a = {k: z[k] for k in z.files}
+        head, meta = json.loads(str(a["head"])), json.loads(str(a["meta"]))
+    except (OSError, ValueError, KeyError) as e:
+        raise BTFFormatError(path, "finished band", "a band saved by mlvq compress --jobs", f"unreadable ({e})") from None
+    if str(a["key"]) != key:
+        raise ConfigError(f"{path}: this finished band was written for another input or other settings; "
+                          "delete it or run without --resume")
+
+    def levels(group):
+        out = {}
+        for name in a:
+            if name.startswith(group) and name.endswith("_index") and name[len(group):-6].isdigit():
+                lv = int(name[len(group):-6])
+                out[lv] = cbk.Level(a[name], a.get(f"{group}{lv}_scale"))
+        return dict(sorted(out.items()))
+
+    m = cbk.MLVQ(scheme=head["scheme"], hdr=head["hdr"], colour_model=head["colour_model"], height=head["height"],
+                 width=head["width"], texel_index=a["texel_index"], texel_scale=a["texel_scale"],
+                 lum_values=a["lum_values"], lum=levels("lum"), chroma_points=a["chroma_points"],
+                 chroma=levels("chroma"), M=a["M"], upper=levels("upper"), metadata=meta)
+    return m, a["raw"]
+
+
 def _band(args):
-    """Worker: compress rows ``r0..r1`` of the input (memory-mapped from its file when it has one)."""
+    """Worker: compress rows ``r0..r1`` of the input (memory-mapped from its file when it has one).
+
+    With a checkpoint, the finished band is saved beside it (:func:`save_band`)
+    and its running checkpoint removed; with ``resume`` a saved band is loaded
+    instead of encoded again.
+    """
     source, r0, r1, hdr, kw, status, p = args
     from .encoder import compress, open_worker_source
 
     src = open_worker_source(source)
     data = (src if isinstance(src, np.ndarray) else src.data)[r0:r1]
+    ckpt = kw.get("checkpoint")
+    done_file = key = None
+    if ckpt:
+        done_file, key = f"{ckpt}.done", _band_key(data, r0, r1, hdr, kw)
+        if kw.get("resume") and os.path.exists(done_file):
+            m, raw = load_band(done_file, key)
+            status[p] = m.n_texels
+            return m, raw
 
     def report(done):
         status[p] = done
 
     m = compress(data, hdr=hdr, progress=False, on_progress=report, keep_raw_scales=True, **kw)
     raw = m.metadata.pop("texel_scale_raw")
+    if done_file:
+        save_band(done_file, key, m, raw)
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(ckpt)  # the caches are not needed any more (a large run's checkpoints add up to GBs)
     return m, raw
 
 
@@ -164,5 +249,6 @@ def compress_parts(btf, jobs: int, *, bands_: int | None = None, progress=True, 
 
 
 def checkpoint_files(checkpoint: str, parts: int) -> list:
-    """The checkpoint files :func:`compress_parts` may leave for ``--resume`` (one per band)."""
-    return [checkpoint] + [f"{checkpoint}.part{p}" for p in range(max(1, parts))]
+    """The files :func:`compress_parts` may leave for ``--resume``: per band a checkpoint or a finished band."""
+    per_band = [f"{checkpoint}.part{p}{end}" for p in range(max(1, parts)) for end in ("", ".done")]
+    return [checkpoint] + per_band

@@ -1,4 +1,6 @@
 """The MLVQ encoder: backends agree, decoding keeps the thresholds' promise, every scheme decodes."""
+import os
+
 import numpy as np
 import pytest
 
@@ -208,3 +210,23 @@ def test12_bands_merge_into_one_file(small):
 
     np.testing.assert_allclose(shapes(m), np.concatenate([shapes(top), shapes(bottom)]), rtol=1e-5, atol=1e-9)
     assert _texel_ssim(small, m)[0].min() >= 0.9 - 1e-6
+
+
+def test13_finished_bands_are_kept_for_resume(small, tmp_path):
+    """A finished band is saved in place of its checkpoint; --resume loads it instead of encoding it again."""
+    ck = str(tmp_path / "o.mlvq.ckpt")
+    kw = dict(scheme=2, backend="numpy", progress=False, jobs=1, bands=2, checkpoint=ck, checkpoint_every=0)
+    first = compress(small, **kw)
+    left = sorted(os.listdir(tmp_path))
+    assert left == ["o.mlvq.ckpt.part0.done", "o.mlvq.ckpt.part1.done"]  # the checkpoints with caches are gone
+    again = compress(small, resume=True, **kw)
+    _assert_same_codebooks(first, again, 0)
+    # loaded, not encoded again: the bands' own timings come back unchanged
+    assert again.metadata["band_time_s"] == first.metadata["band_time_s"]
+    os.unlink(tmp_path / "o.mlvq.ckpt.part1.done")
+    redone = compress(small, resume=True, **kw)
+    _assert_same_codebooks(first, redone, 0)
+    assert redone.metadata["band_time_s"][0] == first.metadata["band_time_s"][0]
+    assert redone.metadata["band_time_s"][1] != first.metadata["band_time_s"][1]
+    with pytest.raises(ConfigError, match="part0.done: this finished band was written for another input"):
+        compress(small, resume=True, **dict(kw, quality=0.8))
