@@ -2,7 +2,7 @@
 
 * texels/s of the OpenCL encoder beside the numpy reference (same input, same
   settings, run one after the other in this process): the ratio;
-* per scheme: C.R.4, HC, texel vector SSIM (mean, min) and relative RMS error
+* per scheme: C.R.4, HC, stored (the file's size, mode 2 included), texel vector SSIM (mean, min) and relative RMS error
   of the decoded RGB;
 * preselected (L2 top-K) against exhaustive search: ratio and error;
 * one codebook set against row bands merged (``--bands-list``, scheme 2d):
@@ -103,12 +103,12 @@ def main(argv=None):
               f"({m_cl.metadata['device']}), ratio opencl/numpy {t_np / t_cl:.2f}x, same codebooks: {same}")
 
     if "schemes" not in skip:
-        print("scheme  C.R.4     HC       SSIM mean  SSIM min  rel.RMS   time s")
+        print("scheme  C.R.4     HC       stored   SSIM mean  SSIM min  rel.RMS   time s")
         for k in (1, 2, 3, 4):
             m, t = run(data, hdr, scheme=k, quality=args.quality, backend="numpy")
             rep = size_report(m)
             s_mean, s_min, rel = errors(data, m)
-            print(f"{k}d      1:{rep['cr4']:<7.0f} 1:{rep['hc']:<6.0f} {s_mean:.4f}     {s_min:.4f}    "
+            print(f"{k}d      1:{rep['cr4']:<7.1f} 1:{rep['hc']:<6.1f} 1:{rep['stored']:<6.1f} {s_mean:.4f}     {s_min:.4f}    "
                   f"{rel:.4f}    {t:.1f}")
 
     if "preselect" not in skip:
@@ -120,13 +120,13 @@ def main(argv=None):
             print(f"{name:<12} 1:{rep['cr4']:<7.0f} {s_mean:.4f}     {rel:.4f}    {t:.1f}")
 
     if "bands" not in skip:
-        print("bands  C.R.4     HC       SSIM mean  rel.RMS   time s   biggest book")
+        print("bands  C.R.4     HC       stored   SSIM mean  rel.RMS   time s   biggest book")
         for nb in (int(b) for b in args.bands_list.split(",")):
             m, t = run(data, hdr, scheme=2, quality=args.quality, backend="numpy", bands=nb, jobs=args.jobs)
             rep = size_report(m)
             s_mean, _, rel = errors(data, m)
             big = max((v, k) for k, v in m.codebook_sizes().items() if k != "texels")
-            print(f"{nb:<6} 1:{rep['cr4']:<7.1f} 1:{rep['hc']:<6.1f} {s_mean:.4f}     {rel:.4f}    {t:<8.1f} "
+            print(f"{nb:<6} 1:{rep['cr4']:<7.1f} 1:{rep['hc']:<6.1f} 1:{rep['stored']:<6.1f} {s_mean:.4f}     {rel:.4f}    {t:<8.1f} "
                   f"{big[1]} {big[0]}")
 
     if "sweep" not in skip:

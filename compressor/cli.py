@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 from .errors import BTFFormatError, ConfigError
@@ -52,6 +53,11 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("mlvq: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # the reader of our output went away (``mlvq info f.mlvq | head``): stop quietly, as cat does;
+        # stdout is pointed at /dev/null so that the interpreter's final flush cannot fail again
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
     return int(rc or 0)
 
 

@@ -1,18 +1,24 @@
-"""Index stream coding: canonical Huffman codes or fixed-width bit packing, whichever is smaller.
+"""Index stream coding: fixed-width bit packing, canonical Huffman codes of the indices, or of their differences.
 
 Every codebook's index stream (mlvq-reference.md section 7, "HC") is stored
 either fixed-width, at :func:`compressor.quantize.index_bits` of its child
 codebook, or Huffman coded with a canonical code whose tree is serialized as
-code lengths.  :func:`plan` picks the smaller; :func:`encode_stream` writes
-that choice and :func:`decode_stream` reads it back, validating every field.
+code lengths: of the indices themselves (the paper's HC), or of the
+differences between consecutive indices, modulo the codebook size.  The
+encoder creates an entry's children just before the entry, so consecutive
+indices of the upper streams mostly differ by one: there the differences
+code in a bit or two where the indices, almost each used once, do not
+compress at all.  :func:`plan` picks the smallest of the three;
+:func:`encode_stream` writes that choice and :func:`decode_stream` reads it
+back, validating every field.
 
 Bits are packed most significant bit first (``np.packbits`` order).  Layout of
 one stream payload (also in ``docs/format.md``)::
 
-    u8   mode            0 = fixed width, 1 = Huffman
+    u8   mode            0 = fixed width, 1 = Huffman, 2 = Huffman of differences
     mode 0:
          ceil(count * w / 8) bytes    indices, w = index_bits(alphabet) bits each
-    mode 1 (all little-endian):
+    mode 1 and 2 (all little-endian; mode 2 codes d_i = (v_i - v_{i-1}) mod alphabet, v_{-1} = 0):
          u8   max_len    longest code, 1 .. MAX_LEN
          u8   tree_mode  0 = dense, 1 = sparse
          u16  reserved   0
@@ -49,7 +55,9 @@ from .quantize import index_bits
 MAX_LEN = 24
 #: Bits per serialized code length (lengths 0 .. 24 fit in 5 bits).
 LEN_BITS = 5
-FIXED, HUFFMAN = 0, 1
+FIXED, HUFFMAN, DELTA = 0, 1, 2
+#: Stream modes as the header names them (informative; the payload's mode byte decides).
+MODE_NAMES = {FIXED: "fixed", HUFFMAN: "huffman", DELTA: "delta-huffman"}
 DENSE, SPARSE = 0, 1
 #: Minimum symbols per sync chunk; streams above a million symbols use at most 1024 chunks.
 MIN_SYNC = 1024
@@ -307,10 +315,16 @@ class StreamPlan:
     tree_mode : int
         :data:`DENSE` or :data:`SPARSE`.
     huffman_bytes : int or None
-        Everything the Huffman stream needs after the mode byte:
+        Everything the Huffman stream of the indices needs after the mode byte:
         ``FIELD_BYTES + tree_bytes + sync_bytes + ceil(coded_bits / 8)``.
+    delta_bytes : int or None
+        The same for the Huffman stream of the differences (``None`` when not planned).
+    value_code_fits : bool
+        The indices' code is under 2^32 bits (its sync offsets are u32), so it may be written.
     mode : int
-        :data:`HUFFMAN` when it is smaller than the fixed-width stream, else :data:`FIXED`.
+        The smallest of :data:`FIXED`, :data:`HUFFMAN` and :data:`DELTA` (ties
+        in that order).  ``lengths`` ... ``sync_bytes`` describe the code of
+        the differences when the mode is :data:`DELTA`, of the indices otherwise.
     """
 
     count: int
@@ -324,12 +338,21 @@ class StreamPlan:
     sync: int = 1
     sync_bytes: int = 0
     huffman_bytes: int | None = None
+    delta_bytes: int | None = None
     mode: int = FIXED
+    value_code_fits: bool = True
 
     @property
     def bytes(self) -> int:
         """Bytes of the chosen representation (the mode byte excluded)."""
-        return self.huffman_bytes if self.mode == HUFFMAN else self.fixed_bytes
+        return {FIXED: self.fixed_bytes, HUFFMAN: self.huffman_bytes, DELTA: self.delta_bytes}[self.mode]
+
+    @property
+    def hc_bytes(self) -> int:
+        """The paper's HC of this stream: the smaller of fixed width and Huffman of the indices."""
+        if self.huffman_bytes is not None and self.huffman_bytes < self.fixed_bytes and self.value_code_fits:
+            return self.huffman_bytes
+        return self.fixed_bytes
 
 
 def tree_sizes(alphabet: int, n_used: int) -> dict:
@@ -344,8 +367,33 @@ def sync_for(count: int) -> int:
     return max(MIN_SYNC, -(-int(count) // MAX_CHUNKS))
 
 
-def plan(values, alphabet: int, max_len: int = MAX_LEN) -> StreamPlan:
-    """Size both representations of an index stream and pick the smaller.
+def deltas(values, alphabet: int) -> np.ndarray:
+    """Differences of consecutive indices modulo ``alphabet`` (the first against 0): what mode 2 codes."""
+    v = np.asarray(values, np.int64).ravel()
+    return np.diff(v, prepend=0) % int(alphabet)
+
+
+def undelta(d, alphabet: int) -> np.ndarray:
+    """The indices back from :func:`deltas` (uint32, every one below ``alphabet``)."""
+    # int64 partial sums cannot overflow: fewer than 2^31 symbols below 2^32 each.
+    return (np.cumsum(np.asarray(d, np.int64)) % int(alphabet)).astype(np.uint32)
+
+
+def _code(p: StreamPlan, symbols: np.ndarray, alphabet: int, max_len: int) -> int:
+    """Fill ``p``'s Huffman fields with the code of ``symbols``; return the stream's bytes after the mode byte."""
+    freq = np.bincount(symbols, minlength=alphabet)
+    p.lengths = code_lengths(freq, max_len)
+    p.coded_bits = int(np.dot(freq, p.lengths.astype(np.int64)))
+    trees = tree_sizes(alphabet, int(np.count_nonzero(freq)))
+    p.tree_mode = DENSE if trees[DENSE] <= trees[SPARSE] else SPARSE
+    p.tree_bytes = trees[p.tree_mode]
+    p.sync = sync_for(p.count)
+    p.sync_bytes = 4 * (-(-p.count // p.sync) - 1)
+    return FIELD_BYTES + p.tree_bytes + p.sync_bytes + (p.coded_bits + 7) // 8
+
+
+def plan(values, alphabet: int, max_len: int = MAX_LEN, delta: bool = True) -> StreamPlan:
+    """Size the representations of an index stream and pick the smallest.
 
     Parameters
     ----------
@@ -353,6 +401,9 @@ def plan(values, alphabet: int, max_len: int = MAX_LEN) -> StreamPlan:
         The indices, each below ``alphabet``.
     alphabet : int
         Entries of the codebook the indices point into.
+    delta : bool
+        Also consider the Huffman code of the differences (mode 2); ``False``
+        plans only the paper's two (fixed width, Huffman of the indices).
     """
     v = np.asarray(values).ravel()
     count = int(v.size)
@@ -360,19 +411,21 @@ def plan(values, alphabet: int, max_len: int = MAX_LEN) -> StreamPlan:
     p = StreamPlan(count=count, alphabet=int(alphabet), width=width, fixed_bytes=packed_bytes(count, width))
     if count == 0:
         return p
-    freq = np.bincount(v, minlength=alphabet)
-    if freq.size > alphabet:
+    if int(v.max()) >= alphabet:
         raise ValueError(f"index {int(v.max())} out of range of {alphabet} entries")
-    p.lengths = code_lengths(freq, max_len)
-    p.coded_bits = int(np.dot(freq, p.lengths.astype(np.int64)))
-    trees = tree_sizes(alphabet, int(np.count_nonzero(freq)))
-    p.tree_mode = DENSE if trees[DENSE] <= trees[SPARSE] else SPARSE
-    p.tree_bytes = trees[p.tree_mode]
-    p.sync = sync_for(count)
-    p.sync_bytes = 4 * (-(-count // p.sync) - 1)
-    p.huffman_bytes = FIELD_BYTES + p.tree_bytes + p.sync_bytes + (p.coded_bits + 7) // 8
-    if p.huffman_bytes < p.fixed_bytes and p.coded_bits < (1 << 32):
+    p.huffman_bytes = _code(p, v, alphabet, max_len)
+    p.value_code_fits = p.coded_bits < (1 << 32)  # the sync offsets are u32 bit positions
+    if p.huffman_bytes < p.fixed_bytes and p.value_code_fits:
         p.mode = HUFFMAN
+    if not delta or count < 2:
+        return p
+    q = StreamPlan(count=count, alphabet=p.alphabet, width=width, fixed_bytes=p.fixed_bytes,
+                   huffman_bytes=p.huffman_bytes, value_code_fits=p.value_code_fits)
+    q.delta_bytes = _code(q, deltas(v, alphabet), alphabet, max_len)
+    if q.delta_bytes < p.bytes and q.coded_bits < (1 << 32):
+        q.mode = DELTA
+        return q
+    p.delta_bytes = q.delta_bytes
     return p
 
 
@@ -402,6 +455,8 @@ def encode_stream(values, alphabet: int, stream_plan: StreamPlan | None = None) 
     p = stream_plan or plan(v, alphabet)
     if p.mode == FIXED:
         return bytes([FIXED]) + (pack_bits(v, p.width) if p.count else b"")
+    if p.mode == DELTA:
+        v = deltas(v, alphabet)
     used = np.flatnonzero(p.lengths)
     if p.tree_mode == DENSE:
         tree = pack_bits(p.lengths, LEN_BITS)
@@ -414,8 +469,8 @@ def encode_stream(values, alphabet: int, stream_plan: StreamPlan | None = None) 
     sync = starts[p.sync:-1:p.sync] if p.count > p.sync else np.zeros(0, dtype=np.int64)
     coded = _emit(codes[v], lens)
     head = _HUFF_HEAD.pack(can.max_len, p.tree_mode, 0, p.sync, len(tree))
-    body = bytes([HUFFMAN]) + head + tree + sync.astype("<u4").tobytes() + coded
-    assert len(body) == 1 + p.huffman_bytes, (len(body), p.huffman_bytes)
+    body = bytes([p.mode]) + head + tree + sync.astype("<u4").tobytes() + coded
+    assert len(body) == 1 + p.bytes, (len(body), p.bytes)
     return body
 
 
@@ -508,7 +563,8 @@ def decode_stream(buf, count: int, alphabet: int, path=None, field: str = "strea
     Returns
     -------
     ndarray (count,) uint32
-        Every value is below ``alphabet`` (guaranteed by the tree).
+        Every value is below ``alphabet`` (guaranteed by the tree, and by the
+        modulo for differences).
 
     Raises
     ------
@@ -532,10 +588,16 @@ def decode_stream(buf, count: int, alphabet: int, path=None, field: str = "strea
             bad = int(np.argmax(v >= alphabet))
             _fail(path, field, f"indices below {alphabet}", f"index {int(v[bad])} at position {bad}")
         return v
-    if mode != HUFFMAN:
-        _fail(path, f"{field}.mode", "0 (fixed width) or 1 (Huffman)", str(mode))
+    if mode not in (HUFFMAN, DELTA):
+        _fail(path, f"{field}.mode", "0 (fixed width), 1 (Huffman) or 2 (Huffman of differences)", str(mode))
     if count == 0:
-        _fail(path, f"{field}.mode", "0 (fixed width) for an empty stream", "1 (Huffman)")
+        _fail(path, f"{field}.mode", "0 (fixed width) for an empty stream", f"{mode} ({MODE_NAMES[mode]})")
+    out = _decode_huffman(buf, count, alphabet, path, field)
+    return undelta(out, alphabet) if mode == DELTA else out
+
+
+def _decode_huffman(buf, count: int, alphabet: int, path, field) -> np.ndarray:
+    """The symbols of a mode-1 or mode-2 payload (``buf`` from its mode byte on), every field checked."""
     if len(buf) < 1 + FIELD_BYTES:
         _fail(path, field, f"at least {1 + FIELD_BYTES} bytes (Huffman fields)", f"{len(buf)} bytes")
     max_len, tree_mode, reserved, sync, tree_bytes = _HUFF_HEAD.unpack_from(buf, 1)

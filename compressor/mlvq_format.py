@@ -211,9 +211,9 @@ def _q_json(q: LogQuantizer) -> dict:
 
 
 # ------------------------------------------------------------------ writer
-def _payload(name: str, enc: str, values: np.ndarray, alphabet, q: dict, huff: bool) -> bytes:
+def _payload(name: str, enc: str, values: np.ndarray, alphabet, q: dict, huff: bool, delta: bool) -> bytes:
     if enc == INDEX:
-        p = hc.plan(values, alphabet)
+        p = hc.plan(values, alphabet, delta=delta)
         if not huff:
             p.mode = hc.FIXED
         return hc.encode_stream(values, alphabet, p)
@@ -224,7 +224,7 @@ def _payload(name: str, enc: str, values: np.ndarray, alphabet, q: dict, huff: b
     return f16.tobytes()
 
 
-def write_mlvq(path, m: MLVQ, *, huffman: bool = True) -> dict:
+def write_mlvq(path, m: MLVQ, *, huffman: bool = True, delta: bool = True) -> dict:
     """Write ``m`` as a ``.mlvq`` file, atomically.
 
     Parameters
@@ -236,6 +236,9 @@ def write_mlvq(path, m: MLVQ, *, huffman: bool = True) -> dict:
     huffman : bool
         Huffman-code every index stream where that is smaller than the
         fixed-width stream; ``False`` writes every index fixed width (C.R.4).
+    delta : bool
+        Let a stream be the Huffman code of its differences where that is
+        smaller still (mode 2); ``False`` keeps to the paper's two modes (HC).
 
     Returns
     -------
@@ -256,12 +259,12 @@ def write_mlvq(path, m: MLVQ, *, huffman: bool = True) -> dict:
     streams = _streams(m)
     sections, payloads, offset = [], [], 0
     for name, enc, count, alphabet in _section_specs(m.scheme, sizes, m.height, m.width):
-        data = _payload(name, enc, streams[name], alphabet, q, huffman)
+        data = _payload(name, enc, streams[name], alphabet, q, huffman, delta)
         entry = {"name": name, "encoding": enc, "count": int(count), "offset": offset,
                  "bytes": len(data), "crc32": zlib.crc32(data)}
         if enc == INDEX:
             entry["alphabet"] = int(alphabet)
-            entry["mode"] = "huffman" if data[:1] == bytes([hc.HUFFMAN]) else "fixed"
+            entry["mode"] = hc.MODE_NAMES[data[0]]
         sections.append(entry)
         payloads.append(data)
         offset += len(data)
@@ -517,7 +520,7 @@ def describe(path) -> dict:
         ``texels`` (``[H, W]``), ``quality`` (from the metadata, or ``None``),
         ``codebooks`` (entries per codebook), ``sections`` (bytes per section,
         with each index stream's mode), ``sizes`` (:func:`compressor.sizes.size_report`
-        with the file's actual index-stream bytes as HC), ``ratio_file``
+        with the file's actual index-stream bytes as "stored"), ``ratio_file``
         (raw size over file size) and ``metadata``.
     """
     from .sizes import size_report
@@ -526,9 +529,9 @@ def describe(path) -> dict:
     m = read_mlvq(path)
     h, data_start, blob = read_header(path)
     secs = {s["name"]: s for s in h["sections"]}
-    # HC counts each index stream's payload after its mode byte, as huffman.plan does.
+    # "stored" counts each index stream's payload after its mode byte, as huffman.plan does.
     coded = {n: s["bytes"] - 1 for n, s in secs.items() if s["encoding"] == INDEX}
-    rep = size_report(m, huffman_bytes=coded)
+    rep = size_report(m, stored_bytes=coded)
     return {
         "file": path,
         "file_bytes": len(blob),
@@ -558,7 +561,8 @@ def format_description(d: dict) -> str:
         f"{d['texels'][0]} x {d['texels'][1]} texels, quality {d['quality'] if d['quality'] is not None else '-'}",
         "  codebooks: " + ", ".join(f"{n} {v}" for n, v in d["codebooks"].items()),
         f"  raw {s['raw_bytes']:,} B | C.R.1 {s['cr1_bytes']:,} B = 1:{s['cr1']:.1f} | "
-        f"C.R.4 {s['cr4_bytes']:,} B = 1:{s['cr4']:.1f} | HC {s['hc_bytes']:,} B = 1:{s['hc']:.1f}",
+        f"C.R.4 {s['cr4_bytes']:,} B = 1:{s['cr4']:.1f} | HC {s['hc_bytes']:,} B = 1:{s['hc']:.1f} | "
+        f"stored {s['stored_bytes']:,} B = 1:{s['stored']:.1f}",
         f"  file {d['file_bytes']:,} B (header {d['header_bytes']:,} B) = 1:{d['ratio_file']:.1f}",
         "  sections:",
     ]

@@ -10,7 +10,10 @@ The rules follow mlvq-reference.md section 7 (the paper's Table 1):
   every index at ``index_bits(child codebook size)``, chroma points as two
   float16 values;
 * HC: C.R.4 with each index stream replaced by the smaller of its canonical
-  Huffman coding (tree and sync table included) and its fixed-width stream.
+  Huffman coding (tree and sync table included) and its fixed-width stream;
+* stored (ours, beyond the paper): what the ``.mlvq`` file holds, HC with a
+  third choice per index stream, the Huffman code of the differences of
+  consecutive indices (:mod:`compressor.huffman`, mode 2).
 
 Each stream is rounded up to whole bytes on its own, as the ``.mlvq`` file
 stores it; the file's header and per-section mode bytes are not counted (they
@@ -35,23 +38,24 @@ def raw_bytes(n_texels: int, hdr: bool) -> int:
     return int(b * HDR_FACTOR) if hdr else int(b)
 
 
-def size_report(m: MLVQ, huffman_bytes: dict | None = None) -> dict:
+def size_report(m: MLVQ, stored_bytes: dict | None = None) -> dict:
     """Sizes and compression ratios of a set of codebooks.
 
     Parameters
     ----------
     m : MLVQ
-    huffman_bytes : dict, optional
-        Bytes of each index stream as actually stored (by section name, e.g.
-        ``"U4.index"``, the mode byte excluded); computed with
+    stored_bytes : dict, optional
+        Bytes of each index stream as a file actually stores it (by section
+        name, e.g. ``"U4.index"``, the mode byte excluded); computed with
         :func:`compressor.huffman.plan` when omitted.
 
     Returns
     -------
     dict
-        ``raw_bytes``, ``cr1_bytes``, ``cr4_bytes``, ``hc_bytes``, the ratios
-        ``cr1``, ``cr4``, ``hc`` (raw size over each), and ``streams``: per
-        stream ``count`` and its ``cr1``, ``cr4`` and ``hc`` bytes.
+        ``raw_bytes``, ``cr1_bytes``, ``cr4_bytes``, ``hc_bytes``,
+        ``stored_bytes``, the ratios ``cr1``, ``cr4``, ``hc``, ``stored`` (raw
+        size over each), and ``streams``: per stream ``count`` and its
+        ``cr1``, ``cr4``, ``hc`` and ``stored`` bytes.
 
     Examples
     --------
@@ -69,21 +73,17 @@ def size_report(m: MLVQ, huffman_bytes: dict | None = None) -> dict:
         cr1 = 4 * count
         if enc == INDEX:
             cr4 = huffman.packed_bytes(count, index_bits(alphabet))
-            if huffman_bytes is not None and name in huffman_bytes:
-                hc = int(huffman_bytes[name])
-            else:
-                hc = huffman.plan(streams[name], alphabet).bytes
+            p = huffman.plan(streams[name], alphabet)
+            hc = p.hc_bytes
+            stored = int(stored_bytes[name]) if stored_bytes is not None and name in stored_bytes else p.bytes
         elif enc == CODES:
-            cr4 = hc = huffman.packed_bytes(count, sb)
+            cr4 = hc = stored = huffman.packed_bytes(count, sb)
         else:
             assert enc == FLOAT16
-            cr4 = hc = 2 * count
-        out[name] = {"count": int(count), "cr1": int(cr1), "cr4": int(cr4), "hc": int(hc)}
+            cr4 = hc = stored = 2 * count
+        out[name] = {"count": int(count), "cr1": int(cr1), "cr4": int(cr4), "hc": int(hc), "stored": int(stored)}
     raw = raw_bytes(m.n_texels, m.hdr)
-    tot = {k: sum(s[k] for s in out.values()) for k in ("cr1", "cr4", "hc")}
-    return {
-        "raw_bytes": raw,
-        "cr1_bytes": tot["cr1"], "cr4_bytes": tot["cr4"], "hc_bytes": tot["hc"],
-        "cr1": raw / tot["cr1"], "cr4": raw / tot["cr4"], "hc": raw / tot["hc"],
-        "streams": out,
-    }
+    keys = ("cr1", "cr4", "hc", "stored")
+    tot = {k: sum(s[k] for s in out.values()) for k in keys}
+    return {"raw_bytes": raw, **{f"{k}_bytes": tot[k] for k in keys}, **{k: raw / tot[k] for k in keys},
+            "streams": out}

@@ -1,7 +1,9 @@
 """Small, valid MLVQ codebooks for the format, size, fuzz and decode tests (no encoder needed).
 
 Index streams are skewed (geometric) so that Huffman coding wins on some of
-them and fixed width on others; scales are normalized rows with some zeros.
+them and fixed width on others, and the texel indices run in a row, so the
+Huffman code of their differences wins there; scales are normalized rows with
+some zeros.
 """
 from __future__ import annotations
 
@@ -26,6 +28,14 @@ def _idx(rng, shape, alphabet, skew):
         v = rng.geometric(0.45, size=shape) - 1
         return np.minimum(v, alphabet - 1).astype(np.uint32)
     return rng.integers(0, alphabet, size=shape).astype(np.uint32)
+
+
+def _texel_idx(rng, N, alphabet, skew):
+    """Texel indices in a row, as the encoder writes them (texel after texel, new entries), so the
+    difference code (mode 2) wins on that stream; skewed or uniform like the others when not skewed."""
+    if not skew:
+        return _idx(rng, N, alphabet, skew)
+    return ((int(rng.integers(0, alphabet)) + np.arange(N)) % alphabet).astype(np.uint32)
 
 
 def random_mlvq(seed: int, scheme: int, hdr: bool, height: int = 3, width: int = 4,
@@ -59,7 +69,7 @@ def random_mlvq(seed: int, scheme: int, hdr: bool, height: int = 3, width: int =
     N = height * width
     ts = (rng.lognormal(0.0, 2.0 if hdr else 0.7, N) * (rng.random(N) > 0.1)).astype(np.float32)
     return MLVQ(scheme=k, hdr=hdr, colour_model=model, height=height, width=width,
-                texel_index=_idx(rng, N, n_child, skew), texel_scale=ts, lum_values=lum_values, lum=lum,
+                texel_index=_texel_idx(rng, N, n_child, skew), texel_scale=ts, lum_values=lum_values, lum=lum,
                 chroma_points=chroma_points, chroma=chroma, M=M, upper=upper,
                 metadata={"quality": 0.9, "encoder": "random", "seed": seed})
 

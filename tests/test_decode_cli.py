@@ -61,3 +61,19 @@ def test04_failed_decode_leaves_no_file(tmp_path):
     with pytest.raises(IndexError):
         decode_to_btfc(m, out, chunk=4, progress=False)
     assert list(tmp_path.iterdir()) == []
+
+
+def test05_info_into_a_closed_pipe_is_quiet():
+    """``mlvq info f.mlvq | head -1``: a reader that goes away stops the output without a traceback."""
+    import os
+    import subprocess
+    import sys
+
+    src = os.path.join(os.path.dirname(__file__), "data", "regression_wool.mlvq")
+    r, w = os.pipe()
+    os.close(r)  # nobody reads: the first write fails with EPIPE
+    proc = subprocess.run([sys.executable, "-m", "compressor.cli", "info", src], stdout=w, stderr=subprocess.PIPE,
+                          timeout=120)
+    os.close(w)
+    assert proc.returncode == 141, proc.stderr
+    assert b"Traceback" not in proc.stderr and b"Exception ignored" not in proc.stderr

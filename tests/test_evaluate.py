@@ -76,8 +76,11 @@ def test02_ratios_are_the_size_reports(run):
         rep = sizes.size_report(mlvq_format.read_mlvq(e["file"]))
         raw = sizes.raw_bytes(TEXELS * TEXELS, True)
         assert e["cr4"] == pytest.approx(raw / rep["cr4_bytes"]) and e["hc"] == pytest.approx(raw / rep["hc_bytes"])
+        # what the file holds (mode 2 included): its real size less header and mode bytes
+        assert e["stored"] == pytest.approx(raw / rep["stored_bytes"]) and e["stored"] >= e["hc"]
     row = T.read_csv(out["table"]["csv"])[0]
     assert row["best"] == max(e["cr4"] for e in res["schemes"].values())
+    assert row["ours_stored"] == pytest.approx(res["schemes"][res["best_scheme"]]["stored"])
 
 
 def test03_lossless_encoder_scores_near_one(run):

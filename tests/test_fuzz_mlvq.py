@@ -149,13 +149,16 @@ def test05_insert_delete(tmp_path, scheme, pos, chunk, delete):
 
 
 def test00_samples_load(tmp_path):
-    """The unmodified samples load and use both stream modes, so every refusal below is the mutation's doing."""
+    """The unmodified samples load and use all three stream modes, so every refusal below is the mutation's doing."""
+    seen = set()
     for k, blob in SAMPLES.items():
         p = tmp_path / f"s{k}.mlvq"
         p.write_bytes(blob)
         assert mf.read_mlvq(p).scheme == k
         modes = {s.get("mode") for s in split_file(blob)[1]["sections"]}
         assert {"fixed", "huffman"} <= modes
+        seen |= modes
+    assert "delta-huffman" in seen
 
 
 def test99_report_case_count(capsys):

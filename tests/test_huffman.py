@@ -31,7 +31,7 @@ def _heap_huffman_cost(freq) -> int:
 
 @st.composite
 def streams(draw):
-    kind = draw(st.sampled_from(["uniform", "single", "skewed", "large"]))
+    kind = draw(st.sampled_from(["uniform", "single", "skewed", "large", "runs"]))
     seed = draw(st.integers(0, 2 ** 32 - 1))
     rng = np.random.default_rng(seed)
     if kind == "single":
@@ -46,10 +46,15 @@ def streams(draw):
         alphabet = draw(st.integers(2, 5000))
         count = draw(st.integers(1, 20000))
         v = np.minimum(rng.geometric(draw(st.floats(0.05, 0.95)), count) - 1, alphabet - 1)
-    else:
+    elif kind == "large":
         alphabet = draw(st.integers(2 ** 16, 2 ** 20))
         count = draw(st.integers(1, 3000))
         v = (rng.zipf(1.3, count) - 1) % alphabet
+    else:  # what the encoder writes above: new entries in a row, now and then a jump back (wrapping round)
+        alphabet = draw(st.integers(2, 2 ** 20))
+        count = draw(st.integers(1, 5000))
+        steps = np.where(rng.random(count) < draw(st.floats(0.0, 0.5)), rng.integers(0, alphabet, count), 1)
+        v = (rng.integers(0, alphabet) + np.cumsum(steps)) % alphabet
     return v.astype(np.uint32), alphabet
 
 
@@ -72,11 +77,20 @@ def test02_plan_picks_smaller(stream):
     assert p.fixed_bytes == fixed
     if v.size:
         # the Huffman size is what encode_stream really writes in Huffman mode
-        forced = hc.plan(v, alphabet)
+        forced = hc.plan(v, alphabet, delta=False)
         forced.mode = hc.HUFFMAN
         assert len(hc.encode_stream(v, alphabet, forced)) == 1 + forced.huffman_bytes
-        assert p.bytes == min(fixed, p.huffman_bytes)
-        assert p.mode == (hc.HUFFMAN if p.huffman_bytes < fixed else hc.FIXED)
+        assert p.huffman_bytes == forced.huffman_bytes and p.hc_bytes == min(fixed, p.huffman_bytes)
+        # the paper's two modes alone, then the differences as a third
+        paper = hc.plan(v, alphabet, delta=False)
+        assert paper.bytes == p.hc_bytes and paper.mode == (hc.HUFFMAN if p.huffman_bytes < fixed else hc.FIXED)
+        if v.size > 1:
+            # the differences' size is that of an ordinary Huffman stream of the differences
+            d = hc.deltas(v, alphabet)
+            assert np.all(d < alphabet) and np.array_equal(hc.undelta(d, alphabet), v)
+            assert p.delta_bytes == hc.plan(d, alphabet, delta=False).huffman_bytes
+            assert p.bytes == min(p.hc_bytes, p.delta_bytes)
+            assert p.mode == (hc.DELTA if p.delta_bytes < p.hc_bytes else paper.mode)
     # a forced fixed-width stream decodes too
     forced = hc.plan(v, alphabet)
     forced.mode = hc.FIXED
@@ -152,6 +166,22 @@ def test07_pack_bits(width, count, seed):
     buf = hc.pack_bits(v, width)
     assert len(buf) == hc.packed_bytes(count, width)
     np.testing.assert_array_equal(hc.unpack_bits(buf, count, width), v)
+
+
+def test11_differences_code_runs_of_new_entries():
+    """A stream of mostly consecutive indices (an upper codebook's children): mode 2, a bit or two per index."""
+    rng = np.random.default_rng(4)
+    alphabet = 300_000
+    steps = np.where(rng.random(200_000) < 0.05, rng.integers(0, alphabet, 200_000), 1)
+    v = (np.cumsum(steps) % alphabet).astype(np.uint32)
+    p = hc.plan(v, alphabet)
+    assert p.mode == hc.DELTA and p.bytes < p.hc_bytes / 4 and p.hc_bytes == p.fixed_bytes
+    data = hc.encode_stream(v, alphabet)
+    assert data[0] == hc.DELTA and len(data) == 1 + p.bytes
+    np.testing.assert_array_equal(hc.decode_stream(data, v.size, alphabet), v)
+    # a damaged one is refused like any Huffman stream
+    with pytest.raises(BTFFormatError, match="d.mlvq"):
+        hc.decode_stream(data[:-3], v.size, alphabet, path="d.mlvq")
 
 
 def test08_sync_chunks_span_large_streams():

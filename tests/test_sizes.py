@@ -90,3 +90,30 @@ def test03_hc_matches_file_and_entropy(tmp_path):
     secs = {x["name"]: x for x in split_file(path.read_bytes())[1]["sections"]}
     assert secs["texels.index"]["mode"] == "huffman" and secs["texels.index"]["bytes"] == 1 + s["hc"]
     assert mf.describe(path)["sizes"] == rep
+
+
+def test04_stored_takes_differences_where_smaller(tmp_path):
+    """Consecutive indices: the paper's HC is the fixed width, "stored" the Huffman code of the differences."""
+    m = _example(False)
+    m.height, m.width = 64, 64
+    n = 1024                                           # U4 entries: 10-bit indices
+    m.upper[4] = Level(np.zeros((n, 16), np.uint32), np.full((n, 16), 1 / 16, np.float32))
+    m.texel_index = (np.arange(64 * 64) % n).astype(np.uint32)   # every entry 4 times, in a row
+    m.texel_scale = np.ones(64 * 64, np.float32)
+    s = size_report(m)["streams"]["texels.index"]
+    # values: all 1024 symbols equally often, Huffman cannot beat 10 bits, so HC is fixed width
+    assert s["cr4"] == s["hc"] == 4096 * 10 // 8
+    # differences: one 0 (the first index) and 4095 ones, one bit each; by hand:
+    # 12 bytes of fields + sparse tree (4 + 2 x 10 bits + 2 x 5 bits, each part padded) = 9
+    # + 3 sync offsets (4 chunks of 1024) x 4 = 12 + 4096 bits = 512
+    assert s["stored"] == 12 + 9 + 12 + 512
+    path = tmp_path / "d.mlvq"
+    mf.write_mlvq(path, m)
+    secs = {x["name"]: x for x in split_file(path.read_bytes())[1]["sections"]}
+    assert secs["texels.index"]["mode"] == "delta-huffman" and secs["texels.index"]["bytes"] == 1 + s["stored"]
+    np.testing.assert_array_equal(mf.read_mlvq(path).texel_index, m.texel_index)
+    rep = mf.describe(path)["sizes"]
+    assert rep["streams"]["texels.index"] == s and rep["stored_bytes"] < rep["hc_bytes"]
+    # the paper's modes only: the file holds the HC stream
+    mf.write_mlvq(path, m, delta=False)
+    assert mf.describe(path)["sizes"]["stored_bytes"] == rep["hc_bytes"]

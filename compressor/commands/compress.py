@@ -96,5 +96,5 @@ def run(args) -> int:
 
         rep = size_report(m)
         print(f"{args.output}: scheme {m.scheme}d, {sizes['total']} bytes, C.R.4 1:{rep['cr4']:.0f}, "
-              f"HC 1:{rep['hc']:.0f}, {m.metadata['time_s']:.1f} s on {m.metadata['device']}")
+              f"HC 1:{rep['hc']:.0f}, stored 1:{rep['stored']:.0f}, {m.metadata['time_s']:.1f} s on {m.metadata['device']}")
     return 0

@@ -244,6 +244,8 @@ def ratios(report: dict, n_texels: int, hdr: bool) -> dict:
         if r is None:
             raise ConfigError(f"size report lacks {key!r} and {key + '_bytes'!r}: keys {sorted(report)}")
         out[key], out[f"{key}_bytes"] = float(r), float(b)
+    if report.get("stored_bytes"):  # ours beyond the paper (mode 2 streams); optional in a report
+        out["stored"], out["stored_bytes"] = raw / report["stored_bytes"], float(report["stored_bytes"])
     return out
 
 
@@ -459,6 +461,16 @@ def _baselines(stages, cfg, name, resampled, result, ref, out_dir) -> list | Non
     return rows
 
 
+def stored_columns(results: list[dict]) -> list:
+    """The column group ``Ours``: the best scheme's file as stored, with the difference-coded streams (mode 2)."""
+    vals = {}
+    for res in results:
+        best = (res.get("schemes") or {}).get(res.get("best_scheme"))
+        if best and best.get("stored") is not None:
+            vals[res["material"]] = {"stored": best["stored"]}
+    return [table.ColumnGroup("Ours", [("stored", "stored", "ratio")], vals)] if vals else []
+
+
 def baseline_columns(results: list[dict]) -> list:
     """Table column groups ``FMF@cr4``, ``FMF@hc``, ``PCA@cr4``, ``PCA@hc`` from the baselines' rows.
 
@@ -529,7 +541,7 @@ def _write(cfg: EvalConfig, out_dir: Path, results: list, wall: float):
             "wall time": f"{wall:.0f} s"}
     meta["materials done"] = f"{len(results)} of {len(cfg.materials)}"
     paths = table.write_table(results, out_dir, meta=meta, extra={"config": _json_cfg(cfg), "rate_quality": points},
-                              extra_columns=baseline_columns(results))
+                              extra_columns=stored_columns(results) + baseline_columns(results))
     return paths, rq, points
 
 
