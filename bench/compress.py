@@ -54,6 +54,8 @@ def load(args):
     data = np.asarray(btf.data, np.float32)
     if args.crop:
         data = data[: args.crop, : args.crop]
+    if args.rows:
+        data = data[: args.rows]
     return np.ascontiguousarray(data), bool(btf.hdr)
 
 
@@ -81,11 +83,14 @@ def main(argv=None):
     ap.add_argument("--texels", type=int, default=8, help="rendered size (texels per side)")
     ap.add_argument("--input", help="use this BTF instead of rendering")
     ap.add_argument("--crop", type=int, default=0, help="use only the top-left CROP x CROP texels")
+    ap.add_argument("--rows", type=int, default=0, help="use only the top ROWS rows (full width)")
     ap.add_argument("--quality", type=float, default=DEFAULT_QUALITY)
     ap.add_argument("--sweep", default="0.7,0.8,0.9,0.95", help="qualities of the rate-quality plot")
     ap.add_argument("--plot", default=os.path.join(os.path.dirname(__file__), "..", "docs", "img", "rate_quality.png"))
     ap.add_argument("--bands-list", default="1,4", help="band counts compared side by side (scheme 2d)")
     ap.add_argument("--jobs", type=int, default=1, help="processes for the band runs")
+    ap.add_argument("--bands", type=int, default=1,
+                    help="row bands (in --jobs processes) for the schemes and preselect parts, both sides alike")
     ap.add_argument("--skip", default="", help="comma list of parts to skip: backends,schemes,preselect,bands,sweep")
     args = ap.parse_args(argv)
     skip = set(filter(None, args.skip.split(",")))
@@ -105,19 +110,21 @@ def main(argv=None):
     if "schemes" not in skip:
         print("scheme  C.R.4     HC       stored   SSIM mean  SSIM min  rel.RMS   time s")
         for k in (1, 2, 3, 4):
-            m, t = run(data, hdr, scheme=k, quality=args.quality, backend="numpy")
+            m, t = run(data, hdr, scheme=k, quality=args.quality, backend="numpy", bands=args.bands, jobs=args.jobs)
             rep = size_report(m)
             s_mean, s_min, rel = errors(data, m)
             print(f"{k}d      1:{rep['cr4']:<7.1f} 1:{rep['hc']:<6.1f} 1:{rep['stored']:<6.1f} {s_mean:.4f}     {s_min:.4f}    "
                   f"{rel:.4f}    {t:.1f}")
 
     if "preselect" not in skip:
-        print("search       C.R.4     SSIM mean  rel.RMS   time s")
+        print("search       C.R.4     HC       stored   SSIM mean  SSIM min  rel.RMS   time s")
         for name, pre in (("exhaustive", 0), ("L2 top-16", 16)):
-            m, t = run(data, hdr, scheme=2, quality=args.quality, backend="numpy", preselect=pre)
+            m, t = run(data, hdr, scheme=2, quality=args.quality, backend="numpy", preselect=pre, bands=args.bands,
+                       jobs=args.jobs)
             rep = size_report(m)
-            s_mean, _, rel = errors(data, m)
-            print(f"{name:<12} 1:{rep['cr4']:<7.0f} {s_mean:.4f}     {rel:.4f}    {t:.1f}")
+            s_mean, s_min, rel = errors(data, m)
+            print(f"{name:<12} 1:{rep['cr4']:<7.2f} 1:{rep['hc']:<6.2f} 1:{rep['stored']:<6.2f} {s_mean:.4f}     "
+                  f"{s_min:.4f}    {rel:.4f}    {t:.1f}", flush=True)
 
     if "bands" not in skip:
         print("bands  C.R.4     HC       stored   SSIM mean  rel.RMS   time s   biggest book")

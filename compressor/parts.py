@@ -159,7 +159,7 @@ def load_band(path, key: str):
 
 
 def _band(args):
-    """Worker: compress rows ``r0..r1`` of the input (memory-mapped from its file when it has one).
+    """Worker: compress rows ``r0..r1`` of the input (memory-mapped from its file, or the band's own rows as an array).
 
     With a checkpoint, the finished band is saved beside it (:func:`save_band`)
     and its running checkpoint removed; with ``resume`` a saved band is loaded
@@ -169,7 +169,7 @@ def _band(args):
     from .encoder import compress, open_worker_source
 
     src = open_worker_source(source)
-    data = (src if isinstance(src, np.ndarray) else src.data)[r0:r1]
+    data = src if isinstance(src, np.ndarray) else src.data[r0:r1]
     ckpt = kw.get("checkpoint")
     done_file = key = None
     if ckpt:
@@ -223,7 +223,9 @@ def compress_parts(btf, jobs: int, *, bands_: int | None = None, progress=True, 
         jobs_args = []
         for p, (r0, r1) in enumerate(rows):
             pkw = dict(kw, checkpoint=f"{checkpoint}.part{p}" if checkpoint else None, resume=resume)
-            jobs_args.append((source, r0, r1, hdr, pkw, status, p))
+            # an array is sent band by band (each task pickles only its rows); a file is memory-mapped
+            band_source = source[r0:r1] if isinstance(source, np.ndarray) else source
+            jobs_args.append((band_source, r0, r1, hdr, pkw, status, p))
         bar = None
         if progress:
             from tqdm import tqdm
