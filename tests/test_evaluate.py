@@ -81,6 +81,7 @@ def test02_ratios_are_the_size_reports(run):
     row = T.read_csv(out["table"]["csv"])[0]
     assert row["best"] == max(e["cr4"] for e in res["schemes"].values())
     assert row["ours_stored"] == pytest.approx(res["schemes"][res["best_scheme"]]["stored"])
+    assert "Ours stored: the best scheme's file as written" in open(out["table"]["md"]).read()
 
 
 def test03_lossless_encoder_scores_near_one(run):

@@ -289,6 +289,10 @@ def render_markdown(rows: list[dict], *, paper: dict | None = None, meta: dict |
                  if paper else
                  "T: wall time of one compression, mean over the schemes run. (The paper's text was "
                  "not found, so its averages are not shown; set MLVQ_PAPER to its path.)")
+    if any(g.title == "Ours" for g in groups):
+        parts.append("")
+        parts.append("Ours stored: the best scheme's file as written, its index streams in the smallest of "
+                     "fixed width, Huffman and Huffman of differences (not in the paper; docs/format.md, mode 2).")
     if results:
         parts += ["", "## MSSIM per scheme and Monte Carlo noise floor", "",
                   "| BTF | " + " | ".join(f"MSSIM {k}D" for k in SCHEMES) + " | noise floor | "
