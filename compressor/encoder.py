@@ -40,6 +40,7 @@ import itertools
 import json
 import os
 import time
+import zipfile
 
 import numpy as np
 
@@ -766,7 +767,7 @@ def _load_checkpoint(path, key, enc, tex_idx, tex_scale):
     try:
         with np.load(path, allow_pickle=False) as z:
             st = {k: z[k] for k in z.files}
-    except (OSError, ValueError) as e:
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as e:
         raise BTFFormatError(path, "checkpoint", "a checkpoint written by mlvq compress", f"unreadable ({e})") from None
     if str(st.get("key")) != key:
         raise ConfigError(f"{path}: checkpoint was written for another input or other settings; "

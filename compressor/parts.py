@@ -22,6 +22,7 @@ import hashlib
 import json
 import os
 import time
+import zipfile
 
 import numpy as np
 
@@ -137,7 +138,7 @@ def load_band(path, key: str):
         with np.load(path, allow_pickle=False) as z:
             a = {k: z[k] for k in z.files}
         head, meta = json.loads(str(a["head"])), json.loads(str(a["meta"]))
-    except (OSError, ValueError, KeyError) as e:
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as e:
         raise BTFFormatError(path, "finished band", "a band saved by mlvq compress --jobs", f"unreadable ({e})") from None
     if str(a["key"]) != key:
         raise ConfigError(f"{path}: this finished band was written for another input or other settings; "

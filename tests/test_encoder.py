@@ -230,3 +230,20 @@ def test13_finished_bands_are_kept_for_resume(small, tmp_path):
     assert redone.metadata["band_time_s"][1] != first.metadata["band_time_s"][1]
     with pytest.raises(ConfigError, match="part0.done: this finished band was written for another input"):
         compress(small, resume=True, **dict(kw, quality=0.8))
+
+
+def test14_damaged_band_or_checkpoint_is_a_clear_error(small, tmp_path):
+    """A truncated saved band or checkpoint is refused naming the file, not a zipfile traceback."""
+    from compressor.errors import BTFFormatError
+
+    ck = str(tmp_path / "o.mlvq.ckpt")
+    kw = dict(scheme=2, backend="numpy", progress=False, jobs=1, bands=2, checkpoint=ck)
+    compress(small, **kw)
+    done = tmp_path / "o.mlvq.ckpt.part1.done"
+    done.write_bytes(done.read_bytes()[:100])
+    with pytest.raises(BTFFormatError, match="part1.done"):
+        compress(small, resume=True, **kw)
+    bad = tmp_path / "one.ckpt"
+    bad.write_bytes(b"PK\x03\x04 not a whole zip file")
+    with pytest.raises(BTFFormatError, match="one.ckpt"):
+        compress(small[:1], scheme=2, backend="numpy", progress=False, checkpoint=str(bad), resume=True)
