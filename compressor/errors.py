@@ -31,6 +31,11 @@ class BTFFormatError(ValueError):
         self.found = found
         super().__init__(f"{self.path}: {field}: expected {expected}, found {found}")
 
+    def __reduce__(self):
+        # Rebuilt from its four parts: raised in a worker process (--jobs bands, --scheme best), it must
+        # unpickle in the parent, or the pool's result thread dies and the parent waits for ever.
+        return (type(self), (self.path, self.field, self.expected, self.found))
+
 
 class ConfigError(ValueError):
     """A user-facing problem that is not a file format problem (bad option, missing device)."""
