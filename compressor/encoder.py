@@ -601,8 +601,28 @@ def _texels(btf):
     return data.reshape(-1, *param.GRID_SHAPE, 3)
 
 
-def _config_key(cfg: dict) -> str:
-    return hashlib.sha256(json.dumps(cfg, sort_keys=True).encode()).hexdigest()[:16]
+def run_key(data, settings: dict) -> str:
+    """The key a checkpoint or a saved band is stored under: a hash of ``settings`` and of a probe of ``data``.
+
+    Used by the checkpoints here and by the finished bands of
+    :mod:`compressor.parts`, so that both refuse another run's file the same
+    way.  The probe (the sum of seven texels spread over the input, and the
+    shape) is cheap on a memory-mapped 256 x 256 input and catches a different
+    file under the same name; the settings are every argument the result
+    depends on.
+
+    Parameters
+    ----------
+    data : ndarray
+        The input, texels along the first axis (or the first two).
+    settings : dict
+        JSON-serializable settings.
+    """
+    n = int(data.shape[0]) if data.ndim == 6 else int(data.shape[0] * data.shape[1])
+    flat = data.reshape(n, -1)
+    probe = float(np.asarray(flat[:: max(1, n // 7)], np.float64).sum())
+    text = json.dumps({"settings": settings, "shape": [int(s) for s in data.shape], "probe": probe}, sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 def compress(btf, scheme=2, quality=DEFAULT_QUALITY, backend="auto", progress=True, checkpoint=None,
@@ -683,9 +703,8 @@ def compress(btf, scheme=2, quality=DEFAULT_QUALITY, backend="auto", progress=Tr
     enc = Encoder(k, hdr, model, t, core, preselect, window)
     cfg = {"scheme": k, "quality": quality, "thresholds": {str(a): b for a, b in t.items()}, "preselect": int(preselect),
            "window": int(window or 0) if preselect else 0,
-           "hdr": hdr, "shape": [int(s) for s in data.shape], "batch": batch,
-           "probe": float(np.asarray(data[:: max(1, N // 7)], np.float64).sum())}
-    key = _config_key(cfg)
+           "hdr": hdr, "batch": batch}
+    key = run_key(data, cfg)
     tex_idx = np.zeros(N, np.int64)
     tex_scale = np.zeros(N, np.float64)
     done = 0

@@ -18,7 +18,6 @@ interruption redoes only the bands that had not finished.
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import json
 import os
 import time
@@ -103,13 +102,11 @@ _SETTINGS_NOT_IN_KEY = ("checkpoint", "resume", "checkpoint_every")
 
 
 def _band_key(data, r0, r1, hdr, kw) -> str:
-    """What a finished band's result depends on: its rows, the settings and a probe of its data."""
-    n = data.shape[0] * data.shape[1]
-    flat = data.reshape(n, -1)
-    probe = float(np.asarray(flat[:: max(1, n // 7)], np.float64).sum())
-    settings = sorted((k, repr(v)) for k, v in kw.items() if k not in _SETTINGS_NOT_IN_KEY)
-    text = repr((int(r0), int(r1), [int(x) for x in data.shape], bool(hdr), settings, probe))
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
+    """What a finished band's result depends on: its rows and the settings (:func:`~compressor.encoder.run_key`)."""
+    from .encoder import run_key
+
+    settings = {k: repr(v) for k, v in kw.items() if k not in _SETTINGS_NOT_IN_KEY}
+    return run_key(data, {"rows": [int(r0), int(r1)], "hdr": bool(hdr), "settings": settings})
 
 
 def save_band(path, key: str, m: cbk.MLVQ, raw) -> None:

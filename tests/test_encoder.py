@@ -109,6 +109,8 @@ def test05_resume_equals_uninterrupted(small, tmp_path):
     _assert_same_codebooks(full, res, 0)
     with pytest.raises(ConfigError, match="another input or other settings"):
         compress(data, scheme=2, quality=0.8, backend="numpy", progress=False, checkpoint=str(ck), resume=True)
+    with pytest.raises(ConfigError, match="another input or other settings"):   # same shape, other data
+        compress(data * 0.5, scheme=2, backend="numpy", progress=False, checkpoint=str(ck), resume=True)
 
 
 def test06_options():
@@ -230,6 +232,8 @@ def test13_finished_bands_are_kept_for_resume(small, tmp_path):
     assert redone.metadata["band_time_s"][1] != first.metadata["band_time_s"][1]
     with pytest.raises(ConfigError, match="part0.done: this finished band was written for another input"):
         compress(small, resume=True, **dict(kw, quality=0.8))
+    with pytest.raises(ConfigError, match="part0.done: this finished band was written for another input"):
+        compress(small * 0.5, resume=True, **kw)   # same shape and settings, other data
 
 
 def test14_damaged_band_or_checkpoint_is_a_clear_error(small, tmp_path):
