@@ -8,12 +8,16 @@
 * one codebook set against row bands merged (``--bands-list``, scheme 2d):
   ratio, error and time side by side;
 * a rate-quality plot (C.R.4 against mean texel SSIM over several --quality
-  values) written to docs/img/rate_quality.png.
+  values) written to docs/img/rate_quality.png;
+* ``--compare A.mlvq B.mlvq ...``: instead of all that, the same sizes and
+  errors of files already written by ``mlvq compress`` from ``--input`` (for
+  runs too long to repeat here, such as exhaustive search at 64 x 64).
 
 Usage::
 
     POCL_MAX_PTHREAD_COUNT=1 nice .venv/bin/python bench/compress.py --material wool --texels 8 [--crop 4]
     .venv/bin/python bench/compress.py --input some.resampled.btfc
+    .venv/bin/python bench/compress.py --input some.resampled.btfc --compare exhaustive.mlvq pruned.mlvq
 
 Nothing here is a test: numbers depend on the machine and its load.
 """
@@ -77,6 +81,23 @@ def run(data, hdr, **kw):
     return m, time.perf_counter() - t
 
 
+def compare(data, files):
+    """Sizes, errors and recorded encoder settings of ``.mlvq`` files compressed from ``data``."""
+    from compressor.mlvq_format import read_mlvq
+
+    print("file                 C.R.4     HC       stored   SSIM mean  SSIM min  rel.RMS   preselect  encode s")
+    for f in files:
+        m = read_mlvq(f)
+        if (m.height, m.width) != data.shape[:2]:
+            sys.exit(f"{f}: {m.height} x {m.width} texels, but the input has {data.shape[0]} x {data.shape[1]}")
+        rep = size_report(m)
+        s_mean, s_min, rel = errors(data, m)
+        md = m.metadata
+        print(f"{os.path.basename(f):<20} 1:{rep['cr4']:<7.2f} 1:{rep['hc']:<6.2f} 1:{rep['stored']:<6.2f} "
+              f"{s_mean:.4f}     {s_min:.4f}    {rel:.4f}    {md.get('preselect', '?'):<10} "
+              f"{md.get('time_s', float('nan')):.1f}", flush=True)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--material", default="wool")
@@ -92,9 +113,13 @@ def main(argv=None):
     ap.add_argument("--bands", type=int, default=1,
                     help="row bands (in --jobs processes) for the schemes and preselect parts, both sides alike")
     ap.add_argument("--skip", default="", help="comma list of parts to skip: backends,schemes,preselect,bands,sweep")
+    ap.add_argument("--compare", nargs="+", metavar="FILE.mlvq",
+                    help="only report sizes and errors of these files, compressed from --input")
     args = ap.parse_args(argv)
     skip = set(filter(None, args.skip.split(",")))
     data, hdr = load(args)
+    if args.compare:
+        return compare(data, args.compare)
     N = data.shape[0] * data.shape[1]
     print(f"input: {args.input or args.material} {data.shape[0]}x{data.shape[1]} texels, hdr={hdr}, "
           f"quality {args.quality}")
