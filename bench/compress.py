@@ -55,12 +55,14 @@ def load(args):
     btf = read_btf(path, progress=False)
     if btf.kind != "resampled":
         btf = resample(btf, None, dtype="float32", progress=False)
-    data = np.asarray(btf.data, np.float32)
+    data = btf.data  # crop first: a 256 x 256 float16 file is 5.3 GB mapped, 10.7 GB as float32
     if args.crop:
         data = data[: args.crop, : args.crop]
+    if args.rows_every > 1:
+        data = data[:: args.rows_every]
     if args.rows:
         data = data[: args.rows]
-    return np.ascontiguousarray(data), bool(btf.hdr)
+    return np.ascontiguousarray(data, dtype=np.float32), bool(btf.hdr)
 
 
 def errors(data, m):
@@ -105,6 +107,8 @@ def main(argv=None):
     ap.add_argument("--input", help="use this BTF instead of rendering")
     ap.add_argument("--crop", type=int, default=0, help="use only the top-left CROP x CROP texels")
     ap.add_argument("--rows", type=int, default=0, help="use only the top ROWS rows (full width)")
+    ap.add_argument("--rows-every", type=int, default=1, metavar="K",
+                    help="use every K-th row (before --rows): a sample spread over a large material")
     ap.add_argument("--quality", type=float, default=DEFAULT_QUALITY)
     ap.add_argument("--sweep", default="0.7,0.8,0.9,0.95", help="qualities of the rate-quality plot")
     ap.add_argument("--plot", default=os.path.join(os.path.dirname(__file__), "..", "docs", "img", "rate_quality.png"))
