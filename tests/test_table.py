@@ -107,6 +107,15 @@ def test05_missing_paper_gives_no_rows(tmp_path):
     assert "MLVQ_PAPER" in md
 
 
+def test05b_paper_found_from_a_file_or_its_folder(tmp_path, monkeypatch):
+    text = tmp_path / T.PAPER_FILE
+    text.write_text("wool\t" + "\t".join(["1:2"] * len(T._PAPER_FIELDS)) + "\n", encoding="utf-8")
+    for env in (text, tmp_path):
+        monkeypatch.setenv("MLVQ_PAPER", str(env))
+        assert T.find_paper() == text
+        assert T.read_paper_table()["wool"][T._PAPER_FIELDS[0]] == 2.0
+
+
 def test06_column_group_rejects_unknown_kind():
     with pytest.raises(ValueError, match="kind"):
         T.ColumnGroup("X", [("a", "A", "bogus")], {})

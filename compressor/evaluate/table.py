@@ -108,10 +108,15 @@ def _extra_keys(extra_columns) -> list[str]:
 
 # ----------------------------------------------------------------- the paper
 def find_paper(start=None) -> Path | None:
-    """Locate the paper's text: ``$MLVQ_PAPER``, else ``shared/paper`` beside or inside the checkout."""
+    """Locate the paper's text: ``$MLVQ_PAPER``, else ``shared/paper`` beside or inside the checkout.
+
+    ``$MLVQ_PAPER`` may name the text itself or the folder that holds it
+    (:data:`PAPER_FILE`).
+    """
     env = os.environ.get("MLVQ_PAPER")
     if env:
-        return Path(env)
+        p = Path(env)
+        return p / PAPER_FILE if p.is_dir() else p
     here = Path(start or __file__).resolve()
     for parent in here.parents:
         for cand in (parent / "shared" / "paper" / PAPER_FILE, parent.parent / "shared" / "paper" / PAPER_FILE):
