@@ -614,12 +614,12 @@ def run_key(data, settings: dict) -> str:
     Parameters
     ----------
     data : ndarray
-        The input, texels along the first axis (or the first two).
+        The input, whole texels ``(..., 16, 7, 11, 11, 3)``.
     settings : dict
         JSON-serializable settings.
     """
-    n = int(data.shape[0]) if data.ndim == 6 else int(data.shape[0] * data.shape[1])
-    flat = data.reshape(n, -1)
+    flat = data.reshape(-1, int(np.prod(param.GRID_SHAPE)) * 3)
+    n = flat.shape[0]
     probe = float(np.asarray(flat[:: max(1, n // 7)], np.float64).sum())
     text = json.dumps({"settings": settings, "shape": [int(s) for s in data.shape], "probe": probe}, sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
