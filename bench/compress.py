@@ -186,6 +186,12 @@ def main(argv=None):
         for a, b, q in pts[2]:
             ax.annotate(f"q={q}", (a, b), fontsize=7, textcoords="offset points", xytext=(3, -9))
         ax.set_xscale("log")
+        # plain ratios on the log axis; the default labels (4 x 10^0 ...) run into each other
+        from matplotlib.ticker import FuncFormatter, LogLocator
+
+        ax.xaxis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
+        ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+        ax.xaxis.set_minor_formatter(FuncFormatter(lambda v, _: ""))
         ax.set_xlabel("compression ratio C.R.4 (1:x)")
         ax.set_ylabel("mean texel vector SSIM")
         ax.set_title(f"{args.input and os.path.basename(args.input) or args.material}, "
