@@ -252,3 +252,34 @@ def checkpoint_files(checkpoint: str, parts: int) -> list:
     """The files :func:`compress_parts` may leave for ``--resume``: per band a checkpoint or a finished band."""
     per_band = [f"{checkpoint}.part{p}{end}" for p in range(max(1, parts)) for end in ("", ".done")]
     return [checkpoint] + per_band
+
+
+# ---------------------------------------------------------------------- memory advice
+#: Memory one set of codebooks with its reconstruction caches takes per texel
+#: encoded into it, measured on the rendered materials (docs/compressor.md,
+#: "Full size": about 85 GB for the 65,536 texels of a 256 x 256 wool).
+CACHE_BYTES_PER_TEXEL = 1.3e6
+
+
+def memory_advice(height: int, width: int, jobs: int, bands: int | None, total_bytes: float) -> str | None:
+    """A warning when the codebooks of a run would likely not fit into memory, else ``None``.
+
+    ``jobs`` processes each hold the codebooks of one band of
+    ``ceil(height / bands)`` rows; more than half of ``total_bytes`` for all of
+    them is likely to end in swapping or an out-of-memory kill hours into the
+    run.  The figure per texel depends on the material, so this is advice,
+    not an error; the smallest band count that would fit is suggested.
+    """
+    jobs = max(1, int(jobs))
+    bands = max(1, int(bands or jobs))
+    need = min(jobs, bands) * -(-height // bands) * width * CACHE_BYTES_PER_TEXEL
+    budget = 0.5 * total_bytes
+    if need <= budget:
+        return None
+    procs = jobs if jobs > 1 else 2  # suggest the bands for at least two processes: they also save time
+    rows = max(1, int(budget // (procs * width * CACHE_BYTES_PER_TEXEL)))
+    suggest = -(-height // rows)
+    return (f"{height} x {width} texels in {bands} band(s) on {jobs} process(es) may need about "
+            f"{need / 1e9:.0f} GB for the codebooks (about {CACHE_BYTES_PER_TEXEL / 1e6:.1f} MB per texel held at "
+            f"once), against {total_bytes / 1e9:.0f} GB of memory here; consider --jobs {procs} "
+            f"--bands {suggest} or more (docs/compressor.md, 'Full size')")

@@ -251,3 +251,21 @@ def test14_damaged_band_or_checkpoint_is_a_clear_error(small, tmp_path):
     bad.write_bytes(b"PK\x03\x04 not a whole zip file")
     with pytest.raises(BTFFormatError, match="one.ckpt"):
         compress(small[:1], scheme=2, backend="numpy", progress=False, checkpoint=str(bad), resume=True)
+
+
+def test15_memory_advice_closed_form():
+    """The warning of mlvq compress: codebooks held at once against half the memory, and a band count that fits."""
+    from compressor.parts import CACHE_BYTES_PER_TEXEL as C
+    from compressor.parts import memory_advice
+
+    gib24 = 24 * 2 ** 30
+    msg = memory_advice(256, 256, 1, None, gib24)
+    # 65,536 texels x 1.3 MB = 85 GB; half of 24 GiB is 12.9 GB -> 19 rows per band for 2 processes -> 14 bands
+    assert "about 85 GB" in msg and "--jobs 2 --bands 14" in msg
+    rows = -(-256 // 14)
+    assert 2 * rows * 256 * C <= 0.5 * gib24 < 2 * (rows + 1) * 256 * C
+    assert memory_advice(256, 256, 2, 14, gib24) is None          # the suggestion itself fits
+    assert memory_advice(256, 256, 2, 256, gib24) is None         # the measured 256-band run
+    assert memory_advice(256, 256, 2, 13, gib24) is not None      # 20 rows x 2 processes does not
+    assert memory_advice(64, 64, 1, None, gib24) is None          # 4,096 texels: 5.3 GB
+    assert "--jobs 3" in memory_advice(256, 256, 3, 3, gib24)     # keeps the user's process count

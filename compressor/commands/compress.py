@@ -80,6 +80,15 @@ def run(args) -> int:
     if str(args.scheme).lower() != "best":
         encoder.parse_scheme(args.scheme)
     with _resampled(args.input, not args.quiet) as btf:
+        if str(args.scheme).lower() != "best":
+            import sys
+
+            from ..parts import memory_advice
+
+            total = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+            advice = memory_advice(btf.data.shape[0], btf.data.shape[1], args.jobs, args.bands, total)
+            if advice:
+                print(f"mlvq compress: warning: {args.input}: {advice}", file=sys.stderr)
         m = encoder.compress(btf, scheme=args.scheme, quality=quality, backend=args.backend,
                              progress=not args.quiet, checkpoint=ckpt, resume=args.resume,
                              preselect=preselect, thresholds=overrides, checkpoint_every=args.checkpoint_every,
