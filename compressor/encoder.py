@@ -40,7 +40,6 @@ import itertools
 import json
 import os
 import time
-import zipfile
 
 import numpy as np
 
@@ -781,12 +780,12 @@ def _save_checkpoint(path, key, enc, tex_idx, tex_scale, done, elapsed):
 
 
 def _load_checkpoint(path, key, enc, tex_idx, tex_scale):
-    from .errors import BTFFormatError
+    from .errors import NPZ_READ_ERRORS, BTFFormatError
 
     try:
         with np.load(path, allow_pickle=False) as z:
             st = {k: z[k] for k in z.files}
-    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as e:
+    except NPZ_READ_ERRORS as e:
         raise BTFFormatError(path, "checkpoint", "a checkpoint written by mlvq compress", f"unreadable ({e})") from None
     if str(st.get("key")) != key:
         raise ConfigError(f"{path}: checkpoint was written for another input or other settings; "

@@ -7,6 +7,12 @@ message and exits with status 2, without a traceback.
 from __future__ import annotations
 
 import os
+import zipfile
+
+#: What ``np.load`` of a damaged ``.npz`` (a checkpoint or a saved band) raises:
+#: a truncated zip, a missing member, a short read.  Caught in one place each
+#: and turned into a :class:`BTFFormatError` naming the file.
+NPZ_READ_ERRORS = (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile)
 
 
 class BTFFormatError(ValueError):

@@ -21,7 +21,6 @@ import contextlib
 import json
 import os
 import time
-import zipfile
 
 import numpy as np
 
@@ -129,13 +128,13 @@ def save_band(path, key: str, m: cbk.MLVQ, raw) -> None:
 
 def load_band(path, key: str):
     """``(MLVQ, raw scales)`` of a band saved by :func:`save_band`; a clear error if it is another run's."""
-    from .errors import BTFFormatError, ConfigError
+    from .errors import NPZ_READ_ERRORS, BTFFormatError, ConfigError
 
     try:
         with np.load(path, allow_pickle=False) as z:
             a = {k: z[k] for k in z.files}
         head, meta = json.loads(str(a["head"])), json.loads(str(a["meta"]))
-    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as e:
+    except NPZ_READ_ERRORS as e:
         raise BTFFormatError(path, "finished band", "a band saved by mlvq compress --jobs", f"unreadable ({e})") from None
     if str(a["key"]) != key:
         raise ConfigError(f"{path}: this finished band was written for another input or other settings; "
