@@ -4,6 +4,7 @@ from __future__ import annotations
 import contextlib
 import os
 import signal
+import sys
 import tempfile
 
 
@@ -77,12 +78,11 @@ def run(args) -> int:
 
         raise ConfigError("--window and --preselect must be >= 0, --jobs and --bands >= 1")
     ckpt = args.output + ".ckpt"
-    if str(args.scheme).lower() != "best":
+    best = str(args.scheme).lower() == "best"
+    if not best:
         encoder.parse_scheme(args.scheme)
     with _resampled(args.input, not args.quiet) as btf:
-        if str(args.scheme).lower() != "best":
-            import sys
-
+        if not best:
             from ..parts import memory_advice
 
             total = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
