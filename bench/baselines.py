@@ -6,7 +6,7 @@ Usage::
         [--scheme 2] [--quality 0.9] [--backend opencl] [--no-mlvq] [--crop N]
     nice .venv/bin/python bench/baselines.py --input X.resampled.btfc --points POINTS.json [--crop N]
 
-MLVQ (:func:`compressor.encoder.compress`, when importable) compresses the
+MLVQ (:func:`compressor.vq.compress`, when importable) compresses the
 material first; the baselines are then encoded at MLVQ's C.R.4 and HC byte
 sizes (:func:`compressor.baselines.run`), so all rows store about the same
 number of bytes.  Printed per row: bytes, ratio, encode and decode seconds, and
@@ -41,7 +41,7 @@ from compressor.container import BTF, open_btf
 def _mlvq(btf, scheme, quality, backend):
     try:
         from compressor.codebooks import decode_texels
-        from compressor.encoder import compress
+        from compressor.vq import compress
         from compressor.sizes import size_report
     except ImportError as e:
         print(f"MLVQ encoder not importable ({e}); baselines only")

@@ -35,7 +35,7 @@ import numpy as np
 from compressor import colour
 from compressor import parameterization as param
 from compressor.codebooks import decode_at, decode_texels
-from compressor.encoder import DEFAULT_QUALITY, compress
+from compressor.vq import DEFAULT_QUALITY, compress
 from compressor.sizes import size_report
 from compressor.ssim import vector_ssim
 

@@ -1,114 +1,142 @@
-"""Encoder speed of the working tree against an earlier commit, measured side by side in one run.
+"""Encoder speed of the working tree against an earlier commit, on the same input, in one run.
 
-Both encoders compress the same resampled input with the same settings, each
-in its own subprocess (the old one from ``git archive REV compressor``),
-alternating ``--repeat`` times so that a change of machine load hits both.
-Prints texels/s of each run, the median ratio, and whether the codebooks are
-identical (indices exactly, floats within 1e-6).
+Both encoders compress the same resampled input with their default settings
+(one codebook set, scheme ``--scheme``), each in its own subprocess (the old
+one from ``git archive REV compressor``).  For every quality it prints the
+texels/s of each, the rate over the first and the last tenth of the texels
+(does the cost per texel grow with the codebooks?), the ratio new / old, and
+C.R.4 / HC of both files.
+
+The old encoder can take hours at 64 x 64; its result (timings and sizes) is
+kept in ``.cache/bench/encoder_speed/`` under a key of the revision, the input
+file (size and modification time) and the settings, so a rerun measures only
+the new encoder unless ``--fresh`` is given.  The printout says which figures
+came from the cache and when they were measured.
 
 Usage::
 
-    POCL_MAX_PTHREAD_COUNT=1 nice .venv/bin/python bench/encoder_speed.py --input w8r.btfc --rev f448080
+    .venv/bin/python bench/encoder_speed.py --input wool64r.btfc --quality 0.9 0.6
 
-Nothing here is a test: numbers depend on the machine and its load.
+Nothing here is a test: numbers depend on the machine and its load
+(the load average is printed with every run).
 """
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
-import statistics
 import subprocess
 import sys
 import tempfile
-
-import numpy as np
+import time
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+CACHE = os.path.join(ROOT, ".cache", "bench", "encoder_speed")
 
-#: Run in a subprocess with the tree to test first on sys.path.
+#: Run in a subprocess with the tree to measure first on sys.path.
 CHILD = r"""
 import sys, time, json
-sys.path.insert(0, sys.argv[1])
+tree, path, scheme, crop, quality = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4]), float(sys.argv[5])
+sys.path.insert(0, tree)
 import numpy as np
 import compressor
-assert compressor.__file__.startswith(sys.argv[1]), compressor.__file__
+assert compressor.__file__.startswith(tree), compressor.__file__
 from compressor.container import open_btf
-from compressor.encoder import compress
-btf = open_btf(sys.argv[2])
-data = np.asarray(btf.data)
-crop = int(sys.argv[5])
+try:
+    from compressor.vq import compress
+except ImportError:  # before the engine moved into compressor/vq
+    from compressor.encoder import compress
+from compressor.sizes import size_report
+btf = open_btf(path)
+data = btf.data
 if crop:
     data = data[:crop, :crop]
-t = time.perf_counter()
-m = compress(data, scheme=int(sys.argv[4]), backend="numpy", progress=False, hdr=btf.hdr)
-dt = time.perf_counter() - t
-d = {"texel_index": m.texel_index, "texel_scale": m.texel_scale, "lum_values": m.lum_values,
-     "chroma_points": m.chroma_points, "M": m.M}
-for lv, L in m.lum.items():
-    d[f"lum{lv}.index"], d[f"lum{lv}.scale"] = L.index, L.scale
-for lv, L in m.chroma.items():
-    d[f"chroma{lv}.index"] = L.index
-for lv, L in m.upper.items():
-    d[f"U{lv}.index"], d[f"U{lv}.scale"] = L.index, L.scale
-np.savez(sys.argv[3], **d)
-print(json.dumps({"seconds": dt, "texels": int(data.shape[0] * data.shape[1])}))
+N = data.shape[0] * data.shape[1]
+marks = []
+t0 = time.perf_counter()
+m = compress(data, scheme=scheme, quality=quality, backend="numpy", progress=False, hdr=btf.hdr,
+             on_progress=lambda done: marks.append((done, time.perf_counter() - t0)))
+dt = time.perf_counter() - t0
+rep = size_report(m)
+print(json.dumps({"seconds": dt, "texels": N, "marks": marks, "cr4": rep["cr4"], "hc": rep["hc"],
+                  "cr4_bytes": rep["cr4_bytes"], "books": m.codebook_sizes(),
+                  "load": open("/proc/loadavg").read().split()[:3]}))
 """
 
 
-def same_codebooks(a_path, b_path) -> list:
-    """Names of arrays that differ (indices exactly, floats beyond 1e-6); empty when identical."""
-    a, b = np.load(a_path), np.load(b_path)
-    bad = sorted(set(a.files) ^ set(b.files))
-    for k in sorted(set(a.files) & set(b.files)):
-        x, y = a[k], b[k]
-        if x.shape != y.shape:
-            bad.append(k)
-        elif x.dtype.kind in "uib":
-            if not np.array_equal(x, y):
-                bad.append(k)
-        elif not np.allclose(x, y, rtol=0, atol=1e-6):
-            bad.append(k)
-    return bad
+def tenth_rates(marks, n):
+    """Texels/s over the first and the last tenth of the texels, from ``(texels done, seconds)`` marks."""
+    def at(k):  # seconds when k texels were done (first mark at or after k)
+        for done, s in marks:
+            if done >= k:
+                return done, s
+        return marks[-1]
+    a, ta = at(n // 10)
+    b, tb = at(n - n // 10)
+    first = a / ta if ta > 0 else float("nan")
+    last = (marks[-1][0] - b) / (marks[-1][1] - tb) if marks[-1][1] > tb else float("nan")
+    return first, last
+
+
+def run_child(tree, args, quality):
+    res = subprocess.run([sys.executable, "-c", CHILD, tree, args.input, str(args.scheme), str(args.crop), str(quality)],
+                         capture_output=True, text=True, cwd=tempfile.gettempdir())
+    if res.returncode:
+        sys.stderr.write(res.stderr)
+        raise SystemExit(f"encoder in {tree} failed")
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+def cache_key(args, quality):
+    st = os.stat(args.input)
+    text = json.dumps([args.rev, os.path.abspath(args.input), st.st_size, int(st.st_mtime), args.scheme, args.crop, quality])
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--input", required=True, help="resampled .btfc")
-    ap.add_argument("--rev", default="f448080", help="git revision to compare against (default: before the speed-ups)")
-    ap.add_argument("--new", default=None, help="git revision to measure instead of the working tree")
+    ap.add_argument("--rev", default="6eb9cd1", help="git revision to compare against (default: the last banded encoder)")
     ap.add_argument("--scheme", type=int, default=2)
+    ap.add_argument("--quality", type=float, nargs="+", default=[0.9])
     ap.add_argument("--crop", type=int, default=0, help="use the top-left CROP x CROP texels (0: all)")
-    ap.add_argument("--repeat", type=int, default=2)
+    ap.add_argument("--fresh", action="store_true", help="rerun the old encoder even if its result is cached")
+    ap.add_argument("--only-old", action="store_true", help="run (and cache) the old encoder only")
     args = ap.parse_args(argv)
     tmp = tempfile.mkdtemp(prefix="bench-encoder-speed-")
-    def tree(rev, name):
-        path = os.path.join(tmp, name)
-        os.makedirs(path)
-        arch = subprocess.run(["git", "-C", ROOT, "archive", rev, "compressor"], check=True, capture_output=True).stdout
-        subprocess.run(["tar", "-x", "-C", path], input=arch, check=True)
-        return path
-
-    old = tree(args.rev, "old")
-    new = tree(args.new, "new") if args.new else ROOT
-    new_name = args.new or "working tree"
-    rates = {"old": [], "new": []}
-    outs = {}
-    for r in range(args.repeat):
-        for name, path in (("old", old), ("new", new)):
-            out = os.path.join(tmp, f"{name}{r}.npz")
-            res = subprocess.run([sys.executable, "-c", CHILD, path, args.input, out, str(args.scheme), str(args.crop)],
-                                 check=True, capture_output=True, text=True, cwd=tmp)
-            info = json.loads(res.stdout.strip().splitlines()[-1])
-            rate = info["texels"] / info["seconds"]
-            rates[name].append(rate)
-            outs[name] = out
-            print(f"run {r + 1} {name:3s} ({args.rev if name == 'old' else new_name}): "
-                  f"{info['seconds']:7.1f} s  {rate:6.2f} texels/s", flush=True)
-    bad = same_codebooks(outs["old"], outs["new"])
-    ratio = statistics.median(n / o for n, o in zip(rates["new"], rates["old"]))
-    print(f"median speed-up new / old: {ratio:.2f}x; codebooks identical: {'yes' if not bad else 'NO: ' + ', '.join(bad)}")
-    return 0 if not bad else 1
+    arch = subprocess.run(["git", "-C", ROOT, "archive", args.rev, "compressor"], check=True, capture_output=True).stdout
+    old_tree = os.path.join(tmp, "old")
+    os.makedirs(old_tree)
+    subprocess.run(["tar", "-x", "-C", old_tree], input=arch, check=True)
+    os.makedirs(CACHE, exist_ok=True)
+    rows = []
+    for q in args.quality:
+        cfile = os.path.join(CACHE, cache_key(args, q) + ".json")
+        if os.path.exists(cfile) and not args.fresh:
+            old = json.load(open(cfile))
+            old_note = f"cached, measured {old['when']}"
+        else:
+            old = run_child(old_tree, args, q)
+            old["when"] = time.strftime("%Y-%m-%d %H:%M")
+            json.dump(old, open(cfile, "w"))
+            old_note = "measured now"
+        if args.only_old:
+            print(f"q {q}: old {old['texels'] / old['seconds']:.2f} texels/s ({old['seconds']:.0f} s), C.R.4 1:{old['cr4']:.1f}")
+            continue
+        new = run_child(ROOT, args, q)
+        for name, r, note in (("old", old, old_note), ("new", new, "measured now")):
+            f, last = tenth_rates(r["marks"], r["texels"])
+            rows.append((q, name, r["texels"] / r["seconds"], f, last, r["seconds"], r["cr4"], r["hc"], note,
+                         " ".join(r["load"])))
+        print(f"q {q}: new / old texels/s = {(new['texels'] / new['seconds']) / (old['texels'] / old['seconds']):.1f}x", flush=True)
+    if rows:
+        print(f"\n{args.input}, scheme {args.scheme}d, old = {args.rev}, new = working tree\n")
+        print("| quality | encoder | texels/s | first tenth | last tenth | seconds | C.R.4 | HC | load (1, 5, 15 min) | note |")
+        print("|---|---|---|---|---|---|---|---|---|---|")
+        for q, name, rate, f, last, s, cr4, hc, note, load in rows:
+            print(f"| {q} | {name} | {rate:.2f} | {f:.2f} | {last:.2f} | {s:.0f} | 1:{cr4:.1f} | 1:{hc:.1f} | {load} | {note} |")
+    return 0
 
 
 if __name__ == "__main__":

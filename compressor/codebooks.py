@@ -1,7 +1,6 @@
 """The MLVQ codebook structure in memory, the PDF decomposition, and the numpy decoder.
 
-This is the contract between the encoder (:mod:`compressor.vq_reference`,
-:mod:`compressor.vq_opencl`), the file format (:mod:`compressor.mlvq_format`)
+This is the contract between the encoder (:mod:`compressor.vq`), the file format (:mod:`compressor.mlvq_format`)
 and the plugin (:mod:`mitsuba_btf`).
 
 Levels (mlvq-reference.md section 3)

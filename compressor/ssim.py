@@ -19,7 +19,7 @@ A candidate matches an entry when SSIM >= the level's threshold; among
 several, the largest SSIM wins, ties going to the lowest index.
 
 This module is the reference the fast paths are tested against:
-:mod:`compressor.vq_reference` (vectorized numpy with cached window
+:mod:`compressor.vq.score` (vectorized numpy with cached window
 statistics) and ``kernels/ssim.cl`` (OpenCL).
 
 References

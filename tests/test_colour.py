@@ -27,9 +27,9 @@ def test01_round_trip(model, hdr):
 
 @pytest.mark.parametrize("model,hdr", [("ycbcr-ratio", False), ("luv-ratio", True)])
 def test02_opencl_kernel_equals_numpy(cl_ctx, model, hdr):
-    from compressor.vq_opencl import OpenCLCore
+    from compressor.vq.opencl import OpenCLScorer
 
-    core = OpenCLCore(cl_ctx, min_work=0)
+    core = OpenCLScorer(cl_ctx, min_work=0)
     rgb = _rgb(seed=1, hdr=hdr).reshape(40, 100, 3)
     y0, c0 = colour.rgb_to_lum_chroma(rgb, model)
     y1, c1 = core.colour(rgb, model)

@@ -12,7 +12,7 @@ from btf_fixtures import synthetic_btf
 from compressor import parameterization as param
 from compressor.cli import main
 from compressor.container import BTF, save_btf
-from compressor.encoder import compress
+from compressor.vq import compress
 from compressor.mlvq_format import quantize_mlvq, read_mlvq
 
 
@@ -142,7 +142,7 @@ def test05_bands_on_several_processes(resampled, tmp_path, capsys):
     assert got.metadata["bands"] == 3 and got.metadata["jobs"] == 2
     assert not [p for p in os.listdir(tmp_path) if ".ckpt" in p]
     for bad, msg in ((["--jobs", "0"], "--jobs and --bands >= 1"), (["--bands", "0"], "--jobs and --bands >= 1"),
-                     (["--window", "-1"], "--window and --preselect must be >= 0"),
+                     (["--preselect", "-1"], "--preselect must be >= 0"),
                      (["--scheme", "best", "--jobs", "2"], "use --jobs/--bands with one scheme")):
         capsys.readouterr()
         assert main(["compress", str(src), "-o", str(tmp_path / "x.mlvq"), *bad]) == 2

@@ -8,10 +8,11 @@ from btf_fixtures import synthetic_btf
 from compressor import colour
 from compressor import parameterization as param
 from compressor.codebooks import decode_at, decode_texels
-from compressor.encoder import compress, parse_scheme, parse_threshold, thresholds_for
+from compressor.vq import compress, parse_scheme, parse_threshold, thresholds_for
 from compressor.errors import ConfigError
 from compressor.mlvq_format import quantize_mlvq
 from compressor.ssim import vector_ssim
+from compressor.vq.chroma import node_error
 
 
 @pytest.fixture(scope="module")
@@ -19,10 +20,11 @@ def small():
     return synthetic_btf(4, 4, seed=1, repeats=3)
 
 
-def _texel_ssim(ref_rgb, m):
-    """Vector SSIM (up to scale) of each decoded texel's luminance, largest chroma error, texel scale error.
+def _texel_ssim(ref_rgb, m, mode="wrms"):
+    """Vector SSIM (up to scale) of each decoded texel's luminance, its largest chroma error, texel scale error.
 
-    Chroma is compared as stored (decode_at), not re-derived from clamped RGB.
+    Chroma is compared as stored (decode_at), not re-derived from clamped RGB; the error is the
+    encoder's (``mode``), computed here per texel by :func:`compressor.vq.chroma.node_error`.
     """
     g = np.meshgrid(*[np.arange(n) for n in param.GRID_SHAPE], indexing="ij")
     y1, c1 = decode_at(m, np.arange(m.n_texels).reshape(-1, 1, 1, 1, 1), *g)
@@ -30,7 +32,7 @@ def _texel_ssim(ref_rgb, m):
     y0, c0 = colour.rgb_to_lum_chroma(ref_rgb.reshape(m.n_texels, -1, 3), m.colour_model)
     s = np.array([vector_ssim(y0[i:i + 1], y1[i:i + 1])[0, 0] for i in range(m.n_texels)])
     scale_err = np.abs(y1.sum(1) / y0.sum(1) - 1)
-    return s, np.abs(c1 - c0).max(), scale_err
+    return s, node_error(c0, y0, c1, mode).max(), scale_err
 
 
 def _assert_same_codebooks(a, b, tol):
@@ -71,10 +73,10 @@ def test01_every_scheme_decodes_within_thresholds(small, scheme):
 @pytest.mark.parametrize("scheme", [1, 2, 4])
 def test02_opencl_builds_the_same_codebooks(small, scheme, cl_ctx):
     """Identical indices; floats within 1e-6 relative (in practice bit-identical)."""
-    from compressor.vq_opencl import OpenCLCore
+    from compressor.vq.opencl import OpenCLScorer
 
     a = compress(small, scheme=scheme, quality=0.9, backend="numpy", progress=False, preselect=4)
-    b = compress(small, scheme=scheme, quality=0.9, backend=OpenCLCore(cl_ctx, min_work=0), progress=False,
+    b = compress(small, scheme=scheme, quality=0.9, backend=OpenCLScorer(cl_ctx, min_work=0), progress=False,
                  preselect=4)
     assert a.metadata["backend"] == "numpy" and b.metadata["backend"] == "opencl"
     _assert_same_codebooks(a, b, 1e-6)
@@ -148,51 +150,33 @@ def test08_hdr_uses_its_colour_model_and_keeps_the_promise():
 
 def test09_backends_agree_with_large_codebooks(cl_ctx):
     """Noisy data and strict low-level thresholds: thousands of P1 entries, preselection active."""
-    from compressor.vq_opencl import OpenCLCore
+    from compressor.vq.opencl import OpenCLScorer
 
     data = synthetic_btf(1, 2, seed=9, repeats=0, noise=0.15)
     kw = dict(scheme=2, progress=False, preselect=4, thresholds={1: 0.998, 2: 0.99, "chroma": 0.1})
     a = compress(data, backend="numpy", **kw)
-    b = compress(data, backend=OpenCLCore(cl_ctx, min_work=0), **kw)
+    b = compress(data, backend=OpenCLScorer(cl_ctx, min_work=0), **kw)
     assert 200 < a.codebook_sizes()["P1"] < 2464          # some sharing, far from none or all
     _assert_same_codebooks(a, b, 1e-6)
 
 
 def test10_auto_backend_picks_opencl_only_with_a_gpu(monkeypatch):
     from compressor import opencl
-    from compressor.encoder import auto_backend, make_core
+    from compressor.vq import auto_backend, make_scorer
 
     monkeypatch.delenv(opencl.ENV_VAR, raising=False)
     import pyopencl as cl
 
     has_gpu = any(d.type & cl.device_type.GPU for _, d in opencl.list_devices())
     assert auto_backend() == ("opencl" if has_gpu else "numpy")
-    assert make_core("auto").name == auto_backend()
+    assert make_scorer("auto").name == auto_backend()
     monkeypatch.setenv(opencl.ENV_VAR, "cpu")
     assert auto_backend() == "opencl"
 
 
-def test11_search_window(cl_ctx):
-    """Only the most recent entries are searched: a window wider than every book changes nothing,
-    a narrow one still keeps every threshold's promise, and both backends search the same entries."""
-    from compressor.vq_opencl import OpenCLCore
-
-    data = synthetic_btf(1, 2, seed=9, repeats=0, noise=0.15)
-    kw = dict(scheme=2, progress=False, preselect=4, thresholds={1: 0.998, 2: 0.99, "chroma": 0.1})
-    full = compress(data, backend="numpy", window=0, **kw)
-    _assert_same_codebooks(full, compress(data, backend="numpy", window=10 ** 6, **kw), 0)
-    narrow = compress(data, backend="numpy", window=64, **kw)
-    assert narrow.metadata["window"] == 64
-    # fewer entries to reuse: the level-1 book can only grow
-    assert narrow.codebook_sizes()["P1"] > full.codebook_sizes()["P1"]
-    s, cerr, _ = _texel_ssim(data, narrow)
-    assert s.min() >= thresholds_for(0.9)[4] - 1e-6 and cerr <= 0.1 + 1e-3
-    _assert_same_codebooks(narrow, compress(data, backend=OpenCLCore(cl_ctx, min_work=0), window=64, **kw), 1e-6)
-
-
 def test12_bands_merge_into_one_file(small):
     """--jobs: row bands encoded apart and merged decode texel by texel as each band alone."""
-    from compressor.parts import bands
+    from compressor.vq.bands import bands
 
     assert bands(5, 2) == [(0, 2), (2, 5)] and bands(1, 4) == [(0, 1)]
     m = compress(small, scheme=3, backend="numpy", progress=False, jobs=2)
@@ -255,8 +239,8 @@ def test14_damaged_band_or_checkpoint_is_a_clear_error(small, tmp_path):
 
 def test15_memory_advice_closed_form():
     """The warning of mlvq compress: codebooks held at once against half the memory, and a band count that fits."""
-    from compressor.parts import CACHE_BYTES_PER_TEXEL as C
-    from compressor.parts import memory_advice
+    from compressor.vq.bands import CACHE_BYTES_PER_TEXEL as C
+    from compressor.vq.bands import memory_advice
 
     gib24 = 24 * 2 ** 30
     msg = memory_advice(256, 256, 1, None, gib24)

@@ -1,9 +1,9 @@
-"""The vector SSIM (compressor.ssim) and its fast numpy form (vq_reference) against a loop implementation."""
+"""The vector SSIM (compressor.ssim) and its fast pair form (compressor.vq.score) against a loop implementation."""
 import numpy as np
 import pytest
 
 from compressor.ssim import K1, K2, WINDOW, data_range, to_mean_one, vector_ssim
-from compressor.vq_reference import Book, NumpyCore, candidate_stats
+from compressor.vq.score import LumCandidates, LumEntries, NumpyScorer
 
 
 def loop_ssim(x, y):
@@ -56,23 +56,15 @@ def test03_rejects_mismatched_lengths():
         vector_ssim(np.ones((1, 11)), np.ones((1, 22)))
 
 
-@pytest.mark.parametrize("n", [11, 121, 847])
-def test04_numpy_core_equals_reference(n):
-    """float32 window products: within 5e-6 of the float64 definition."""
+@pytest.mark.parametrize("n", [11, 121, 847, 13552])
+def test04_pair_scores_equal_reference(n):
+    """float32 window products, float64 sums: within 5e-6 of the float64 definition, rounded to 6 decimals."""
     rng = np.random.default_rng(7 + n)
-    book = Book("X", n, 0, lum=True, chroma=False, scaled=False)
-    entries = rng.uniform(0, 1, (40, n)).astype(np.float32)
+    entries = rng.uniform(0, 1, (12, n)).astype(np.float32)
     entries[3] = 0.0                                       # an all-zero entry
-    book.append(rl=entries)
     cand = np.concatenate([rng.uniform(0, 2, (5, n)), entries[:2] * 3, np.zeros((1, n))]).astype(np.float32)
-    a, L = candidate_stats(cand)
-    core = NumpyCore()
     ref = vector_ssim(cand, entries)
-    np.testing.assert_allclose(core.ssim(book, cand, a, L, book.count), ref, atol=5e-6)
-    ids = rng.integers(0, 40, (len(cand), 6))
-    np.testing.assert_allclose(core.ssim(book, cand, a, L, book.count, ids=ids),
-                               np.take_along_axis(ref, ids, 1), atol=5e-6)
-    m1 = to_mean_one(cand)
-    m2 = to_mean_one(entries)
-    d = ((m1[:, None] - m2[None]) ** 2).sum(-1)
-    np.testing.assert_allclose(core.l2(book, cand, a, book.count), d, rtol=1e-4, atol=1e-3)
+    rows, cols = np.meshgrid(np.arange(len(cand)), np.arange(len(entries)), indexing="ij")
+    got = NumpyScorer().ssim_pairs(LumCandidates(cand), rows.ravel(), LumEntries(entries), cols.ravel())
+    np.testing.assert_allclose(got.reshape(ref.shape), ref, atol=5e-6)
+    assert np.array_equal(got, np.round(got, 6))

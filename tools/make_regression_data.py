@@ -105,7 +105,7 @@ def render_sphere(btf_file, light: str, variant: str, *, seed: int = SEED, **kw)
 
 def make_mlvq(out: Path) -> dict:
     """Synthesize, resample and compress the regression material into ``out``; returns its size report."""
-    from compressor import cli, encoder, mlvq_format, resample, sizes
+    from compressor import cli, mlvq_format, resample, sizes, vq
     from compressor.readers import read_btf
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -114,7 +114,7 @@ def make_mlvq(out: Path) -> dict:
                      "--seed", "0", "--no-progress"]):
             raise SystemExit("mlvq synth failed")
         res = resample.resample(read_btf(measured_path), Path(tmp) / "wool.resampled.btfc", progress=False)
-        m = encoder.compress(res, scheme=2, quality=0.9, progress=False)
+        m = vq.compress(res, scheme=2, quality=0.9, progress=False)
     mlvq_format.write_mlvq(out, m)
     return sizes.size_report(m)
 

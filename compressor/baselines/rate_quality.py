@@ -6,7 +6,7 @@ One material, one figure (``docs/img/baselines/rate_quality_<material>.png``):
   :func:`default_components` gives a byte budget ``fmf.file_bytes(nc)``, and
   both baselines are encoded at that budget by :func:`compressor.baselines.run`
   (so the two curves are sampled at the same sizes);
-* MLVQ, when the encoder (:func:`compressor.encoder.compress`) is importable,
+* MLVQ, when the encoder (:func:`compressor.vq.compress`) is importable,
   over a few ``--quality`` values per scheme: C.R.4 per scheme, and MLVQ+HC
   (per quality, the scheme with the largest Huffman-coded ratio).
 
@@ -89,7 +89,7 @@ def mlvq_points(resampled, *, qualities=DEFAULT_QUALITIES, schemes=DEFAULT_SCHEM
                 progress: bool = True) -> list[dict]:
     """MLVQ per scheme and quality: C.R.4 points, and per quality the best HC point.
 
-    Returns an empty list when :mod:`compressor.encoder` or :mod:`compressor.sizes`
+    Returns an empty list when :mod:`compressor.vq` or :mod:`compressor.sizes`
     is not importable (the baselines work without the encoder).
 
     Returns
@@ -101,7 +101,7 @@ def mlvq_points(resampled, *, qualities=DEFAULT_QUALITIES, schemes=DEFAULT_SCHEM
     """
     try:
         from ..codebooks import decode_texels
-        from ..encoder import compress
+        from ..vq import compress
         from ..sizes import size_report
     except ImportError:
         return []

@@ -20,18 +20,18 @@ def register(subparsers) -> None:
                                                   "(all four, the smallest file wins) [2d]")
     p.add_argument("--quality", type=float, default=None,
                    help="target vector SSIM of a texel in (0, 1]; lower levels get stricter thresholds [0.9]")
+    p.add_argument("--chroma-error", choices=("wrms", "max"), default="wrms",
+                   help="chroma error: luminance-weighted RMS (wrms) or largest difference (max) [wrms]")
     p.add_argument("--threshold", action="append", default=[], metavar="LEVEL=V",
                    help="expert override of one threshold: LEVEL 1-4 (SSIM) or chroma (tolerance); repeatable")
     p.add_argument("--backend", choices=("auto", "opencl", "numpy"), default="auto",
                    help="scoring backend; auto = opencl where a GPU exists (or MLVQ_OPENCL_DEVICE is set), "
                         "else numpy [auto]")
     p.add_argument("--preselect", type=int, default=None,
-                   help="L2 nearest candidates kept before exact SSIM; 0 = exhaustive search [16]")
-    p.add_argument("--window", type=int, default=None, metavar="N",
-                   help="search only the N most recent entries of each codebook; 0 = all [16384]")
+                   help="candidates the search index proposes per node before exact scoring; 0 = exhaustive [16]")
     p.add_argument("--jobs", type=int, default=1, metavar="N",
                    help="encode N row bands in parallel processes, each with its own codebooks, "
-                        "and merge them into one file [1]")
+                        "and merge them into one file [1: one codebook set for the whole input]")
     p.add_argument("--bands", type=int, default=None, metavar="N",
                    help="row bands encoded apart (default: --jobs); more bands than jobs bound the memory, "
                         "since a process holds one band's codebooks at a time")
@@ -64,38 +64,37 @@ def _resampled(path, progress):
 
 
 def run(args) -> int:
-    from .. import encoder
+    from .. import vq
     from ..mlvq_format import write_mlvq
 
     signal.signal(signal.SIGTERM, _terminate_as_interrupt)
-    quality = encoder.DEFAULT_QUALITY if args.quality is None else args.quality
-    overrides = dict(encoder.parse_threshold(t) for t in args.threshold)
-    encoder.thresholds_for(quality, overrides)  # option errors before any work
-    preselect = encoder.DEFAULT_PRESELECT if args.preselect is None else args.preselect
-    window = encoder.DEFAULT_WINDOW if args.window is None else args.window
-    if window < 0 or preselect < 0 or args.jobs < 1 or (args.bands is not None and args.bands < 1):
+    quality = vq.DEFAULT_QUALITY if args.quality is None else args.quality
+    overrides = dict(vq.parse_threshold(t) for t in args.threshold)
+    vq.thresholds_for(quality, overrides)  # option errors before any work
+    preselect = vq.DEFAULT_PRESELECT if args.preselect is None else args.preselect
+    if preselect < 0 or args.jobs < 1 or (args.bands is not None and args.bands < 1):
         from ..errors import ConfigError
 
-        raise ConfigError("--window and --preselect must be >= 0, --jobs and --bands >= 1")
+        raise ConfigError("--preselect must be >= 0, --jobs and --bands >= 1")
     ckpt = args.output + ".ckpt"
     best = str(args.scheme).lower() == "best"
     if not best:
-        encoder.parse_scheme(args.scheme)
+        vq.parse_scheme(args.scheme)
     with _resampled(args.input, not args.quiet) as btf:
         if not best:
-            from ..parts import memory_advice
+            from ..vq.bands import memory_advice
 
             total = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
             advice = memory_advice(btf.data.shape[0], btf.data.shape[1], args.jobs, args.bands, total)
             if advice:
                 print(f"mlvq compress: warning: {args.input}: {advice}", file=sys.stderr)
-        m = encoder.compress(btf, scheme=args.scheme, quality=quality, backend=args.backend,
-                             progress=not args.quiet, checkpoint=ckpt, resume=args.resume,
-                             preselect=preselect, thresholds=overrides, checkpoint_every=args.checkpoint_every,
-                             window=window, jobs=args.jobs, bands=args.bands)
+        m = vq.compress(btf, scheme=args.scheme, quality=quality, backend=args.backend,
+                        progress=not args.quiet, checkpoint=ckpt, resume=args.resume,
+                        preselect=preselect, thresholds=overrides, checkpoint_every=args.checkpoint_every,
+                        jobs=args.jobs, bands=args.bands, chroma_mode=args.chroma_error)
     m.metadata["source"] = os.path.basename(os.fspath(args.input))
     sizes = write_mlvq(args.output, m, huffman=not args.no_huffman)
-    from ..parts import checkpoint_files
+    from ..vq.bands import checkpoint_files
 
     for f in checkpoint_files(ckpt, max(args.jobs, args.bands or 1)):
         with contextlib.suppress(FileNotFoundError):

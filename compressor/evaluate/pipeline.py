@@ -6,7 +6,7 @@ data flow, each through the module that owns it:
 1. render the material's BTF (``mlvq synth``, :mod:`compressor.synth`), cached
    under ``.cache/`` by name, texels, spp and seed;
 2. resample it onto the MLVQ grid (:func:`compressor.resample.resample`), cached;
-3. compress it in every requested scheme (:func:`compressor.encoder.compress`),
+3. compress it in every requested scheme (:func:`compressor.vq.compress`),
    write the ``.mlvq`` (:func:`compressor.mlvq_format.write_mlvq`) and account
    its sizes (:func:`compressor.sizes.size_report`);
 4. render every scene (sphere, bunny) under every light (environment map,
@@ -171,11 +171,11 @@ def resample_btf(measured, out_path: Path):
 
 
 def compress_btf(resampled, *, scheme: int, quality):
-    """Build the MLVQ codebooks of one scheme (:func:`compressor.encoder.compress`)."""
+    """Build the MLVQ codebooks of one scheme (:func:`compressor.vq.compress`)."""
     kw = {"scheme": scheme, "progress": True}
     if quality is not None:
         kw["quality"] = quality
-    return _call(_need("compressor.encoder", "compress"), resampled, **kw)
+    return _call(_need("compressor.vq", "compress"), resampled, **kw)
 
 
 def write_mlvq(m, path: Path):

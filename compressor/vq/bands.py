@@ -1,7 +1,7 @@
 """Compress a BTF in parts on several cores, then merge their codebooks into one file.
 
-The online encoder (:mod:`compressor.encoder`) is sequential: every texel is
-matched against the entries the texels before it created.  ``--jobs N``
+One set of codebooks (:mod:`compressor.vq.encode`) is the default at any
+size.  Bands are an option: ``--jobs N``
 splits the texel rows into bands (``--bands``, default ``N``), encodes each
 band with its own codebooks in ``N`` spawned processes, and concatenates the codebooks level by
 level, offsetting every index by the entries of the bands before it.  The
@@ -24,8 +24,8 @@ import time
 
 import numpy as np
 
-from . import codebooks as cbk
-from .quantize import texel_quantizer
+from .. import codebooks as cbk
+from ..quantize import texel_quantizer
 
 
 def bands(height: int, parts: int) -> list:
@@ -101,8 +101,8 @@ _SETTINGS_NOT_IN_KEY = ("checkpoint", "resume", "checkpoint_every")
 
 
 def _band_key(data, r0, r1, hdr, kw) -> str:
-    """What a finished band's result depends on: its rows and the settings (:func:`~compressor.encoder.run_key`)."""
-    from .encoder import run_key
+    """What a finished band's result depends on: its rows and the settings (:func:`~compressor.vq.source.run_key`)."""
+    from .source import run_key
 
     settings = {k: repr(v) for k, v in kw.items() if k not in _SETTINGS_NOT_IN_KEY}
     return run_key(data, {"rows": [int(r0), int(r1)], "hdr": bool(hdr), "settings": settings})
@@ -110,7 +110,7 @@ def _band_key(data, r0, r1, hdr, kw) -> str:
 
 def save_band(path, key: str, m: cbk.MLVQ, raw) -> None:
     """Write a finished band (codebooks and unquantized texel scales) atomically to ``path`` (npz)."""
-    from .atomic import atomic_path
+    from ..atomic import atomic_path
 
     arrays = {"key": np.array(key), "raw": np.asarray(raw, np.float64),
               "head": np.array(json.dumps({"scheme": m.scheme, "hdr": bool(m.hdr), "colour_model": m.colour_model,
@@ -128,7 +128,7 @@ def save_band(path, key: str, m: cbk.MLVQ, raw) -> None:
 
 def load_band(path, key: str):
     """``(MLVQ, raw scales)`` of a band saved by :func:`save_band`; a clear error if it is another run's."""
-    from .errors import NPZ_READ_ERRORS, BTFFormatError, ConfigError
+    from ..errors import NPZ_READ_ERRORS, BTFFormatError, ConfigError
 
     try:
         with np.load(path, allow_pickle=False) as z:
@@ -163,7 +163,8 @@ def _band(args):
     instead of encoded again.
     """
     source, r0, r1, hdr, kw, status, p = args
-    from .encoder import compress, open_worker_source
+    from .encode import compress_one
+    from .source import open_worker_source
 
     src = open_worker_source(source)
     data = src if isinstance(src, np.ndarray) else src.data[r0:r1]
@@ -179,7 +180,7 @@ def _band(args):
     def report(done):
         status[p] = done
 
-    m = compress(data, hdr=hdr, progress=False, on_progress=report, keep_raw_scales=True, **kw)
+    m = compress_one(data, hdr=hdr, progress=False, on_progress=report, keep_raw_scales=True, **kw)
     raw = m.metadata.pop("texel_scale_raw")
     if done_file:
         save_band(done_file, key, m, raw)
@@ -190,7 +191,7 @@ def _band(args):
 
 def compress_parts(btf, jobs: int, *, bands_: int | None = None, progress=True, checkpoint=None, resume=False,
                    hdr=None, **kw) -> cbk.MLVQ:
-    """:func:`compressor.encoder.compress` on row bands in ``jobs`` parallel processes, merged by :func:`merge`.
+    """:func:`compressor.vq.encode.compress_one` on row bands in ``jobs`` parallel processes, merged by :func:`merge`.
 
     Parameters
     ----------
@@ -201,13 +202,13 @@ def compress_parts(btf, jobs: int, *, bands_: int | None = None, progress=True, 
         bound the memory: a process holds one band's codebooks at a time
         (each band is encoded in a fresh process).
     kw
-        :func:`compressor.encoder.compress`'s settings (scheme, quality,
-        backend, preselect, window, thresholds, checkpoint_every, batch).
+        :func:`compressor.vq.compress`'s settings (scheme, quality,
+        backend, preselect, thresholds, checkpoint_every, batch).
     """
     import multiprocessing as mp
 
-    from .encoder import worker_source
-    from .workers import spawn_pool
+    from ..workers import spawn_pool
+    from .source import worker_source
 
     data = btf if isinstance(btf, np.ndarray) else btf.data
     H, W = data.shape[:2]

@@ -1,0 +1,244 @@
+"""Codebooks under construction: their entries, decoding on demand, and their search indexes.
+
+A book holds only what the file will hold (child indices, quantized scales,
+the level-1 values, the chroma points) plus a :class:`~compressor.vq.index.SearchIndex`
+over the sketches of its entries' reconstructions.  Reconstructions themselves
+are not cached: an entry's reconstruction is decoded when it is scored, from
+its children, exactly as a decoder computes it (one gather and one product
+per level).  So memory grows with the codebooks' real size (a few bytes per
+child index) and the index's short sketches, not with the 13,552 samples of a
+level-4 reconstruction.
+
+Reconstructions are relative: a luminance reconstruction sums to about one
+(scales are conditional probabilities), chroma is stored without scales.
+
+Kinds of book (scheme ``k``, see :mod:`compressor.codebooks`):
+
+========  ===========  ===================================================
+kind      books        entry
+========  ===========  ===================================================
+values    P1           11 normalized luminance values (log-quantized)
+lum       P2 .. Pk     ``d`` x (index into P(l-1), scale)
+point     C0           one chroma point (float16-rounded)
+chroma    C1 .. Ck     ``d`` x index into C(l-1)
+pair      M            (index into Pk, index into Ck)
+upper     U(k+1) .. U4 ``d`` x (index into M or U(l-1), scale)
+========  ===========  ===================================================
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .. import parameterization as param
+from .index import SearchIndex
+from .sketch import chroma_sketch, lum_sketch, sketch_dim
+
+DIMS = param.LEVEL_DIMS
+#: Samples below a node of each level (level 0: one chroma point).
+NVEC = {0: 1}
+for _lv in (1, 2, 3, 4):
+    NVEC[_lv] = NVEC[_lv - 1] * DIMS[_lv]
+
+KINDS = ("values", "lum", "point", "chroma", "pair", "upper")
+#: Per-entry arrays of each kind (saved in checkpoints).
+ARRAYS = {"values": ("values",), "lum": ("index", "scale"), "point": ("values",), "chroma": ("index",),
+          "pair": ("index",), "upper": ("index", "scale")}
+
+
+def mean_one(v: np.ndarray) -> np.ndarray:
+    """Rows scaled to mean one (float32); all-zero rows become ones (as :func:`compressor.ssim.to_mean_one`)."""
+    v = np.asarray(v, np.float32)
+    s = v.sum(axis=1, dtype=np.float64)
+    f = np.where(s > 0, v.shape[1] / np.where(s > 0, s, 1.0), 0.0).astype(np.float32)
+    out = v * f[:, None]
+    out[s <= 0] = 1.0
+    return out
+
+
+class Book:
+    """One codebook: entries, decoding, and a search index over its reconstructions.
+
+    Parameters
+    ----------
+    name : str
+        ``"P1"``, ``"C0"``, ``"M"``, ``"U3"``, ...
+    kind : str
+        One of :data:`KINDS`.
+    level : int
+        Level of the nodes it encodes (0 for chroma points).
+    child, chroma_child : Book, optional
+        The book its indices point into (for ``pair``: the luminance book and
+        ``chroma_child`` the chroma book).
+    index_kind : str or None
+        :class:`SearchIndex` kind, ``None`` for no index (exhaustive search).
+    """
+
+    def __init__(self, name: str, kind: str, level: int, child=None, chroma_child=None, index_kind="auto"):
+        assert kind in KINDS
+        self.name, self.kind, self.level = name, kind, level
+        self.child, self.chroma_child = child, chroma_child
+        self.n = NVEC[level]
+        self.dim = {"values": 0, "point": 0, "pair": 2}.get(kind, DIMS.get(level, 0))
+        self.has_lum = kind in ("values", "lum", "pair", "upper")
+        self.has_chroma = kind in ("point", "chroma", "pair", "upper")
+        self.count = 0
+        self.cap = 0
+        width = {"values": NVEC[1], "point": 2}.get(kind, self.dim)
+        self.arrays = {}
+        for a in ARRAYS[kind]:
+            dt = np.uint32 if a == "index" else np.float32
+            self.arrays[a] = np.zeros((0, width), dt)
+        #: The nearest-neighbour index over the entries' sketches (None: exhaustive search).
+        #: What it holds: the luminance sketch (joint and luminance books) or the chroma sketch.
+        self.index_chroma = not self.has_lum
+        self.index_kind = index_kind
+        self.sketch_d = sketch_dim(level, self.index_chroma)
+        self.nn = SearchIndex(self.sketch_d, index_kind) if index_kind else None
+
+    # -------------------------------------------------------------- storage
+    def _grow(self, need: int) -> None:
+        if need <= self.cap:
+            return
+        cap = max(64, self.cap)
+        while cap < need:
+            cap *= 2
+        for a, arr in self.arrays.items():
+            out = np.zeros((cap,) + arr.shape[1:], arr.dtype)
+            out[: self.count] = arr[: self.count]
+            self.arrays[a] = out
+        self.cap = cap
+
+    def __getattr__(self, name):
+        arrays = self.__dict__.get("arrays")
+        if arrays is not None and name in arrays:
+            return arrays[name]
+        raise AttributeError(name)
+
+    def append(self, rec_lum=None, rec_chroma=None, **rows) -> int:
+        """Add entries (rows of :data:`ARRAYS`) and index their reconstructions; returns the first new id.
+
+        ``rec_lum`` / ``rec_chroma`` are the new entries' reconstructions (what
+        :meth:`decode_lum` / :meth:`decode_chroma` will return for them): the
+        search index stores their sketches.
+        """
+        k = len(next(iter(rows.values())))
+        start = self.count
+        if k == 0:
+            return start
+        self._grow(start + k)
+        for a, v in rows.items():
+            self.arrays[a][start:start + k] = v
+        self.count = start + k
+        if self.nn is not None:
+            self.nn.add(self.sketch(rec_lum, rec_chroma))
+        return start
+
+    def sketch(self, lum=None, chroma=None) -> np.ndarray:
+        """The index vectors of reconstructions (or of candidates: the same map)."""
+        if self.index_chroma:
+            return chroma_sketch(self.level, chroma)
+        return lum_sketch(self.level, mean_one(lum))
+
+    def query(self, lum=None, chroma=None) -> np.ndarray:
+        """Index vectors of candidates: :class:`~compressor.vq.score.LumCandidates` (already mean one) or chroma ones."""
+        if self.index_chroma:
+            return chroma_sketch(self.level, chroma.c)
+        return lum_sketch(self.level, lum.xn)
+
+    def truncate(self, count: int) -> None:
+        self.count = int(count)
+
+    # -------------------------------------------------------------- decoding
+    def decode_lum(self, ids) -> np.ndarray:
+        """Luminance reconstructions ``(len(ids), n)`` float32 of entries ``ids``, as a decoder computes them."""
+        ids = np.asarray(ids, np.int64)
+        if self.kind == "values":
+            return self.arrays["values"][ids]
+        if self.kind == "pair":
+            return self.child.decode_lum(self.arrays["index"][ids, 0])
+        idx = self.arrays["index"][ids]
+        u, inv = np.unique(idx.ravel(), return_inverse=True)
+        ch = self.child.decode_lum(u)[inv].reshape(len(ids), self.dim, -1)
+        ch *= self.arrays["scale"][ids][:, :, None]
+        return ch.reshape(len(ids), -1)
+
+    def decode_chroma(self, ids) -> np.ndarray:
+        """Chroma reconstructions ``(len(ids), n, 2)`` float32 of entries ``ids``."""
+        ids = np.asarray(ids, np.int64)
+        if self.kind == "point":
+            return self.arrays["values"][ids].reshape(len(ids), 1, 2)
+        if self.kind == "pair":
+            return self.chroma_child.decode_chroma(self.arrays["index"][ids, 1])
+        idx = self.arrays["index"][ids]
+        u, inv = np.unique(idx.ravel(), return_inverse=True)
+        return self.child.decode_chroma(u)[inv].reshape(len(ids), -1, 2)
+
+    def decode(self, ids):
+        """``(luminance or None, chroma or None)`` reconstructions of entries ``ids``."""
+        return (self.decode_lum(ids) if self.has_lum else None,
+                self.decode_chroma(ids) if self.has_chroma else None)
+
+    # -------------------------------------------------------------- checkpoints
+    def state(self) -> dict:
+        out = {f"{self.name}.count": np.array(self.count)}
+        for a, arr in self.arrays.items():
+            out[f"{self.name}.{a}"] = arr[: self.count]
+        if self.nn is not None:
+            out[f"{self.name}.nn_state"] = self.nn.state()
+        return out
+
+    def load_state(self, st) -> None:
+        n = int(st[f"{self.name}.count"])
+        self.count = 0
+        self._grow(n)
+        for a in self.arrays:
+            self.arrays[a][:n] = st[f"{self.name}.{a}"]
+        self.count = n
+        if self.nn is not None:
+            self.nn = SearchIndex.from_state(self.sketch_d, self.index_kind, st[f"{self.name}.nn_state"])
+
+    def nbytes(self) -> int:
+        """Memory of the entries (at their current capacity) and the index."""
+        return sum(a.nbytes for a in self.arrays.values()) + (self.nn.nbytes() if self.nn is not None else 0)
+
+
+class BookSet:
+    """The books of one scheme ``k`` (1..4), wired to their children.
+
+    Attributes
+    ----------
+    P : dict[int, Book]
+        Luminance ``P1..Pk``.
+    C : dict[int, Book]
+        Chroma ``C0..Ck``.
+    M : Book
+    U : dict[int, Book]
+        ``U(k+1)..U4``.
+    """
+
+    def __init__(self, scheme: int, index_kind="auto"):
+        k = self.k = int(scheme)
+        self.P = {1: Book("P1", "values", 1, index_kind=index_kind)}
+        for lv in range(2, k + 1):
+            self.P[lv] = Book(f"P{lv}", "lum", lv, child=self.P[lv - 1], index_kind=index_kind)
+        self.C = {0: Book("C0", "point", 0, index_kind=index_kind)}
+        for lv in range(1, k + 1):
+            self.C[lv] = Book(f"C{lv}", "chroma", lv, child=self.C[lv - 1], index_kind=index_kind)
+        self.M = Book("M", "pair", k, child=self.P[k], chroma_child=self.C[k], index_kind=index_kind)
+        self.U = {}
+        below = self.M
+        for lv in range(k + 1, 5):
+            self.U[lv] = below = Book(f"U{lv}", "upper", lv, child=below, index_kind=index_kind)
+
+    def joint(self, lv: int) -> Book:
+        """The joint (luminance and chroma) book of level ``lv >= k``: ``M`` or ``U_lv``."""
+        return self.M if lv == self.k else self.U[lv]
+
+    def all(self) -> list:
+        return [*self.P.values(), *self.C.values(), self.M, *self.U.values()]
+
+    def sizes(self) -> dict:
+        return {b.name: b.count for b in self.all()}
+
+    def nbytes(self) -> int:
+        return sum(b.nbytes() for b in self.all())

@@ -1,0 +1,121 @@
+"""Exact scores of (candidate, entry) pairs: the vector SSIM of luminance and the chroma error (numpy).
+
+The search index proposes entries; these functions decide.  Both work on
+*pairs*: a batch of candidates (the nodes of one level of a batch of texels)
+and, per pair, the row of the candidate and the entry's reconstruction, so one
+call scores thousands of pairs (numpy calls and OpenCL launches stay large).
+
+* :meth:`NumpyScorer.ssim_pairs`: the SSIM of :mod:`compressor.ssim` (both
+  vectors scaled to mean one in float32, windows of 11 along beta, constants
+  from the candidate's data range), computed from window moments in float64:
+  within 5e-6 of the definition (tests/test_ssim.py).
+* :meth:`NumpyScorer.chroma_pairs`: the chroma error of :mod:`compressor.vq.chroma`.
+
+Scores are rounded to :data:`SCORE_DECIMALS` before any decision, so float32
+(OpenCL) and float64 (numpy) scoring take the same decisions.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..ssim import K1, K2, WINDOW
+from . import chroma as chroma_error
+from .books import mean_one
+
+#: Scores are rounded to this many decimals before choosing.
+SCORE_DECIMALS = 6
+#: Elements per chunk of the pair temporaries.
+CHUNK_ELEMENTS = 1 << 22
+
+
+def _wmean(a: np.ndarray) -> np.ndarray:
+    """Mean over the last axis (a window of 11), as sum then divide (numpy's arithmetic, less overhead)."""
+    return np.add.reduce(a, axis=-1) / a.shape[-1]
+
+
+class LumCandidates:
+    """Candidates ``(C, n)`` prepared once for many pairs: mean-one rows (float32 and float64), window moments, range."""
+
+    def __init__(self, x: np.ndarray):
+        x = np.asarray(x, np.float32)
+        self.raw = x
+        self.n = x.shape[1]
+        self.W = max(1, self.n // WINDOW)
+        self.xn = mean_one(x)
+        self.x64 = self.xn.astype(np.float64)
+        xw = self.x64.reshape(len(x), self.W, WINDOW)
+        self.mu = _wmean(xw)
+        self.ex2 = np.einsum("cwi,cwi->cw", xw, xw) / WINDOW
+        s = x.sum(axis=1, dtype=np.float64)
+        # the data range L: the largest value of the candidate scaled to mean one (1 for a zero candidate)
+        self.L = np.where(s > 0, self.xn.max(axis=1), 1.0).astype(np.float64)
+
+    def __len__(self):
+        return len(self.raw)
+
+    def take(self, rows) -> "LumCandidates":
+        """The candidates ``rows`` (no statistics recomputed)."""
+        out = object.__new__(LumCandidates)
+        out.n, out.W = self.n, self.W
+        for a in ("raw", "xn", "x64", "mu", "ex2", "L"):
+            setattr(out, a, getattr(self, a)[rows])
+        return out
+
+
+class LumEntries:
+    """Reconstructions ``(E, n)`` of entries prepared once: mean-one rows and window moments."""
+
+    def __init__(self, y: np.ndarray):
+        y = np.asarray(y, np.float32)
+        self.n = y.shape[1]
+        self.W = max(1, self.n // WINDOW)
+        self.yn = mean_one(y)
+        self.y64 = self.yn.astype(np.float64)
+        yw = self.y64.reshape(len(y), self.W, WINDOW)
+        self.mu = _wmean(yw)
+        self.ex2 = np.einsum("ewi,ewi->ew", yw, yw) / WINDOW
+
+
+def ssim_formula(mux, ex2x, muy, ex2y, exy, L):
+    """The SSIM formula on window moments (float64, broadcasting); mean over the last (window) axis."""
+    c1 = (K1 * L) ** 2
+    c2 = (K2 * L) ** 2
+    vx = ex2x - mux * mux
+    vy = ex2y - muy * muy
+    cxy = exy - mux * muy
+    s = (2 * mux * muy + c1) * (2 * cxy + c2) / ((mux * mux + muy * muy + c1) * (vx + vy + c2))
+    return _wmean(s)
+
+
+class NumpyScorer:
+    """The reference scoring backend (vectorized numpy, one core)."""
+
+    name = "numpy"
+    device = "host numpy"
+
+    def colour(self, rgb, model):
+        """Luminance and chroma of RGB samples (:func:`compressor.colour.rgb_to_lum_chroma`)."""
+        from ..colour import rgb_to_lum_chroma
+
+        return rgb_to_lum_chroma(rgb, model)
+
+    def ssim_pairs(self, cand: LumCandidates, rows, ent: LumEntries, cols) -> np.ndarray:
+        """SSIM ``(P,)`` of candidate ``rows[p]`` against entry reconstruction ``cols[p]``, float64, rounded."""
+        rows = np.asarray(rows, np.int64)
+        cols = np.asarray(cols, np.int64)
+        P = len(rows)
+        out = np.empty(P, np.float64)
+        W = cand.W
+        step = max(1, CHUNK_ELEMENTS // cand.n)
+        for p0 in range(0, P, step):
+            p1 = min(P, p0 + step)
+            r, c = rows[p0:p1], cols[p0:p1]
+            xw = cand.x64[r].reshape(p1 - p0, W, WINDOW)
+            yw = ent.y64[c].reshape(p1 - p0, W, WINDOW)
+            exy = np.einsum("pwi,pwi->pw", xw, yw) / WINDOW
+            out[p0:p1] = ssim_formula(cand.mu[r], cand.ex2[r], ent.mu[c], ent.ex2[c], exy, cand.L[r][:, None])
+        return np.round(out, SCORE_DECIMALS)
+
+    def chroma_pairs(self, cand, rows, rc: np.ndarray, cols) -> np.ndarray:
+        """Chroma error ``(P,)`` of candidate ``rows[p]`` against chroma reconstruction ``rc[cols[p]]``, rounded."""
+        return np.round(chroma_error.pairs(cand, rows, rc, cols), SCORE_DECIMALS)

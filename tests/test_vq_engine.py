@@ -1,0 +1,138 @@
+"""The encoder engine's parts against independent expectations: sketches, search index, books, chroma error, compaction."""
+import numpy as np
+import pytest
+
+from btf_fixtures import synthetic_btf
+from compressor import parameterization as param
+from compressor.codebooks import decode_texels
+from compressor.vq import compress
+from compressor.vq.chroma import ChromaCandidates, node_error, pairs
+from compressor.vq.compact import compact
+from compressor.vq.index import FLAT_LIMIT, SearchIndex
+from compressor.vq.sketch import SHAPES, chroma_sketch, dct_matrix, lum_sketch, sketch_dim
+
+
+@pytest.mark.parametrize("level", [1, 2, 3, 4])
+def test01_sketch_is_a_truncated_orthonormal_transform(level):
+    """Parseval: sketch distances never exceed the vectors' distances; the full DCT keeps them."""
+    rng = np.random.default_rng(level)
+    n = int(np.prod(SHAPES[level]))
+    x = rng.uniform(0, 2, (6, n)).astype(np.float32)
+    s = lum_sketch(level, x)
+    assert s.shape == (6, sketch_dim(level))
+    d_full = ((x[:, None] - x[None]) ** 2).sum(-1)
+    d_sk = ((s[:, None] - s[None]) ** 2).sum(-1)
+    assert (d_sk <= d_full * (1 + 1e-5) + 1e-5).all()
+    for m in SHAPES[level]:
+        full = dct_matrix(m, m).astype(np.float64)
+        np.testing.assert_allclose(full @ full.T, np.eye(m), atol=1e-6)   # orthonormal
+    # a smooth vector keeps most of its energy in the kept coefficients
+    grids = np.meshgrid(*[np.linspace(0, 1, m) for m in SHAPES[level]], indexing="ij")
+    smooth = (1 + sum(np.cos(np.pi * g) for g in grids)).reshape(1, -1).astype(np.float32)
+    assert (lum_sketch(level, smooth) ** 2).sum() > 0.99 * (smooth ** 2).sum()
+    c = rng.normal(0, 0.1, (3, n, 2)).astype(np.float32)
+    assert chroma_sketch(level, c).shape == (3, sketch_dim(level, chroma=True))
+
+
+def test02_index_flat_is_exact_and_hnsw_recalls():
+    rng = np.random.default_rng(0)
+    base = rng.normal(0, 1, (3 * FLAT_LIMIT, 16)).astype(np.float32)
+    q = base[rng.integers(0, len(base), 300)] + rng.normal(0, 0.05, (300, 16)).astype(np.float32)
+    flat = SearchIndex(16, "flat")
+    auto = SearchIndex(16, "auto")
+    for i in range(0, len(base), 1000):          # batches, as the encoder adds them
+        flat.add(base[i:i + 1000])
+        auto.add(base[i:i + 1000])
+    d_true = ((q[:, None] - base[None]) ** 2).sum(-1)
+    truth = np.argsort(d_true, axis=1)[:, :8]
+    D, I = flat.search(q, 8)
+    assert (I[:, 0] == truth[:, 0]).all()
+    _, Ia = auto.search(q, 8)
+    assert auto._hnsw
+    recall = np.mean([len(set(a) & set(t)) / 8 for a, t in zip(Ia, truth)])
+    assert recall > 0.9, recall
+    # fewer vectors than asked for: -1 and inf
+    small = SearchIndex(4, "flat")
+    small.add(np.eye(4, dtype=np.float32)[:2])
+    D, I = small.search(np.zeros((1, 4), np.float32), 3)
+    assert I[0, 2] == -1 and np.isinf(D[0, 2])
+
+
+def test03_index_state_resumes_the_same_graph():
+    """An index restored from its state and grown further equals one never interrupted (resume determinism)."""
+    rng = np.random.default_rng(1)
+    x = rng.normal(0, 1, (3 * FLAT_LIMIT, 8)).astype(np.float32)
+    a = SearchIndex(8)
+    for i in range(0, len(x), 700):
+        a.add(x[i:i + 700])
+    # stop half way, restore from the state, continue with the same batches
+    b2 = SearchIndex(8)
+    starts = list(range(0, len(x), 700))
+    cut = starts[len(starts) // 2]
+    for i in starts:
+        if i < cut:
+            b2.add(x[i:i + 700])
+    b2 = SearchIndex.from_state(8, "auto", b2.state())
+    for i in starts:
+        if i >= cut:
+            b2.add(x[i:i + 700])
+    np.testing.assert_array_equal(a.state(), b2.state())
+
+
+def test04_chroma_error_closed_forms_and_averaging():
+    rng = np.random.default_rng(2)
+    c = rng.normal(0, 0.1, (1, 121, 2)).astype(np.float32)
+    y = rng.uniform(0, 1, (1, 121)).astype(np.float32)
+    r = c + np.float32(0.03) * np.array([0.6, 0.8], np.float32)      # a constant shift of norm 0.03
+    assert node_error(c, y, r)[0] == pytest.approx(0.03, rel=1e-5)
+    assert node_error(c, y, r, "max")[0] == pytest.approx(0.024, rel=1e-5)
+    assert node_error(c, np.zeros_like(y), r + 5)[0] == 0.0            # black: no visible colour
+    # a node's error is a weighted mean of its children's: never above the largest
+    r2 = c + rng.normal(0, 0.02, c.shape).astype(np.float32)
+    kids = [node_error(c[:, s:s + 11], y[:, s:s + 11], r2[:, s:s + 11])[0] for s in range(0, 121, 11)]
+    parent = node_error(c, y, r2)[0]
+    assert min(kids) - 1e-9 <= parent <= max(kids) + 1e-9
+    w = y[0].reshape(11, 11).sum(1)
+    assert parent ** 2 == pytest.approx(np.dot(w, np.square(kids)) / w.sum(), rel=1e-5)
+    # a dark sample's error weighs little: the same difference there is far below the tolerance
+    y3 = np.ones((1, 11), np.float32)
+    y3[0, 4] = 0.001
+    c3 = np.zeros((1, 11, 2), np.float32)
+    r3 = c3.copy()
+    r3[0, 4] = 0.5
+    assert node_error(c3, y3, r3)[0] < 0.02 < node_error(c3, y3, r3, "max")[0]
+    cand = ChromaCandidates(c3, y3)
+    assert pairs(cand, [0, 0], np.concatenate([c3, r3]), [0, 1]).tolist()[0] == 0.0
+
+
+def test05_compaction_keeps_the_decode_and_drops_only_unreferenced_entries():
+    data = synthetic_btf(2, 4, seed=5, repeats=0, noise=0.05)
+    m = compress(data, scheme=3, quality=0.8, backend="numpy", progress=False)
+    again = compact(m)
+    assert again.codebook_sizes() == m.codebook_sizes()          # already compact: nothing to drop
+    np.testing.assert_array_equal(decode_texels(again), decode_texels(m))
+    # an entry nobody references is dropped and indices are renumbered
+    import dataclasses
+
+    from compressor.codebooks import Level
+    extra = dataclasses.replace(m, lum_values=np.concatenate([np.full((1, 11), 1 / 11, np.float32), m.lum_values]),
+                                lum={**m.lum, 2: Level(m.lum[2].index + 1, m.lum[2].scale)})
+    c = compact(extra)
+    assert c.codebook_sizes()["P1"] == m.codebook_sizes()["P1"] and c.metadata["removed_entries"] == {"P1": 1}
+    np.testing.assert_array_equal(decode_texels(c), decode_texels(m))
+
+
+def test06_every_entry_is_referenced_and_nodes_were_searched():
+    data = synthetic_btf(2, 4, seed=6, repeats=2, noise=0.05)
+    m = compress(data, scheme=2, quality=0.85, backend="numpy", progress=False)
+    # the compacted file references each entry of each book at least once
+    for lv in (3, 4):
+        child = m.M if lv == 3 else m.upper[3].index
+        n_child = len(child)
+        assert np.unique(m.upper[lv].index).size == n_child
+    assert np.unique(m.texel_index).size == m.upper[4].n
+    st = m.metadata["match_stats"]
+    assert st["U4"]["searched"] == m.n_texels
+    assert m.texel_index[6] == m.texel_index[1] and m.texel_index[7] == m.texel_index[0]   # repeated texels
+    assert st["U4"]["followed"] + st["U4"]["reused"] >= 2          # ... found within their batch
+    assert sum(s["pairs"] for s in st.values()) > 0
