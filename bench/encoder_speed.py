@@ -43,10 +43,14 @@ import numpy as np
 import compressor
 assert compressor.__file__.startswith(tree), compressor.__file__
 from compressor.container import open_btf
-try:
+import os
+if os.path.isdir(os.path.join(tree, "compressor", "vq")):
     from compressor.vq import compress
-except ImportError:  # before the engine moved into compressor/vq
+else:  # before the engine moved into compressor/vq
     from compressor.encoder import compress
+assert compress.__module__.startswith("compressor"), compress.__module__
+import inspect
+assert inspect.getsourcefile(compress).startswith(tree), inspect.getsourcefile(compress)
 from compressor.sizes import size_report
 btf = open_btf(path)
 data = btf.data

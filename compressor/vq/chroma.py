@@ -32,13 +32,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from .parallel import parallel_chunks
+
 MODES = ("wrms", "max")
 #: Chroma units per unit of the user's tolerance, per colour model.  A change of
 #: 0.01 in a (Cb/Y, Cr/Y) ratio and of 0.004 in (u', v') are about equally
 #: visible on mid-grey colours (CIEDE2000 about 1; docs/compressor.md).
 UNIT = {"ycbcr-ratio": 1.0, "luv-ratio": 0.4}
-#: Elements per chunk of the pair temporaries.
-CHUNK_ELEMENTS = 1 << 22
 
 
 class ChromaCandidates:
@@ -47,7 +47,8 @@ class ChromaCandidates:
     def __init__(self, c: np.ndarray, y: np.ndarray, mode: str = "wrms"):
         if mode not in MODES:
             raise ValueError(f"unknown chroma error {mode!r}; use {' or '.join(MODES)}")
-        self.c = np.asarray(c, np.float32).reshape(len(c), -1, 2)
+        c = np.asarray(c, np.float32)
+        self.c = c.reshape(len(c), c.size // (2 * len(c)) if len(c) else (c.shape[1] if c.ndim == 3 else 1), 2)
         self.mode = mode
         self.n = self.c.shape[1]
         if mode == "wrms":
@@ -75,19 +76,17 @@ def pairs(cand: ChromaCandidates, rows, rc: np.ndarray, cols=None) -> np.ndarray
     rows = np.asarray(rows, np.int64)
     P = len(rows)
     cols = np.arange(P) if cols is None else np.asarray(cols, np.int64)
-    out = np.empty(P, np.float64)
     rc = np.asarray(rc, np.float32).reshape(len(rc), -1, 2)
-    step = max(1, CHUNK_ELEMENTS // (2 * cand.n))
-    for p0 in range(0, P, step):
-        p1 = min(P, p0 + step)
+
+    def part(p0, p1):
         r = rows[p0:p1]
         d = cand.c[r] - rc[cols[p0:p1]]
         if cand.mode == "max":
-            out[p0:p1] = np.abs(d).max(axis=(1, 2))
-        else:
-            e2 = (d * d).sum(axis=2, dtype=np.float64)
-            out[p0:p1] = np.sqrt(np.einsum("pi,pi->p", cand.w[r].astype(np.float64), e2))
-    return out
+            return np.abs(d).max(axis=(1, 2))
+        e2 = (d * d).sum(axis=2, dtype=np.float64)
+        return np.sqrt(np.einsum("pi,pi->p", cand.w[r].astype(np.float64), e2))
+
+    return parallel_chunks(part, P, 2 * cand.n, np.empty(P, np.float64))
 
 
 def node_error(c: np.ndarray, y: np.ndarray, rc: np.ndarray, mode: str = "wrms") -> np.ndarray:

@@ -115,7 +115,7 @@ def to_mlvq(walk: Walk, height, width, texel_index, texel_scale_raw, metadata) -
 def compress_one(btf, scheme=2, quality=DEFAULT_QUALITY, backend="auto", progress=True, checkpoint=None,
                  resume=False, preselect=DEFAULT_PRESELECT, thresholds=None, checkpoint_every=60.0, hdr=None,
                  batch=TEXEL_BATCH, stop_after=None, on_progress=None, keep_raw_scales=False,
-                 chroma_mode="wrms", **_ignored) -> cbk.MLVQ:
+                 chroma_mode="wrms", audit=0, **_ignored) -> cbk.MLVQ:
     """Compress a resampled BTF into one set of MLVQ codebooks (one process).
 
     See :func:`compressor.vq.compress` for the parameters.
@@ -130,7 +130,7 @@ def compress_one(btf, scheme=2, quality=DEFAULT_QUALITY, backend="auto", progres
     model = colour.default_model(hdr)
     t = thresholds_for(quality, thresholds)
     scorer = make_scorer(backend)
-    walk = Walk(k, hdr, model, t, scorer, preselect, chroma_mode)
+    walk = Walk(k, hdr, model, t, scorer, preselect, chroma_mode, audit)
     cfg = {"scheme": k, "quality": quality, "thresholds": {str(a): b for a, b in t.items()},
            "preselect": int(preselect), "hdr": hdr, "batch": int(batch), "chroma_mode": chroma_mode,
            "engine": "vq-bfs-1"}

@@ -21,11 +21,10 @@ import numpy as np
 from ..ssim import K1, K2, WINDOW
 from . import chroma as chroma_error
 from .books import mean_one
+from .parallel import parallel_chunks
 
 #: Scores are rounded to this many decimals before choosing.
 SCORE_DECIMALS = 6
-#: Elements per chunk of the pair temporaries.
-CHUNK_ELEMENTS = 1 << 22
 
 
 def _wmean(a: np.ndarray) -> np.ndarray:
@@ -104,16 +103,16 @@ class NumpyScorer:
         rows = np.asarray(rows, np.int64)
         cols = np.asarray(cols, np.int64)
         P = len(rows)
-        out = np.empty(P, np.float64)
         W = cand.W
-        step = max(1, CHUNK_ELEMENTS // cand.n)
-        for p0 in range(0, P, step):
-            p1 = min(P, p0 + step)
+
+        def part(p0, p1):
             r, c = rows[p0:p1], cols[p0:p1]
             xw = cand.x64[r].reshape(p1 - p0, W, WINDOW)
             yw = ent.y64[c].reshape(p1 - p0, W, WINDOW)
             exy = np.einsum("pwi,pwi->pw", xw, yw) / WINDOW
-            out[p0:p1] = ssim_formula(cand.mu[r], cand.ex2[r], ent.mu[c], ent.ex2[c], exy, cand.L[r][:, None])
+            return ssim_formula(cand.mu[r], cand.ex2[r], ent.mu[c], ent.ex2[c], exy, cand.L[r][:, None])
+
+        out = parallel_chunks(part, P, cand.n, np.empty(P, np.float64))
         return np.round(out, SCORE_DECIMALS)
 
     def chroma_pairs(self, cand, rows, rc: np.ndarray, cols) -> np.ndarray:

@@ -108,21 +108,24 @@ class Walk:
         :data:`compressor.vq.chroma.MODES`.
     """
 
-    def __init__(self, scheme, hdr, model, thresholds, scorer, preselect=16, chroma_mode="wrms"):
+    def __init__(self, scheme, hdr, model, thresholds, scorer, preselect=16, chroma_mode="wrms", audit=0):
         self.k, self.hdr, self.model = int(scheme), bool(hdr), model
         self.t = thresholds
         self.tol = float(thresholds["chroma"]) * UNIT[model]
         self.scorer = scorer
         self.preselect = int(preselect or 0)
         self.exhaustive = self.preselect == 0
+        #: Every ``audit``-th node searched is also searched exhaustively (recall of the index; 0: never).
+        self.audit = int(audit or 0)
         self.chroma_mode = chroma_mode
         self.books = BookSet(self.k, index_kind=None if self.exhaustive else "auto")
         self.q = entry_quantizer(self.hdr)
         self.pairs: dict = {}
         self.fallbacks = 0
-        #: per book: nodes searched, matched an entry, followed a leader, reused a batch entry, pairs scored
-        self.stats = {b.name: dict.fromkeys(("searched", "matched", "followed", "reused", "pairs"), 0)
-                      for b in self.books.all()}
+        #: per book: nodes searched, matched an entry, followed a leader, reused a batch entry, pairs scored;
+        #: with ``audit``: audited nodes, those exhaustive search matched, those the index also matched, same entry
+        keys = ("searched", "matched", "followed", "reused", "pairs", "audited", "exh_matched", "ann_matched", "same")
+        self.stats = {b.name: dict.fromkeys(keys, 0) for b in self.books.all()}
 
     # ================================================================ scoring
     def _pairs(self, book, lum, chroma, rows, ids, thr):
@@ -169,33 +172,16 @@ class Walk:
         entry = np.full(n, -1, np.int64)
         rec_l = np.zeros((n, NVEC[lv]), np.float32) if book.has_lum else None
         rec_c = np.zeros((n, NVEC[lv], 2), np.float32) if book.has_chroma else None
+        st = self.stats[book.name]
+        st["searched"] += n
         if book.count == 0 or n == 0:
-            self.stats[book.name]["searched"] += n
             return entry, rec_l, rec_c
         thr = self.t.get(max(lv, 1))
         if self.exhaustive:
-            best = np.full(n, -np.inf)
-            step = max(1, EXHAUSTIVE_CHUNK * 1024 // max(1, n * NVEC[lv]))
-            for e0 in range(0, book.count, step):
-                e1 = min(book.count, e0 + step)
-                rows = np.repeat(np.arange(n), e1 - e0)
-                ids = np.tile(np.arange(e0, e1), n)
-                valid, score, uniq, inv, recs = self._pairs(book, lum, chroma, rows, ids, thr)
-                win = self._best(n, rows, ids, valid, score)
-                r = np.nonzero(win >= 0)[0]
-                better = r[score[win[r]] > best[r]]  # strictly better: ties keep the lower (earlier) index
-                w = win[better]
-                best[better] = score[w]
-                entry[better] = ids[w]
-                if rec_l is not None:
-                    rec_l[better] = recs[0][inv[w]]
-                if rec_c is not None:
-                    rec_c[better] = recs[1][inv[w]]
-            st = self.stats[book.name]
-            st["searched"] += n
+            entry, rl, rc = self._match_all(book, lv, lum, chroma)
             st["matched"] += int((entry >= 0).sum())
             st["pairs"] += n * book.count
-            return entry, rec_l, rec_c
+            return entry, (rl if rec_l is not None else None), (rc if rec_c is not None else None)
         _, I = book.nn.search(book.query(lum, chroma), self.preselect)
         rows = np.repeat(np.arange(n), I.shape[1])
         ids = I.ravel()
@@ -204,8 +190,6 @@ class Walk:
         valid, score, uniq, inv, recs = self._pairs(book, lum, chroma, rows, ids, thr)
         win = self._best(n, rows, ids, valid, score)
         r = np.nonzero(win >= 0)[0]
-        st = self.stats[book.name]
-        st["searched"] += n
         st["matched"] += len(r)
         st["pairs"] += len(rows)
         entry[r] = ids[win[r]]
@@ -213,6 +197,40 @@ class Walk:
             rec_l[r] = recs[0][inv[win[r]]]
         if rec_c is not None:
             rec_c[r] = recs[1][inv[win[r]]]
+        if self.audit:
+            a = np.arange(0, n, self.audit)
+            ex, _, _ = self._match_all(book, lv, None if lum is None else lum.take(a),
+                                       None if chroma is None else chroma.take(a))
+            st["audited"] += len(a)
+            st["exh_matched"] += int((ex >= 0).sum())
+            st["ann_matched"] += int(((ex >= 0) & (entry[a] >= 0)).sum())
+            st["same"] += int(((ex >= 0) & (entry[a] == ex)).sum())
+        return entry, rec_l, rec_c
+
+    def _match_all(self, book, lv, lum, chroma):
+        """:meth:`_match` by scoring every entry (exhaustive search, and the audit of the index)."""
+        n = len(lum if lum is not None else chroma)
+        thr = self.t.get(max(lv, 1))
+        entry = np.full(n, -1, np.int64)
+        rec_l = np.zeros((n, NVEC[lv]), np.float32)
+        rec_c = np.zeros((n, NVEC[lv], 2), np.float32)
+        best = np.full(n, -np.inf)
+        step = max(1, EXHAUSTIVE_CHUNK * 1024 // max(1, n * NVEC[lv]))
+        for e0 in range(0, book.count, step):
+            e1 = min(book.count, e0 + step)
+            rows = np.repeat(np.arange(n), e1 - e0)
+            ids = np.tile(np.arange(e0, e1), n)
+            valid, score, uniq, inv, recs = self._pairs(book, lum, chroma, rows, ids, thr)
+            win = self._best(n, rows, ids, valid, score)
+            r = np.nonzero(win >= 0)[0]
+            better = r[score[win[r]] > best[r]]  # strictly better: ties keep the lower (earlier) index
+            w = win[better]
+            best[better] = score[w]
+            entry[better] = ids[w]
+            if book.has_lum:
+                rec_l[better] = recs[0][inv[w]]
+            if book.has_chroma:
+                rec_c[better] = recs[1][inv[w]]
         return entry, rec_l, rec_c
 
     def _dedup(self, book, lv, lum, chroma, rec_l, rec_c, thr=None, tol=None):
