@@ -151,3 +151,52 @@ def linear_to_srgb(v):
 def linear_to_srgb8(v) -> np.ndarray:
     """Linear values to 8-bit sRGB codes (clipped to ``[0, 1]``, rounded to nearest), uint8."""
     return np.rint(linear_to_srgb(v) * 255.0).astype(np.uint8)
+
+
+# ------------------------------------------------------- bounds of the chroma
+# Added for issue 18 (the .mlvq reader refuses chroma points outside this box,
+# so that no file that loads can decode to a runaway colour).
+def chroma_range(model: str) -> tuple:
+    """Box that holds the chroma of every colour :func:`rgb_to_lum_chroma` can return, with slack.
+
+    Both models' chroma is a central projection of linear RGB (``(B/Y, R/Y)``
+    up to an affine map for ``ycbcr-ratio``; ``(X, Y)`` over ``X + 15 Y + 3 Z``
+    for ``luv-ratio``), so the chroma of non-negative RGB is the triangle of
+    the three primaries, and averages of chroma points (an encoder's codebook
+    entries) stay inside it; black gets the neutral chroma, which lies inside
+    too.  The box around that triangle is widened by a tenth of its extent on
+    every side (rounding, encoders that leave the hull a little) and its
+    edges are rounded outwards to float16 values, so that a value inside it
+    stays inside once stored as float16.
+
+    Returns
+    -------
+    ((lo1, hi1), (lo2, hi2)) : floats
+        ``ycbcr-ratio`` about ``((-1.06, 4.88), (-0.95, 1.91))``, ``luv-ratio``
+        about ``((0.092, 0.484), (0.117, 0.603))``.
+    """
+    _check(model)
+    c = rgb_to_lum_chroma(np.eye(3, dtype=np.float32), model)[1].astype(np.float64)
+    lo, hi = c.min(axis=0), c.max(axis=0)
+    pad = 0.1 * (hi - lo)
+    out = []
+    for a, b in zip(lo - pad, hi + pad):
+        a16, b16 = np.float16(a), np.float16(b)
+        a16 = a16 if a16 <= a else np.nextafter(a16, np.float16(-np.inf))
+        b16 = b16 if b16 >= b else np.nextafter(b16, np.float16(np.inf))
+        out.append((float(a16), float(b16)))
+    return tuple(out)
+
+
+def rgb_gain_bound(model: str) -> float:
+    """Largest RGB value per unit luminance :func:`lum_chroma_to_rgb` returns for chroma in :func:`chroma_range`.
+
+    Each channel over ``Y`` is linear in the chroma (``ycbcr-ratio``) or a
+    ratio of linear functions with a positive denominator (``luv-ratio``:
+    ``4 v'`` is at least 0.47 on the box), so its maximum over the box lies at
+    one of the four corners; clamping negatives to zero never raises it.
+    About 9.65 for ``ycbcr-ratio`` and 21.0 for ``luv-ratio``.
+    """
+    (a0, a1), (b0, b1) = chroma_range(model)
+    corners = np.array([[a0, b0], [a0, b1], [a1, b0], [a1, b1]], dtype=np.float64)
+    return float(lum_chroma_to_rgb(np.ones(4), corners, model).max())

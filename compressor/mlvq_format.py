@@ -210,6 +210,77 @@ def _q_json(q: LogQuantizer) -> dict:
     return {"kind": "log", "lo": float(q.lo), "hi": float(q.hi), "bits": int(q.bits)}
 
 
+# ------------------------------------------------------------------ value bounds
+# Every value a decoder can compute from codebooks that pass check_bounds is
+# finite and bounded, by construction (the argument: docs/format.md, "Value
+# bounds"); the reader, the writer and the btf plugin all check here.
+#: Largest texel scale (a texel's luminance summed over its 13,552 grid samples), 2**40 ~ 1.1e12:
+#: about 8e7 per grid sample, far above any measured BTF, and low enough that even the sampler's
+#: squared masses (at most 21 * 2**80) stay a factor 2**43 below float32's 3.4e38 = 2**128.
+TEXEL_SCALE_MAX = 2.0 ** 40
+#: Largest entry scale or level-1 value: they are conditional probabilities, stored at most 1
+#: (the entry quantizer's hi); the slack admits unquantized codebooks held in memory.
+ENTRY_MAX = 1.0 + 2.0 ** -10
+
+
+def check_bounds(m: MLVQ, path=None) -> None:
+    """Refuse codebooks from which a decoder could compute a value that is not finite and bounded.
+
+    Texel scales in ``[0, TEXEL_SCALE_MAX]``, entry scales and level-1
+    values in ``[0, ENTRY_MAX]``, chroma points finite and inside
+    :func:`compressor.colour.chroma_range` of the file's colour model.  Then
+    every decoded luminance is at most ``TEXEL_SCALE_MAX * ENTRY_MAX**4`` and
+    every RGB value at most :func:`compressor.colour.rgb_gain_bound` times that.
+
+    Raises
+    ------
+    BTFFormatError
+        Naming ``path`` and the section (``texels.scale``, ``U4.scale``,
+        ``P1.values``, ``C0.points``, ...), the bound, and the first value beyond it.
+    """
+    if m.colour_model not in colour.MODELS:
+        raise BTFFormatError(path, "colour_model", " or ".join(colour.MODELS), repr(m.colour_model)[:60])
+    scaled = {"texels.scale": (m.texel_scale, TEXEL_SCALE_MAX), "P1.values": (m.lum_values, ENTRY_MAX)}
+    for group, prefix in ((m.upper, "U"), (m.lum, "P")):
+        for lv, L in group.items():
+            scaled[f"{prefix}{lv}.scale"] = (L.scale, ENTRY_MAX)
+    for name, (a, top) in scaled.items():
+        a = np.asarray(a).ravel()  # in its own precision: the writer quantizes what it is given
+        bad = ~((a >= 0) & (a <= top))  # NaN fails both comparisons
+        if bad.any():
+            i = int(np.argmax(bad))
+            raise BTFFormatError(path, name, f"finite values in [0, {top:.6g}]", f"{a[i]!r} at value {i}")
+    pts = np.asarray(m.chroma_points).reshape(-1, 2)
+    box = colour.chroma_range(m.colour_model)
+    bad = ~((pts >= [lo for lo, _ in box]) & (pts <= [hi for _, hi in box]))  # NaN fails both comparisons
+    if bad.any():
+        i, j = (int(x) for x in np.argwhere(bad)[0])
+        (a0, a1), (b0, b1) = box
+        raise BTFFormatError(path, "C0.points", f"finite chroma within the {m.colour_model} range "
+                             f"[{a0:.4g}, {a1:.4g}] x [{b0:.4g}, {b1:.4g}]",
+                             f"{float(pts[i, j])!r} (coordinate {j + 1} of point {i})")
+
+
+def check_mlvq(m: MLVQ, path=None) -> None:
+    """Everything a decoder relies on, for codebooks read from a file or built in memory.
+
+    :meth:`MLVQ.validate` (indices in range), :func:`check_shapes` and
+    :func:`check_bounds`; the ``btf`` plugin calls this for in-memory codebooks
+    (:func:`read_mlvq` has done it for a file).
+
+    Raises
+    ------
+    BTFFormatError
+        Naming ``path`` and the field.
+    """
+    m.validate(path)
+    try:
+        check_shapes(m)
+    except ValueError as e:
+        raise BTFFormatError(path, "codebooks", "scales and values shaped like their indices", str(e)) from None
+    check_bounds(m, path)
+
+
 # ------------------------------------------------------------------ writer
 def _payload(name: str, enc: str, values: np.ndarray, alphabet, q: dict, huff: bool, delta: bool) -> bytes:
     if enc == INDEX:
@@ -250,10 +321,12 @@ def write_mlvq(path, m: MLVQ, *, huffman: bool = True, delta: bool = True) -> di
     BTFFormatError
         ``m`` has an index out of range or a wrong shape.
     ValueError
-        A NaN, infinite or negative scale.
+        A NaN, infinite or negative scale; a value beyond :func:`check_bounds`
+        (a :class:`BTFFormatError`, so no file is written that the reader would refuse).
     """
     m.validate()
     _check_values(m)
+    check_bounds(m)
     q = quantizers(m)
     sizes = m.codebook_sizes()
     streams = _streams(m)
@@ -318,6 +391,9 @@ def _quantizer(path, h, key, hdr) -> LogQuantizer:
     ok = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in (lo, hi))
     if not ok or not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo <= hi):
         raise BTFFormatError(path, f"{field}.lo/hi", "finite scales with 0 < lo <= hi", f"lo={lo!r}, hi={hi!r}")
+    if hi > TEXEL_SCALE_MAX:  # the bound of check_bounds, refused before any code is decoded
+        raise BTFFormatError(path, f"{field}.hi", f"at most 2**40 = {TEXEL_SCALE_MAX:.6g} (the bound on texel "
+                             "scales, docs/format.md 'Value bounds')", repr(hi))
     return LogQuantizer(float(lo), float(hi), scale_bits(hdr))
 
 
@@ -349,7 +425,7 @@ def read_header(path) -> tuple[dict, int, bytes]:
     if zlib.crc32(raw) == crc:
         try:
             h = json.loads(raw)
-        except ValueError:
+        except (ValueError, RecursionError):  # RecursionError: arrays nested thousands deep
             h = None
     param_found = h.get("parameterization") if isinstance(h, dict) else None
     understood = f"version {VERSION} with parameterization {GRID_NAME!r}"
@@ -482,12 +558,7 @@ def read_mlvq(path) -> MLVQ:
             codes = np.frombuffer(buf, dtype="<u2" if quant.bits > 8 else "u1", count=count)
             arrays[name] = quant.decode(codes)
         else:
-            pts = np.frombuffer(buf, dtype="<f2", count=count).astype(np.float32)
-            if pts.size and not np.all(np.isfinite(pts)):
-                bad = int(np.argmax(~np.isfinite(pts)))
-                raise BTFFormatError(path, f"section {name}", "finite chroma values",
-                                     f"{pts[bad]} at value {bad}")
-            arrays[name] = pts
+            arrays[name] = np.frombuffer(buf, dtype="<f2", count=count).astype(np.float32)  # check_bounds below
     cb = h["codebooks"]
 
     def level(name, lv, scaled=True):
@@ -506,6 +577,7 @@ def read_mlvq(path) -> MLVQ:
         metadata=h.get("metadata", {}),
     )
     m.validate(path)
+    check_bounds(m, path)
     return m
 
 

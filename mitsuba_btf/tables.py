@@ -22,7 +22,7 @@ import os
 
 import numpy as np
 
-from compressor import codebooks, colour, container
+from compressor import codebooks, colour, container, mlvq_format
 from compressor import parameterization as param
 from compressor.errors import BTFFormatError
 
@@ -90,19 +90,10 @@ class MLVQTables(_Tables):
 
     def __init__(self, m: codebooks.MLVQ, path=None):
         _check_grid_name(path, m.metadata.get("parameterization") if isinstance(m.metadata, dict) else None)
-        if m.colour_model not in colour.MODELS:
-            raise BTFFormatError(path, "colour_model", " or ".join(colour.MODELS), repr(m.colour_model))
-        m.validate(path)
-        if m.lum_values.ndim != 2 or m.lum_values.shape[1] != param.N_BETA:
-            raise BTFFormatError(path, "P1", f"shape (n, {param.N_BETA})", f"shape {m.lum_values.shape}")
-        if m.chroma_points.ndim != 2 or m.chroma_points.shape[1] != 2:
-            raise BTFFormatError(path, "C0", "shape (n, 2)", f"shape {m.chroma_points.shape}")
-        if m.texel_scale.shape != (m.n_texels,):
-            raise BTFFormatError(path, "texels.scale", f"{m.n_texels} entries", f"shape {m.texel_scale.shape}")
-        for lv, L in list(m.lum.items()) + list(m.upper.items()):
-            if L.scale is None or L.scale.shape != L.index.shape:
-                raise BTFFormatError(path, f"level {lv} scales", f"shape {L.index.shape}",
-                                     "nothing" if L.scale is None else f"shape {L.scale.shape}")
+        # The reader's checks, one implementation for files and in-memory codebooks: every index in
+        # range (no gather out of bounds), every shape, and every value bounded so that nothing the
+        # decoder or the sampler computes can overflow float32 (docs/format.md, "Value bounds").
+        mlvq_format.check_mlvq(m, path)
         super().__init__(path, m.height, m.width, m.hdr, m.colour_model)
         self.scheme = int(m.scheme)
         f32 = lambda a: np.ascontiguousarray(a, dtype=np.float32).reshape(-1)  # noqa: E731
@@ -119,11 +110,6 @@ class MLVQTables(_Tables):
         for lv, L in m.chroma.items():
             h[f"C{lv}_idx"] = u32(L.index)
         h["C0"] = f32(m.chroma_points)
-        for k, a in h.items():
-            # A NaN, Inf or negative scale would put NaN or negative radiance into a render.
-            if a.dtype == np.float32 and a.size and not (np.all(np.isfinite(a)) and (k == "C0" or a.min() >= 0)):
-                raise BTFFormatError(path, k, "finite" + ("" if k == "C0" else ", non-negative") + " values",
-                                     "NaN, Inf or negative values")
         if h["tex_idx"].size >= 2 ** 32 or max(a.size for a in h.values()) >= 2 ** 32:
             raise BTFFormatError(path, "codebooks", "fewer than 2**32 values per table (32-bit gathers)",
                                  f"{max(a.size for a in h.values())} values")

@@ -52,8 +52,8 @@ def random_mlvq(seed: int, scheme: int, hdr: bool, height: int = 3, width: int =
         n_child = n
     n_lum = n_child
     model = colour.default_model(hdr)
-    lo, hi = (0.15, 0.55) if hdr else (-0.6, 1.8)
-    chroma_points = rng.uniform(lo, hi, size=(size() + 2, 2)).astype(np.float32)
+    # Chroma of random colours: inside the colour model's range, as an encoder's points are.
+    chroma_points = colour.rgb_to_lum_chroma(rng.random((size() + 2, 3)).astype(np.float32), model)[1]
     chroma, n_child = {}, chroma_points.shape[0]
     for lv in range(1, k + 1):
         n = size()

@@ -301,7 +301,7 @@ def test09_codebooks_that_could_gather_out_of_bounds_are_refused(defect):
         field = "texels.index"
     elif defect == "nan_scale":
         m.upper[3].scale[0, 0] = np.nan
-        field = "U3_scale"
+        field = "U3.scale"
     else:
         m.lum_values[0, 0] = -1.0
         field = "P1"
