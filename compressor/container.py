@@ -28,6 +28,7 @@ Texel ``(y, x)`` is row ``y``, column ``x``; texture ``u`` runs along ``x``.
 from __future__ import annotations
 
 import json
+import math
 import mmap
 import os
 import zlib
@@ -129,12 +130,14 @@ def _validate_header(path, h: dict) -> None:
     need("shape", list)
     need("dtype", str)
     need("hdr", bool)
+    if not isinstance(h.get("metadata", {}), dict):
+        raise BTFFormatError(path, "header.metadata", "an object", repr(h["metadata"])[:60])
     if h["kind"] not in KINDS:
         raise BTFFormatError(path, "header.kind", " or ".join(KINDS), repr(h["kind"]))
     if h["dtype"] not in DTYPES:
         raise BTFFormatError(path, "header.dtype", " or ".join(DTYPES), repr(h["dtype"]))
     shape = h["shape"]
-    if not all(isinstance(s, int) and s > 0 for s in shape):
+    if not all(isinstance(s, int) and not isinstance(s, bool) and s > 0 for s in shape):
         raise BTFFormatError(path, "header.shape", "positive integers", repr(shape)[:80])
     if h["kind"] == "resampled":
         want = [*param.GRID_SHAPE, 3]
@@ -147,10 +150,14 @@ def _validate_header(path, h: dict) -> None:
             raise BTFFormatError(path, "header.shape", "[H, W, n_views, n_lights, 3]", repr(shape))
         for key, n in (("views", shape[2]), ("lights", shape[3])):
             need(key, list)
-            arr = np.asarray(h[key], dtype=float) if h[key] else np.zeros((0, 2))
-            if arr.shape != (n, 2):
-                raise BTFFormatError(path, f"header.{key}", f"{n} (theta, phi) pairs", f"shape {arr.shape}")
-            if not np.all(np.isfinite(arr)):
+            pairs = h[key]
+            # Checked element by element before numpy sees them: a ragged or non-numeric list
+            # would otherwise surface as numpy's own ValueError.
+            number = lambda v: isinstance(v, (int, float)) and not isinstance(v, bool)  # noqa: E731
+            if len(pairs) != n or not all(isinstance(p, list) and len(p) == 2 and all(map(number, p))
+                                          for p in pairs):
+                raise BTFFormatError(path, f"header.{key}", f"{n} (theta, phi) pairs of numbers", repr(pairs)[:80])
+            if not all(math.isfinite(float(v)) for p in pairs for v in p):
                 raise BTFFormatError(path, f"header.{key}", "finite angles", "NaN or Inf")
 
 
@@ -185,15 +192,15 @@ def open_btf(path, mode: str = "r") -> BTF:
         raise BTFFormatError(path, "header checksum", f"CRC-32 {crc:08x}", f"{zlib.crc32(raw):08x}")
     try:
         h = json.loads(raw)
-    except ValueError as e:
-        raise BTFFormatError(path, "header", "JSON", str(e)) from None
+    except (ValueError, RecursionError) as e:  # RecursionError: arrays nested thousands deep
+        raise BTFFormatError(path, "header", "JSON", str(e)[:200]) from None
     if not isinstance(h, dict):
         raise BTFFormatError(path, "header", "a JSON object", type(h).__name__)
     _validate_header(path, h)
     offset = PREFIX.size + len(raw)
     offset += (-offset) % _ALIGN
     dtype = np.dtype(h["dtype"]).newbyteorder("<")
-    nbytes = int(np.prod(h["shape"], dtype=np.int64)) * dtype.itemsize
+    nbytes = math.prod(h["shape"]) * dtype.itemsize  # Python integers: a shape cannot wrap around int64
     if size != offset + nbytes:
         raise BTFFormatError(path, "file size", f"{offset + nbytes} bytes for shape {h['shape']}", f"{size} bytes")
     data = np.memmap(path, dtype=dtype, mode=mode, offset=offset, shape=tuple(h["shape"]))
@@ -299,3 +306,25 @@ def release_pages(arr) -> None:
         madvise(mmap.MADV_DONTNEED)
     except (OSError, ValueError):
         pass
+
+
+def check_data(btf: BTF, block_bytes: int = 64 << 20) -> None:
+    """Read every value of ``btf`` once, a block of texel rows at a time, and refuse NaN or Inf.
+
+    A ``.btfc`` has no checksum over its data, and :func:`open_btf` only maps
+    it; this is the check for consumers that do not look at every value
+    themselves (the fuzzer, ``mlvq info``), at the cost of one read of the file.
+
+    Raises
+    ------
+    BTFFormatError
+        Naming the file and the first texel row holding a NaN or Inf.
+    """
+    row_bytes = max(1, int(np.prod(btf.data.shape[1:], dtype=np.int64)) * btf.data.dtype.itemsize)
+    rows = max(1, block_bytes // row_bytes)
+    for y0 in range(0, btf.height, rows):
+        block = np.asarray(btf.data[y0:y0 + rows])
+        if not np.all(np.isfinite(block)):
+            bad = y0 + int(np.nonzero(~np.isfinite(block).reshape(len(block), -1).all(axis=1))[0][0])
+            raise BTFFormatError(btf.path, "data", "finite values", f"NaN or Inf in texel row {bad}")
+        release_pages(btf.data)

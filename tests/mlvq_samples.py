@@ -74,6 +74,37 @@ def random_mlvq(seed: int, scheme: int, hdr: bool, height: int = 3, width: int =
                 metadata={"quality": 0.9, "encoder": "random", "seed": seed})
 
 
+def extreme_mlvq(scheme: int, hdr: bool, height: int = 2, width: int = 2) -> MLVQ:
+    """Codebooks at the edge of every value bound (:func:`compressor.mlvq_format.check_bounds`).
+
+    Texel scales 2**40, every entry scale and level-1 value 1, chroma points at
+    the four corners of the colour model's box; texel ``t`` uses corner ``t % 4``
+    and every chain has one entry per corner, so each texel decodes to one
+    colour, ``y = 2**40``, at every grid sample.
+    """
+    from compressor.mlvq_format import TEXEL_SCALE_MAX
+
+    model = colour.default_model(hdr)
+    (a0, a1), (b0, b1) = colour.chroma_range(model)
+    corners = np.array([[a0, b0], [a0, b1], [a1, b0], [a1, b1]], dtype=np.float32)
+    n, k = len(corners), scheme
+
+    def chain(lv):  # entry e points at child e everywhere
+        return np.repeat(np.arange(n, dtype=np.uint32)[:, None], DIMS[lv], axis=1)
+
+    lum = {lv: Level(np.zeros((1, DIMS[lv]), dtype=np.uint32), np.ones((1, DIMS[lv]), dtype=np.float32))
+           for lv in range(2, k + 1)}
+    N = height * width
+    return MLVQ(scheme=k, hdr=hdr, colour_model=model, height=height, width=width,
+                texel_index=(np.arange(N) % n).astype(np.uint32),
+                texel_scale=np.full(N, TEXEL_SCALE_MAX, dtype=np.float32),
+                lum_values=np.ones((1, DIMS[1]), dtype=np.float32), lum=lum, chroma_points=corners,
+                chroma={lv: Level(chain(lv)) for lv in range(1, k + 1)},
+                M=np.stack([np.zeros(n), np.arange(n)], axis=1).astype(np.uint32),
+                upper={lv: Level(chain(lv), np.ones((n, DIMS[lv]), dtype=np.float32)) for lv in range(k + 1, 5)},
+                metadata={"encoder": "mlvq_samples.extreme_mlvq"})
+
+
 def mlvq_arrays(m: MLVQ) -> dict:
     """Every array of ``m`` by a stable name, for equality checks."""
     out = {"texel_index": m.texel_index, "texel_scale": m.texel_scale, "lum_values": m.lum_values,

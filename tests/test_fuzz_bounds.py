@@ -23,38 +23,10 @@ import pytest
 from compressor import codebooks as cbk
 from compressor import colour
 from compressor import mlvq_format as mf
-from compressor.codebooks import DIMS, MLVQ, Level
 from compressor.errors import BTFFormatError
-from mlvq_samples import join_file, patch_section, random_mlvq, section_bytes, split_file
+from mlvq_samples import extreme_mlvq, join_file, patch_section, random_mlvq, section_bytes, split_file
 
 T_MAX = mf.TEXEL_SCALE_MAX
-
-
-def extreme_mlvq(scheme: int, hdr: bool, height: int = 2, width: int = 2) -> MLVQ:
-    """Codebooks at the edge of every bound: texel scales 2**40, scales and values 1, chroma at the box corners.
-
-    Texel ``t`` uses chroma corner ``t % 4``; every chain has one entry per
-    corner, so each texel decodes to one colour ``y = 2**40`` at every grid sample.
-    """
-    model = colour.default_model(hdr)
-    (a0, a1), (b0, b1) = colour.chroma_range(model)
-    corners = np.array([[a0, b0], [a0, b1], [a1, b0], [a1, b1]], dtype=np.float32)
-    n, k = len(corners), scheme
-
-    def chain(lv):  # entry e points at child e everywhere
-        return np.repeat(np.arange(n, dtype=np.uint32)[:, None], DIMS[lv], axis=1)
-
-    ones = lambda lv: np.ones((n, DIMS[lv]), dtype=np.float32)  # noqa: E731
-    lum = {lv: Level(np.zeros((1, DIMS[lv]), dtype=np.uint32), np.ones((1, DIMS[lv]), dtype=np.float32))
-           for lv in range(2, k + 1)}
-    N = height * width
-    return MLVQ(scheme=k, hdr=hdr, colour_model=model, height=height, width=width,
-                texel_index=(np.arange(N) % n).astype(np.uint32), texel_scale=np.full(N, T_MAX, dtype=np.float32),
-                lum_values=np.ones((1, DIMS[1]), dtype=np.float32), lum=lum, chroma_points=corners,
-                chroma={lv: Level(chain(lv)) for lv in range(1, k + 1)},
-                M=np.stack([np.zeros(n), np.arange(n)], axis=1).astype(np.uint32),
-                upper={lv: Level(chain(lv), ones(lv)) for lv in range(k + 1, 5)},
-                metadata={"encoder": "tests/test_fuzz_bounds.py: the extreme file"})
 
 
 @pytest.fixture(scope="module")

@@ -78,9 +78,14 @@ def read_rgbe(path) -> np.ndarray:
         raise BTFFormatError(path, "resolution", f"sides in 1..{MAX_SIDE}", f"{width} x {height}")
     pos = nl + 1
     n = len(buf)
-    # A flat image needs 4 bytes a pixel; RLE needs at least 4 markers + 8 run bytes a row.
-    if n - pos < height * min(4 * width, 12):
-        raise BTFFormatError(path, "pixel data", f"data for {height} rows", f"{n - pos} bytes")
+    # The fewest bytes a row can take: 4 a pixel flat; new-style RLE, a 4-byte marker and, for each
+    # of the 4 planes, one 2-byte run per 127 pixels.  Checked before the image is allocated.
+    row = 4 * width
+    if 8 <= width < 32768:
+        row = min(row, 4 + 4 * 2 * -(-width // 127))
+    if n - pos < height * row:
+        raise BTFFormatError(path, "pixel data", f"at least {height * row} bytes for {height} rows of {width} pixels",
+                             f"{n - pos} bytes")
     out = np.empty((height, width, 4), dtype=np.uint8)
     for y in range(height):
         if 8 <= width < 32768 and buf[pos:pos + 2] == b"\x02\x02" and pos + 4 <= n \

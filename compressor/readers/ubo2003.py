@@ -118,15 +118,23 @@ def read_image(path, ext: str | None = None) -> np.ndarray:
     path = os.fspath(path)
     ext = (ext or os.path.splitext(path)[1]).lower()
     if ext in (".jpg", ".jpeg", ".png"):
+        import warnings
+
         from PIL import Image, UnidentifiedImageError
 
         try:
-            with Image.open(path) as im:
-                im.load()
+            with warnings.catch_warnings():
+                # Pillow's own bomb check warns above 89 M pixels; ours (below) is stricter.
+                warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+                # PNG and JPEG decoders only, whatever the content claims to be.
+                im = Image.open(path, formats=("PNG", "JPEG"))
+            with im:
+                _check_image_size(path, im.format, im.size)
                 if im.mode not in ("RGB", "RGBA", "L", "LA", "P"):
                     raise BTFFormatError(path, "image mode", "8-bit RGB or grey", im.mode)
+                im.load()
                 arr = np.asarray(im.convert("RGB"))
-        except (OSError, UnidentifiedImageError, SyntaxError, ValueError) as e:
+        except (OSError, UnidentifiedImageError, SyntaxError, ValueError, Image.DecompressionBombError) as e:
             if isinstance(e, BTFFormatError):
                 raise
             raise BTFFormatError(path, "image", f"a readable {ext[1:].upper()} file", str(e) or type(e).__name__) \
@@ -136,8 +144,28 @@ def read_image(path, ext: str | None = None) -> np.ndarray:
         import OpenEXR
 
         try:
+            with OpenEXR.File(path, header_only=True) as f:   # the sizes first, before any pixel buffer
+                header = dict(f.header())      # (the file's own dict is emptied when it closes)
+                tiles = header.get("tiles")
+                tiles = None if tiles is None else (int(tiles.xSize), int(tiles.ySize))
+                sampling = [(c.name, int(c.xSampling), int(c.ySampling)) for c in header.get("channels", [])]
+            lo, hi = (np.asarray(v, dtype=np.int64) for v in header.get("dataWindow"))
+            shape = tuple(int(v) for v in np.maximum(hi - lo + 1, 0)[::-1])
+            _check_image_size(path, "EXR", shape[::-1])
+            if tiles is not None:  # OpenEXR allocates a whole tile at a time
+                _check_image_size(path, "EXR", tiles, "tile size")
+            for name, xs, ys in sampling:
+                if name in ("R", "G", "B", "Y") and (xs, ys) != (1, 1):
+                    raise BTFFormatError(path, "channels", f"{name} sampled at every pixel (sampling 1 x 1)",
+                                         f"sampling {xs} x {ys}")
             with OpenEXR.File(path, separate_channels=True) as f:
                 ch = {k: v.pixels for k, v in f.channels().items()}
+            bad = [k for k in ("R", "G", "B", "Y") if k in ch and np.shape(ch[k]) != shape]
+            if bad:
+                raise BTFFormatError(path, f"channel {bad[0]}", f"{shape[1]} x {shape[0]} pixels (the data window)",
+                                     f"shape {np.shape(ch[bad[0]])}")
+        except BTFFormatError:
+            raise
         except Exception as e:  # OpenEXR raises plain RuntimeError/OSError on corrupt input
             raise BTFFormatError(path, "image", "a readable OpenEXR file", str(e) or type(e).__name__) from None
         if all(c in ch for c in "RGB"):
@@ -155,6 +183,28 @@ def read_image(path, ext: str | None = None) -> np.ndarray:
         raise BTFFormatError(path, "image format", "jpg, png, exr or hdr", ext)
     _check_radiance(path, rgb)
     return np.ascontiguousarray(rgb)
+
+
+#: Largest BTF image read (4096 x 4096 pixels, 201 MB as float32 RGB): every published BTF
+#: database has images of at most about 1000 x 1000, and a folder holds one view's images at once.
+MAX_IMAGE_PIXELS = 1 << 24
+#: Most pixels one byte of a compressed image can hold: deflate expands at most 1032:1 (a 1-bit PNG
+#: has 8 pixels a byte; EXR's zip, the strongest of its lossless codecs on BTF data, at least 2 bytes
+#: a pixel), and a JPEG spends at least one bit on every 8 x 8 block.
+PIXELS_PER_BYTE = {"PNG": 8 * 1032, "JPEG": 64 * 8, "EXR": 1032}
+
+
+def _check_image_size(path, fmt: str, size, field: str = "image size") -> None:
+    """Refuse an image (or tile) whose header claims more pixels than the bound, or than its file can hold.
+
+    Checked from the header, before any pixel buffer is allocated.
+    """
+    w, h = (int(v) for v in size)
+    nbytes = os.path.getsize(path)
+    limit = min(MAX_IMAGE_PIXELS, int(PIXELS_PER_BYTE[fmt] * nbytes) + 64)
+    if w * h > limit:
+        raise BTFFormatError(path, field, f"at most {limit:,} pixels ({MAX_IMAGE_PIXELS:,} at most, "
+                             f"{PIXELS_PER_BYTE[fmt]:g} per byte of a {nbytes:,}-byte {fmt} file)", f"{w} x {h}")
 
 
 def _check_radiance(path, rgb: np.ndarray) -> None:
