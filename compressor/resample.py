@@ -265,8 +265,9 @@ def _apply(m: sp.csr_matrix, blocks, dst, total: int, progress: bool, path) -> N
             y = (m @ x).reshape(param.N_GRID, n, 3).transpose(1, 0, 2)
             del x
             peak = float(y.max())
-            if peak > limit:
-                raise BTFFormatError(path, "values", f"at most {limit:g} for {dst.dtype.name} output", f"{peak:g}")
+            if not peak <= limit:  # NaN too: a .btfc input has no data checksum (issue 18)
+                raise BTFFormatError(path, "values", f"finite values, at most {limit:g} for {dst.dtype.name} output",
+                                     f"{peak:g}")
             dst[y0:y1] = y.reshape(y1 - y0, W, *param.GRID_SHAPE, 3)
             done[y0:y1] = True
             # Keep resident memory at one block: mapped pages would otherwise pile up.

@@ -207,3 +207,20 @@ def test09_exr_data_window_beyond_the_bound(tmp_path):
     struct.pack_into("<4i", blob, start, 0, 0, 2 ** 20 - 1, 2 ** 20 - 1)
     (tmp_path / "a.exr").write_bytes(bytes(blob))
     _refused(tmp_path / "a.exr", "image size")
+
+
+def test10_resampling_a_container_with_nan_refuses(tmp_path):
+    """Was: ``mlvq resample`` of a measured ``.btfc`` with a NaN wrote NaN into the resampled file
+    (its peak check ``peak > limit`` is false for NaN); the error surfaced only at compression."""
+    from compressor.resample import resample_file
+
+    rng = np.random.default_rng(0)
+    theta = np.radians([0, 20, 40, 60, 75])
+    dirs = np.array([[t, p] for t in theta for p in np.radians([0, 90, 180, 270])])
+    data = rng.random((1, 2, len(dirs), len(dirs), 3)).astype(np.float32)
+    data[0, 1, :, :, 1] = np.nan
+    src = tmp_path / "m.btfc"
+    container.save_btf(src, container.BTF(data=data, kind="measured", views=dirs, lights=dirs))
+    with pytest.raises(BTFFormatError, match="finite values"):
+        resample_file(src, tmp_path / "r.btfc", progress=False)
+    assert not (tmp_path / "r.btfc").exists()
