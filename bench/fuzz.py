@@ -68,7 +68,8 @@ def main(argv=None) -> int:
                     + ", ".join(fuzzing.READERS))
     ap.add_argument("--first-seed", type=int, default=0)
     ap.add_argument("--deadline", type=float, default=runner.DEADLINE_S, help="seconds per case (default 5)")
-    ap.add_argument("-o", "--out", default=os.path.join(ROOT, "bench-results", "fuzz"))
+    ap.add_argument("-o", "--out", default=os.path.join(ROOT, ".cache", "fuzz"), help="results and failing inputs "
+                    "(default .cache/fuzz)")
     ap.add_argument("--resume", action="store_true", help="skip readers whose OUT/<reader>.json exists")
     ap.add_argument("--no-progress", action="store_true")
     ap.add_argument("--adopt", metavar="FAILURES", help="turn the saved failures under FAILURES into regression "
@@ -139,6 +140,9 @@ def adopt(failures: str) -> int:
             src = os.path.join(failures, reader, name)
             meta = json.load(open(os.path.join(src, "failure.json")))
             inp = os.path.join(src, "input")
+            if not os.path.isdir(inp) or not os.listdir(inp):
+                print(f"{reader}/{name}: no input saved ({meta['failure'][:80]}): a mutator's failure, not a reader's")
+                continue
             path = inp if getattr(fuzzing.FORMATS[reader], "FOLDER", False) else \
                 os.path.join(inp, os.listdir(inp)[0])
             try:

@@ -37,8 +37,5 @@ def test00_bases_load_as_the_documented_formula_says(tmp_path):
 def test01_fuzz_cases_load_or_are_refused():
     with runner.Runner(["fmf"]) as run:
         s = run.run("fmf", range(CASES))
-    print(f"\nfmf fuzz: {s.cases} cases, {s.counts['loaded']} loaded, {s.counts['refused']} refused, "
-          f"{len(s.failures)} failures, {s.wall_s:.1f} s")
-    assert s.failures == []
-    assert s.cases == CASES and s.counts["loaded"] > CASES // 20
-    assert len(s.fields) >= 20, s.fields.most_common()
+    print("\n" + s.line())
+    s.assert_clean(min_fields=20)

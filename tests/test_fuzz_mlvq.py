@@ -46,12 +46,8 @@ def test00_bases_load_and_use_every_stream_mode(tmp_path):
 def test01_fuzz_cases_load_or_are_refused():
     with runner.Runner(["mlvq"]) as run:
         s = run.run("mlvq", range(CASES))
-    print(f"\nmlvq fuzz: {s.cases} cases, {s.counts['loaded']} loaded, {s.counts['refused']} refused, "
-          f"{len(s.failures)} failures, {s.wall_s:.1f} s")
-    assert s.failures == []
-    assert s.cases == CASES and s.counts["loaded"] > CASES // 20
-    # structure-aware: the refusals come from many different checks, not from the CRC alone
-    assert len(s.fields) >= 25, s.fields.most_common()
+    print("\n" + s.line())
+    s.assert_clean(min_fields=25)   # structure-aware: refusals from many checks, not from the CRC alone
 
 
 @pytest.mark.parametrize("seeds", [range(0, 300)])

@@ -45,8 +45,5 @@ def test01_bases_load(tmp_path, reader):
 @pytest.mark.parametrize("reader", sorted(CASES))
 def test02_fuzz_cases_load_or_are_refused(run, reader):
     s = run.run(reader, range(CASES[reader]))
-    print(f"\n{reader} fuzz: {s.cases} cases, {s.counts['loaded']} loaded, {s.counts['refused']} refused, "
-          f"{len(s.failures)} failures, {s.wall_s:.1f} s")
-    assert s.failures == []
-    assert s.counts["loaded"] > s.cases // 20 and s.counts["refused"] > s.cases // 5
-    assert len(s.fields) >= MIN_FIELDS[reader], s.fields.most_common()
+    print("\n" + s.line())
+    s.assert_clean(MIN_FIELDS[reader])

@@ -183,7 +183,8 @@ def read_header(path) -> FMFHeader:
         for v in range(n_views):
             views[v] = c.unpack("2f", f"view {v}")
             n_lights = c.counted(c.u32(f"view {v} lights"), 8, f"view {v} lights")
-            these = c.array("<f4", 2 * n_lights, f"view {v} light directions").reshape(-1, 2).astype(np.float64)
+            with np.errstate(invalid="ignore"):  # a signalling NaN flags 'invalid' when widened; refused below
+                these = c.array("<f4", 2 * n_lights, f"view {v} light directions").reshape(-1, 2).astype(np.float64)
             if lights is None:
                 if n_lights == 0:
                     raise BTFFormatError(path, "view 0 lights", "at least 1", "0")
@@ -237,7 +238,8 @@ def read_header(path) -> FMFHeader:
             raise BTFFormatError(path, "file size", f"{c.pos + need} bytes for {nc} components of "
                                  f"{rows} x {cols}", f"{size} bytes")
         dt = SCALAR_DTYPES[scalar]
-        sigma = c.array(dt, nc, "singular values").astype(np.float64)
+        with np.errstate(invalid="ignore"):  # (signalling NaNs, as above; the values are informative only)
+            sigma = c.array(dt, nc, "singular values").astype(np.float64)
         u_offset = c.pos
         sv_offset = u_offset + rows * nc * scalar
     return FMFHeader(
@@ -322,7 +324,8 @@ def iter_blocks(h: FMFHeader, *, block_texels: int = 256, progress: bool = False
     """
     u, sv = factors(h)
     work = np.float64 if h.scalar_size == 8 else np.float32
-    ut = np.ascontiguousarray(u.T, dtype=work)          # nc x rows, the small factor
+    with np.errstate(invalid="ignore"):                   # signalling NaNs are refused by name below
+        ut = np.ascontiguousarray(u.T, dtype=work)          # nc x rows, the small factor
     if not np.all(np.isfinite(ut)):
         raise BTFFormatError(h.path, "U", "finite values", "NaN or Inf")
     H, W = h.height, h.width
@@ -331,9 +334,9 @@ def iter_blocks(h: FMFHeader, *, block_texels: int = 256, progress: bool = False
         y1 = min(H, y0 + rows_per_block)
         # Stored rows are bottom first: texel row y is stored row H - 1 - y.
         j0, j1 = H - y1, H - y0
-        block = np.asarray(sv[j0 * W:j1 * W], dtype=work)
         # Non-finite factors are reported below, by name, instead of as numpy warnings.
         with np.errstate(over="ignore", invalid="ignore"):
+            block = np.asarray(sv[j0 * W:j1 * W], dtype=work)
             vals = block @ ut                                # (texels, rows)
             if h.dynamic_range_reduction:
                 vals = np.exp(vals) - DRR_EPS

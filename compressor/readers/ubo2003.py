@@ -174,7 +174,8 @@ def read_image(path, ext: str | None = None) -> np.ndarray:
             rgb = np.repeat(ch["Y"][..., None], 3, axis=-1)
         else:
             raise BTFFormatError(path, "channels", "R, G, B (or Y)", ", ".join(sorted(ch)) or "none")
-        rgb = rgb.astype(np.float32)
+        with np.errstate(invalid="ignore"):  # a signalling NaN flags 'invalid' when widened; refused below
+            rgb = rgb.astype(np.float32)
     elif ext == ".hdr":
         from .rgbe import read_rgbe
 

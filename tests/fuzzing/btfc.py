@@ -76,10 +76,13 @@ def shape_claim(rnd, p: Parts) -> str:
     if not isinstance(shape, list) or not shape:
         return "shape: not a list"
     i = rnd.randrange(len(shape))
+    # (an earlier mutation may have left a string or a list there: a number is put back first)
+    num = [v if isinstance(v, int) and not isinstance(v, bool) else 1 for v in shape]
     shape[i] = rnd.choice([0, 2, 2 ** 20, 2 ** 31, 2 ** 32, 2 ** 40, 2 ** 62, 2 ** 63, 2 ** 64 + 1,
-                           shape[i] + 1, shape[i] * 2])
-    if rnd.random() < 0.3:  # two factors whose product wraps int64 to the true size
-        shape[0], shape[1] = 2 ** 32 * shape[0], 2 ** 32 * shape[1]
+                           num[i] + 1, num[i] * 2])
+    if rnd.random() < 0.3 and len(shape) > 1:  # two factors whose product overflows int64 (test04 of
+        # tests/test_fuzz_regressions.py has one that wraps to exactly the true size)
+        shape[0], shape[1] = 2 ** 32 * num[0], 2 ** 32 * num[1]
     return f"header shape = {shape}"
 
 
@@ -124,26 +127,8 @@ FILE_MUTATORS = [(common.prefix_field, 5), (lambda rnd, b: common.header_text(rn
 
 
 def mutate(rnd, base: str, files: dict) -> tuple[dict, str]:
-    blob = files["case.btfc"]
-    how = []
-    part_fns = {fn for fn, _ in PART_MUTATORS}
-    for _ in range(rnd.choice([1, 1, 1, 2, 2, 3])):
-        fn = common.weighted(rnd, PART_MUTATORS + FILE_MUTATORS)
-        if fn in part_fns:
-            try:
-                parts = Parts(blob)
-            except Exception:  # an earlier mutation broke the structure: mutate bytes
-                fn = common.raw_bytes
-            else:
-                try:
-                    how.append(fn(rnd, parts))
-                    blob = parts.join()
-                except (KeyError, TypeError, IndexError, ValueError, AttributeError, OverflowError):
-                    how.append(f"{fn.__name__}: not applicable")
-                continue
-        blob, h = fn(rnd, blob)
-        how.append(h)
-    return {"case.btfc": blob}, "; ".join(how)
+    blob, how = common.mutate_parts(rnd, files["case.btfc"], Parts, PART_MUTATORS, FILE_MUTATORS)
+    return {"case.btfc": blob}, how
 
 
 def load(path) -> dict:

@@ -163,3 +163,30 @@ def raw_bytes(rnd, blob: bytes) -> tuple[bytes, str]:
     for _ in range(rnd.randint(1, 8)):
         b[rnd.randrange(n)] ^= rnd.randint(1, 255)
     return bytes(b), "raw flips"
+
+
+def mutate_parts(rnd, blob: bytes, parts_class, part_mutators, file_mutators) -> tuple[bytes, str]:
+    """One to three mutations, each either of the parsed parts (re-joined, re-signed) or of the whole file.
+
+    ``parts_class(blob)`` parses, ``.join()`` serializes; a blob an earlier mutation left
+    unparseable gets raw byte mutations instead.
+    """
+    how = []
+    part_fns = {fn for fn, _ in part_mutators}
+    for _ in range(rnd.choice([1, 1, 1, 2, 2, 3])):
+        fn = weighted(rnd, part_mutators + file_mutators)
+        if fn in part_fns:
+            try:
+                parts = parts_class(blob)
+            except Exception:  # noqa: BLE001  (an earlier mutation broke the structure: mutate bytes)
+                fn = raw_bytes
+            else:
+                try:
+                    how.append(fn(rnd, parts))
+                    blob = parts.join()
+                except (KeyError, TypeError, IndexError, ValueError, AttributeError, OverflowError):
+                    how.append(f"{fn.__name__}: not applicable")
+                continue
+        blob, h = fn(rnd, blob)
+        how.append(h)
+    return blob, "; ".join(how)

@@ -225,7 +225,7 @@ def structure(rnd, f) -> str:
             r.value = np.concatenate([r.value, r.value]) if rnd.random() < 0.5 else r.value[:0]
             f[_index(f, "rotations")].value = len(r.value) if consistent else 1
         else:
-            f[0].value = SIGNATURE + b"R"     # claims rotations that are not there
+            f[_index(f, "signature")].value = SIGNATURE + b"R"     # claims rotations that are not there
     elif op == "height map" and any(x.name == "height map" for x in f):
         hm = f[_index(f, "height map")]
         hm.value = np.ones((rnd.choice([0, 1, 300]), rnd.choice([0, 2, 300])))

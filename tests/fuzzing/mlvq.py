@@ -189,26 +189,8 @@ FILE_MUTATORS = [(common.prefix_field, 5), (common.header_text, 6), (common.raw_
 
 def mutate(rnd, base: str, files: dict) -> tuple[dict, str]:
     """One case: one to three mutations of one valid file."""
-    blob = files["case.mlvq"]
-    how = []
-    part_fns = {fn for fn, _ in PART_MUTATORS}
-    for _ in range(rnd.choice([1, 1, 1, 2, 2, 3])):
-        fn = common.weighted(rnd, PART_MUTATORS + FILE_MUTATORS)
-        if fn in part_fns:
-            try:
-                parts = Parts(blob)
-            except (ValueError, KeyError, struct.error, TypeError, UnicodeDecodeError, RecursionError):
-                fn = common.raw_bytes  # an earlier mutation broke the structure: mutate bytes
-            else:
-                try:
-                    how.append(fn(rnd, parts))
-                    blob = parts.join()
-                except (KeyError, TypeError, IndexError, ValueError, AttributeError, OverflowError):
-                    how.append(f"{fn.__name__}: not applicable")
-                continue
-        blob, h = fn(rnd, blob)
-        how.append(h)
-    return {"case.mlvq": blob}, "; ".join(how)
+    blob, how = common.mutate_parts(rnd, files["case.mlvq"], Parts, PART_MUTATORS, FILE_MUTATORS)
+    return {"case.mlvq": blob}, how
 
 
 def load(path) -> dict:

@@ -52,6 +52,7 @@ def _reset_peak():
 def _worker(conn, address_space, root, readers):
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     import resource
+    import shutil
 
     import fuzzing
 
@@ -81,6 +82,7 @@ def _worker(conn, address_space, root, readers):
         if msg is None:
             break
         reader, seed = msg
+        shutil.rmtree(case_dir, ignore_errors=True)  # a case that fails to generate leaves nothing behind
         try:
             case = fuzzing.make_case(reader, seed)
             path = case.write(case_dir)
@@ -131,6 +133,17 @@ class Summary:
                                   "seconds": round(dt, 3), "peak_bytes": peak, "input_bytes": nbytes})
         self.max_case_s = max(self.max_case_s, dt)
         self.max_peak = max(self.max_peak, peak)
+
+    def line(self) -> str:
+        return (f"{self.reader} fuzz: {self.cases} cases, {self.counts['loaded']} loaded, {self.counts['refused']} "
+                f"refused, {len(self.failures)} failures, {self.wall_s:.1f} s")
+
+    def assert_clean(self, min_fields: int) -> None:
+        """No failure, some cases loaded and some refused, and the refusals came from ``min_fields`` distinct
+        checks at least (a structure-aware fuzzer reaches past the first one)."""
+        assert self.failures == [], self.failures[:3]
+        assert self.counts["loaded"] > self.cases // 20 and self.counts["refused"] > self.cases // 5, self.counts
+        assert len(self.fields) >= min_fields, self.fields.most_common()
 
     def as_dict(self) -> dict:
         return {"reader": self.reader, "cases": self.cases, "loaded": self.counts["loaded"],

@@ -39,8 +39,7 @@ def load(path) -> dict:
     if what == "huge":
         np.ones(4 << 30, dtype=np.uint8)           # 4 GiB: beyond the worker's address-space cap
     if what == "rss":
-        a = np.ones(160 << 20, dtype=np.uint8)     # 160 MiB touched: beyond 64 MiB + 256 x 2 bytes
-        del a
+        np.ones(160 << 20, dtype=np.uint8).sum()   # 160 MiB touched: beyond 64 MiB + 256 x 2 bytes
     if what == "crash":
         os._exit(3)
     if what == "nan":
