@@ -151,7 +151,8 @@ class Summary:
                 "cases_per_s": round(self.cases / self.wall_s, 1) if self.wall_s else None,
                 "max_case_s": round(self.max_case_s, 3), "max_peak_mib": round(self.max_peak / 2 ** 20, 1),
                 "mean_input_bytes": round(self.case_bytes / max(1, self.cases)),
-                "top_refusals": self.fields.most_common(8), "failure_list": self.failures[:50]}
+                "refusal_fields": len(self.fields), "top_refusals": self.fields.most_common(8),
+                "failure_list": self.failures[:50]}
 
 
 class Runner:
