@@ -8,7 +8,6 @@ re-signed so that the case reaches the parsers behind the CRCs (the way the
 """
 from __future__ import annotations
 
-import json
 import os
 import struct
 import tempfile
@@ -53,7 +52,6 @@ class Parts:
         self.fields, self.header, body = split_file(blob)
         self.payloads = [bytearray(body[s["offset"]:s["offset"] + s["bytes"]]) for s in self.header["sections"]]
         self.resign_sections = True
-        self.resign_header = True
 
     def join(self) -> bytes:
         secs = self.header.get("sections")
@@ -63,12 +61,7 @@ class Parts:
                 if isinstance(s, dict):
                     s["offset"], s["bytes"], s["crc32"] = offset, len(data), zlib.crc32(data)
                 offset += len(data)
-        body = b"".join(bytes(p) for p in self.payloads)
-        if self.resign_header:
-            return join_file(self.fields, self.header, body)
-        raw = json.dumps(self.header, separators=(",", ":")).encode()
-        magic, version, reserved = self.fields
-        return struct.pack("<4sHHII", magic, version, reserved, len(raw), zlib.crc32(raw) ^ 1) + raw + body
+        return join_file(self.fields, self.header, b"".join(bytes(p) for p in self.payloads))
 
 
 # ------------------------------------------------------------------ mutators on parts
