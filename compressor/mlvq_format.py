@@ -463,6 +463,9 @@ def _validate_sections(path, h: dict, data_start: int, file_size: int) -> list:
     if not isinstance(h.get("metadata", {}), dict):
         raise BTFFormatError(path, "header.metadata", "an object", repr(h.get("metadata"))[:60])
     height, width = _int(path, h, "height", 1), _int(path, h, "width", 1)
+    if height * width > file_size:  # every texel stores at least one byte (its scale code)
+        raise BTFFormatError(path, "header.height x header.width", f"at most {file_size:,} texels (one scale code "
+                             f"each in a {file_size:,}-byte file)", f"{height} x {width}")
     cb = h.get("codebooks")
     names = codebook_names(scheme)
     if not isinstance(cb, dict) or sorted(cb) != sorted(names):

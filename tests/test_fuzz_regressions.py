@@ -224,3 +224,12 @@ def test10_resampling_a_container_with_nan_refuses(tmp_path):
     with pytest.raises(BTFFormatError, match="finite values"):
         resample_file(src, tmp_path / "r.btfc", progress=False)
     assert not (tmp_path / "r.btfc").exists()
+
+
+def test11_mlvq_header_claiming_2_to_the_40_texels(tmp_path):
+    """Refused from the header before any allocation, naming height and width (the count check behind it
+    named only the texel section before)."""
+    p = fz_mlvq.Parts(_mlvq_base())
+    p.header.update(height=2 ** 20, width=2 ** 20)
+    (tmp_path / "a.mlvq").write_bytes(p.join())
+    _refused(tmp_path / "a.mlvq", "header.height x header.width", peak_below=1 << 20)
