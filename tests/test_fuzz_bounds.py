@@ -153,7 +153,7 @@ def test06_plugin_evaluates_samples_and_renders_the_extreme_file_finite(variant,
     bsdf = mi.load_dict({"type": "btf", "filename": str(p)})
     rng = np.random.default_rng(4)
     n = 16 if variant.startswith("scalar") else 256
-    tex = rng.integers(0, m.n_texels, n)
+    tex = np.arange(n) % m.n_texels            # every texel (every chroma corner) several times
     uv = batch.texel_centres(tex, m.height, m.width)
     wi, wo = _directions(rng, n)
     value = batch.eval_batch(bsdf, uv, wi, wo)
@@ -162,7 +162,7 @@ def test06_plugin_evaluates_samples_and_renders_the_extreme_file_finite(variant,
     # every texel is one colour, so eval equals the numpy decoder's value of that texel anywhere
     want = cbk.decode_texels(m, tex)[:, 0, 0, 0, 0].astype(np.float64)
     np.testing.assert_allclose(value, want, rtol=1e-5)
-    assert value.max() >= colour.rgb_gain_bound(m.colour_model) * T_MAX * (1 - 1e-5) or m.n_texels < 4
+    assert value.max() >= colour.rgb_gain_bound(m.colour_model) * T_MAX * (1 - 1e-5)  # the bound, reached
 
     # sample(): the weight value / pdf of the sampled direction
     ctx = mi.BSDFContext()
