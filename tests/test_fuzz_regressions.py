@@ -233,3 +233,30 @@ def test11_mlvq_header_claiming_2_to_the_40_texels(tmp_path):
     p.header.update(height=2 ** 20, width=2 ** 20)
     (tmp_path / "a.mlvq").write_bytes(p.join())
     _refused(tmp_path / "a.mlvq", "header.height x header.width", peak_below=1 << 20)
+
+
+def test12_png_whose_rows_end_early(tmp_path):
+    """Was: loaded, the missing rows padded with black by Pillow (IHDR height 16 -> 19, CRC re-signed):
+    a silent wrong image that only looking at the pixels shows. Found by tracing the fuzz bench's
+    largest memory peaks (a 65,536-row claim decoded to 65,533 black rows)."""
+    p = _png_folder(tmp_path, lambda ih: struct.pack_into(">I", ih, 4, struct.unpack_from(">I", ih, 4)[0] + 3))
+    with pytest.raises(BTFFormatError) as e:
+        fuzzing.FORMATS["ubo2003"].load(str(tmp_path))
+    assert e.value.path == str(p) and e.value.field == "pixel data" and "padded" in str(e.value)
+
+
+@pytest.mark.parametrize("h,w", [(16, 13), (1, 1), (3, 9), (9, 2)])
+def test13_interlaced_png_still_loads(tmp_path, h, w):
+    """The row count check follows Adam7: an interlaced PNG (written here pass by pass) loads, equal to its pixels."""
+    from PIL import Image
+
+    from compressor.readers.ubo2003 import read_image
+
+    img = (np.random.default_rng(h * w).random((h, w, 3)) * 255).astype(np.uint8)
+    passes = ((0, 0, 8, 8), (4, 0, 8, 8), (0, 4, 4, 8), (2, 0, 4, 4), (0, 2, 2, 4), (1, 0, 2, 2), (0, 1, 1, 2))
+    raw = b"".join(b"\0" + row.tobytes() for x0, y0, dx, dy in passes for row in img[y0::dy, x0::dx] if row.size)
+    ihdr = bytearray(struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 1))
+    p = tmp_path / "i.png"
+    p.write_bytes(fz_images.png_join([[b"IHDR", ihdr], [b"IDAT", bytearray(zlib.compress(raw))], [b"IEND", b""]]))
+    np.testing.assert_array_equal(np.asarray(Image.open(p).convert("RGB")), img)
+    assert read_image(p).shape == (h, w, 3)

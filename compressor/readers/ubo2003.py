@@ -130,6 +130,8 @@ def read_image(path, ext: str | None = None) -> np.ndarray:
                 im = Image.open(path, formats=("PNG", "JPEG"))
             with im:
                 _check_image_size(path, im.format, im.size)
+                if im.format == "PNG":
+                    _check_png_rows(path)
                 if im.mode not in ("RGB", "RGBA", "L", "LA", "P"):
                     raise BTFFormatError(path, "image mode", "8-bit RGB or grey", im.mode)
                 im.load()
@@ -206,6 +208,54 @@ def _check_image_size(path, fmt: str, size, field: str = "image size") -> None:
     if w * h > limit:
         raise BTFFormatError(path, field, f"at most {limit:,} pixels ({MAX_IMAGE_PIXELS:,} at most, "
                              f"{PIXELS_PER_BYTE[fmt]:g} per byte of a {nbytes:,}-byte {fmt} file)", f"{w} x {h}")
+
+
+#: PNG channels per colour type, and the Adam7 passes (x0, y0, dx, dy).
+_PNG_CHANNELS = {0: 1, 2: 3, 3: 1, 4: 2, 6: 4}
+_ADAM7 = ((0, 0, 8, 8), (4, 0, 8, 8), (0, 4, 4, 8), (2, 0, 4, 4), (0, 2, 2, 4), (1, 0, 2, 2), (0, 1, 1, 2))
+
+
+def _check_png_rows(path) -> None:
+    """Refuse a PNG whose pixel stream ends before the last row its header claims.
+
+    Pillow pads such an image with black rows and says nothing, a silent wrong
+    image; here the stream is inflated (a megabyte at a time, counting only) and
+    its length compared with the header's.  A PNG this parser cannot follow is
+    left to Pillow, which refuses it.
+    """
+    import struct
+    import zlib
+
+    with open(path, "rb") as f:
+        blob = f.read()
+    pos, ihdr, idat = 8, None, []
+    while pos + 12 <= len(blob):
+        n, typ = struct.unpack_from(">I4s", blob, pos)
+        if typ == b"IHDR" and n >= 13:
+            ihdr = struct.unpack_from(">IIBBBBB", blob, pos + 8)
+        elif typ == b"IDAT":
+            idat.append(blob[pos + 8:pos + 8 + n])
+        pos += 12 + n
+    if ihdr is None or ihdr[3] not in _PNG_CHANNELS:
+        return
+    w, h, depth, ctype, _, _, interlace = ihdr
+    bits = depth * _PNG_CHANNELS[ctype]
+    passes = _ADAM7 if interlace == 1 else ((0, 0, 1, 1),)
+    want = 0
+    for x0, y0, dx, dy in passes:
+        pw, ph = max(0, -(-(w - x0) // dx)), max(0, -(-(h - y0) // dy))
+        if pw and ph:
+            want += ph * (1 + -(-(pw * bits) // 8))
+    d, got, data = zlib.decompressobj(), 0, b"".join(idat)
+    try:
+        while data and got < want:
+            got += len(d.decompress(data, 1 << 20))
+            data = d.unconsumed_tail
+    except zlib.error:
+        return
+    if got < want:
+        raise BTFFormatError(path, "pixel data", f"{want:,} bytes of rows for {w} x {h} pixels",
+                             f"{got:,} bytes (the image would be padded with black)")
 
 
 def _check_radiance(path, rgb: np.ndarray) -> None:
