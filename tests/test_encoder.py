@@ -127,6 +127,11 @@ def test06_options():
             bad()
     with pytest.raises(ConfigError, match="resampled BTF"):
         compress(np.zeros((2, 2, 3)), backend="numpy", progress=False)
+    from compressor.errors import BTFFormatError
+
+    huge = synthetic_btf(1, 2, seed=3) * np.float32(1e9)        # luminance sums of about 1e12 > 2**40
+    with pytest.raises(BTFFormatError, match=r"data: expected texels whose luminance sums to at most 2\*\*40"):
+        compress(huge, backend="numpy", progress=False)
 
 
 def test07_best_keeps_the_smallest(small):

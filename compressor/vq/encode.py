@@ -160,6 +160,7 @@ def compress_one(btf, scheme=2, quality=DEFAULT_QUALITY, backend="auto", progres
                     raise BTFFormatError(getattr(btf, "path", None), "data", "finite radiance values",
                                          f"NaN or Inf in texel {bad} (row {bad // W}, column {bad % W})")
                 y, c = scorer.colour(rgb, model)
+                _check_scale(btf, y, b0, W)
                 idx, ts = walk.encode(y, c)
                 tex_idx[b0:b1], tex_scale[b0:b1] = idx, ts
                 done = b1
@@ -189,6 +190,21 @@ def compress_one(btf, scheme=2, quality=DEFAULT_QUALITY, backend="auto", progres
     if keep_raw_scales:
         m.metadata["texel_scale_raw"] = tex_scale
     return m
+
+
+def _check_scale(btf, y, b0, W) -> None:
+    """Refuse texels whose luminance sum exceeds the format's bound (docs/format.md, 'Value bounds') before encoding."""
+    from ..mlvq_format import TEXEL_SCALE_MAX
+
+    S = y.sum(axis=1, dtype=np.float64)
+    if (S > TEXEL_SCALE_MAX).any():
+        from ..errors import BTFFormatError
+
+        i = int(np.argmax(S > TEXEL_SCALE_MAX))
+        bad = b0 + i
+        raise BTFFormatError(getattr(btf, "path", None), "data",
+                             f"texels whose luminance sums to at most 2**40 = {TEXEL_SCALE_MAX:.4g} (docs/format.md, "
+                             "'Value bounds')", f"{S[i]:.4g} in texel {bad} (row {bad // W}, column {bad % W})")
 
 
 def _book_summary(walk) -> str:
