@@ -185,7 +185,7 @@ def compress_one(btf, scheme=2, quality=DEFAULT_QUALITY, backend="auto", progres
             "thresholds": cfg["thresholds"], "chroma_mode": chroma_mode,
             "time_s": elapsed0 + time.perf_counter() - t0, "backend": scorer.name,
             "device": getattr(scorer, "device", "host numpy"), "preselect": int(preselect), "batch": int(batch),
-            "fallbacks": walk.fallbacks, "memory_bytes": walk.books.nbytes(), "match_stats": walk.stats}
+            "fallbacks": walk.fallbacks, "exact_fallbacks": walk.exact_fallbacks, "memory_bytes": walk.books.nbytes(), "match_stats": walk.stats}
     m = compact(to_mlvq(walk, H, W, tex_idx, tex_scale, meta))
     if keep_raw_scales:
         m.metadata["texel_scale_raw"] = tex_scale

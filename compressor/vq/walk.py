@@ -22,9 +22,11 @@ nodes handed down from the level above:
    indexed.
 5. *The promise.*  A new entry's reconstruction is scored against its own
    node; below the level's threshold (scale quantization on top of the
-   children's errors) the node is re-encoded without sharing
-   (:meth:`Walk._exact_lum`, :meth:`Walk._exact_joint`; ``fallbacks``
-   counts it), so every node keeps its level's threshold.
+   children's errors) the node's children are encoded again with thresholds
+   :data:`FALLBACK_TIGHTEN` closer to a perfect score, and if that is still
+   short, without sharing (:meth:`Walk._exact_lum`, :meth:`Walk._exact_joint`);
+   ``fallbacks`` and ``exact_fallbacks`` count them.  So every node keeps its
+   level's threshold.
 6. *Followers* are scored exactly against their leader's entry; those that
    pass reuse it, the rest are encoded on their own (the same steps again,
    without followers), now seeing every entry of the batch.
@@ -36,6 +38,8 @@ below it that nothing references; :func:`compressor.vq.compact.compact`
 removes them when the file is built (``metadata["removed_entries"]``).
 """
 from __future__ import annotations
+
+import contextlib
 
 import numpy as np
 
@@ -85,6 +89,8 @@ def _resolve(target, rows, ids, score):
 #: A follower's data must be this much closer to its leader's than the level's threshold asks
 #: (in units of 1 - threshold, and of the chroma tolerance).
 GROUP_MARGIN = 0.5
+#: A fallback re-encodes a node's children with thresholds this much closer to a perfect score.
+FALLBACK_TIGHTEN = 0.5
 #: Entries scored per chunk in exhaustive search.
 EXHAUSTIVE_CHUNK = 2048
 
@@ -121,7 +127,10 @@ class Walk:
         self.books = BookSet(self.k, index_kind=None if self.exhaustive else "auto")
         self.q = entry_quantizer(self.hdr)
         self.pairs: dict = {}
+        #: nodes whose reconstruction missed the level's threshold, and those of them still short after
+        #: their children were re-encoded more strictly (then encoded without sharing)
         self.fallbacks = 0
+        self.exact_fallbacks = 0
         #: per book: nodes searched, matched an entry, followed a leader, reused a batch entry, pairs scored;
         #: with ``audit``: audited nodes, those exhaustive search matched, those the index also matched, same entry
         keys = ("searched", "matched", "followed", "reused", "pairs", "audited", "exh_matched", "ann_matched", "same")
@@ -395,6 +404,17 @@ class Walk:
         start = self.books.U[lv].append(rec_lum=rl, rec_chroma=rc, index=ce.reshape(len(x), d), scale=sc)
         return start + np.arange(len(x)), rl, rc
 
+    @contextlib.contextmanager
+    def _stricter(self, top: int):
+        """Thresholds of levels ``<= top`` halfway closer to a perfect score (a fallback's second try)."""
+        saved = self.t
+        self.t = {k: (1.0 - FALLBACK_TIGHTEN * (1.0 - v) if isinstance(k, int) and k <= top else v)
+                  for k, v in saved.items()}
+        try:
+            yield
+        finally:
+            self.t = saved
+
     def _promise(self, lv, lum, rec):
         """Nodes whose would-be reconstruction misses the level's threshold (they fall back to exact)."""
         s = self.scorer.ssim_pairs(lum, np.arange(len(lum)), LumEntries(rec), np.arange(len(lum)))
@@ -435,11 +455,20 @@ class Walk:
             ce, cr = ce.reshape(len(L), d), cr.reshape(len(L), d, NVEC[lv - 1])
             sc = self._child_scales(xl, cr, d)
             rec = (sc[:, :, None] * cr).reshape(len(L), -1)
-            for b in self._promise(lv, ll, rec):  # rare: re-encode the node's children without sharing
-                self.fallbacks += 1
-                ce[b], cr_b = self._exact_lum(lv - 1, xl[b].reshape(d, NVEC[lv - 1]))
-                sc[b] = self._child_scales(xl[b:b + 1], cr_b.reshape(1, d, -1), d)[0]
-                rec[b] = (sc[b][:, None] * cr_b).reshape(-1)
+            bad = self._promise(lv, ll, rec)
+            if len(bad):  # re-encode these nodes' children more strictly, then (if still short) without sharing
+                self.fallbacks += len(bad)
+                xb = xl[bad].reshape(len(bad) * d, NVEC[lv - 1])
+                with self._stricter(lv - 1):
+                    ce_b, cr_b = self._lum(lv - 1, xb, group=False)
+                ce[bad], cr_b = ce_b.reshape(len(bad), d), cr_b.reshape(len(bad), d, -1)
+                sc[bad] = self._child_scales(xl[bad], cr_b, d)
+                rec[bad] = (sc[bad][:, :, None] * cr_b).reshape(len(bad), -1)
+                for b in bad[self._promise(lv, ll.take(bad), rec[bad])]:
+                    self.exact_fallbacks += 1
+                    ce[b], cr_b = self._exact_lum(lv - 1, xl[b].reshape(d, NVEC[lv - 1]))
+                    sc[b] = self._child_scales(xl[b:b + 1], cr_b.reshape(1, d, -1), d)[0]
+                    rec[b] = (sc[b][:, None] * cr_b).reshape(-1)
             rows = {"index": ce, "scale": sc}
         target = self._dedup(book, lv, ll, None, rec, None)
         self._count(book, target, fol)
@@ -542,13 +571,24 @@ class Walk:
             rec_c = crc.reshape(len(L), NVEC[lv], 2)
             sc = self._child_scales(xl, crl, d)
             rec_l = (sc[:, :, None] * crl).reshape(len(L), -1)
-            for b in self._promise(lv, ll, rec_l):
-                self.fallbacks += 1
-                ce[b], cl_b, cc_b = self._exact_joint(lv - 1, xl[b].reshape(d, NVEC[lv - 1]),
-                                                      c[L[b]].reshape(d, NVEC[lv - 1], 2))
-                sc[b] = self._child_scales(xl[b:b + 1], cl_b.reshape(1, d, -1), d)[0]
-                rec_l[b] = (sc[b][:, None] * cl_b).reshape(-1)
-                rec_c[b] = cc_b.reshape(-1, 2)
+            bad = self._promise(lv, ll, rec_l)
+            if len(bad):  # re-encode these nodes' children more strictly, then (if still short) without sharing
+                self.fallbacks += len(bad)
+                xb = xl[bad].reshape(len(bad) * d, NVEC[lv - 1])
+                cb = c[L[bad]].reshape(len(bad) * d, NVEC[lv - 1], 2)
+                with self._stricter(lv - 1):
+                    ce_b, cl_b, cc_b = self._joint(lv - 1, xb, cb, group=False)
+                ce[bad], cl_b = ce_b.reshape(len(bad), d), cl_b.reshape(len(bad), d, -1)
+                sc[bad] = self._child_scales(xl[bad], cl_b, d)
+                rec_l[bad] = (sc[bad][:, :, None] * cl_b).reshape(len(bad), -1)
+                rec_c[bad] = cc_b.reshape(len(bad), -1, 2)
+                for b in bad[self._promise(lv, ll.take(bad), rec_l[bad])]:
+                    self.exact_fallbacks += 1
+                    ce[b], cl_b, cc_b = self._exact_joint(lv - 1, xl[b].reshape(d, NVEC[lv - 1]),
+                                                          c[L[b]].reshape(d, NVEC[lv - 1], 2))
+                    sc[b] = self._child_scales(xl[b:b + 1], cl_b.reshape(1, d, -1), d)[0]
+                    rec_l[b] = (sc[b][:, None] * cl_b).reshape(-1)
+                    rec_c[b] = cc_b.reshape(-1, 2)
             target = self._dedup(book, lv, ll, cl, rec_l, rec_c)
             self._count(book, target, fol)
             entry[L] = self._commit(book, target, rec_l, rec_c, {"index": ce, "scale": sc})
@@ -587,11 +627,11 @@ class Walk:
         for b in self.books.all():
             out.update(b.state())
         out["pairs"] = np.array([(a, b, e) for (a, b), e in self.pairs.items()], np.int64).reshape(-1, 3)
-        out["fallbacks"] = np.array(self.fallbacks)
+        out["fallbacks"] = np.array([self.fallbacks, self.exact_fallbacks])
         return out
 
     def load_state(self, st) -> None:
         for b in self.books.all():
             b.load_state(st)
         self.pairs = {(int(r[0]), int(r[1])): int(r[2]) for r in st["pairs"]}
-        self.fallbacks = int(st["fallbacks"])
+        self.fallbacks, self.exact_fallbacks = (int(v) for v in np.asarray(st["fallbacks"]).reshape(-1)[:2])
