@@ -32,12 +32,9 @@ import time
 
 import numpy as np
 
-from compressor import colour
-from compressor import parameterization as param
-from compressor.codebooks import decode_at, decode_texels
 from compressor.encoder import DEFAULT_QUALITY, compress
+from compressor.metrics import tensor_errors
 from compressor.sizes import size_report
-from compressor.ssim import vector_ssim
 
 
 def load(args):
@@ -66,15 +63,13 @@ def load(args):
 
 
 def errors(data, m):
-    """Mean and min texel vector SSIM of the luminance, and relative RMS error of the RGB."""
-    n = m.n_texels
-    g = np.meshgrid(*[np.arange(k) for k in param.GRID_SHAPE], indexing="ij")
-    y1, _ = decode_at(m, np.arange(n).reshape(-1, 1, 1, 1, 1), *g)
-    y0, _ = colour.rgb_to_lum_chroma(data.reshape(n, -1, 3), m.colour_model)
-    s = np.array([vector_ssim(y0[i:i + 1], y1.reshape(n, -1)[i:i + 1])[0, 0] for i in range(n)])
-    rec = decode_texels(m).reshape(data.shape)
-    rel = float(np.sqrt(np.mean((rec - data) ** 2)) / np.sqrt(np.mean(data ** 2)))
-    return float(s.mean()), float(s.min()), rel
+    """Mean and min texel vector SSIM of the luminance, and relative RMS error of the RGB.
+
+    All three from :func:`compressor.metrics.tensor_errors`, the project's one
+    definition (it also gives the chroma error: ``mlvq info FILE --against``).
+    """
+    e = tensor_errors(data, m)
+    return e["ssim_mean"], e["ssim_min"], e["rel_rmse"]
 
 
 def run(data, hdr, **kw):

@@ -1,4 +1,4 @@
-"""MSSIM (compressor.mssim) against scikit-image, closed forms and an independent sRGB curve."""
+"""MSSIM (compressor.metrics.mssim) against scikit-image, closed forms and an independent sRGB curve."""
 from __future__ import annotations
 
 import numpy as np
@@ -6,7 +6,7 @@ import pytest
 from scipy import signal
 from skimage.metrics import structural_similarity
 
-from compressor import mssim as M
+from compressor import metrics as M
 
 # Both implementations evaluate the same float64 formula on the same windows;
 # they differ only in summation order (separable filters), so agreement is at

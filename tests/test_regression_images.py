@@ -5,7 +5,7 @@ The data in ``tests/data/`` comes from ``tools/make_regression_data.py``: a
 seed 0 renders of a sphere under a point light and an environment map, per
 variant.  Rendering the same file with the same seed must reproduce them:
 
-* MSSIM (compressor.mssim, exposure from the reference) at least
+* MSSIM (compressor.metrics.mssim, exposure from the reference) at least
   ``MIN_MSSIM`` and
 * the largest absolute difference of the linear images at most ``MAX_ERR``
   times the reference's 99th percentile.
@@ -25,8 +25,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from compressor import mssim as M
-from compressor.evaluate.figures import auto_exposure
+from compressor import metrics as M
 
 ROOT = Path(__file__).resolve().parents[1]
 _spec = importlib.util.spec_from_file_location("make_regression_data", ROOT / "tools" / "make_regression_data.py")
@@ -40,7 +39,7 @@ MAX_ERR = 0.05
 
 def compare(reference: np.ndarray, image: np.ndarray) -> tuple[float, float]:
     """(MSSIM, max |difference| relative to the reference's 99th percentile)."""
-    score = M.mssim(reference, image, exposure=auto_exposure(reference))
+    score = M.mssim(reference, image, exposure=M.auto_exposure(reference))
     scale = float(np.percentile(reference, 99))
     return score, M.max_abs_error(reference, image) / scale
 

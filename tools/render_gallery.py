@@ -3,7 +3,7 @@
 Renders each scene from an uncompressed resampled container (the reference)
 and from a ``.mlvq`` file with the same sampler seed, writes
 ``docs/img/renders/<scene>-<light>-{reference,mlvq}.png`` and prints the
-MSSIM (:func:`compressor.mssim.mssim`) and the largest absolute difference of
+MSSIM (:func:`compressor.metrics.mssim`) and the largest absolute difference of
 each pair::
 
     python tools/render_gallery.py REFERENCE.btfc COMPRESSED.mlvq [--spp 32] [--res 256]
@@ -30,7 +30,7 @@ def main(argv=None):
     ap.add_argument("-o", "--out", default=os.path.join(ROOT, "docs", "img", "renders"))
     args = ap.parse_args(argv)
 
-    from compressor.mssim import max_abs_error, mssim
+    from compressor.metrics import max_abs_error, mssim
     from mitsuba_btf.render import render, save_image
 
     print("| scene | light | MSSIM | max abs error |\n|---|---|---|---|")

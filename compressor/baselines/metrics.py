@@ -1,20 +1,15 @@
-"""BTF-level error of a reconstruction against its resampled original: RMSE and vector SSIM.
+"""BTF-level error of a reconstruction against its resampled original (the project's one definition).
 
-* RMSE over every value (linear radiance units), and relative RMSE
-  (RMSE / RMS of the original), streamed over texel blocks.
-* SSIM: the compressor's own vector SSIM (:func:`compressor.ssim.vector_ssim`,
-  windows of 11 along beta, scale factored out), computed per texel and per
-  RGB channel between the original 13,552-sample vector and its
-  reconstruction, averaged.  Because it is scale-invariant it judges the
-  *shape* of each texel's reflectance; RMSE judges the intensities.
+:func:`btf_errors` is :func:`compressor.metrics.tensor_errors` (relative RMS
+of RGB, per-texel vector SSIM of luminance, CIEDE2000 chroma error) with the
+keys the baselines' rows and tables have always used: ``rmse``, ``rel_rmse``,
+``max_abs`` and ``ssim`` (the mean per-texel luminance SSIM).  The vector
+SSIM is scale-invariant, so it judges the *shape* of each texel's
+reflectance; RMSE judges the intensities and the chroma error the colour.
 """
 from __future__ import annotations
 
-import numpy as np
-from tqdm import tqdm
-
-from ..ssim import vector_ssim
-from .lowrank import ROWS
+from ..metrics import tensor_errors
 
 #: Raw UBO2003 bytes per texel: 81 x 81 directions x 3 channels x 1 byte (mlvq-reference.md section 7).
 RAW_BYTES_PER_TEXEL = 81 * 81 * 3
@@ -30,38 +25,29 @@ def raw_bytes(n_texels: int, hdr: bool) -> int:
         return int(RAW_BYTES_PER_TEXEL * n_texels * (1.5 if hdr else 1.0))
 
 
-def btf_errors(reference, test, *, block: int = 128, ssim: bool = True, progress: bool = False) -> dict:
+def btf_errors(reference, test, *, block: int = 64, ssim: bool = True, progress: bool = False) -> dict:
     """Errors of ``test`` against ``reference`` (both resampled BTFs of one shape).
+
+    Parameters
+    ----------
+    reference, test : compressor.container.BTF
+    block : int
+        Texels per chunk of the streamed pass.
+    ssim : bool
+        Report ``ssim`` and the other texel and colour figures (they come
+        from the same pass either way).
+    progress : bool
 
     Returns
     -------
     dict
-        ``rmse``, ``rel_rmse``, ``max_abs`` and (with ``ssim``) ``ssim``.
+        ``rmse``, ``rel_rmse``, ``max_abs`` and (with ``ssim``) ``ssim`` (=
+        ``ssim_mean``) and every other key of
+        :data:`compressor.metrics.TENSOR_KEYS`.
     """
     if tuple(reference.data.shape) != tuple(test.data.shape):
         raise ValueError(f"shapes differ: {reference.data.shape} vs {test.data.shape}")
-    T = reference.n_texels
-    a_all = reference.data.reshape(T, ROWS)
-    b_all = test.data.reshape(T, ROWS)
-    se = sr = 0.0
-    mx = 0.0
-    ss = []
-    for t0 in tqdm(range(0, T, block), desc="BTF error", unit="block", disable=not progress, leave=False):
-        a = np.asarray(a_all[t0:t0 + block], dtype=np.float64)
-        b = np.asarray(b_all[t0:t0 + block], dtype=np.float64)
-        d = a - b
-        se += float((d * d).sum())
-        sr += float((a * a).sum())
-        mx = max(mx, float(np.abs(d).max(initial=0.0)))
-        if ssim:
-            # per texel: the 3 channels' vectors (3, 13552); diagonal of the 3 x 3 SSIM matrix
-            ac = a.reshape(len(a), -1, 3).transpose(0, 2, 1)
-            bc = b.reshape(len(b), -1, 3).transpose(0, 2, 1)
-            for x, y in zip(ac, bc):
-                ss.append(np.diag(vector_ssim(x, y)))
-    n = T * ROWS
-    rmse = float(np.sqrt(se / n))
-    out = {"rmse": rmse, "rel_rmse": float(np.sqrt(se / sr)) if sr > 0 else 0.0, "max_abs": mx}
-    if ssim:
-        out["ssim"] = float(np.mean(ss))
-    return out
+    e = tensor_errors(reference, test, hdr=bool(reference.hdr), chunk=block, progress=progress)
+    if not ssim:
+        return {k: e[k] for k in ("rmse", "rel_rmse", "max_abs")}
+    return {**e, "ssim": e["ssim_mean"]}

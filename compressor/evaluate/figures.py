@@ -1,7 +1,7 @@
 """Figures people look at (PNGs): per-material comparisons, contact sheets, rate-quality plots.
 
-All images go through :func:`compressor.mssim.tonemap_rgb8` with the exposure
-chosen for the reference (:func:`auto_exposure`), so what is shown is what the
+All images go through :func:`compressor.metrics.tonemap_rgb8` with the exposure
+chosen for the reference (:func:`compressor.metrics.auto_exposure`), so what is shown is what the
 MSSIM compared.
 """
 from __future__ import annotations
@@ -10,7 +10,8 @@ import math
 
 import numpy as np
 
-from .. import mssim as _mssim
+from .. import metrics as _m
+from ..metrics import auto_exposure
 from .. import parameterization as param
 from ..atomic import atomic_path
 
@@ -26,20 +27,6 @@ def _plt():
     import matplotlib.pyplot as plt
 
     return plt
-
-
-def auto_exposure(reference, target: float = 0.8, percentile: float = 99.0) -> float:
-    """Exposure in stops that maps the reference's bright end to ``target`` (half stops).
-
-    The same exposure is applied to both images of a comparison; a black
-    reference gets 0.
-    """
-    ref = np.asarray(reference, dtype=np.float64)
-    lum = ref[..., :3] @ np.asarray(_mssim.LUMA_709) if ref.ndim == 3 else ref
-    hi = float(np.percentile(lum, percentile)) if lum.size else 0.0
-    if not math.isfinite(hi) or hi <= 0:
-        return 0.0
-    return round(2.0 * math.log2(target / hi)) / 2.0
 
 
 def _save(fig, path) -> None:
@@ -66,10 +53,10 @@ def comparison_figure(path, title: str, panels: list[dict]) -> None:
     im = None
     for i, p in enumerate(panels):
         e = p.get("exposure", 0.0)
-        ref8 = _mssim.tonemap_rgb8(p["reference"], e)
-        tst8 = _mssim.tonemap_rgb8(p["test"], e)
-        diff = np.abs(_mssim.tonemap_luma(p["reference"], e).astype(np.int16)
-                      - _mssim.tonemap_luma(p["test"], e).astype(np.int16))
+        ref8 = _m.tonemap_rgb8(p["reference"], e)
+        tst8 = _m.tonemap_rgb8(p["test"], e)
+        diff = np.abs(_m.tonemap_luma(p["reference"], e).astype(np.int16)
+                      - _m.tonemap_luma(p["test"], e).astype(np.int16))
         axes[i, 0].imshow(ref8)
         axes[i, 1].imshow(tst8)
         im = axes[i, 2].imshow(diff, cmap="inferno", vmin=0, vmax=DIFF_VMAX)
@@ -109,7 +96,7 @@ def contact_sheet(path, resampled, title: str = "") -> None:
     for r, (iv, it) in enumerate(CONTACT_VIEWS):
         for c, (ia, ib) in enumerate(CONTACT_LIGHTS):
             ax = axes[r, c]
-            ax.imshow(_mssim.tonemap_rgb8(tiles[r][c], e), interpolation="nearest")
+            ax.imshow(_m.tonemap_rgb8(tiles[r][c], e), interpolation="nearest")
             ax.set_xticks([])
             ax.set_yticks([])
             if r == 0:
@@ -128,7 +115,7 @@ def render_grid(path, title: str, images: list[tuple[str, np.ndarray, float]]) -
     plt = _plt()
     fig, axes = plt.subplots(1, len(images), figsize=(2.4 * len(images), 2.8), squeeze=False)
     for ax, (label, img, e) in zip(axes[0], images):
-        ax.imshow(_mssim.tonemap_rgb8(img, e))
+        ax.imshow(_m.tonemap_rgb8(img, e))
         ax.set_title(label, fontsize=8)
         ax.set_xticks([])
         ax.set_yticks([])

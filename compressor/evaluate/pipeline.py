@@ -14,7 +14,7 @@ data flow, each through the module that owns it:
    ``.mlvq`` with the same sampler seed (:func:`mitsuba_btf.render.render`);
    the reference is rendered once more with another seed, which gives the
    Monte Carlo noise floor of the MSSIM;
-5. score each compressed render with :func:`compressor.mssim.mssim` (same
+5. score each compressed render with :func:`compressor.metrics.mssim` (same
    exposure for both images, chosen from the reference), average over the
    images, and write Table 1 (:mod:`.table`) and one comparison figure per
    material (:mod:`.figures`);
@@ -43,7 +43,7 @@ from typing import Callable
 import numpy as np
 from tqdm.auto import tqdm
 
-from .. import mssim as _mssim
+from .. import metrics
 from ..atomic import atomic_path
 from ..errors import ConfigError
 from . import figures, table
@@ -306,7 +306,7 @@ def score(reference: dict, test: dict) -> dict:
     per = {}
     for key, ref in reference.items():
         e = figures.auto_exposure(ref)
-        per["/".join(key)] = _mssim.mssim(ref, test[key], exposure=e)
+        per["/".join(key)] = metrics.mssim(ref, test[key], exposure=e)
     return {"mssim": float(np.mean(list(per.values()))), "mssim_images": per}
 
 

@@ -4,7 +4,7 @@ The paper's Table 1 reports MSSIM "over the rendered images"; this module fixes
 exactly what that means here, so every number in ``docs/results.md`` and every
 regression tolerance is reproducible:
 
-1. **Tone map** (:func:`tonemap_luma`, identical for both images): linear RGB is
+1. **Tone map** (:func:`compressor.metrics.tonemap_luma`, identical for both images): linear RGB is
    multiplied by ``2 ** exposure``, clamped to ``[0, 1]``, encoded with the
    sRGB transfer curve (IEC 61966-2-1), reduced to BT.709 luma
    ``Y' = 0.2126 R' + 0.7152 G' + 0.0722 B'`` of the encoded values (what a
@@ -23,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import ndimage
 
-from .colour import linear_to_srgb, linear_to_srgb8
+from ._tonemap import tonemap_luma
 
 #: Gaussian window: sigma and half-width (11 x 11 window).
 SIGMA = 1.5
@@ -32,49 +32,6 @@ RADIUS = 5
 K1, K2 = 0.01, 0.03
 #: Dynamic range of the 8-bit luma the metric is computed on.
 DATA_RANGE = 255.0
-#: BT.709 luma weights, applied to sRGB-encoded values.
-LUMA_709 = (0.2126, 0.7152, 0.0722)
-
-
-def _linear_rgb(img) -> np.ndarray:
-    """``img`` as float64 ``(H, W, 3)`` (grey images repeated), refusing bad shapes and non-finite values."""
-    a = np.asarray(img, dtype=np.float64)
-    if a.ndim == 2:
-        a = np.repeat(a[..., None], 3, axis=-1)
-    if a.ndim != 3 or a.shape[-1] < 3:
-        raise ValueError(f"expected an image of shape (H, W, 3) or (H, W), got {a.shape}")
-    a = a[..., :3]
-    if not np.all(np.isfinite(a)):
-        raise ValueError("image contains NaN or infinite values")
-    return a
-
-
-def tonemap_rgb8(img, exposure: float = 0.0) -> np.ndarray:
-    """Linear RGB ``(H, W, 3)`` (or grey ``(H, W)``) to 8-bit sRGB ``(H, W, 3)`` uint8.
-
-    Parameters
-    ----------
-    img : array_like
-        Linear radiance; NaN or infinite values are an error.
-    exposure : float
-        Stops: the image is multiplied by ``2 ** exposure`` before clamping.
-
-    Raises
-    ------
-    ValueError
-        Wrong shape or non-finite values.
-    """
-    return linear_to_srgb8(_linear_rgb(img) * (2.0 ** exposure))
-
-
-def tonemap_luma(img, exposure: float = 0.0) -> np.ndarray:
-    """Linear RGB ``(H, W, 3)`` (or grey ``(H, W)``) to 8-bit display luma ``(H, W)`` uint8.
-
-    See the module docstring for the exact steps; both images of a comparison
-    go through this same function.
-    """
-    luma = linear_to_srgb(_linear_rgb(img) * (2.0 ** exposure)) @ np.asarray(LUMA_709)
-    return np.rint(np.clip(luma, 0.0, 1.0) * 255.0).astype(np.uint8)
 
 
 def gaussian_window_1d(sigma: float = SIGMA, radius: int = RADIUS) -> np.ndarray:
