@@ -122,3 +122,48 @@ def test06_cli_rejects_unknown_material_without_traceback(tmp_path, capsys):
     err = capsys.readouterr().err
     assert rc == 2 and "unknown material(s) nosuch" in err and "wool" in err and "Traceback" not in err
     assert not (tmp_path / "r").exists()  # nothing written before the check
+
+
+def test07_colour_and_tensor_errors_are_recorded(run):
+    # The lossless encoder: CIEDE2000 of its renders far below the Monte Carlo
+    # noise floor (4 spp), its tensor equal to the original up to the format's
+    # float16 scales, and every figure in the table's files.
+    _, _, out, tmp, _ = run
+    res = out["results"][0]
+    assert res["noise_floor_de"] > 1.0
+    for e in res["schemes"].values():
+        assert e["de_mean"] < 0.2 * res["noise_floor_de"] and e["de_p95"] >= e["de_mean"]
+        assert set(e["de_images"]) == {"sphere/point"}
+        t = e["tensor"]
+        assert t["rel_rmse"] < 0.01 and t["ssim_min"] > 0.999 and t["chroma_de_mean"] < 0.3
+    n = res["mask_pixels"]["sphere/point"]
+    assert 0.3 * 24 * 24 < n < 0.9 * 24 * 24
+    row = T.read_csv(out["table"]["csv"])[0]
+    best = res["schemes"][res["best_scheme"]]
+    assert row["de_mean"] == pytest.approx(best["de_mean"]) and row["de_mean_4d"] == pytest.approx(
+        res["schemes"][4]["de_mean"])
+    assert row["tensor_chroma_de_mean_2d"] == pytest.approx(res["schemes"][2]["tensor"]["chroma_de_mean"])
+    md = open(out["table"]["md"]).read()
+    assert "ΔE mean" in md and "Errors of the BTF tensor per scheme" in md
+    assert len(res["rate_quality"]) == 2 and all(p["de_mean"] is not None for p in res["rate_quality"])
+
+
+def test08_object_mask_is_the_spheres_silhouette():
+    # Closed form: the bundled sphere (radius 1 at the origin) seen from
+    # (0, 1.2, 4.6) looking at its centre with a 28 deg horizontal field of
+    # view is a disc of angular radius asin(1 / d), i.e. of radius
+    # tan(asin(1 / d)) / tan(14 deg) * W / 2 pixels about the image centre.
+    import math
+
+    from compressor.evaluate.masks import object_mask
+
+    w = 64
+    m = object_mask("sphere", "tests/data/regression_wool.mlvq", light="point", resolution=w, variant="scalar_rgb")
+    d = math.hypot(1.2, 4.6)
+    r = math.tan(math.asin(1 / d)) / math.tan(math.radians(14)) * w / 2
+    assert m.shape == (w, w) and m.dtype == bool
+    assert m.sum() == pytest.approx(math.pi * r * r, rel=0.03)
+    yy, xx = np.nonzero(m)
+    assert abs(xx.mean() + 0.5 - w / 2) < 0.5 and abs(yy.mean() + 0.5 - w / 2) < 0.5
+    # every masked pixel lies within the disc (plus half a pixel's diagonal)
+    assert (np.hypot(xx + 0.5 - w / 2, yy + 0.5 - w / 2) < r + 0.71).all()

@@ -222,3 +222,33 @@ def test09_a_memory_mapped_container_is_streamed_in_bounded_memory(tmp_path):
         assert e["rel_rmse"] == 0.0 and e["n_texels"] == side * side
         peaks.append(peak)
     assert peaks[1] < 1.2 * peaks[0] and peaks[1] < 0.5 * a.size * 8, f"peaks {peaks} bytes"
+
+
+def test10_mlvq_info_against_prints_the_tensor_errors(tmp_path, capsys):
+    # The checked-in 4 x 4 wool file against its own decoded tensor (so every
+    # error is zero but the float16 storage of the container) and against a
+    # copy with blue halved (a chroma error; luminance SSIM barely moves).
+    import json
+
+    from compressor import cli, mlvq_format
+
+    f = "tests/data/regression_wool.mlvq"
+    m = mlvq_format.read_mlvq(f)
+    rgb = codebooks.decode_texels(m).reshape(m.height, m.width, 16, 7, 11, 11, 3)
+    same, blue = tmp_path / "same.btfc", tmp_path / "blue.btfc"
+    save_btf(same, BTF(data=rgb, kind="resampled", hdr=m.hdr))
+    save_btf(blue, BTF(data=rgb * np.array([1, 1, 0.5], np.float32), kind="resampled", hdr=m.hdr))
+    assert cli.main(["info", f, "--against", str(same), "--no-progress"]) == 0
+    text = capsys.readouterr().out
+    assert "relative RMS of RGB      0.0000" in text and "mean 1.0000, worst 1.0000" in text
+    assert cli.main(["info", f, "--against", str(blue), "--json", "--no-progress"]) == 0
+    e = json.loads(capsys.readouterr().out)["tensor_errors"]
+    assert e == metrics.tensor_errors(open_btf(blue), m)
+    assert e["chroma_de_mean"] > 5.0 and e["ssim_mean"] > 0.99
+    # wrong inputs: one line naming the file, exit status 2
+    assert cli.main(["info", str(same), "--against", str(same), "--no-range"]) == 2
+    assert "not a .mlvq file" in capsys.readouterr().err
+    small = tmp_path / "small.btfc"
+    save_btf(small, BTF(data=rgb[:2], kind="resampled", hdr=m.hdr))
+    assert cli.main(["info", f, "--against", str(small)]) == 2
+    assert "2 x 4 texels, but" in capsys.readouterr().err

@@ -119,3 +119,30 @@ def test05b_paper_found_from_a_file_or_its_folder(tmp_path, monkeypatch):
 def test06_column_group_rejects_unknown_kind():
     with pytest.raises(ValueError, match="kind"):
         T.ColumnGroup("X", [("a", "A", "bogus")], {})
+
+
+def test07_colour_columns_best_and_per_scheme(tmp_path, paper):
+    res = _result("wool", [220.0, 239.0, 235.0, 232.0])
+    for k, e in res["schemes"].items():
+        e.update(de_mean=1.0 + k, de_p95=3.0 + k, tensor={"rel_rmse": 0.1 * k, "ssim_mean": 0.9, "ssim_min": 0.8,
+                                                          "chroma_de_mean": 0.5 * k, "chroma_de_p95": 2.0,
+                                                          "de_mean": 4.0})
+    res["noise_floor_de"] = 0.75
+    row = T.table_row(res)
+    assert row["best_scheme"] == 2 and (row["de_mean"], row["de_p95"]) == (3.0, 5.0)
+    assert row["de_mean_4d"] == 5.0 and row["tensor_chroma_de_mean"] == 1.0 and row["tensor_rel_rmse_3d"] == pytest.approx(0.3)
+    group = T.ColumnGroup("FMF@cr4", [("de_mean", "ΔE", "de")], {"wool": {"de_mean": 7.125}})
+    paths = T.write_table([res], tmp_path, paper_path=None, extra_columns=[group])
+    md = paths["md"].read_text()
+    wool = next(line for line in md.splitlines() if line.startswith("| wool"))
+    cells = [c.strip() for c in wool.strip("|").split("|")]
+    head = T.HEADER + ["FMF@cr4 ΔE"]
+    assert cells[head.index("ΔE mean")] == "3.00" and cells[head.index("ΔE p95")] == "5.00"
+    assert cells[-1] == "7.12" or cells[-1] == "7.13"
+    if paper:  # the paper has no ΔE: its rows show a dash there
+        avg = next(line for line in md.splitlines() if line.startswith("| paper Avg |"))
+        assert [c.strip() for c in avg.strip("|").split("|")][head.index("ΔE mean")] == "–"
+    assert "| wool | 2D | 0.2000 | 0.9000 | 0.8000 | 1.00 | 2.00 | 4.00 |" in md
+    assert "| 0.750 |" not in md and "| 0.75 |" in md  # the ΔE noise floor, two decimals
+    back = T.read_csv(paths["csv"])[0]
+    assert back["de_p95_1d"] == 4.0 and back["tensor_ssim_min_4d"] == 0.8

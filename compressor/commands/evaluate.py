@@ -9,7 +9,7 @@ def add_options(p: argparse.ArgumentParser, *, texels: int, spp: int, synth_spp:
     p.add_argument("-o", "--output", default="results", help="output folder (default: %(default)s)")
     p.add_argument("--texels", type=int, default=texels, help="texels per side of each material (default: %(default)s)")
     p.add_argument("--quality", type=float, nargs="+", default=None, metavar="Q",
-                   help="encoder quality in (0, 1]; several values add a rate-quality figure, "
+                   help="encoder quality in (0, 1]; several values add a rate-distortion figure, "
                         "the table uses the first (default: the encoder's)")
     p.add_argument("--spp", type=int, default=spp, help="samples per pixel of the scene renders (default: %(default)s)")
     p.add_argument("--synth-spp", type=int, default=synth_spp,
@@ -59,7 +59,7 @@ def report(out: dict) -> None:
     for f in out["figures"]:
         print(f"figure:  {f}")
     if out.get("rate_quality"):
-        print(f"rate-quality: {out['rate_quality']}")
+        print(f"rate-distortion: {out['rate_quality']}")
     print(f"wall time: {out['wall_s']:.1f} s")
 
 

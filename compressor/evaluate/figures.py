@@ -1,4 +1,4 @@
-"""Figures people look at (PNGs): per-material comparisons, contact sheets, rate-quality plots.
+"""Figures people look at (PNGs): per-material comparisons, contact sheets, rate-distortion plots.
 
 All images go through :func:`compressor.metrics.tonemap_rgb8` with the exposure
 chosen for the reference (:func:`compressor.metrics.auto_exposure`), so what is shown is what the
@@ -18,6 +18,8 @@ from ..atomic import atomic_path
 #: The difference heat map saturates at this many 8-bit luma levels (an
 #: amplification of 255 / DIFF_VMAX over a full-scale map).
 DIFF_VMAX = 32.0
+#: The CIEDE2000 heat map saturates here (above 5 two colours are called different).
+DE_VMAX = 10.0
 
 
 def _plt():
@@ -36,7 +38,7 @@ def _save(fig, path) -> None:
 
 
 def comparison_figure(path, title: str, panels: list[dict]) -> None:
-    """Reference, compressed render and amplified luma difference, one row per image.
+    """Reference, compressed render, amplified luma difference and CIEDE2000 map, one row per image.
 
     Parameters
     ----------
@@ -45,33 +47,47 @@ def comparison_figure(path, title: str, panels: list[dict]) -> None:
     title : str
     panels : list of dict
         Each ``{"label", "reference", "test", "exposure", "mssim"}`` with
-        linear ``(H, W, 3)`` images.
+        linear ``(H, W, 3)`` images, optionally ``"mask"`` (the object's
+        pixels: the ΔE map is shown there only, the background grey) and
+        ``"de"`` (``{"mean", "p95"}`` for the title).
     """
     plt = _plt()
     n = len(panels)
-    fig, axes = plt.subplots(n, 3, figsize=(8.4, 2.6 * n + 0.4), squeeze=False)
-    im = None
+    fig, axes = plt.subplots(n, 4, figsize=(11.0, 2.6 * n + 0.5), squeeze=False)
+    im = im_de = None
     for i, p in enumerate(panels):
         e = p.get("exposure", 0.0)
         ref8 = _m.tonemap_rgb8(p["reference"], e)
         tst8 = _m.tonemap_rgb8(p["test"], e)
         diff = np.abs(_m.tonemap_luma(p["reference"], e).astype(np.int16)
                       - _m.tonemap_luma(p["test"], e).astype(np.int16))
+        de = _m.delta_e_map(p["reference"], p["test"], exposure=e)
+        mask = p.get("mask")
+        de_shown = np.ma.masked_array(de, mask=None if mask is None else ~np.asarray(mask, bool))
         axes[i, 0].imshow(ref8)
         axes[i, 1].imshow(tst8)
         im = axes[i, 2].imshow(diff, cmap="inferno", vmin=0, vmax=DIFF_VMAX)
+        cmap = plt.get_cmap("viridis").with_extremes(bad="0.8")
+        im_de = axes[i, 3].imshow(de_shown, cmap=cmap, vmin=0, vmax=DE_VMAX)
         axes[i, 0].set_ylabel(p["label"], fontsize=8)
         axes[i, 0].set_title("uncompressed" if i == 0 else "", fontsize=9)
         axes[i, 1].set_title(f"compressed  MSSIM {p['mssim']:.3f}", fontsize=8)
         axes[i, 2].set_title(f"|dY'| x{255 / DIFF_VMAX:.0f}  (max {int(diff.max())})", fontsize=8)
+        s = p.get("de") or (_m.summarize(de, mask) if mask is None or np.any(mask) else None)
+        axes[i, 3].set_title("CIEDE2000" + (f"  mean {s['mean']:.2f}, p95 {s['p95']:.2f}" if s else ""), fontsize=8)
         for ax in axes[i]:
             ax.set_xticks([])
             ax.set_yticks([])
     fig.suptitle(title, fontsize=10)
-    fig.tight_layout(rect=(0, 0, 0.9, 0.97))
-    cax = fig.add_axes((0.91, 0.1, 0.02, 0.8))
-    cb = fig.colorbar(im, cax=cax)
-    cb.set_label("|difference| of 8-bit display luma (saturates at %d)" % DIFF_VMAX, fontsize=8)
+    fig.tight_layout(rect=(0, 0.07, 1, 0.97))
+    cax = fig.add_axes((0.27, 0.035, 0.2, 0.012))
+    cb = fig.colorbar(im, cax=cax, orientation="horizontal")
+    cb.set_label("|difference| of 8-bit display luma (saturates at %d)" % DIFF_VMAX, fontsize=7)
+    cb.ax.tick_params(labelsize=7)
+    cax2 = fig.add_axes((0.76, 0.035, 0.2, 0.012))
+    cb2 = fig.colorbar(im_de, cax=cax2, orientation="horizontal")
+    cb2.set_label(f"CIEDE2000 on the object (saturates at {DE_VMAX:g}; grey: background)", fontsize=7)
+    cb2.ax.tick_params(labelsize=7)
     _save(fig, path)
 
 
@@ -124,46 +140,90 @@ def render_grid(path, title: str, images: list[tuple[str, np.ndarray, float]]) -
     _save(fig, path)
 
 
-def rate_quality(path, points: list[dict], noise_floor: dict | None = None) -> None:
-    """C.R.4 against MSSIM, one line per (material, scheme) over the quality settings.
+def _log_ratio_axis(ax) -> None:
+    # Plain 1:N labels; log minor ticks would print 2x10^0 ... over each other.
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+
+    ax.set_xscale("log")
+    ax.xaxis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
+    ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+    ax.xaxis.set_minor_formatter(NullFormatter())
+    ax.set_xlabel("C.R.4 (1:N, log scale)")
+    ax.grid(True, which="both", alpha=0.3)
+
+
+def rate_distortion(path, points: list[dict], noise_floor: dict | None = None, baselines: list[dict] | None = None,
+                    paper=None, title: str = "") -> None:
+    """Rate against distortion: C.R.4 (log) against MSSIM and against mean ΔE, side by side.
 
     Parameters
     ----------
     points : list of dict
-        ``{"material", "scheme", "quality", "cr4", "mssim"}``.
+        MLVQ, one per file: ``{"material", "scheme", "quality", "cr4", "mssim", "de_mean"}``;
+        one line per (material, scheme) over the qualities.
     noise_floor : dict, optional
-        Material -> MSSIM of two uncompressed renders with different seeds
-        (a dotted line: the scale of the Monte Carlo noise at this spp).
+        Material -> ``(mssim, de_mean)`` of two uncompressed renders with
+        different seeds: a dotted line on each panel, the scale of the Monte
+        Carlo noise at this spp.
+    baselines : list of dict, optional
+        ``{"material", "method", "ratio", "mssim", "de_mean"}``: FMF and local
+        PCA at MLVQ's byte sizes, one line per (material, method).
+    paper : list of (name, ratio, mssim), optional
+        The paper's Table 1 rows (best C.R.4 and MSSIM at 256 x 256 texels):
+        markers on the MSSIM panel.
+    title : str
     """
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(6.4, 4.4))
+    fig, (ax_m, ax_d) = plt.subplots(1, 2, figsize=(11.5, 4.8), sharex=True)
     colours = {1: "tab:blue", 2: "tab:orange", 3: "tab:green", 4: "tab:red"}
     markers = "osD^vP*X"
-    mats = sorted({p["material"] for p in points})
+    mats = sorted({p["material"] for p in points} | {b["material"] for b in (baselines or ())})
     for mi_, mat in enumerate(mats):
+        mk = markers[mi_ % len(markers)]
         for k in sorted({p["scheme"] for p in points if p["material"] == mat}):
             pts = sorted((p for p in points if p["material"] == mat and p["scheme"] == k), key=lambda p: p["cr4"])
-            ax.plot([p["cr4"] for p in pts], [p["mssim"] for p in pts], marker=markers[mi_ % len(markers)],
-                    color=colours.get(k, "k"), label=f"{mat} {k}D", lw=1, ms=4)
-            for p in pts:
-                ax.annotate(f"q{p['quality']:g}", (p["cr4"], p["mssim"]), fontsize=6, alpha=0.7,
-                            xytext=(2, 2), textcoords="offset points")
-    ax.set_xscale("log")
-    # Plain 1:N labels; log minor ticks would print 2x10^0 ... over each other.
-    from matplotlib.ticker import LogLocator, NullFormatter, ScalarFormatter
-
-    ax.xaxis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
-    ax.xaxis.set_major_formatter(ScalarFormatter())
-    ax.xaxis.set_minor_formatter(NullFormatter())
-    for mat, v in (noise_floor or {}).items():
-        if v is not None:
-            ax.axhline(v, ls=":", color="grey", lw=1)
-            ax.annotate(f"{mat}: two seeds of the uncompressed render", (0.01, v), xycoords=("axes fraction", "data"),
-                        fontsize=6, color="grey", xytext=(2, 2), textcoords="offset points")
-    ax.set_xlabel("C.R.4 (1:N, log scale)")
-    ax.set_ylabel("MSSIM of renders")
-    ax.set_title("Rate against quality (--quality sweep)", fontsize=10)
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=6, ncol=2)
+            label = f"{mat} MLVQ {k}D" if len(mats) > 1 else f"MLVQ {k}D"
+            for ax, key in ((ax_m, "mssim"), (ax_d, "de_mean")):
+                xy = [(p["cr4"], p[key]) for p in pts if p.get(key) is not None]
+                if not xy:
+                    continue
+                ax.plot(*zip(*xy), marker=mk, color=colours.get(k, "k"), label=label, lw=1.2, ms=4)
+            if k == min(p["scheme"] for p in points if p["material"] == mat):
+                for p in pts:  # quality labels once per material (the other schemes follow the same order)
+                    for ax, key in ((ax_m, "mssim"), (ax_d, "de_mean")):
+                        if p.get(key) is not None:
+                            ax.annotate(f"q{p['quality']:g}", (p["cr4"], p[key]), fontsize=6, alpha=0.7,
+                                        xytext=(2, 3), textcoords="offset points")
+        for meth, colour in (("fmf", "tab:purple"), ("pca", "tab:brown")):
+            bs = sorted((b for b in (baselines or ()) if b["material"] == mat and b["method"] == meth),
+                        key=lambda b: b["ratio"])
+            label = f"{mat} {meth.upper()}" if len(mats) > 1 else f"{meth.upper()} (same bytes)"
+            for ax, key in ((ax_m, "mssim"), (ax_d, "de_mean")):
+                xy = [(b["ratio"], b[key]) for b in bs if b.get(key) is not None]
+                if xy:
+                    ax.plot(*zip(*xy), marker=mk, color=colour, ls="--", label=label, lw=1, ms=4, mfc="none")
+    if paper:
+        ax_m.scatter([r for _, r, _ in paper], [m for _, _, m in paper], marker="*", s=45, color="k", zorder=5,
+                     label="paper Table 1 (Bonn, 256x256)")
+        for n, r, m in paper:
+            ax_m.annotate(n, (r, m), fontsize=5.5, alpha=0.8, xytext=(3, -6), textcoords="offset points")
+    for mat, (nf_m, nf_d) in (noise_floor or {}).items():
+        for ax, v in ((ax_m, nf_m), (ax_d, nf_d)):
+            if v is not None:
+                ax.axhline(v, ls=":", color="grey", lw=1.2)
+                ax.annotate(f"{mat}: noise floor (two seeds, uncompressed)", (0.01, v),
+                            xycoords=("axes fraction", "data"), fontsize=6, color="grey", xytext=(2, 2),
+                            textcoords="offset points")
+    _log_ratio_axis(ax_m)
+    _log_ratio_axis(ax_d)
+    ax_m.set_ylabel("MSSIM of renders (display luma; higher is better)")
+    ax_d.set_ylabel("mean CIEDE2000 over the object (lower is better)")
+    ax_d.set_ylim(bottom=0)
+    ax_m.set_title("rate against MSSIM (the paper's measure)", fontsize=9)
+    ax_d.set_title("rate against colour difference", fontsize=9)
+    ax_m.legend(fontsize=6, ncol=2, loc="lower left")
+    ax_d.legend(fontsize=6, ncol=2, loc="best")
+    if title:
+        fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     _save(fig, path)

@@ -14,12 +14,18 @@ data flow, each through the module that owns it:
    ``.mlvq`` with the same sampler seed (:func:`mitsuba_btf.render.render`);
    the reference is rendered once more with another seed, which gives the
    Monte Carlo noise floor of the MSSIM;
-5. score each compressed render with :func:`compressor.metrics.mssim` (same
-   exposure for both images, chosen from the reference), average over the
-   images, and write Table 1 (:mod:`.table`) and one comparison figure per
-   material (:mod:`.figures`);
-6. optionally the baselines at the best file's byte sizes
-   (:func:`compressor.baselines.run`, when that package is importable).
+5. score each compressed render with :func:`compressor.metrics.mssim` and
+   :func:`compressor.metrics.delta_e` (CIEDE2000 over the object's pixels,
+   :func:`.masks.object_mask`; same exposure for both images, chosen from the
+   reference), average over the images;
+6. score each compressed *file* against the resampled tensor, independent of
+   any render (:func:`compressor.metrics.tensor_errors`: relative RMS, texel
+   luminance SSIM, chroma CIEDE2000);
+7. optionally the baselines at the best file's byte sizes, and with several
+   qualities at each quality's best C.R.4 size too
+   (:func:`compressor.baselines.run`, when that package is importable);
+8. write Table 1 (:mod:`.table`), one comparison figure per material and, with
+   several qualities, the rate-distortion figure (:mod:`.figures`).
 
 The stages are plain callables in a :class:`Stages` record, bound by default
 to the modules above and imported only when used, so a missing stage fails
@@ -188,6 +194,19 @@ def size_report(m) -> dict:
     return _need("compressor.sizes", "size_report")(m)
 
 
+def render_mask(scene: str, btf_file: Path, *, light: str, resolution: int, variant=None) -> np.ndarray:
+    """The object's pixels in ``scenes/<scene>.xml`` (:func:`.masks.object_mask`), boolean ``(res, res)``."""
+    from .masks import object_mask
+
+    return object_mask(scene, btf_file, light=light, resolution=resolution, variant=variant)
+
+
+def file_errors(resampled, path: Path) -> dict:
+    """:func:`compressor.metrics.tensor_errors` of the ``.mlvq`` file as written (what the plugin renders)."""
+    m = _need("compressor.mlvq_format", "read_mlvq")(path)
+    return metrics.tensor_errors(resampled, m)
+
+
 def render_image(scene: str, btf_file: Path, *, light: str, spp: int, resolution: int, seed: int,
                  variant=None) -> np.ndarray:
     """Render ``scenes/<scene>.xml`` with ``btf_file`` (:func:`mitsuba_btf.render.render`) as linear RGB."""
@@ -221,6 +240,8 @@ class Stages:
     write: Callable = write_mlvq
     sizes: Callable = size_report
     render: Callable = render_image
+    mask: Callable = render_mask
+    tensor: Callable = file_errors
     baselines: Callable | None = run_baselines
 
 
@@ -301,13 +322,33 @@ def _images(cfg: EvalConfig):
     return [(s, l) for s in cfg.scenes for l in cfg.lights]
 
 
-def score(reference: dict, test: dict) -> dict:
-    """MSSIM of each test image against its reference under the reference's exposure, and the mean."""
-    per = {}
+def score(reference: dict, test: dict, masks: dict | None = None) -> dict:
+    """MSSIM and CIEDE2000 of each test image against its reference, and their means over the images.
+
+    Both use the reference's exposure (:func:`compressor.metrics.auto_exposure`).
+    MSSIM is the paper's, over the whole image; ΔE is summarized over the
+    object's pixels (``masks[key]``; the whole image where a mask is missing).
+
+    Returns
+    -------
+    dict
+        ``mssim``, ``mssim_images`` and, with ``masks``, ``de_mean`` and
+        ``de_p95`` (the means over the images of each image's mean and 95th
+        percentile) and ``de_images`` (``{"scene/light": {"mean", "p95"}}``).
+    """
+    per, de = {}, {}
     for key, ref in reference.items():
-        e = figures.auto_exposure(ref)
-        per["/".join(key)] = metrics.mssim(ref, test[key], exposure=e)
-    return {"mssim": float(np.mean(list(per.values()))), "mssim_images": per}
+        e = metrics.auto_exposure(ref)
+        name = "/".join(key)
+        per[name] = metrics.mssim(ref, test[key], exposure=e)
+        if masks is not None:
+            d = metrics.delta_e(ref, test[key], exposure=e, mask=masks.get(key))
+            de[name] = {"mean": d["mean"], "p95": d["p95"]}
+    out = {"mssim": float(np.mean(list(per.values()))), "mssim_images": per}
+    if de:
+        out.update(de_mean=float(np.mean([v["mean"] for v in de.values()])),
+                   de_p95=float(np.mean([v["p95"] for v in de.values()])), de_images=de)
+    return out
 
 
 def evaluate_material(name: str, cfg: EvalConfig, out_dir: Path, stages: Stages | None = None) -> dict:
@@ -317,9 +358,12 @@ def evaluate_material(name: str, cfg: EvalConfig, out_dir: Path, stages: Stages 
     -------
     dict
         ``material``, ``texels``, ``hdr``, ``noise_floor_mssim``,
-        ``schemes`` (per scheme: ``time_s``, ``cr1``, ``cr4``, ``hc``, the
-        byte counts, ``mssim``, ``mssim_images``, ``file``, ``codebooks``),
-        ``rate_quality`` points, ``figure`` and (when run) ``baselines``.
+        ``noise_floor_de``, ``schemes`` (per scheme: ``time_s``, ``cr1``,
+        ``cr4``, ``hc``, the byte counts, ``mssim``, ``mssim_images``,
+        ``de_mean``, ``de_p95``, ``de_images``, ``tensor`` (the file's
+        :func:`compressor.metrics.tensor_errors`), ``file``, ``codebooks``),
+        ``rate_quality`` points (one per scheme and quality, with the same
+        measures), ``figure`` and (when run) ``baselines``.
     """
     stages = stages or Stages()
     out_dir = Path(out_dir)
@@ -331,9 +375,13 @@ def evaluate_material(name: str, cfg: EvalConfig, out_dir: Path, stages: Stages 
     imgs = _images(cfg)
     ref = {k: cached_render(stages, cfg, res_path, *k, seed=cfg.seed) for k in tqdm(imgs, desc=f"{name}: reference renders", leave=False)}
     noise = {k: cached_render(stages, cfg, res_path, *k, seed=cfg.seed + 1) for k in imgs}
-    floor = score(ref, noise)
+    masks = {k: stages.mask(k[0], res_path, light=k[1], resolution=cfg.resolution, variant=cfg.variant)
+             for k in imgs}
+    floor = score(ref, noise, masks)
     result = {"material": name, "texels": cfg.texels, "hdr": hdr, "resampled": os.fspath(res_path),
               "noise_floor_mssim": floor["mssim"], "noise_floor_images": floor["mssim_images"],
+              "noise_floor_de": floor.get("de_mean"), "noise_floor_de_p95": floor.get("de_p95"),
+              "mask_pixels": {"/".join(k): int(np.count_nonzero(v)) for k, v in masks.items()},
               "schemes": {}, "rate_quality": []}
     tests = {}
     jobs = [(qi, q, int(k), files / f"{name}-{k}d{'' if q is None else f'-q{q:g}'}.mlvq")
@@ -344,11 +392,13 @@ def evaluate_material(name: str, cfg: EvalConfig, out_dir: Path, stages: Stages 
         rendered = {key: stages.render(key[0], path, light=key[1], spp=cfg.spp, resolution=cfg.resolution,
                                        seed=cfg.seed, variant=cfg.variant)
                     for key in tqdm(imgs, desc=f"{name}: renders of {k}D", leave=False)}
-        sc = score(ref, rendered)
-        entry = {"time_s": t, **sizes, **sc, "file": os.fspath(path), "quality": q,
+        sc = score(ref, rendered, masks)
+        tens = stages.tensor(resampled, path)
+        entry = {"time_s": t, **sizes, **sc, "tensor": tens, "file": os.fspath(path), "quality": q,
                  "codebooks": _codebook_sizes(m)}
-        result["rate_quality"].append({"material": name, "scheme": k, "quality": q,
-                                       "cr4": sizes["cr4"], "hc": sizes["hc"], "mssim": sc["mssim"]})
+        result["rate_quality"].append({"material": name, "scheme": k, "quality": q, "cr4": sizes["cr4"],
+                                       "cr4_bytes": sizes["cr4_bytes"], "hc": sizes["hc"], "mssim": sc["mssim"],
+                                       "de_mean": sc.get("de_mean"), "de_p95": sc.get("de_p95"), "tensor": tens})
         if qi == 0:
             result["schemes"][k] = entry
             tests[k] = rendered
@@ -356,13 +406,14 @@ def evaluate_material(name: str, cfg: EvalConfig, out_dir: Path, stages: Stages 
     result["best_scheme"] = best
     fig = out_dir / f"{name}.png"
     panels = [{"label": f"{s} / {l}", "reference": ref[(s, l)], "test": tests[best][(s, l)],
-               "exposure": figures.auto_exposure(ref[(s, l)]),
-               "mssim": result["schemes"][best]["mssim_images"][f"{s}/{l}"]} for s, l in imgs]
+               "exposure": metrics.auto_exposure(ref[(s, l)]), "mask": masks[(s, l)],
+               "mssim": result["schemes"][best]["mssim_images"][f"{s}/{l}"],
+               "de": result["schemes"][best].get("de_images", {}).get(f"{s}/{l}")} for s, l in imgs]
     figures.comparison_figure(fig, f"{name}: {best}D scheme, C.R.4 1:{result['schemes'][best]['cr4']:.0f} "
                                    f"({cfg.texels}x{cfg.texels} texels, {cfg.spp} spp)", panels)
     result["figure"] = os.fspath(fig)
     if cfg.baselines and stages.baselines is not None:
-        result["baselines"] = _baselines(stages, cfg, name, resampled, result, ref, out_dir)
+        result["baselines"] = _baselines(stages, cfg, name, resampled, result, ref, masks, out_dir)
     return result
 
 
@@ -446,9 +497,15 @@ def _codebook_sizes(m) -> dict | None:
         return None
 
 
-def _baselines(stages, cfg, name, resampled, result, ref, out_dir) -> list | None:
+def _baselines(stages, cfg, name, resampled, result, ref, masks, out_dir) -> list | None:
+    """Baseline rows at the table's budgets (``cr4``, ``hc``) and, for the rate-distortion figure, at the
+    best C.R.4 size of every further quality (budget ``q<quality>``), each rendered and scored like MLVQ."""
     best = result["schemes"][result["best_scheme"]]
     budgets = {"cr4": int(best["cr4_bytes"]), "hc": int(best["hc_bytes"])}
+    for q in cfg.quality[1:]:
+        pts = [p for p in result["rate_quality"] if p["quality"] == q]
+        if pts:
+            budgets[f"q{q:g}"] = int(max(pts, key=lambda p: p["cr4"])["cr4_bytes"])
     rows = stages.baselines(resampled, budgets, out_dir / "baselines", f"{name}-")
     if rows is None:
         return None
@@ -456,8 +513,9 @@ def _baselines(stages, cfg, name, resampled, result, ref, out_dir) -> list | Non
         if row.get("fits") and row.get("btfc"):
             rendered = {key: stages.render(key[0], Path(row["btfc"]), light=key[1], spp=cfg.spp,
                                            resolution=cfg.resolution, seed=cfg.seed, variant=cfg.variant)
-                        for key in _images(cfg)}
-            row.update(score(ref, rendered))
+                        for key in tqdm(_images(cfg), desc=f"{name}: renders of {row['method']} @ {row['budget']}",
+                                        leave=False)}
+            row.update(score(ref, rendered, masks))
     return rows
 
 
@@ -480,11 +538,12 @@ def baseline_columns(results: list[dict]) -> list:
     groups = {}
     for res in results:
         for row in res.get("baselines") or ():
-            if not row.get("fits"):
-                continue
+            if not row.get("fits") or row.get("budget") not in ("cr4", "hc"):
+                continue  # the other budgets are points of the rate-distortion figure
             title = f"{row['method'].upper()}@{row['budget']}"
-            groups.setdefault(title, {})[res["material"]] = {"ratio": row.get("ratio"), "mssim": row.get("mssim")}
-    cols = [("ratio", "C.R.", "ratio"), ("mssim", "MSSIM", "float")]
+            groups.setdefault(title, {})[res["material"]] = {"ratio": row.get("ratio"), "mssim": row.get("mssim"),
+                                                            "de_mean": row.get("de_mean")}
+    cols = [("ratio", "C.R.", "ratio"), ("mssim", "MSSIM", "float"), ("de_mean", "ΔE", "de")]
     return [table.ColumnGroup(t, cols, v) for t, v in sorted(groups.items())]
 
 
@@ -531,8 +590,18 @@ def _write(cfg: EvalConfig, out_dir: Path, results: list, wall: float):
     points = [p for r in results for p in r["rate_quality"]]
     rq = None
     if len(cfg.quality) > 1:
-        rq = out_dir / "rate_quality.png"
-        figures.rate_quality(rq, points, {r["material"]: r["noise_floor_mssim"] for r in results})
+        rq = out_dir / "rate_distortion.png"
+        base = [{"material": r["material"], "method": b["method"], "budget": b["budget"], "ratio": b["ratio"],
+                 "mssim": b.get("mssim"), "de_mean": b.get("de_mean")}
+                for r in results for b in (r.get("baselines") or ()) if b.get("fits") and b.get("mssim") is not None]
+        from .table import read_paper_table
+
+        paper = [(k, v["best"], v["mssim"]) for k, v in read_paper_table().items() if not k.startswith("Avg")]
+        figures.rate_distortion(rq, points, noise_floor={r["material"]: (r["noise_floor_mssim"], r.get("noise_floor_de"))
+                                                          for r in results},
+                                baselines=base, paper=paper,
+                                title=f"{', '.join(cfg.materials)}, {cfg.texels}x{cfg.texels} texels, "
+                                      f"{cfg.resolution}x{cfg.resolution} px, {cfg.spp} spp")
     meta = {"materials": ", ".join(cfg.materials), "texels": f"{cfg.texels}x{cfg.texels}",
             "material spp": "default" if cfg.synth_spp is None else cfg.synth_spp, "render spp": cfg.spp, "resolution": f"{cfg.resolution}x{cfg.resolution}",
             "seed": cfg.seed, "quality": ", ".join("default" if q is None else f"{q:g}" for q in cfg.quality),

@@ -2,7 +2,7 @@
 
 Columns follow the paper's own ("our") columns, in its order::
 
-    BTF | T | C.R.1 1D 2D 3D 4D | C.R.4 1D 2D 3D 4D | best | HC | best/2D | HC/2D | MSSIM
+    BTF | T | C.R.1 1D 2D 3D 4D | C.R.4 1D 2D 3D 4D | best | HC | best/2D | HC/2D | MSSIM | ΔE mean | ΔE p95
 
 * ``T``: wall time of one compression (mean over the schemes run), in seconds
   for our rows and hours for the paper's.
@@ -11,11 +11,21 @@ Columns follow the paper's own ("our") columns, in its order::
   (see :mod:`compressor.sizes` for the byte accounting).
 * ``best/2D`` = best / C.R.4(2D) - 1 and ``HC/2D`` = HC / C.R.4(2D) - 1 (the
   gain over HFM10's 2D separation).
-* ``MSSIM`` of the best scheme's renders against the uncompressed renders.
+* ``MSSIM`` of the best scheme's renders against the uncompressed renders
+  (the paper's measure, luma only: :func:`compressor.metrics.mssim`).
+* ``ΔE mean`` / ``ΔE p95``: CIEDE2000 of the same renders over the object's
+  pixels (:func:`compressor.metrics.delta_e`), mean over the images of each
+  image's mean and 95th percentile.  Not in the paper (its rows show "–").
 
 Extra column groups (the baselines' FMF and PCA columns, issue 7) are appended
-after MSSIM through :class:`ColumnGroup`; the paper's columns stay first and
+after ΔE through :class:`ColumnGroup`; the paper's columns stay first and
 unchanged.
+
+The CSV and JSON carry more columns than the Markdown's first table
+(:data:`COLUMNS`): per scheme its MSSIM and ΔE (``mssim_2d``,
+``de_mean_2d``, ...) and its tensor errors (``tensor_rel_rmse_2d``, ...),
+and the best scheme's tensor errors (``tensor_rel_rmse``, ...); the Markdown
+shows them in its second and third tables.
 
 The average row averages every numeric column arithmetically and then forms
 ``best/2D`` and ``HC/2D`` from the averaged columns, as the paper's Avg rows
@@ -34,9 +44,18 @@ from pathlib import Path
 from ..atomic import atomic_open
 
 SCHEMES = (1, 2, 3, 4)
-#: Numeric columns of a row, in the paper's order (keys of :func:`table_row`).
-COLUMNS = (["time_s"] + [f"cr1_{k}d" for k in SCHEMES] + [f"cr4_{k}d" for k in SCHEMES]
-           + ["best", "hc", "best_over_2d", "hc_over_2d", "mssim"])
+#: Tensor errors (keys of :func:`compressor.metrics.tensor_errors`) the table carries, with their headers.
+TENSOR_COLUMNS = (("rel_rmse", "rel. RMS"), ("ssim_mean", "SSIM mean"), ("ssim_min", "SSIM worst"),
+                  ("chroma_de_mean", "chroma ΔE mean"), ("chroma_de_p95", "chroma ΔE p95"), ("de_mean", "ΔE mean"))
+#: Columns of the Markdown's first table after the paper's: ours only.
+MAIN_COLUMNS = (["time_s"] + [f"cr1_{k}d" for k in SCHEMES] + [f"cr4_{k}d" for k in SCHEMES]
+                + ["best", "hc", "best_over_2d", "hc_over_2d", "mssim", "de_mean", "de_p95"])
+#: Numeric columns of a row (keys of :func:`table_row`): the first table's, in the paper's order, then per
+#: scheme MSSIM, ΔE and tensor errors, then the best scheme's tensor errors.
+COLUMNS = (MAIN_COLUMNS
+           + [f"{m}_{k}d" for m in ("mssim", "de_mean", "de_p95") for k in SCHEMES]
+           + [f"tensor_{t}_{k}d" for t, _ in TENSOR_COLUMNS for k in SCHEMES]
+           + [f"tensor_{t}" for t, _ in TENSOR_COLUMNS])
 PAPER_FILE = "egert-havran-2014-parallel-btf-mlvq.md"
 #: The 18 numeric fields of a row of the paper's table, in its order.
 _PAPER_FIELDS = (["time_h_ha10", "time_h", "cr1_ha10", "cr4_ha10"] + [f"cr1_{k}d" for k in SCHEMES]
@@ -53,8 +72,8 @@ class ColumnGroup:
     title : str
         Group name, prefixed to each column header (``"FMF"``).
     columns : sequence of (key, header, kind)
-        ``kind`` is ``"ratio"`` (shown ``1:N``), ``"pct"``, ``"time"`` (seconds)
-        or ``"float"`` (three decimals).
+        ``kind`` is ``"ratio"`` (shown ``1:N``), ``"pct"``, ``"time"`` (seconds),
+        ``"float"`` (three decimals) or ``"de"`` (a ΔE, two decimals).
     values : dict
         Material name -> ``{key: number or None}``.
 
@@ -66,7 +85,7 @@ class ColumnGroup:
     ['fmf_ratio', 'fmf_mssim']
     """
 
-    KINDS = ("ratio", "pct", "time", "float")
+    KINDS = ("ratio", "pct", "time", "float", "de")
 
     def __init__(self, title: str, columns, values: dict):
         self.title = str(title)
@@ -98,7 +117,8 @@ class ColumnGroup:
         for (_, _, kind), flat in zip(self.columns, self.keys()):
             v = row.get(flat)
             out.append(_ratio(v) if kind == "ratio" else _pct(v) if kind == "pct"
-                       else _fmt_time(v, "s") if kind == "time" else ("–" if v is None else f"{v:.3f}"))
+                       else _fmt_time(v, "s") if kind == "time" else _de(v) if kind == "de"
+                       else ("–" if v is None else f"{v:.3f}"))
         return out
 
 
@@ -167,7 +187,9 @@ def table_row(result: dict) -> dict:
     ----------
     result : dict
         ``{"material": str, "schemes": {k: {"time_s", "cr1", "cr4", "hc", "mssim"}}}``
-        for the schemes that were run (keys may be ``int`` or ``str``).
+        for the schemes that were run (keys may be ``int`` or ``str``);
+        optional per scheme: ``de_mean``, ``de_p95`` and ``tensor`` (a
+        :func:`compressor.metrics.tensor_errors` result).
 
     Returns
     -------
@@ -180,16 +202,25 @@ def table_row(result: dict) -> dict:
     times = [v["time_s"] for v in sch.values() if v.get("time_s") is not None]
     row["time_s"] = sum(times) / len(times) if times else None
     for k in SCHEMES:
-        row[f"cr1_{k}d"] = sch[k]["cr1"] if k in sch else None
-        row[f"cr4_{k}d"] = sch[k]["cr4"] if k in sch else None
+        e = sch.get(k, {})
+        row[f"cr1_{k}d"] = e.get("cr1")
+        row[f"cr4_{k}d"] = e.get("cr4")
+        for m in ("mssim", "de_mean", "de_p95"):
+            row[f"{m}_{k}d"] = e.get(m)
+        for t, _ in TENSOR_COLUMNS:
+            row[f"tensor_{t}_{k}d"] = (e.get("tensor") or {}).get(t)
     if sch:
         best_k = max(sch, key=lambda k: (sch[k]["cr4"], -k))
         row["best_scheme"] = best_k
         row["best"] = sch[best_k]["cr4"]
         row["hc"] = sch[best_k]["hc"]
-        row["mssim"] = sch[best_k].get("mssim")
+        for m in ("mssim", "de_mean", "de_p95"):
+            row[m] = sch[best_k].get(m)
+        for t, _ in TENSOR_COLUMNS:
+            row[f"tensor_{t}"] = row[f"tensor_{t}_{best_k}d"]
     else:
-        row.update(best_scheme=None, best=None, hc=None, mssim=None)
+        row.update(best_scheme=None, best=None, hc=None, mssim=None, de_mean=None, de_p95=None)
+        row.update({f"tensor_{t}": None for t, _ in TENSOR_COLUMNS})
     _gains(row)
     return row
 
@@ -223,6 +254,10 @@ def _pct(v):
     return "–" if v is None else f"{100 * v:+.0f}%"
 
 
+def _de(v):
+    return "–" if v is None else f"{v:.2f}"
+
+
 def _fmt_time(v, unit):
     if v is None:
         return "–"
@@ -241,11 +276,12 @@ def _md_cells(row: dict, time_unit: str, time_key: str = "time_s", bold_best: bo
               _pct(row.get("hc_over_2d"))]
     m = row.get("mssim")
     cells.append("–" if m is None else f"{m:.3f}")
+    cells += [_de(row.get("de_mean")), _de(row.get("de_p95"))]
     return cells
 
 
 HEADER = (["BTF", "T", "C.R.1 1D", "C.R.1 2D", "C.R.1 3D", "C.R.1 4D", "C.R.4 1D", "C.R.4 2D", "C.R.4 3D",
-           "C.R.4 4D", "C.R.4 best", "C.R.4 HC", "best/2D", "HC/2D", "MSSIM"])
+           "C.R.4 4D", "C.R.4 best", "C.R.4 HC", "best/2D", "HC/2D", "MSSIM", "ΔE mean", "ΔE p95"])
 
 
 def _md_table(lines: list[list[str]], header=HEADER) -> str:
@@ -276,7 +312,7 @@ def render_markdown(rows: list[dict], *, paper: dict | None = None, meta: dict |
         if name in paper:
             pr = dict(paper[name], material=f"paper {name}")
             lines.append(cells(pr, "h", time_key="time_h", bold_best=False))
-    parts = ["# Table 1: compression time, ratio and MSSIM", ""]
+    parts = ["# Table 1: compression time, ratio, MSSIM and ΔE", ""]
     if meta:
         parts.append(" ".join(f"{k}: {v};" for k, v in meta.items()).rstrip(";") + ".")
         parts.append("")
@@ -287,7 +323,10 @@ def render_markdown(rows: list[dict], *, paper: dict | None = None, meta: dict |
                  "Bold: the best C.R.4; HC: Huffman-coded index streams of the best scheme; "
                  "best/2D and HC/2D: gain over the 2D separation of HFM10; MSSIM: the best scheme's "
                  "renders (every scene and light of the settings above) against the "
-                 "uncompressed renders with the same sampler seed, averaged over the images. "
+                 "uncompressed renders with the same sampler seed, averaged over the images (the paper's "
+                 "measure: display luma only); ΔE: CIEDE2000 of the same renders over the object's pixels "
+                 "(the mean and the 95th percentile of each image, averaged over the images; about 1 is "
+                 "a just-noticeable difference, above 5 a different colour; not in the paper). "
                  "Average rows: arithmetic mean "
                  "of each column, gains formed from the averaged columns (as the paper's Avg rows). "
                  "Paper rows: read from shared/paper (10 Bonn BTFs at 256 x 256 texels)."
@@ -299,22 +338,40 @@ def render_markdown(rows: list[dict], *, paper: dict | None = None, meta: dict |
         parts.append("Ours stored: the best scheme's file as written, its index streams in the smallest of "
                      "fixed width, Huffman and Huffman of differences (not in the paper; docs/format.md, mode 2).")
     if results:
-        parts += ["", "## MSSIM per scheme and Monte Carlo noise floor", "",
-                  "| BTF | " + " | ".join(f"MSSIM {k}D" for k in SCHEMES) + " | noise floor | "
+        parts += ["", "## MSSIM and ΔE per scheme, and the Monte Carlo noise floor", "",
+                  "| BTF | " + " | ".join(f"MSSIM {k}D" for k in SCHEMES) + " | "
+                  + " | ".join(f"ΔE {k}D" for k in SCHEMES) + " | noise floor MSSIM | noise floor ΔE | "
                   "compress time per scheme [s] |",
-                  "|---|" + "--:|" * (len(SCHEMES) + 2)]
+                  "|---|" + "--:|" * (2 * len(SCHEMES) + 3)]
         for res in results:
             sch = {int(k): v for k, v in res["schemes"].items()}
             ms = [f"{sch[k]['mssim']:.3f}" if k in sch and sch[k].get("mssim") is not None else "–"
                   for k in SCHEMES]
+            de = [_de(sch[k].get("de_mean")) if k in sch else "–" for k in SCHEMES]
             nf = res.get("noise_floor_mssim")
             ts = ", ".join(f"{k}D {sch[k]['time_s']:.1f}" for k in sorted(sch) if sch[k].get("time_s") is not None)
-            parts.append(f"| {res['material']} | " + " | ".join(ms)
-                         + f" | {'–' if nf is None else f'{nf:.3f}'} | {ts or '–'} |")
-        parts += ["", "Noise floor: MSSIM of two renders of the uncompressed BTF with different sampler "
+            parts.append(f"| {res['material']} | " + " | ".join(ms + de)
+                         + f" | {'–' if nf is None else f'{nf:.3f}'} | {_de(res.get('noise_floor_de'))} | {ts or '–'} |")
+        parts += ["", "Noise floor: MSSIM and ΔE of two renders of the uncompressed BTF with different sampler "
                   "seeds at the same spp: the scale of the Monte Carlo noise. Compressed renders share the "
-                  "reference's seed, so their noise is correlated with it and their MSSIM measures the "
-                  "BTF's difference; it can lie above this value."]
+                  "reference's seed, so their noise is correlated with it and their MSSIM and ΔE measure the "
+                  "BTF's difference; they can lie beyond this value."]
+        tens = [(res["material"], k, v["tensor"]) for res in results
+                for k, v in sorted((int(k), v) for k, v in res["schemes"].items()) if v.get("tensor")]
+        if tens:
+            parts += ["", "## Errors of the BTF tensor per scheme (no render)", "",
+                      "| BTF | scheme | " + " | ".join(h for _, h in TENSOR_COLUMNS) + " |",
+                      "|---|---|" + "--:|" * len(TENSOR_COLUMNS)]
+            for mat, k, e in tens:
+                cells = [f"{e[t]:.4f}" if t in ("rel_rmse", "ssim_mean", "ssim_min") else _de(e.get(t))
+                         for t, _ in TENSOR_COLUMNS]
+                parts.append(f"| {mat} | {k}D | " + " | ".join(cells) + " |")
+            parts += ["", "Each `.mlvq` file decoded as the plugin decodes it, against the resampled tensor "
+                      "(`compressor.metrics.tensor_errors`, also `mlvq info FILE --against RESAMPLED.btfc`): "
+                      "relative RMS of the RGB values; per-texel vector SSIM of luminance (the encoder's SSIM), "
+                      "mean and worst texel; chroma ΔE: CIEDE2000 of each sample against the decoded sample "
+                      "scaled to the original's luminance (only chromaticity counts), mean and 95th percentile; "
+                      "ΔE: the same without the rescaling."]
     return "\n".join(parts) + "\n"
 
 
