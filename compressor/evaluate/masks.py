@@ -24,6 +24,23 @@ SUPERSAMPLE = 4
 COVERAGE = 0.5
 
 
+def stand_in_btf(folder):
+    """A 1 x 1 texel grey resampled ``.btfc`` in ``folder`` (written once): the material the masks load.
+
+    The mask is geometry only; loading the material under evaluation instead
+    would read a 256 x 256 tensor (5 GB) once more per image for nothing.
+    """
+    from pathlib import Path
+
+    from ..container import BTF, container_shape, save_btf
+
+    path = Path(folder) / "mask-stand-in.resampled.btfc"
+    if not path.is_file():
+        path.parent.mkdir(parents=True, exist_ok=True)
+        save_btf(path, BTF(data=np.full(container_shape("resampled", 1, 1), 0.5, np.float32), kind="resampled"))
+    return path
+
+
 def _jit_variant(variant):
     """A vectorized variant for the rays (a scalar one would trace them one at a time)."""
     import mitsuba as mi
@@ -80,7 +97,8 @@ def object_mask(scene, btf_file, *, light: str = "envmap", resolution: int = 96,
         A bundled scene (``"sphere"``, ``"bunny"``) or a scene XML, loaded by
         :func:`mitsuba_btf.render.load_scene` exactly as the renders are.
     btf_file : str or os.PathLike
-        Any BTF file the scene can load (the mask does not depend on it).
+        Any BTF file the scene can load (the mask does not depend on it; see
+        :func:`stand_in_btf`).
     light, resolution, variant, **params
         As for the renders; a scalar variant is replaced by a vectorized one
         (the geometry, hence the mask, is the same in every variant).

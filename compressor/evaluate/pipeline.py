@@ -375,7 +375,10 @@ def evaluate_material(name: str, cfg: EvalConfig, out_dir: Path, stages: Stages 
     imgs = _images(cfg)
     ref = {k: cached_render(stages, cfg, res_path, *k, seed=cfg.seed) for k in tqdm(imgs, desc=f"{name}: reference renders", leave=False)}
     noise = {k: cached_render(stages, cfg, res_path, *k, seed=cfg.seed + 1) for k in imgs}
-    masks = {k: stages.mask(k[0], res_path, light=k[1], resolution=cfg.resolution, variant=cfg.variant)
+    from .masks import stand_in_btf
+
+    stand_in = stand_in_btf(Path(cfg.cache_dir) / "materials")
+    masks = {k: stages.mask(k[0], stand_in, light=k[1], resolution=cfg.resolution, variant=cfg.variant)
              for k in imgs}
     floor = score(ref, noise, masks)
     result = {"material": name, "texels": cfg.texels, "hdr": hdr, "resampled": os.fspath(res_path),
