@@ -167,3 +167,23 @@ def test08_object_mask_is_the_spheres_silhouette():
     assert abs(xx.mean() + 0.5 - w / 2) < 0.5 and abs(yy.mean() + 0.5 - w / 2) < 0.5
     # every masked pixel lies within the disc (plus half a pixel's diagonal)
     assert (np.hypot(xx + 0.5 - w / 2, yy + 0.5 - w / 2) < r + 0.71).all()
+
+
+def test09_rate_distortion_figure(tmp_path):
+    # Lines per scheme sorted by ratio on both panels, the baselines where they
+    # ran, the paper's ten rows as markers (read from shared/paper), the floors.
+    pts = [{"material": "wool", "scheme": k, "quality": q, "cr4": r * k, "mssim": m, "de_mean": d}
+           for k in (2, 4) for q, r, m, d in ((0.9, 7.0, 0.99, 0.5), (0.6, 87.0, 0.97, 4.0), (0.4, 119.0, 0.96, 4.5))]
+    base = [{"material": "wool", "method": "fmf", "ratio": 50.0, "mssim": 0.9, "de_mean": 2.0},
+            {"material": "wool", "method": "fmf", "ratio": 10.0, "mssim": 0.95, "de_mean": None}]
+    paper = [(k, v["best"], v["mssim"]) for k, v in T.read_paper_table().items() if not k.startswith("Avg")]
+    out = tmp_path / "rd.png"
+    drawn = P.figures.rate_distortion(out, pts, noise_floor={"wool": (0.9, 1.5)}, baselines=base, paper=paper)
+    assert out.stat().st_size > 20_000
+    assert drawn[("mssim", "MLVQ 2D")] == [(14.0, 0.99), (174.0, 0.97), (238.0, 0.96)]
+    assert drawn[("de", "MLVQ 4D")] == [(28.0, 0.5), (348.0, 4.0), (476.0, 4.5)]
+    assert drawn[("mssim", "FMF (same bytes)")] == [(10.0, 0.95), (50.0, 0.9)]
+    assert drawn[("de", "FMF (same bytes)")] == [(50.0, 2.0)]  # no ΔE measured at the other budget
+    assert drawn[("de", "floor wool")] == [(None, 1.5)] and drawn[("mssim", "floor wool")] == [(None, 0.9)]
+    if paper:
+        assert len(drawn[("mssim", "paper")]) == 10 and ("de", "paper") not in drawn

@@ -153,7 +153,7 @@ def _log_ratio_axis(ax) -> None:
 
 
 def rate_distortion(path, points: list[dict], noise_floor: dict | None = None, baselines: list[dict] | None = None,
-                    paper=None, title: str = "") -> None:
+                    paper=None, title: str = "") -> dict:
     """Rate against distortion: C.R.4 (log) against MSSIM and against mean ΔE, side by side.
 
     Parameters
@@ -172,9 +172,18 @@ def rate_distortion(path, points: list[dict], noise_floor: dict | None = None, b
         The paper's Table 1 rows (best C.R.4 and MSSIM at 256 x 256 texels):
         markers on the MSSIM panel.
     title : str
+
+    Returns
+    -------
+    dict
+        What was drawn: ``{("mssim" | "de", label): [(x, y), ...]}`` per line
+        (points in plotting order), the paper's markers under
+        ``("mssim", "paper")`` and the noise floors under ``(panel, "floor <material>")``.
     """
     plt = _plt()
     fig, (ax_m, ax_d) = plt.subplots(1, 2, figsize=(11.5, 4.8), sharex=True)
+    drawn: dict = {}
+    panel = {id(ax_m): "mssim", id(ax_d): "de"}
     colours = {1: "tab:blue", 2: "tab:orange", 3: "tab:green", 4: "tab:red"}
     markers = "osD^vP*X"
     mats = sorted({p["material"] for p in points} | {b["material"] for b in (baselines or ())})
@@ -188,6 +197,7 @@ def rate_distortion(path, points: list[dict], noise_floor: dict | None = None, b
                 if not xy:
                     continue
                 ax.plot(*zip(*xy), marker=mk, color=colours.get(k, "k"), label=label, lw=1.2, ms=4)
+                drawn[(panel[id(ax)], label)] = xy
             if k == min(p["scheme"] for p in points if p["material"] == mat):
                 for p in pts:  # quality labels once per material (the other schemes follow the same order)
                     for ax, key in ((ax_m, "mssim"), (ax_d, "de_mean")):
@@ -202,15 +212,18 @@ def rate_distortion(path, points: list[dict], noise_floor: dict | None = None, b
                 xy = [(b["ratio"], b[key]) for b in bs if b.get(key) is not None]
                 if xy:
                     ax.plot(*zip(*xy), marker=mk, color=colour, ls="--", label=label, lw=1, ms=4, mfc="none")
+                    drawn[(panel[id(ax)], label)] = xy
     if paper:
         ax_m.scatter([r for _, r, _ in paper], [m for _, _, m in paper], marker="*", s=45, color="k", zorder=5,
                      label="paper Table 1 (Bonn, 256x256)")
+        drawn[("mssim", "paper")] = [(r, m) for _, r, m in paper]
         for n, r, m in paper:
             ax_m.annotate(n, (r, m), fontsize=5.5, alpha=0.8, xytext=(3, -6), textcoords="offset points")
     for mat, (nf_m, nf_d) in (noise_floor or {}).items():
         for ax, v in ((ax_m, nf_m), (ax_d, nf_d)):
             if v is not None:
                 ax.axhline(v, ls=":", color="grey", lw=1.2)
+                drawn[(panel[id(ax)], f"floor {mat}")] = [(None, v)]
                 ax.annotate(f"{mat}: noise floor (two seeds, uncompressed)", (0.01, v),
                             xycoords=("axes fraction", "data"), fontsize=6, color="grey", xytext=(2, 2),
                             textcoords="offset points")
@@ -227,3 +240,4 @@ def rate_distortion(path, points: list[dict], noise_floor: dict | None = None, b
         fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     _save(fig, path)
+    return drawn

@@ -171,11 +171,18 @@ def tensor_errors(reference, decoded, *, hdr: bool | None = None, colour_model: 
 
     Examples
     --------
-    >>> from compressor.container import open_btf                          # doctest: +SKIP
-    >>> from compressor.mlvq_format import read_mlvq
-    >>> e = tensor_errors(open_btf("wool.resampled.btfc"), read_mlvq("wool-2d.mlvq"))
-    >>> e["rel_rmse"], e["ssim_mean"], e["chroma_de_mean"]
-    (0.052, 0.991, 0.8)
+    The yellowed wool of issue 13 (32 x 32 texels, 2D, quality 0.6) against
+    the faithful quality 0.9 file (3.5 s each on this machine)::
+
+        >>> from compressor.container import open_btf
+        >>> from compressor.mlvq_format import read_mlvq
+        >>> ref = open_btf(".cache/materials/wool-t32-sppdefault-s0.resampled.btfc")
+        >>> e = tensor_errors(ref, read_mlvq("wool-2d-q0.6.mlvq"))
+        >>> round(e["rel_rmse"], 3), round(e["ssim_mean"], 3), round(e["chroma_de_mean"], 2)
+        (0.297, 0.83, 5.56)
+        >>> e = tensor_errors(ref, read_mlvq("wool-2d-q0.9.mlvq"))
+        >>> round(e["rel_rmse"], 3), round(e["ssim_mean"], 3), round(e["chroma_de_mean"], 2)
+        (0.111, 0.968, 0.49)
     """
     from tqdm.auto import tqdm
 
