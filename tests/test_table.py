@@ -146,3 +146,16 @@ def test07_colour_columns_best_and_per_scheme(tmp_path, paper):
     assert "| 0.750 |" not in md and "| 0.75 |" in md  # the ΔE noise floor, two decimals
     back = T.read_csv(paths["csv"])[0]
     assert back["de_p95_1d"] == 4.0 and back["tensor_ssim_min_4d"] == 0.8
+
+
+def test08_every_file_of_a_quality_sweep_gets_a_row(tmp_path):
+    res = _result("wool", [None, 7.0, None, None])
+    res["rate_quality"] = [{"material": "wool", "scheme": 2, "quality": q, "cr4": r, "hc": 1.1 * r, "mssim": m,
+                            "de_mean": d, "de_p95": 2 * d, "tensor": {"rel_rmse": 0.1, "ssim_mean": 0.9,
+                                                                      "chroma_de_mean": c}}
+                           for q, r, m, d, c in ((0.9, 7.0, 0.995, 0.65, 0.49), (0.6, 87.3, 0.971, 6.63, 5.56))]
+    md = T.write_table([res], tmp_path, paper_path=None)["md"].read_text()
+    assert "| wool | 2D | 0.9 | 1:7.0 | 1:7.7 | 0.995 | 0.65 | 1.30 | 0.1000 | 0.9000 | 0.49 |" in md
+    assert "| wool | 2D | 0.6 | 1:87 | 1:96 | 0.971 | 6.63 | 13.26 | 0.1000 | 0.9000 | 5.56 |" in md
+    one = T.write_table([_result("wool", [None, 7.0, None, None])], tmp_path / "one", paper_path=None)
+    assert "Every file" not in one["md"].read_text()  # a single quality: the first table says it all

@@ -84,9 +84,9 @@ def comparison_figure(path, title: str, panels: list[dict]) -> None:
     cb = fig.colorbar(im, cax=cax, orientation="horizontal")
     cb.set_label("|difference| of 8-bit display luma (saturates at %d)" % DIFF_VMAX, fontsize=7)
     cb.ax.tick_params(labelsize=7)
-    cax2 = fig.add_axes((0.76, 0.035, 0.2, 0.012))
+    cax2 = fig.add_axes((0.74, 0.035, 0.2, 0.012))
     cb2 = fig.colorbar(im_de, cax=cax2, orientation="horizontal")
-    cb2.set_label(f"CIEDE2000 on the object (saturates at {DE_VMAX:g}; grey: background)", fontsize=7)
+    cb2.set_label(f"CIEDE2000 (saturates at {DE_VMAX:g}; grey: not the object)", fontsize=7)
     cb2.ax.tick_params(labelsize=7)
     _save(fig, path)
 

@@ -356,6 +356,24 @@ def render_markdown(rows: list[dict], *, paper: dict | None = None, meta: dict |
                   "seeds at the same spp: the scale of the Monte Carlo noise. Compressed renders share the "
                   "reference's seed, so their noise is correlated with it and their MSSIM and ΔE measure the "
                   "BTF's difference; they can lie beyond this value."]
+        sweep = [p for res in results for p in res.get("rate_quality") or ()]
+        if len({p.get("quality") for p in sweep}) > 1:
+            parts += ["", "## Every file: rate and distortion per scheme and quality", "",
+                      "| BTF | scheme | quality | C.R.4 | HC | MSSIM | ΔE mean | ΔE p95 | tensor rel. RMS | "
+                      "tensor SSIM mean | tensor chroma ΔE |",
+                      "|---|---|--:|--:|--:|--:|--:|--:|--:|--:|--:|"]
+            for p in sorted(sweep, key=lambda p: (p["material"], p["scheme"], -(p.get("quality") or 0))):
+                t = p.get("tensor") or {}
+                q = p.get("quality")
+                parts.append(f"| {p['material']} | {p['scheme']}D | {'default' if q is None else f'{q:g}'} | "
+                             f"{_ratio(p.get('cr4'))} | {_ratio(p.get('hc'))} | "
+                             f"{'–' if p.get('mssim') is None else format(p['mssim'], '.3f')} | "
+                             f"{_de(p.get('de_mean'))} | {_de(p.get('de_p95'))} | "
+                             f"{'–' if t.get('rel_rmse') is None else format(t['rel_rmse'], '.4f')} | "
+                             f"{'–' if t.get('ssim_mean') is None else format(t['ssim_mean'], '.4f')} | "
+                             f"{_de(t.get('chroma_de_mean'))} |")
+            parts += ["", "The first table shows the first quality; this one every file of the sweep (the points "
+                      "of `rate_distortion.png`)."]
         tens = [(res["material"], k, v["tensor"]) for res in results
                 for k, v in sorted((int(k), v) for k, v in res["schemes"].items()) if v.get("tensor")]
         if tens:
