@@ -13,7 +13,7 @@ data flow, each through the module that owns it:
    point light) from the uncompressed resampled container and from each
    ``.mlvq`` with the same sampler seed (:func:`mitsuba_btf.render.render`);
    the reference is rendered once more with another seed, which gives the
-   Monte Carlo noise floor of the MSSIM;
+   Monte Carlo noise floor of the MSSIM and the ΔE;
 5. score each compressed render with :func:`compressor.metrics.mssim` and
    :func:`compressor.metrics.delta_e` (CIEDE2000 over the object's pixels,
    :func:`.masks.object_mask`; same exposure for both images, chosen from the
@@ -53,6 +53,7 @@ from .. import metrics
 from ..atomic import atomic_path
 from ..errors import ConfigError
 from . import figures, table
+from .masks import stand_in_btf
 
 SCENES = ("sphere", "bunny")
 LIGHTS = ("envmap", "point")
@@ -375,8 +376,6 @@ def evaluate_material(name: str, cfg: EvalConfig, out_dir: Path, stages: Stages 
     imgs = _images(cfg)
     ref = {k: cached_render(stages, cfg, res_path, *k, seed=cfg.seed) for k in tqdm(imgs, desc=f"{name}: reference renders", leave=False)}
     noise = {k: cached_render(stages, cfg, res_path, *k, seed=cfg.seed + 1) for k in imgs}
-    from .masks import stand_in_btf
-
     stand_in = stand_in_btf(Path(cfg.cache_dir) / "materials")
     masks = {k: stages.mask(k[0], stand_in, light=k[1], resolution=cfg.resolution, variant=cfg.variant)
              for k in imgs}
