@@ -1,10 +1,23 @@
 """The one quality knob and what it sets: per-level SSIM thresholds and the chroma tolerance.
 
-Thresholds from ``quality`` (documented in docs/compressor.md)::
+Thresholds from ``quality`` (measurements in docs/compressor.md, "Quality")::
 
-    t4 = quality                 (SSIM of a whole texel)
-    t_l = 1 - (1 - quality) * SHRINK ** (4 - l)      l = 3, 2, 1
-    chroma tolerance = CHROMA_TOL * (1 - quality)
+    t_l = quality                                       every level l = 1..4 (vector SSIM)
+    chroma tolerance = clip(CHROMA_PER_Q * (1 - quality), CHROMA_MIN, CHROMA_MAX)
+
+Why one SSIM threshold for every level: the vector SSIM is a mean over
+windows of 11 samples, and the windows of a node are its children's, so a
+node built from children that each keep ``t`` keeps about ``t`` itself (the
+walk checks it and re-encodes the rare node that falls short: the promise
+holds exactly).  Stricter thresholds below (``t_l = 1 - (1 - q) 0.75^(4 - l)``
+until 2026-12-14) bought texel SSIM far above the promise at twice the size;
+looser ones below would break the promise at every level.
+
+The chroma tolerance is a luminance-weighted RMS of the chroma difference
+(:mod:`compressor.vq.chroma`), in units of the LDR model's ratios: 0.01 is
+about one CIEDE2000 unit for a colour shifted by it everywhere.  It grows
+with ``1 - quality`` but far slower than the luminance's freedom: on the
+renders, chroma at 0.02 costs a tenth of what luminance costs in ΔE.
 """
 from __future__ import annotations
 
@@ -12,10 +25,9 @@ from ..errors import ConfigError
 
 #: Default user quality.
 DEFAULT_QUALITY = 0.9
-#: Each level below is this much closer to SSIM 1 than the one above.
-SHRINK = 0.75
-#: Chroma tolerance per unit of (1 - quality).
-CHROMA_TOL = 0.5
+#: Chroma tolerance per unit of (1 - quality), and its bounds.
+CHROMA_PER_Q = 0.2
+CHROMA_MIN, CHROMA_MAX = 0.005, 0.05
 #: Default candidates proposed by the search index per node before exact scoring (0: exhaustive).
 DEFAULT_PRESELECT = 16
 #: Texels encoded together (breadth-first: each level of the batch is scored in one call).
@@ -39,13 +51,13 @@ def thresholds_for(quality: float, overrides: dict | None = None) -> dict:
 
     Examples
     --------
-    >>> thresholds_for(0.9)[4], round(thresholds_for(0.9)[1], 4), round(thresholds_for(0.9)["chroma"], 4)
-    (0.9, 0.9578, 0.05)
+    >>> thresholds_for(0.9)[4], thresholds_for(0.9)[1], round(thresholds_for(0.9)["chroma"], 4)
+    (0.9, 0.9, 0.02)
     """
     if not (0.0 < quality <= 1.0):
         raise ConfigError(f"--quality must be in (0, 1], got {quality}")
-    t = {lv: 1.0 - (1.0 - quality) * SHRINK ** (4 - lv) for lv in (1, 2, 3, 4)}
-    t["chroma"] = CHROMA_TOL * (1.0 - quality)
+    t = {lv: float(quality) for lv in (1, 2, 3, 4)}
+    t["chroma"] = float(min(CHROMA_MAX, max(CHROMA_MIN, CHROMA_PER_Q * (1.0 - quality))))
     for k, v in (overrides or {}).items():
         if k not in t:
             raise ConfigError(f"--threshold: unknown level {k!r}; use 1, 2, 3, 4 or chroma")
