@@ -37,7 +37,7 @@ CACHE = os.path.join(ROOT, ".cache", "bench", "encoder_speed")
 #: Run in a subprocess with the tree to measure first on sys.path.
 CHILD = r"""
 import sys, time, json
-tree, path, scheme, crop, quality = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4]), float(sys.argv[5])
+tree, path, scheme, crop, quality, marks_file = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4]), float(sys.argv[5]), sys.argv[6]
 sys.path.insert(0, tree)
 import numpy as np
 import compressor
@@ -58,9 +58,13 @@ if crop:
     data = data[:crop, :crop]
 N = data.shape[0] * data.shape[1]
 marks = []
+mf = open(marks_file, "w")
+def mark(done):
+    marks.append((done, time.perf_counter() - t0))
+    mf.write(f"{done} {marks[-1][1]}\n"); mf.flush()  # kept if the run is stopped at --old-limit
 t0 = time.perf_counter()
 m = compress(data, scheme=scheme, quality=quality, backend="numpy", progress=False, hdr=btf.hdr,
-             on_progress=lambda done: marks.append((done, time.perf_counter() - t0)))
+             on_progress=mark)
 dt = time.perf_counter() - t0
 rep = size_report(m)
 print(json.dumps({"seconds": dt, "texels": N, "marks": marks, "cr4": rep["cr4"], "hc": rep["hc"],
@@ -83,9 +87,22 @@ def tenth_rates(marks, n):
     return first, last
 
 
-def run_child(tree, args, quality):
-    res = subprocess.run([sys.executable, "-c", CHILD, tree, args.input, str(args.scheme), str(args.crop), str(quality)],
-                         capture_output=True, text=True, cwd=tempfile.gettempdir())
+def run_child(tree, args, quality, limit=None):
+    """Run one encoder; with ``limit`` (seconds) stop it there and report the part it did.
+
+    A stopped run has ``"stopped": True``, ``texels`` = texels done, ``seconds`` = the limit,
+    and no sizes (its codebooks are not finished).  Its rate is an upper bound on its
+    whole-run rate when the cost per texel grows, so a speed-up against it is a lower bound.
+    """
+    marks_file = os.path.join(tempfile.mkdtemp(prefix="bench-marks-"), "marks")
+    cmd = [sys.executable, "-c", CHILD, tree, args.input, str(args.scheme), str(args.crop), str(quality), marks_file]
+    try:
+        res = subprocess.run(cmd, capture_output=True, text=True, cwd=tempfile.gettempdir(), timeout=limit)
+    except subprocess.TimeoutExpired:
+        marks = [(int(a), float(b)) for a, b in (ln.split() for ln in open(marks_file) if ln.strip())]
+        done = marks[-1][0] if marks else 0
+        return {"seconds": float(limit), "texels": done, "total_texels": None, "marks": marks, "cr4": float("nan"),
+                "hc": float("nan"), "stopped": True, "load": open("/proc/loadavg").read().split()[:3]}
     if res.returncode:
         sys.stderr.write(res.stderr)
         raise SystemExit(f"encoder in {tree} failed")
@@ -107,6 +124,9 @@ def main(argv=None) -> int:
     ap.add_argument("--crop", type=int, default=0, help="use the top-left CROP x CROP texels (0: all)")
     ap.add_argument("--fresh", action="store_true", help="rerun the old encoder even if its result is cached")
     ap.add_argument("--only-old", action="store_true", help="run (and cache) the old encoder only")
+    ap.add_argument("--old-limit", type=float, default=None, metavar="SECONDS",
+                    help="stop the old encoder after SECONDS and report the part it did (its rate then bounds the "
+                         "speed-up from below; the table marks it 'stopped')")
     args = ap.parse_args(argv)
     tmp = tempfile.mkdtemp(prefix="bench-encoder-speed-")
     arch = subprocess.run(["git", "-C", ROOT, "archive", args.rev, "compressor"], check=True, capture_output=True).stdout
@@ -121,10 +141,12 @@ def main(argv=None) -> int:
             old = json.load(open(cfile))
             old_note = f"cached, measured {old['when']}"
         else:
-            old = run_child(old_tree, args, q)
+            old = run_child(old_tree, args, q, limit=args.old_limit)
             old["when"] = time.strftime("%Y-%m-%d %H:%M")
             json.dump(old, open(cfile, "w"))
             old_note = "measured now"
+        if old.get("stopped"):
+            old_note += f"; stopped at the {old['seconds']:.0f} s limit after {old['texels']} texels"
         if args.only_old:
             print(f"q {q}: old {old['texels'] / old['seconds']:.2f} texels/s ({old['seconds']:.0f} s), C.R.4 1:{old['cr4']:.1f}")
             continue
