@@ -20,7 +20,7 @@ several, the largest SSIM wins, ties going to the lowest index.
 
 This module is the reference the fast paths are tested against:
 :mod:`compressor.vq.score` (vectorized numpy with cached window
-statistics) and ``kernels/ssim.cl`` (OpenCL).
+statistics) and ``compressor/kernels/pairs.cl`` (OpenCL).
 
 References
 ----------

@@ -136,3 +136,32 @@ def test06_every_entry_is_referenced_and_nodes_were_searched():
     assert m.texel_index[6] == m.texel_index[1] and m.texel_index[7] == m.texel_index[0]   # repeated texels
     assert st["U4"]["followed"] + st["U4"]["reused"] >= 2          # ... found within their batch
     assert sum(s["pairs"] for s in st.values()) > 0
+
+
+@pytest.mark.parametrize("seed, quality", [(2, 0.6)])
+def test07_every_known_pair_is_an_entry_of_exactly_that_pair(seed, quality):
+    """The walk's pair table (luminance entry, chroma entry) -> M entry must name an entry made of that pair.
+
+    A node whose pair is known takes the entry and keeps its own pair's reconstruction for its
+    parent's scales and promise; if the key pointed at an entry of another pair (one a node reused
+    through the in-batch dedup), the encoder's reconstruction would differ from the decoder's.
+    """
+    from compressor import colour
+    from compressor.vq.encode import make_scorer
+    from compressor.vq.thresholds import thresholds_for
+    from compressor.vq.walk import Walk
+
+    # 16 similar texels with little noise: the dedup merges pairs (47 of 96 keys pointed at another pair's
+    # entry before the fix, 2026-12-15)
+    data = synthetic_btf(2, 8, seed=seed, repeats=0, noise=0.02).reshape(16, -1, 3)
+    model = colour.default_model(False)
+    scorer = make_scorer("numpy")
+    walk = Walk(2, False, model, thresholds_for(quality), scorer)
+    for b0 in range(0, 16, 8):
+        y, c = scorer.colour(np.asarray(data[b0:b0 + 8], np.float32), model)
+        walk.encode(y, c)
+    M = walk.books.M
+    assert len(walk.pairs) > 0 and M.count > 0
+    keys = np.array(list(walk.pairs.keys()), np.int64)
+    ents = np.array(list(walk.pairs.values()), np.int64)
+    np.testing.assert_array_equal(M.index[ents].astype(np.int64), keys)

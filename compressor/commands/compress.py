@@ -18,8 +18,12 @@ def register(subparsers) -> None:
     p.add_argument("-o", "--output", required=True, help="output .mlvq file (written atomically)")
     p.add_argument("--scheme", default="2d", help="luminance/chroma separation level: 1d, 2d, 3d, 4d or best "
                                                   "(all four, the smallest file wins) [2d]")
+    from ..vq.thresholds import DEFAULT_QUALITY
+
     p.add_argument("--quality", type=float, default=None,
-                   help="target vector SSIM of a texel in (0, 1]; lower levels get stricter thresholds [0.9]")
+                   help="the one quality knob in (0, 1]: the vector SSIM every node must keep at every level; "
+                        "the chroma tolerance is derived from it (docs/compressor.md, 'Quality') "
+                        f"[{DEFAULT_QUALITY}]")
     p.add_argument("--chroma-error", choices=("wrms", "max"), default="wrms",
                    help="chroma error: luminance-weighted RMS (wrms) or largest difference (max) [wrms]")
     p.add_argument("--threshold", action="append", default=[], metavar="LEVEL=V",

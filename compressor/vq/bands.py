@@ -249,9 +249,11 @@ def compress_parts(btf, jobs: int, *, bands_: int | None = None, progress=True, 
 
 
 def checkpoint_files(checkpoint: str, parts: int) -> list:
-    """The files :func:`compress_parts` may leave for ``--resume``: per band a checkpoint or a finished band."""
+    """The files a run may leave for ``--resume``: the checkpoint, per band a checkpoint or a finished
+    band (:func:`compress_parts`), per scheme of ``--scheme best`` a checkpoint (``CHECKPOINT.kd``)."""
     per_band = [f"{checkpoint}.part{p}{end}" for p in range(max(1, parts)) for end in ("", ".done")]
-    return [checkpoint] + per_band
+    per_scheme = [f"{checkpoint}.{k}d" for k in (1, 2, 3, 4)]
+    return [checkpoint] + per_band + per_scheme
 
 
 # ---------------------------------------------------------------------- memory advice

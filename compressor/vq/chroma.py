@@ -12,10 +12,13 @@ noisiest.  Two errors are defined:
         e = sqrt( sum_i w_i |c_i - r_i|^2 / sum_i w_i ),   w_i = y_i
 
     with ``y`` the candidate's own luminance and ``|.|`` the Euclidean norm of
-    the two chroma coordinates.  ``y_i |c_i - r_i|`` is (up to a constant per
-    model) the error of the absolute colour difference signal of sample
-    ``i``, so ``e`` is the colour error of the node relative to its mean
-    luminance, the quantity a render integrates.  A black node (all ``y = 0``)
+    the two chroma coordinates: the RMS chroma difference with every sample
+    counted in proportion to the light it reflects, so a dark sample (where a
+    ratio is noisiest and a difference least visible) counts little.  Weights
+    ``y`` rather than ``y**2`` (the RMS of the absolute colour difference
+    signal ``y_i |c_i - r_i|``) on purpose: ``y**2`` would let the chroma of
+    the darker half of a node (still visible under a bright light) go almost
+    unchecked.  A black node (all ``y = 0``)
     has no visible colour: its error is 0.  Because the weights of a node are
     the sum of its children's, a node built from children that each keep
     ``e <= t`` keeps ``e <= t`` itself: one tolerance serves every level.

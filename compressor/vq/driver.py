@@ -16,7 +16,7 @@ from .thresholds import DEFAULT_PRESELECT, DEFAULT_QUALITY, TEXEL_BATCH, parse_s
 def compress(btf, scheme=2, quality=DEFAULT_QUALITY, backend="auto", progress=True, checkpoint=None,
              resume=False, preselect=DEFAULT_PRESELECT, thresholds=None, checkpoint_every=60.0,
              hdr=None, batch=TEXEL_BATCH, stop_after=None, jobs=1, bands=None,
-             on_progress=None, keep_raw_scales=False, chroma_mode="wrms") -> cbk.MLVQ:
+             on_progress=None, keep_raw_scales=False, chroma_mode="wrms", audit=0) -> cbk.MLVQ:
     """Compress a resampled BTF into MLVQ codebooks.
 
     Parameters
@@ -59,6 +59,11 @@ def compress(btf, scheme=2, quality=DEFAULT_QUALITY, backend="auto", progress=Tr
         Keep the unquantized texel scales in ``metadata["texel_scale_raw"]``.
     chroma_mode : {"wrms", "max"}
         The chroma error (:mod:`compressor.vq.chroma`).
+    audit : int
+        Every ``audit``-th searched node is also scored exhaustively, and
+        ``metadata["match_stats"]`` records how often the index's candidates
+        found the exhaustive match (the search's recall); 0: off.  One codebook
+        set only.
 
     Returns
     -------
@@ -72,7 +77,8 @@ def compress(btf, scheme=2, quality=DEFAULT_QUALITY, backend="auto", progress=Tr
         if banded:
             raise ConfigError("--scheme best already runs the four schemes in parallel processes; "
                               "use --jobs/--bands with one scheme")
-        return compress_best(btf, progress=progress, hdr=hdr, **kw)
+        return compress_best(btf, progress=progress, hdr=hdr, checkpoint=checkpoint, resume=resume,
+                             checkpoint_every=checkpoint_every, **kw)
     k = parse_scheme(scheme)
     if banded:
         from .bands import compress_parts
@@ -82,7 +88,7 @@ def compress(btf, scheme=2, quality=DEFAULT_QUALITY, backend="auto", progress=Tr
                               resume=resume, hdr=hdr, scheme=k, checkpoint_every=checkpoint_every, **kw)
     return compress_one(btf, scheme=k, progress=progress, checkpoint=checkpoint, resume=resume,
                         checkpoint_every=checkpoint_every, hdr=hdr, stop_after=stop_after,
-                        on_progress=on_progress, keep_raw_scales=keep_raw_scales, **kw)
+                        on_progress=on_progress, keep_raw_scales=keep_raw_scales, audit=audit, **kw)
 
 
 def cr4_bytes(m: cbk.MLVQ) -> float:
@@ -97,14 +103,23 @@ def _compress_scheme(args):
     return compress_one(open_worker_source(data), scheme=k, hdr=hdr, progress=False, **kw)
 
 
-def compress_best(btf, progress=True, hdr=None, processes=None, **kw) -> cbk.MLVQ:
+def compress_best(btf, progress=True, hdr=None, processes=None, checkpoint=None, resume=False, **kw) -> cbk.MLVQ:
     """All four schemes at the same settings (side by side in processes where cores allow); the smallest C.R.4 wins.
 
     The winner's ``metadata["schemes"]`` records every scheme's C.R.4 bytes.
+    With ``checkpoint``, scheme *k* keeps its own checkpoint ``CHECKPOINT.kd``
+    (removed when that scheme finishes), so ``resume`` continues every
+    unfinished scheme where it stopped.
     """
     hdr = bool(getattr(btf, "hdr", False) if hdr is None else hdr)
     data = worker_source(btf)
-    jobs = [(data, hdr, k, kw) for k in cbk.SCHEMES]
+
+    def per_scheme(k):
+        if checkpoint is None:
+            return kw
+        return dict(kw, checkpoint=f"{checkpoint}.{k}d", resume=resume)
+
+    jobs = [(data, hdr, k, per_scheme(k)) for k in cbk.SCHEMES]
     procs = processes if processes is not None else min(4, os.cpu_count() or 1)
     t0 = time.perf_counter()
     if procs > 1:

@@ -19,7 +19,7 @@ from ..errors import ConfigError
 def texels(btf) -> np.ndarray:
     """The resampled data as ``(N, 16, 7, 11, 11, 3)`` (a view of a memory map where possible)."""
     data = btf if isinstance(btf, np.ndarray) else btf.data
-    if tuple(data.shape[-5:]) != (*param.GRID_SHAPE, 3) or data.ndim < 6:
+    if tuple(data.shape[-5:]) != (*param.GRID_SHAPE, 3) or data.ndim != 7:
         raise ConfigError(f"compress needs a resampled BTF (H, W, 16, 7, 11, 11, 3), got shape {tuple(data.shape)}")
     return data.reshape(-1, *param.GRID_SHAPE, 3)
 

@@ -8,8 +8,8 @@ Thresholds from ``quality`` (measurements in docs/compressor.md, "Quality")::
 Why one SSIM threshold for every level: the vector SSIM is a mean over
 windows of 11 samples, and the windows of a node are its children's, so a
 node built from children that each keep ``t`` keeps about ``t`` itself (the
-walk checks it and re-encodes the rare node that falls short: the promise
-holds exactly).  Stricter thresholds below (``t_l = 1 - (1 - q) 0.75^(4 - l)``
+walk checks it and re-encodes the rare node that falls short; only the
+nodes of that last, unshared fallback are not scored again).  Stricter thresholds below (``t_l = 1 - (1 - q) 0.75^(4 - l)``
 until 2026-12-14) bought texel SSIM far above the promise at twice the size;
 looser ones below would break the promise at every level.
 

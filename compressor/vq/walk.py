@@ -25,8 +25,11 @@ nodes handed down from the level above:
    children's errors) the node's children are encoded again with thresholds
    :data:`FALLBACK_TIGHTEN` closer to a perfect score, and if that is still
    short, without sharing (:meth:`Walk._exact_lum`, :meth:`Walk._exact_joint`);
-   ``fallbacks`` and ``exact_fallbacks`` count them.  So every node keeps its
-   level's threshold.
+   ``fallbacks`` and ``exact_fallbacks`` count them.  So every node that
+   shares or is checked keeps its level's threshold; a node that falls back
+   to no sharing is not scored again (its children are exact up to the scale
+   and float16 quantization of level-1 values and ``C0`` points, which no
+   threshold checks).
 6. *Followers* are scored exactly against their leader's entry; those that
    pass reuse it, the rest are encoded on their own (the same steps again,
    without followers), now seeing every entry of the batch.
@@ -558,7 +561,10 @@ class Walk:
             e[known >= 0] = known[known >= 0]
             rest = own >= 0
             e[rest] = e[own[rest]]
-            for (a, b), ee in zip(keys.tolist(), e.tolist()):
+            # only an entry made of exactly this pair is registered under it: a node that reused
+            # another pair's entry (the dedup) must not make its own key point there, or a later node
+            # with that key would take the entry but keep its own (different) reconstruction
+            for (a, b), ee in zip(keys[new].tolist(), e[new].tolist()):
                 self.pairs.setdefault((a, b), ee)
             src = np.where(own >= 0, own, np.arange(len(L)))
             rec_l, rec_c = rec_l[src], rec_c[src]
