@@ -15,8 +15,8 @@ import compressor  # noqa: F401  (wires Dr.Jit's libLLVM)
 from compressor import parameterization as param
 from compressor.cli import main as mlvq
 from compressor.container import open_btf
-from compressor.synth.geometry import Tile, grid, normals, periodic_noise
-from compressor.synth.materials import MATERIALS, Material, _diffuse, flat, get_material, heightfield
+from compressor.synth.geometry import Window, grid, normals, periodic_noise
+from compressor.synth.materials import MATERIALS, flat, get_material, periodic
 from compressor.synth.render import render, render_to_file
 
 D = param.direction_set("ubo2003")
@@ -49,24 +49,18 @@ def test01_flat_diffuse_closed_form():
     np.testing.assert_allclose(v, np.broadcast_to(want, v.shape), rtol=2e-5, atol=1e-7)
 
 
-def _pattern_material():
-    """Flat plane with albedo varying smoothly in u (red) and v (green)."""
-
-    def build(n):
-        x, y = grid(n)
-        a = np.stack([0.5 + 0.3 * np.sin(2 * np.pi * x), 0.5 + 0.3 * np.cos(2 * np.pi * y),
-                      np.full_like(x, 0.4)], -1)
-        return Tile(np.zeros((n, n)), np.zeros((n, n), np.int32), a)
-
-    return Material("pattern", "flat test pattern", build, [_diffuse()], hdr=True, exposure=1.0, spp=16,
-                    resolution=64)
+def _pattern_material(texels):
+    """Flat plane with albedo varying smoothly in u (red) and v (green), one period per crop."""
+    x, y = grid(64)
+    a = np.stack([0.5 + 0.3 * np.sin(2 * np.pi * x), 0.5 + 0.3 * np.cos(2 * np.pi * y), np.full_like(x, 0.4)], -1)
+    return periodic(np.zeros((64, 64)), texels, colour=a, spp=16)
 
 
 def test02_rectified_views_see_the_same_point():
     """Texel (y, x) is the same surface point in every view: a flat textured plane
     gives the texel's mean albedo (closed form) x cos / pi, whatever the view."""
     n = 4
-    v = render(_pattern_material(), texels=n, spp=16, views=VIEWS, lights=LIGHTS[:1], progress=False)
+    v = render(_pattern_material(n), texels=n, spp=16, views=VIEWS, lights=LIGHTS[:1], progress=False)
     x0 = np.arange(n) / n
     x1 = x0 + 1 / n
     # Mean of 0.5 + 0.3 sin(2 pi x) and 0.5 + 0.3 cos(2 pi y) over a texel.
@@ -88,15 +82,16 @@ def _bumps(n=32, amp=0.08, shift=0, noise=0.3):
 
 
 def test03_tiles_join_without_edge():
-    """Periodicity: shifting the height field by half a tile shifts the BTF by half
-    its texels.  A missing neighbour tile would blacken oblique views at the edge
-    texels, which the half-tile shift moves to the centre.  Tolerance: the
-    difference between two seeds of the same render (pure noise), times 3."""
+    """A crop of a whole period of a periodic surface is surrounded by its own continuation:
+    shifting the height field by half a tile shifts the BTF by half its texels.  Missing
+    geometry around the crop would blacken oblique views at the edge texels, which the
+    half-tile shift moves to the centre.  Tolerance: the difference between two seeds of
+    the same render (pure noise), times 3."""
     n, spp = 8, 8
     kw = dict(texels=n, spp=spp, views=VIEWS, lights=LIGHTS, progress=False)
-    base = render(heightfield(_bumps()), seed=1, **kw)
-    base2 = render(heightfield(_bumps()), seed=2, **kw)
-    moved = render(heightfield(_bumps(shift=16)), seed=1, **kw)
+    base = render(periodic(_bumps(), n), seed=1, **kw)
+    base2 = render(periodic(_bumps(), n), seed=2, **kw)
+    moved = render(periodic(_bumps(shift=16), n), seed=1, **kw)
     rolled = np.roll(moved, -n // 2, axis=(0, 1))
     noise = np.sqrt(np.mean((base - base2) ** 2))
     err = np.sqrt(np.mean((base - rolled) ** 2))
@@ -117,7 +112,7 @@ def test04_bumps_cast_shadows_at_grazing_light():
     h = _bumps(res, amp=0.12, noise=0.0)  # slopes up to 37 deg; the light is 15 deg above the plane
     vl = [D[idx(0, 0)]]
     lights = D[[idx(0, 0), idx(75, 0)]]
-    v = render(heightfield(h, (a, a, a)), texels=4, spp=16, views=vl, lights=lights, progress=False)
+    v = render(periodic(h, 4, (a, a, a)), texels=4, spp=16, views=vl, lights=lights, progress=False)
     mean = v[..., 0].mean(axis=(0, 1))[0]  # per light, red channel
     # Unshadowed direct light from the same height field, averaged over the tile (numpy).
     nrm = normals(h).reshape(-1, 3)
@@ -137,8 +132,8 @@ def test05_interreflection_brightens_a_white_trench():
     x, y = grid(32)
     h = 0.25 * np.abs(np.sin(2 * np.pi * x))  # two steep V-shaped grooves along y (slopes up to 57 deg)
     kw = dict(texels=4, spp=16, views=[D[idx(0, 0)]], lights=[D[idx(30, 0)]], progress=False)
-    white = render(heightfield(h, (0.95,) * 3), **kw)[..., 0].mean() / 0.95
-    black = render(heightfield(h, (0.05,) * 3), **kw)[..., 0].mean() / 0.05
+    white = render(periodic(h, 4, (0.95,) * 3), **kw)[..., 0].mean() / 0.95
+    black = render(periodic(h, 4, (0.05,) * 3), **kw)[..., 0].mean() / 0.05
     assert white > 1.03 * black, (white, black)
 
 
@@ -171,7 +166,7 @@ def test07_hdr_flag_and_ldr_clamp(tmp_path):
 @pytest.mark.parametrize("name", MATERIALS)
 def test08_every_material_renders(name):
     """Each named material renders finite, non-negative, non-constant values."""
-    v = render(name, texels=4, spp=1, views=VIEWS[:2], lights=LIGHTS[:2], progress=False, resolution=32)
+    v = render(name, texels=4, spp=1, views=VIEWS[:2], lights=LIGHTS[:2], progress=False, detail=2)
     assert np.all(np.isfinite(v)) and v.min() >= 0
     assert v[:, :, 0, 0].std() > 0 and v.max() > 0
 
@@ -183,8 +178,8 @@ def test09_scalar_variant_agrees_with_llvm():
     if "llvm_ad_rgb" not in mi.variants():
         pytest.skip("llvm_ad_rgb not available")
     kw = dict(texels=2, spp=1, views=VIEWS[1:3], lights=LIGHTS[1:3], progress=False)
-    mat = heightfield(_bumps(16))
-    a = render(mat, variant="llvm_ad_rgb", **kw)
+    mat = periodic(_bumps(16), 2)
+    a = render(mat, variant="llvm_ad_rgb", visibility="exact", **kw)
     b = render(mat, variant="scalar_rgb", **kw)
     mi.set_variant("llvm_ad_rgb")
     np.testing.assert_allclose(a, b, rtol=1e-3, atol=1e-5)
@@ -235,3 +230,91 @@ def test13_failed_render_leaves_no_file(tmp_path, capsys):
     err = capsys.readouterr().err
     assert err.startswith("mlvq: error:") and "scalar_spectral" in err
     assert list(tmp_path.iterdir()) == []
+
+
+def test14_ubo2003_jpeg_reads_back(tmp_path):
+    """`--format jpg` writes 8-bit JPEGs that the UBO2003 reader reads back: exactly the
+    decode of the container's values encoded at the stated quality and subsampling (an
+    independent Pillow round trip), and within JPEG error of the float container."""
+    from PIL import Image
+
+    from compressor.colour import linear_to_srgb8, srgb_to_linear
+    from compressor.readers.ubo2003 import read_folder, scan
+    from compressor.synth.layout import encode_jpeg, jpeg_quality, render_to_folder
+
+    kw = dict(texels=8, spp=1, views=VIEWS[:2], lights=LIGHTS[:3], progress=False, seed=2)
+    ref = np.asarray(render_to_file(tmp_path / "l.btfc", "leather", **kw).data, np.float32)
+    for q in (95, 60):
+        folder = render_to_folder(tmp_path / f"l{q}", "leather", image_format="jpg", jpeg_quality=q, **kw)
+        idx = scan(folder)
+        assert idx["ext"] == ".jpg" and idx["format"] == "ubo2003" and not idx["hdr"]
+        assert jpeg_quality(next(iter(idx["files"].values()))) == q
+        back = read_folder(folder, progress=False)
+        assert back.data.shape == ref.shape and not back.hdr
+        import io
+
+        for v in range(2):
+            for l in range(3):
+                dec = np.asarray(Image.open(io.BytesIO(encode_jpeg(linear_to_srgb8(ref[:, :, v, l]), q))))
+                np.testing.assert_array_equal(back.data[:, :, v, l], srgb_to_linear(dec / np.float32(255)))
+        # JPEG error, in 8-bit sRGB codes: small on average, larger at the lower quality.
+        err = np.abs(linear_to_srgb8(back.data).astype(float) - linear_to_srgb8(ref).astype(float))
+        assert err.mean() < (2.5 if q == 95 else 6.0), (q, err.mean())
+        if q == 95:
+            e95 = err.mean()
+    assert err.mean() > e95
+
+
+def test15_jpeg_options_checked(tmp_path, capsys):
+    """JPEG is for LDR image folders: asking it of a container or an HDR material is a clear error."""
+    out = tmp_path / "x"
+    base = ["synth", "--texels", "2", "--spp", "1", "--directions", "2", "--no-progress"]
+    assert mlvq(base + ["metal", "-o", str(out), "--layout", "ubo2003", "--format", "jpg"]) == 2
+    assert "metal" in capsys.readouterr().err
+    assert mlvq(base + ["wool", "-o", str(tmp_path / "x.btfc"), "--format", "jpg"]) == 2
+    assert "--layout ubo2003" in capsys.readouterr().err
+    assert mlvq(base + ["wool", "-o", str(out), "--layout", "ubo2003", "--format", "jpg", "--jpeg-quality", "101"]) == 2
+    assert "--jpeg-quality" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []
+
+
+# ------------------------------------------------------------ materials as samples
+@pytest.mark.parametrize("name", MATERIALS)
+def test16_periods_repeat_with_variation(name):
+    """Each material's pattern repeats with its period, never as an exact copy: two
+    neighbouring periods of the surface are strongly correlated (same pattern) but differ
+    by a visible fraction of the relief (the slowly varying fields)."""
+    mat = get_material(name)
+    q = mat.period * 2  # 2 vertices per texel: enough to see the pattern
+    s = mat.build(Window(start=0, count=2 * q, detail=2, world=mat.world))
+    relief = np.ptp(s.height)
+    a = s.height[:q, :q]
+    for b in (s.height[:q, q:], s.height[q:, :q]):
+        assert np.abs(a - b).max() > 0.05 * relief
+        assert np.corrcoef(a.ravel(), b.ravel())[0, 1] > 0.3
+    assert np.abs(s.colour[:q, :q] - s.colour[:q, q:]).max() > 0.02
+
+
+@pytest.mark.parametrize("name", MATERIALS)
+def test17_one_surface_repeating_with_its_world(name):
+    """A window is a cut of one surface: the same texels in two windows have the same
+    heights, labels and colours, and the surface repeats after its world (256 texels)."""
+    mat = get_material(name)
+    d = mat.detail
+    small = mat.build(Window(start=0, count=24, detail=d, world=mat.world))
+    big = mat.build(Window(start=-16, count=64, detail=d, world=mat.world))
+    far = mat.build(Window(start=mat.world * d, count=24, detail=d, world=mat.world))
+    for s in (big, far):
+        o = 16 if s is big else 0
+        np.testing.assert_allclose(s.height[o:o + 24, o:o + 24], small.height, atol=1e-9)
+        np.testing.assert_array_equal(s.labels[o:o + 24, o:o + 24], small.labels)
+        np.testing.assert_allclose(s.colour[o:o + 24, o:o + 24], small.colour, atol=1e-9)
+
+
+def test18_a_crop_is_measured_like_the_same_texels_of_a_larger_crop():
+    """Direct light only (no random bounce): the 4 x 4 BTF is the corner of the 8 x 8 one,
+    geometry beyond the crop included (a crop is a window of the sample, not a tile)."""
+    kw = dict(spp=2, bounces=0, views=VIEWS, lights=LIGHTS[1:], progress=False, detail=2)
+    small = render("fabric", texels=4, **kw)
+    big = render("fabric", texels=8, **kw)
+    np.testing.assert_allclose(small, big[:4, :4], rtol=1e-5, atol=1e-6)

@@ -6,14 +6,16 @@ from ..errors import ConfigError
 
 def register(subparsers) -> None:
     """Add the ``synth`` subcommand."""
+    from ..synth.layout import JPEG_QUALITY
     from ..synth.materials import DEFAULT, MATERIALS, REGISTRY
 
     listing = "; ".join(f"{m.name}: {m.description}" for m in REGISTRY.values())
     p = subparsers.add_parser(
         "synth", help="render a tileable micro-geometry material into a BTF (81 x 81 UBO2003 directions)",
         description="Render a material with Mitsuba 3 at the UBO2003 81 views x 81 lights: directional light "
-                    "of unit irradiance, rectified orthographic views, 3 x 3 neighbouring tiles; values are "
-                    "reflected radiance per unit irradiance (light cosine included). Materials: " + listing)
+                    "of unit irradiance, rectified orthographic views of an N x N crop of the material's "
+                    "surface (geometry continues beyond the crop); values are reflected radiance per unit "
+                    "irradiance (light cosine included). Materials: " + listing)
     p.add_argument("name", nargs="?", default=DEFAULT, choices=MATERIALS, metavar="NAME",
                    help="material: " + ", ".join(MATERIALS) + " (default: %(default)s)")
     p.add_argument("-o", "--output", required=True, metavar="OUT",
@@ -25,7 +27,15 @@ def register(subparsers) -> None:
     p.add_argument("--seed", type=int, default=0, help="render seed; the same seed gives identical output (default: %(default)s)")
     p.add_argument("--layout", choices=("btfc", "ubo2003"), default="btfc",
                    help="btfc: the native measured container; ubo2003: a folder of images per view "
-                        "(PNG for LDR, EXR for HDR); default: %(default)s")
+                        "(see --format); default: %(default)s")
+    p.add_argument("--format", choices=("png", "jpg", "exr"), default=None, dest="image_format",
+                   help="image format of --layout ubo2003: png (default) or jpg (8-bit, like the Bonn files) "
+                        "for LDR materials, exr for HDR ones")
+    p.add_argument("--jpeg-quality", type=int, default=None, metavar="Q",
+                   help=f"JPEG quality 1-100 of --format jpg (default {JPEG_QUALITY}, a guess at the Bonn files')")
+    p.add_argument("--visibility", choices=("cached", "exact"), default="cached",
+                   help="light visibility: cached per surface point and shared by the views (default), or one "
+                        "shadow ray per sample and light (slower; the reference)")
     p.add_argument("--directions", type=int, default=None, metavar="N",
                    help="render only N of the 81 UBO2003 directions (evenly spread over the list) as views "
                         "and lights: quick looks and tests")
@@ -47,17 +57,28 @@ def run(args) -> int:
         raise ConfigError(f"--spp must be at least 1, got {args.spp}")
     if args.bounces is not None and args.bounces < 0:
         raise ConfigError(f"--bounces must be 0 or more, got {args.bounces}")
+    if args.layout != "ubo2003" and (args.image_format is not None or args.jpeg_quality is not None):
+        raise ConfigError("--format and --jpeg-quality choose the images of --layout ubo2003; "
+                          "a .btfc container stores the values themselves")
+    if args.jpeg_quality is not None:
+        if args.image_format != "jpg":
+            raise ConfigError("--jpeg-quality needs --format jpg")
+        if not 1 <= args.jpeg_quality <= 100:
+            raise ConfigError(f"--jpeg-quality must be between 1 and 100, got {args.jpeg_quality}")
     dirs = None
     if args.directions is not None:
         if not 1 <= args.directions <= 81:
             raise ConfigError(f"--directions must be between 1 and 81, got {args.directions}")
         full = direction_set("ubo2003")
         dirs = full[np.unique(np.round(np.linspace(0, len(full) - 1, args.directions)).astype(int))]
-    kw = dict(views=dirs, lights=dirs, progress=not args.no_progress, variant=args.variant, bounces=args.bounces)
+    kw = dict(views=dirs, lights=dirs, progress=not args.no_progress, variant=args.variant, bounces=args.bounces,
+              visibility=args.visibility)
     if args.layout == "ubo2003":
-        from ..synth.layout import render_to_folder
+        from ..synth.layout import JPEG_QUALITY, check_format, render_to_folder
 
-        render_to_folder(args.output, args.name, args.texels, args.spp, args.seed, **kw)
+        fmt = check_format(args.name, args.image_format)
+        render_to_folder(args.output, args.name, args.texels, args.spp, args.seed, image_format=fmt,
+                         jpeg_quality=args.jpeg_quality or JPEG_QUALITY, **kw)
     else:
         render_to_file(args.output, args.name, args.texels, args.spp, args.seed, **kw)
     print(f"wrote {args.output}")

@@ -5,9 +5,11 @@ One folder per view, one image per light::
     tv030_pv030/00008 tl000 pl000 tv030 pv030.png
 
 (UBO degrees, clockwise azimuth, see :func:`compressor.parameterization.local_to_ubo`).
-LDR materials are written as 8-bit sRGB PNG (lossless, unlike Bonn's JPEGs),
-HDR materials as float32 OpenEXR.  Image row 0 is texel row ``y = 0``, the
-reader's convention, so reading the folder gives back the container's layout.
+LDR materials are written as 8-bit sRGB PNG (lossless) or, like the Bonn
+UBO2003 files, 8-bit sRGB JPEG (``image_format="jpg"``, quality
+:data:`JPEG_QUALITY`, 4:2:0 chroma subsampling); HDR materials as float32
+OpenEXR.  Image row 0 is texel row ``y = 0``, the reader's convention, so
+reading the folder gives back the container's layout.
 """
 from __future__ import annotations
 
@@ -19,8 +21,18 @@ import numpy as np
 
 from .. import parameterization as param
 from ..colour import linear_to_srgb8
+from ..errors import ConfigError
 from .materials import get_material
 from .render import render
+
+#: Image formats per dynamic range (the first is the default).
+FORMATS = {False: ("png", "jpg"), True: ("exr",)}
+#: Default JPEG quality (IJG scale, libjpeg through Pillow).  The quality of the Bonn
+#: UBO2003 files is not published; 90 is a guess (docs/materials.md), which
+#: :func:`jpeg_quality` can check against a real file's quantization tables.
+JPEG_QUALITY = 90
+#: Chroma subsampling of the JPEGs: 4:2:0, libjpeg's default (Pillow's ``subsampling=2``).
+JPEG_SUBSAMPLING = 2
 
 
 def _deg(x: float) -> str:
@@ -37,17 +49,62 @@ def image_name(counter: int, view, light, ext: str) -> tuple[str, str]:
     return folder, f"{counter:05d} tl{_deg(tl)} pl{_deg(pl)} tv{_deg(tv)} pv{_deg(pv)}{ext}"
 
 
+def encode_jpeg(img8: np.ndarray, quality: int = JPEG_QUALITY) -> bytes:
+    """An 8-bit sRGB image ``(H, W, 3)`` as JPEG bytes, the way the folder writer stores it."""
+    import io
+
+    from PIL import Image
+
+    buf = io.BytesIO()
+    Image.fromarray(img8).save(buf, format="JPEG", quality=int(quality), subsampling=JPEG_SUBSAMPLING,
+                               optimize=True)
+    return buf.getvalue()
+
+
+def jpeg_quality(path) -> int:
+    """The IJG quality whose scaled standard luminance table best matches a JPEG file's.
+
+    For checking :data:`JPEG_QUALITY` against real files (e.g. a Bonn UBO2003
+    image): libjpeg scales the standard table (ITU T.81 Annex K) by
+    ``5000 / q`` below 50 and ``200 - 2 q`` from 50 on.
+    """
+    from PIL import Image
+
+    with Image.open(path) as im:
+        tables = getattr(im, "quantization", None)
+        if not tables:
+            raise ValueError(f"{path}: not a baseline JPEG with quantization tables")
+        lum = np.asarray(tables[min(tables)], float)
+    best, err = 0, np.inf
+    for q in range(1, 101):
+        scale = 5000 / q if q < 50 else 200 - 2 * q
+        t = np.clip(np.floor((_STD_LUMINANCE * scale + 50) / 100), 1, 255)
+        e = np.abs(np.sort(t.ravel()) - np.sort(lum.ravel())).sum()
+        if e < err:
+            best, err = q, e
+    return best
+
+
+# ITU T.81 Annex K.1, the standard luminance quantization table (row order; compared as a multiset
+# above, so the zigzag order in which a file stores it does not matter).
+_STD_LUMINANCE = np.array([
+    16, 11, 10, 16, 24, 40, 51, 61, 12, 12, 14, 19, 26, 58, 60, 55, 14, 13, 16, 24, 40, 57, 69, 56,
+    14, 17, 22, 29, 51, 87, 80, 62, 18, 22, 37, 56, 68, 109, 103, 77, 24, 35, 55, 64, 81, 104, 113, 92,
+    49, 64, 78, 87, 103, 121, 120, 101, 72, 92, 95, 98, 112, 100, 103, 99], float)
+
+
 class _FolderSink:
     """Array-like target for :func:`~compressor.synth.render.render`: each view written as images."""
 
-    def __init__(self, root, shape, hdr, views, lights):
+    def __init__(self, root, shape, hdr, views, lights, image_format, quality):
         self.root, self.shape, self.hdr = root, shape, hdr
         self.dtype = np.dtype(np.float32)
         self.views, self.lights = views, lights
+        self.image_format, self.quality = image_format, quality
 
     def __setitem__(self, key, value):
         v = key[2]
-        ext = ".exr" if self.hdr else ".png"
+        ext = "." + self.image_format
         for l, light in enumerate(self.lights):
             folder, name = image_name(v * len(self.lights) + l, self.views[v], light, ext)
             os.makedirs(os.path.join(self.root, folder), exist_ok=True)
@@ -58,22 +115,43 @@ class _FolderSink:
 
                 OpenEXR.File({"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage},
                              {"RGB": img}).write(path)
+            elif self.image_format == "jpg":
+                with open(path, "wb") as f:
+                    f.write(encode_jpeg(linear_to_srgb8(img), self.quality))
             else:
                 from PIL import Image
 
                 Image.fromarray(linear_to_srgb8(img)).save(path)
 
 
+def check_format(material, image_format: str | None) -> str:
+    """The image format for a material: ``image_format`` if it suits the material's range, else a ConfigError."""
+    mat = get_material(material)
+    allowed = FORMATS[mat.hdr]
+    fmt = allowed[0] if image_format is None else image_format.lower().lstrip(".").replace("jpeg", "jpg")
+    if fmt not in allowed:
+        kind = "HDR (linear float radiance)" if mat.hdr else "LDR (8-bit sRGB)"
+        raise ConfigError(f"material {mat.name!r} is {kind}: its images can be {' or '.join(allowed)}, "
+                          f"not {image_format!r}")
+    return fmt
+
+
 def render_to_folder(path, material="wool", texels: int = 32, spp: int | None = None, seed: int = 0, *,
                      views=None, lights=None, progress: bool = True, variant: str | None = None,
-                     resolution: int | None = None, bounces: int | None = None) -> str:
+                     detail: int | None = None, bounces: int | None = None, image_format: str | None = None,
+                     jpeg_quality: int = JPEG_QUALITY, visibility: str = "cached") -> str:
     """Render a material into a UBO2003-layout image folder at ``path``.
 
-    The images are written into a temporary folder beside ``path`` that
-    replaces it only when the render is complete (an interrupted render leaves
-    the old folder, or nothing).  Returns ``path``.
+    ``image_format``: ``"png"`` (default) or ``"jpg"`` for LDR materials
+    (``jpeg_quality`` 1-100, IJG scale), ``"exr"`` for HDR ones.  The images
+    are written into a temporary folder beside ``path`` that replaces it only
+    when the render is complete (an interrupted render leaves the old folder,
+    or nothing).  Returns ``path``.
     """
     mat = get_material(material)
+    fmt = check_format(mat, image_format)
+    if not 1 <= int(jpeg_quality) <= 100:
+        raise ConfigError(f"JPEG quality must be between 1 and 100, got {jpeg_quality}")
     views = param.direction_set("ubo2003") if views is None else np.asarray(views, float).reshape(-1, 3)
     lights = param.direction_set("ubo2003") if lights is None else np.asarray(lights, float).reshape(-1, 3)
     path = os.path.abspath(os.fspath(path))
@@ -81,9 +159,10 @@ def render_to_folder(path, material="wool", texels: int = 32, spp: int | None = 
     os.makedirs(parent, exist_ok=True)
     tmp = tempfile.mkdtemp(prefix="." + os.path.basename(path) + ".", suffix=".part", dir=parent)
     try:
-        sink = _FolderSink(tmp, (texels, texels, len(views), len(lights), 3), mat.hdr, views, lights)
+        sink = _FolderSink(tmp, (texels, texels, len(views), len(lights), 3), mat.hdr, views, lights, fmt,
+                           int(jpeg_quality))
         render(mat, texels, spp, seed, views=views, lights=lights, out=sink, progress=progress,
-               variant=variant, resolution=resolution, bounces=bounces)
+               variant=variant, detail=detail, bounces=bounces, visibility=visibility)
         old = None
         if os.path.exists(path):
             old = path + ".old"

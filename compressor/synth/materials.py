@@ -1,15 +1,20 @@
-"""The project's rendered materials: six tileable micro-geometries with spatially varying BSDFs.
+"""The project's rendered materials: six micro-geometries shaped like measured samples.
 
-Each material is a periodic height field (one tile = one period of the BTF's
-texel grid, see :mod:`compressor.synth.geometry`) whose grid cells carry a
-label choosing one of a few Mitsuba BSDFs, and whose vertices carry a colour
-that the BSDFs read as a texture (the :data:`COLOUR` placeholder, replaced by a
-wrapping bitmap of the tile's colours when the scene is built).  Geometry and colour
-depend only on the material (a fixed geometry seed), never on the render seed,
-so two renders with different seeds differ by Monte Carlo noise alone.
+Each material is a surface with a fixed texel size, a pattern that repeats
+with a *period* (in texels: a stitch, two threads of a weave, a checker of
+two tiles...) and slowly varying fields over the whole surface (colour,
+height, thread paths, tile placement...), so a 256 x 256 crop holds several
+periods, none a copy of another, as a Bonn sample's crop holds several
+stitches or tiles.  The surface is periodic with its *world* (256 texels),
+so a 256 x 256 BTF tiles without a seam and smaller crops are windows of it
+(:mod:`compressor.synth.geometry`).  Geometry and colour depend only on the
+material (fixed geometry seeds), never on the render seed, so two renders
+with different seeds differ by Monte Carlo noise alone.
 
-Heights are in tile units; a 32 x 32 texel BTF maps one tile to 32 texels, so a
-relief of 0.05 is 1.6 texels high: enough to cast visible shadows at 60-75 deg.
+Each grid cell carries a label choosing one of a few Mitsuba BSDFs, each vertex
+a colour that the BSDFs read as a texture (the :data:`COLOUR` placeholder,
+replaced by a bitmap of the window's colours when the scene is built).
+Heights are in texels.  docs/materials.md lists period and variation per material.
 """
 from __future__ import annotations
 
@@ -19,16 +24,19 @@ from typing import Callable
 
 import numpy as np
 
-from .geometry import Tile, grid, periodic_noise, smoothstep, worley, wrap
+from .geometry import Surface, Window, lattice_worley, smoothstep, wrap
 
 #: White diffuse (albedo 1) under normal light gives 1/pi; LDR materials are
 #: exposed so that it reads 0.7 (a well exposed white target), then clamped to [0, 1].
 LDR_EXPOSURE = 0.7 * math.pi
 
-#: Placeholder for "this tile's colour" in a BSDF dict; :func:`compressor.synth.render.build_scene`
+#: Placeholder for "this surface's colour" in a BSDF dict; :func:`compressor.synth.render.build_scene`
 #: replaces it with a bitmap texture (Mitsuba's ``mesh_attribute`` cannot serve BSDFs that need
 #: the texture's mean, such as ``roughplastic``).
 COLOUR = {"type": "tile_colour"}
+
+#: Period of the whole surface of the six materials (texels): the size of a Bonn sample.
+WORLD = 256
 
 
 @dataclass
@@ -39,10 +47,10 @@ class Material:
     ----------
     name : str
     description : str
-    build : callable ``(n) -> Tile``
-        The tile's height field, cell labels and vertex colours on an ``n x n`` grid.
+    build : callable ``(Window) -> Surface``
+        Heights (texels), cell labels and vertex colours over a window.
     bsdfs : list of dict
-        Mitsuba BSDF dicts, one per label; they read the tile colour via
+        Mitsuba BSDF dicts, one per label; they read the surface colour via
         :data:`COLOUR`.
     hdr : bool
         High dynamic range: no exposure clamp, stored as float, EXR images.
@@ -51,177 +59,275 @@ class Material:
     spp : int
         Default samples (first hits) per texel: a fixed quadrature of the
         texel's footprint (see :func:`compressor.synth.render.sample_points`).
-    resolution : int
-        Default vertex grid size of one tile.
     bounces : int
-        Default indirect paths per sample (see :func:`compressor.synth.render.render_view`);
-        the Monte Carlo noise falls as one over its square root (0.7 to 2.5 %
-        relative RMS at 4, docs/materials.md).
+        Default indirect paths per sample (see :func:`compressor.synth.render.render_view`).
+    period : int
+        Repeat of the pattern in texels (a whole number of periods per world).
+    texel_mm : float
+        Size of a texel on the sample (millimetres; sets the scale of the pattern).
+    world : int
+        Period of the whole surface (texels): crops up to this size are
+        windows of one surface; a larger crop uses a world of the next
+        multiple (another surface).
+    detail : int
+        Vertices of the height field per texel.
+    variation : str
+        What varies between periods (documentation and metadata).
     """
 
     name: str
     description: str
-    build: Callable[[int], Tile]
+    build: Callable[[Window], Surface]
     bsdfs: list
     hdr: bool = False
     exposure: float = LDR_EXPOSURE
     spp: int = 16
-    resolution: int = 128
     bounces: int = 4
+    period: int = 64
+    texel_mm: float = 0.1
+    world: int = WORLD
+    detail: int = 4
+    variation: str = ""
+
+    def world_for(self, texels: int) -> int:
+        """The surface's period for an ``N x N`` crop: ``world``, or its next multiple above ``N``."""
+        return self.world * max(1, -(-int(texels) // self.world))
 
 
-def _torus_d(x, y, cx, cy):
-    return wrap(x - cx), wrap(y - cy)
+def _per_unit(win: Window, x, y, pitch: float, seed: int, shape=(), kind="normal", world=None):
+    """Random values of the lattice unit (size ``pitch`` texels) each vertex lies in, different per unit of the world."""
+    count = max(1, int(round((world or win.world) / pitch)))
+    tab = win.table(seed, count, shape, kind)
+    i = np.floor(x / pitch).astype(np.int64) % count
+    j = np.floor(y / pitch).astype(np.int64) % count
+    return tab[j, i]
 
 
-# ------------------------------------------------------------------- fabric
-def _fabric(n: int) -> Tile:
-    """Plain weave, 4 warp x 4 weft threads per tile, twisted yarn striations."""
-    x, y = grid(n)
-    k, half_w, r, amp = 4, 0.115, 0.055, 0.028
-    # Distance to the nearest warp (runs along y) / weft (runs along x) centre line.
-    dx = wrap(x * k - 0.5) / k
-    dy = wrap(y * k - 0.5) / k
-    i = np.floor(x * k).astype(int)
-    j = np.floor(y * k).astype(int)
-    # Over/under: warp i is up at weft j when i + j is even (and the weft is down there).
-    warp_c = amp * np.cos(np.pi * (k * y - 0.5) + np.pi * i)
-    weft_c = -amp * np.cos(np.pi * (k * x - 0.5) + np.pi * j)
-    prof_w = np.sqrt(np.clip(1.0 - (dx / half_w) ** 2, 0.0, None))
-    prof_f = np.sqrt(np.clip(1.0 - (dy / half_w) ** 2, 0.0, None))
-    # Twisted plies: a ridge pattern slanted along each thread.
-    twist_w = 0.006 * np.cos(2 * np.pi * (y * 24 + dx / half_w * 1.5))
-    twist_f = 0.006 * np.cos(2 * np.pi * (x * 24 + dy / half_w * 1.5))
-    hw = np.where(prof_w > 0, warp_c + r * prof_w + twist_w * prof_w, -1.0)
-    hf = np.where(prof_f > 0, weft_c + r * prof_f + twist_f * prof_f, -1.0)
-    floor = np.full_like(x, -amp - 0.01)
-    h = np.maximum(np.maximum(hw, hf), floor)
-    labels = np.where(h == hw, 0, np.where(h == hf, 1, 2))
-    fuzz = periodic_noise(n, 0.01, 11)
-    colour = np.empty((n, n, 3))
-    colour[..., :] = np.array([0.42, 0.06, 0.05])
-    weft = labels == 1
-    colour[weft] = np.array([0.70, 0.64, 0.48])
-    colour[labels == 2] = np.array([0.05, 0.04, 0.03])
-    colour *= (1.0 + 0.12 * fuzz)[..., None]
-    return Tile(h, _cell_labels(labels), np.clip(colour, 0, 1))
-
-
-def _cell_labels(vertex_labels: np.ndarray) -> np.ndarray:
-    """Label of each cell from the label of its lower-left vertex."""
-    return vertex_labels.astype(np.int32)
+def _hue_field(win: Window, seed: int, wavelength: float, amount: float) -> np.ndarray:
+    """A slowly varying colour multiplier ``(m, m, 3)``: brightness and a warm/cool shift of about ``amount``."""
+    b = win.noise(wavelength, seed)
+    t = win.noise(wavelength * 1.3, seed + 1)
+    warm = np.stack([1.0 + 0.5 * t, np.ones_like(t), 1.0 - 0.5 * t], -1)
+    return (1.0 + amount * b)[..., None] * (1.0 + amount * (warm - 1.0))
 
 
 # --------------------------------------------------------------------- wool
-def _wool(n: int) -> Tile:
-    """Stockinette knit: 2 x 2 stitches per tile, each a V of two fuzzy yarn legs."""
-    x, y = grid(n)
-    h = np.full_like(x, -0.02)
-    labels = np.ones_like(x, dtype=int)
-    leg_id = np.full(x.shape, -1)
-    cols, rows = 2, 2
-    r = 0.07
-    for sj in range(rows):
-        for si in range(cols):
-            cx, cy = (si + 0.5) / cols, (sj + 0.5) / rows
+def _wool(win: Window) -> Surface:
+    """Stockinette knit: one V stitch (two fuzzy yarn legs) per 32 x 32 texel period."""
+    x, y = win.xy()
+    s = 32.0  # stitch pitch (texels): the period
+    # Yarn tension: the stitch lattice wobbles by about a texel over several stitches.
+    xw = x + 1.2 * win.noise(90.0, 101)
+    yw = y + 1.2 * win.noise(90.0, 102)
+    thick = 1.0 + 0.08 * win.noise(110.0, 103)  # slowly varying yarn thickness
+    ci = np.floor(xw / s)
+    cj = np.floor(yw / s)
+    n_st = win.world // 32
+    tab = win.table(104, n_st, (2, 4))  # per stitch and leg: tint, width, height, angle
+    h = np.full_like(x, -1.3)
+    labels = np.ones_like(x, dtype=np.int32)
+    leg_tint = np.full_like(x, 0.55)
+    leg_side = np.zeros_like(x, dtype=np.int32)
+    r = 4.5 * thick
+    for dj in (-1, 0, 1):
+        for di in (-1, 0, 1):
+            si, sj = ci + di, cj + dj
+            p = tab[(sj % n_st).astype(np.int64), (si % n_st).astype(np.int64)]  # (..., 2, 4)
+            cx, cy = (si + 0.5) * s, (sj + 0.5) * s
             for side, sgn in enumerate((-1.0, 1.0)):
-                lx, ly = _torus_d(x, y, cx + sgn * 0.115, cy)
-                ang = sgn * math.radians(28)
-                u = lx * math.cos(ang) - ly * math.sin(ang)
-                v = lx * math.sin(ang) + ly * math.cos(ang)
-                q = (u / 0.11) ** 2 + (v / 0.27) ** 2
-                leg = r * np.sqrt(np.clip(1 - q, 0, None)) - 0.02 * (v / 0.27) ** 2
-                # Fibres run along the leg: anisotropic noise in the leg frame.
-                up = leg > h
+                q_ = p[..., side, :]
+                ang = sgn * np.radians(28.0 + 3.0 * q_[..., 3])
+                lx = xw - (cx + sgn * 7.4)
+                ly = yw - cy
+                u = lx * np.cos(ang) - ly * np.sin(ang)
+                v = lx * np.sin(ang) + ly * np.cos(ang)
+                a_u = 7.0 * thick * (1.0 + 0.06 * q_[..., 1])
+                a_v = 17.3
+                q = (u / a_u) ** 2 + (v / a_v) ** 2
+                leg = r * (1.0 + 0.08 * q_[..., 2]) * np.sqrt(np.clip(1 - q, 0, None)) - 1.3 * (v / a_v) ** 2
+                up = (leg > h) & (q < 1)
                 h = np.where(up, leg, h)
-                labels = np.where(up & (q < 1), 0, labels)
-                leg_id = np.where(up & (q < 1), (sj * cols + si) * 2 + side, leg_id)
-    fibres = periodic_noise(n, 0.012, 21, anisotropy=(1.0, 0.35))
-    fibres2 = periodic_noise(n, 0.012, 22, anisotropy=(0.35, 1.0))
-    fuzz = np.where((leg_id % 2) == 0, fibres, fibres2)
-    h = h + 0.006 * fuzz * (labels == 0)
-    rng = np.random.default_rng(23)
-    leg_tint = 1.0 + 0.15 * rng.standard_normal(2 * cols * rows)
+                labels = np.where(up, 0, labels)
+                leg_tint = np.where(up, 1.0 + 0.12 * q_[..., 0], leg_tint)
+                leg_side = np.where(up, side, leg_side)
+    # Fibres run along the legs: anisotropic noise, different everywhere on the surface.
+    fibres = win.noise(0.75, 105, anisotropy=(1.0, 0.35))
+    fibres2 = win.noise(0.75, 106, anisotropy=(0.35, 1.0))
+    fuzz = np.where(leg_side == 0, fibres, fibres2)
+    h = h + 0.2 * fuzz * (labels == 0)
     base = np.array([0.62, 0.50, 0.34])
-    colour = base * np.where(leg_id >= 0, leg_tint[np.maximum(leg_id, 0)], 0.55)[..., None]
+    colour = base * leg_tint[..., None] * _hue_field(win, 107, 120.0, 0.07)
     colour *= (1.0 + 0.15 * fuzz)[..., None]
-    return Tile(h, _cell_labels(labels), np.clip(colour, 0, 1))
+    return Surface(h, labels, np.clip(colour, 0, 1))
+
+
+# ------------------------------------------------------------------- fabric
+def _fabric(win: Window) -> Surface:
+    """Plain weave: red warp and cream weft threads 16 texels apart, over/under (period 32)."""
+    x, y = win.xy()
+    t = 16.0  # thread spacing (texels); the weave repeats every two threads
+    half_w, r, amp = 7.4, 3.5, 1.8
+    # Threads meander: the warp centre lines shift along x, the weft ones along y.
+    xw = x + 0.9 * win.noise(70.0, 201)
+    yw = y + 0.9 * win.noise(70.0, 202)
+    i = np.floor(xw / t).astype(np.int64)  # warp thread index
+    j = np.floor(yw / t).astype(np.int64)  # weft thread index
+    n_th = win.world // 16
+    warp_p = win.table(203, 1, (n_th, 3))[0, 0]  # per warp thread: thickness, tint, twist phase
+    weft_p = win.table(204, 1, (n_th, 3))[0, 0]
+    wp = warp_p[i % n_th]
+    fp = weft_p[j % n_th]
+    dx = (xw - (i + 0.5) * t)
+    dy = (yw - (j + 0.5) * t)
+    hw_w = half_w * (1.0 + 0.07 * wp[..., 0])
+    hw_f = half_w * (1.0 + 0.07 * fp[..., 0])
+    # Over/under: warp i is up at weft j when i + j is even (and the weft is down there).
+    warp_c = amp * np.cos(np.pi * (yw / t - 0.5) + np.pi * i)
+    weft_c = -amp * np.cos(np.pi * (xw / t - 0.5) + np.pi * j)
+    prof_w = np.sqrt(np.clip(1.0 - (dx / hw_w) ** 2, 0.0, None))
+    prof_f = np.sqrt(np.clip(1.0 - (dy / hw_f) ** 2, 0.0, None))
+    # Twisted plies: ridges slanted along each thread; the twist phase differs per thread.
+    twist_w = 0.38 * np.cos(2 * np.pi * (yw / (t / 6) + dx / hw_w * 1.5 + wp[..., 2]))
+    twist_f = 0.38 * np.cos(2 * np.pi * (xw / (t / 6) + dy / hw_f * 1.5 + fp[..., 2]))
+    hw = np.where(prof_w > 0, warp_c + r * prof_w + twist_w * prof_w, -1e3)
+    hf = np.where(prof_f > 0, weft_c + r * prof_f + twist_f * prof_f, -1e3)
+    floor = np.full_like(x, -amp - 0.6)
+    h = np.maximum(np.maximum(hw, hf), floor)
+    labels = np.where(h == hw, 0, np.where(h == hf, 1, 2)).astype(np.int32)
+    fuzz = win.noise(0.6, 205)
+    colour = np.empty(x.shape + (3,))
+    colour[...] = np.array([0.42, 0.06, 0.05])
+    colour *= (1.0 + 0.06 * wp[..., 1])[..., None]
+    weft = labels == 1
+    colour[weft] = (np.array([0.70, 0.64, 0.48]) * (1.0 + 0.05 * fp[..., 1])[..., None])[weft]
+    colour[labels == 2] = np.array([0.05, 0.04, 0.03])
+    colour *= _hue_field(win, 206, 100.0, 0.05)
+    colour *= (1.0 + 0.12 * fuzz)[..., None]
+    return Surface(h, labels, np.clip(colour, 0, 1))
 
 
 # ---------------------------------------------------------------- wallpaper
-def _wallpaper(n: int) -> Tile:
-    """Embossed vinyl wallpaper: a raised six-petal rosette on printed paper."""
-    x, y = grid(n)
+def _wallpaper(win: Window) -> Surface:
+    """Embossed vinyl wallpaper: raised six-petal rosettes (period 64) on striped paper."""
+    x, y = win.xy()
+    p = 64.0
+    depth = 1.0 + 0.15 * win.noise(100.0, 301)  # embossing pressure varies over the roll
+    # The print is registered to the emboss only within about a texel.
+    xs = x + 1.2 * win.noise(120.0, 302)
+    ys = y + 1.2 * win.noise(120.0, 303)
+    pi_, pj = np.floor(x / p), np.floor(y / p)
+    n_p = win.world // 64
+    tab = win.table(304, n_p, (2, 2))  # per period and rosette: size, rotation
     raised = np.zeros_like(x)
-    for cx, cy, scale in ((0.5, 0.5, 1.0), (0.0, 0.0, 0.7)):
-        dx, dy = _torus_d(x, y, cx, cy)
-        rad = np.hypot(dx, dy)
-        th = np.arctan2(dy, dx)
-        petal = scale * 0.30 * (0.62 + 0.38 * np.cos(6 * th))
-        raised = np.maximum(raised, smoothstep(petal + 0.02, petal - 0.02, rad))
-        # A dimple in the centre of each rosette.
-        raised = raised - 0.6 * smoothstep(0.05 * scale, 0.0, rad)
-    paper = periodic_noise(n, 0.008, 31)
-    h = 0.03 * np.clip(raised, -1, 1) + 0.0015 * paper
-    labels = np.where(raised > 0.5, 0, 1)
-    stripes = 0.5 + 0.5 * np.cos(2 * np.pi * 8 * (x + y))
-    colour = np.where(labels[..., None] == 0, np.array([0.72, 0.55, 0.22]),
+    for dj in (0, 1):
+        for di in (0, 1):
+            for k, (ox, oy, scale) in enumerate(((0.5, 0.5, 1.0), (0.0, 0.0, 0.7))):
+                if k == 0 and (di or dj):
+                    continue  # the centre rosette belongs to its own period only
+                gi, gj = pi_ + di, pj + dj
+                q_ = tab[(gj % n_p).astype(np.int64), (gi % n_p).astype(np.int64), k]
+                sc = scale * (1.0 + 0.02 * q_[..., 0])
+                ddx = x - (gi + ox) * p
+                ddy = y - (gj + oy) * p
+                rad = np.hypot(ddx, ddy)
+                th = np.arctan2(ddy, ddx) + np.radians(2.0) * q_[..., 1]
+                petal = sc * 0.30 * p * (0.62 + 0.38 * np.cos(6 * th))
+                raised = np.maximum(raised, smoothstep(petal + 1.3, petal - 1.3, rad))
+                raised = raised - 0.6 * smoothstep(0.05 * sc * p, 0.0, rad)  # a dimple in the centre
+    paper = win.noise(0.5, 305)
+    h = 1.9 * depth * np.clip(raised, -1, 1) + 0.1 * paper
+    labels = np.where(raised > 0.5, 0, 1).astype(np.int32)
+    stripes = 0.5 + 0.5 * np.cos(2 * np.pi * (xs + ys) / 8.0)
+    ink = 1.0 + 0.06 * win.noise(60.0, 306)
+    colour = np.where(labels[..., None] == 0, np.array([0.72, 0.55, 0.22]) * ink[..., None],
                       np.array([0.78, 0.74, 0.66]) * (0.85 + 0.15 * stripes)[..., None])
-    colour = colour * (1.0 + 0.04 * paper)[..., None]
-    return Tile(h, _cell_labels(labels), np.clip(colour, 0, 1))
+    colour = colour * (1.0 + 0.04 * paper)[..., None] * _hue_field(win, 307, 140.0, 0.03)
+    return Surface(h, labels, np.clip(colour, 0, 1))
 
 
 # ------------------------------------------------------------------ leather
-def _leather(n: int) -> Tile:
-    """Grained leather: rounded Voronoi cells, deep creases, pores."""
-    f1, f2, cell = worley(n, 7, 41)
+def _leather(win: Window) -> Surface:
+    """Embossed grain leather: rounded Voronoi cells (12 x 12 per 64-texel period), creases, pores."""
+    x, y = win.xy()
+    p, cells = 64.0, 12
+    # The hide stretches unevenly: the embossed grain is warped by a third of a texel.
+    xw = x + 0.35 * win.noise(80.0, 401)
+    yw = y + 0.35 * win.noise(80.0, 402)
+    f1, f2, cell = lattice_worley(xw, yw, p / cells, cells, 41, unique=cells * (win.world // 64))
     edge = f2 - f1
-    crease = smoothstep(0.0, 0.035, edge)
-    pores = periodic_noise(n, 0.006, 42)
-    h = 0.035 * np.sqrt(crease) + 0.002 * pores - 0.004 * (f1 * 7) ** 2
-    labels = np.where(crease > 0.35, 0, 1)
-    rng = np.random.default_rng(43)
-    tint = 1.0 + 0.12 * rng.standard_normal(cell.max() + 1)
-    colour = np.array([0.30, 0.14, 0.07]) * tint[cell][..., None]
+    crease_w = 1.1 * (1.0 + 0.2 * win.noise(90.0, 403))  # crease width and depth vary slowly
+    crease = smoothstep(0.0, crease_w, edge)
+    pores = win.noise(0.4, 42)
+    n_c = cells * (win.world // 64)
+    tab = win.table(43, 1, (n_c * n_c, 2))[0, 0]  # per grain cell: tint, height
+    tint = 1.0 + 0.12 * tab[cell, 0]
+    h = 1.1 * np.sqrt(crease) * (1.0 + 0.1 * tab[cell, 1]) + 0.06 * pores - 0.13 * (f1 / (p / cells)) ** 2
+    labels = np.where(crease > 0.35, 0, 1).astype(np.int32)
+    colour = np.array([0.30, 0.14, 0.07]) * tint[..., None] * _hue_field(win, 404, 110.0, 0.10)
     colour = colour * (0.45 + 0.55 * crease)[..., None] * (1 + 0.1 * pores)[..., None]
-    return Tile(h, _cell_labels(labels), np.clip(colour, 0, 1))
+    return Surface(h, labels, np.clip(colour, 0, 1))
 
 
 # -------------------------------------------------------------------- tiles
-def _tiles(n: int) -> Tile:
-    """Glazed ceramic tiles, 2 x 2 per period, bevelled, with recessed rough grout."""
-    x, y = grid(n)
-    k, grout, bevel = 2, 0.035, 0.05
-    fx = wrap(x * k) / k  # offset from the grout line (at multiples of 1/k)
-    fy = wrap(y * k) / k
-    d_edge = np.minimum(np.abs(fx), np.abs(fy))  # distance to the nearest grout centre line
-    t = np.clip((d_edge - grout / 2) / bevel, 0, 1)
-    top = 0.04 * np.sqrt(1 - (1 - t) ** 2)
-    wave = periodic_noise(n, 0.08, 51)
-    sand = periodic_noise(n, 0.006, 52)
+def _tiles(win: Window) -> Surface:
+    """Glazed ceramic tiles 32 texels apart, blue/ivory checker (period 64), bevelled, rough grout."""
+    x, y = win.xy()
+    t = 32.0
+    grout, bevel = 2.2, 3.2
+    n_t = win.world // 32
+    # Hand-set tiles: every grout line is off by up to half a texel, every tile tilted and raised a little.
+    gx = win.table(501, n_t, ()) * 0.35  # offset of the vertical grout line left of tile (row, col)
+    gy = win.table(502, n_t, ()) * 0.35  # offset of the horizontal line below tile (row, col)
+    tp = win.table(503, n_t, (4,))  # per tile: tilt x, tilt y, height, glaze tint
+    i = np.floor(x / t).astype(np.int64)
+    j = np.floor(y / t).astype(np.int64)
+    left = i * t + gx[j % n_t, i % n_t]
+    i = np.where(x < left, i - 1, np.where(x >= (i + 1) * t + gx[j % n_t, (i + 1) % n_t], i + 1, i))
+    bottom = j * t + gy[j % n_t, i % n_t]
+    j = np.where(y < bottom, j - 1, np.where(y >= (j + 1) * t + gy[(j + 1) % n_t, i % n_t], j + 1, j))
+    jm, im = j % n_t, i % n_t
+    x0, x1 = i * t + gx[jm, im], (i + 1) * t + gx[jm, (i + 1) % n_t]
+    y0, y1 = j * t + gy[jm, im], (j + 1) * t + gy[(j + 1) % n_t, im]
+    d_edge = np.minimum(np.minimum(x - x0, x1 - x), np.minimum(y - y0, y1 - y))  # to the nearest grout centre line
+    s = np.clip((d_edge - grout / 2) / bevel, 0, 1)
+    p = tp[jm, im]
+    top = 2.6 * np.sqrt(1 - (1 - s) ** 2)
+    tilt = 0.004 * (p[..., 0] * (x - (x0 + x1) / 2) + p[..., 1] * (y - (y0 + y1) / 2)) + 0.1 * p[..., 2]
+    wave = win.noise(5.0, 51) * (1.0 + 0.4 * win.noise(100.0, 504))  # glaze waviness, stronger in places
+    sand = win.noise(0.4, 52)
     tile_mask = d_edge > grout / 2
-    h = np.where(tile_mask, top + 0.0015 * wave, -0.004 + 0.002 * sand)
-    labels = np.where(tile_mask, 0, 1)
-    ti = np.floor(x * k).astype(int)
-    tj = np.floor(y * k).astype(int)
-    glaze = np.where(((ti + tj) % 2 == 0)[..., None], np.array([0.06, 0.16, 0.45]), np.array([0.80, 0.78, 0.70]))
-    colour = np.where(tile_mask[..., None], glaze, np.array([0.40, 0.38, 0.35]) * (1 + 0.15 * sand)[..., None])
-    return Tile(h, _cell_labels(labels), np.clip(colour, 0, 1))
+    h = np.where(tile_mask, top + tilt * s + 0.1 * wave, -0.26 + 0.13 * sand)
+    labels = np.where(tile_mask, 0, 1).astype(np.int32)
+    blue = ((i + j) % 2 == 0)[..., None]
+    glaze = np.where(blue, np.array([0.06, 0.16, 0.45]), np.array([0.80, 0.78, 0.70]))
+    glaze = glaze * (1.0 + 0.04 * p[..., 3])[..., None] * _hue_field(win, 505, 150.0, 0.02)
+    dirt = 1.0 - 0.15 * smoothstep(-0.5, 1.5, win.noise(60.0, 506))  # grout darker in places
+    grout_c = np.array([0.40, 0.38, 0.35]) * ((1 + 0.15 * sand) * dirt)[..., None]
+    colour = np.where(tile_mask[..., None], glaze, grout_c)
+    return Surface(h, labels, np.clip(colour, 0, 1))
 
 
 # -------------------------------------------------------------------- metal
-def _metal(n: int) -> Tile:
-    """Hammered copper: overlapping spherical dents, brushed micro-scratches."""
-    f1, f2, cell = worley(n, 5, 61, jitter=0.9)
-    dent = -0.03 * np.clip(1 - (f1 / 0.16) ** 2, 0, None)
-    ridge = 0.004 * smoothstep(0.03, 0.0, f2 - f1)
-    brush = periodic_noise(n, 0.004, 62, anisotropy=(0.15, 1.0))
-    h = dent + ridge + 0.0012 * brush
-    wear = periodic_noise(n, 0.05, 63)
-    labels = np.where(wear > 0.6, 1, 0)
-    colour = np.ones((n, n, 3)) * (0.9 + 0.06 * brush)[..., None]
+def _metal(win: Window) -> Surface:
+    """Planished copper: hammer dents on a lattice of 8 x 8 per 64-texel period, brushed scratches, patina."""
+    x, y = win.xy()
+    p, cells = 64.0, 8
+    pitch = p / cells
+    xw = x + 0.5 * win.noise(90.0, 601)
+    yw = y + 0.5 * win.noise(90.0, 602)
+    f1, f2, cell = lattice_worley(xw, yw, pitch, cells, 61, jitter=0.9, unique=cells * (win.world // 64))
+    n_c = cells * (win.world // 64)
+    blow = 1.0 + 0.25 * win.table(603, 1, (n_c * n_c,))[0, 0]  # every blow a little harder or softer
+    dent = -1.2 * blow[cell] * np.clip(1 - (f1 / (0.8 * pitch)) ** 2, 0, None)
+    ridge = 0.16 * smoothstep(1.2, 0.0, f2 - f1)
+    brush = win.noise(0.3, 62, anisotropy=(0.15, 1.0))
+    h = dent + ridge + 0.05 * brush
+    wear = win.noise(12.0, 63) + 0.6 * win.noise(120.0, 604)  # patina patches, more of them in places
+    labels = np.where(wear > 0.9, 1, 0).astype(np.int32)
+    colour = np.ones(x.shape + (3,)) * (0.9 + 0.06 * brush)[..., None]
+    colour *= _hue_field(win, 605, 130.0, 0.04)
     colour[labels == 1] *= np.array([0.55, 0.6, 0.5])
-    return Tile(h, _cell_labels(labels), np.clip(colour, 0, 1))
+    return Surface(h, labels, np.clip(colour, 0, 1))
 
 
 def _diffuse():
@@ -236,23 +342,37 @@ REGISTRY: dict[str, Material] = {
     m.name: m
     for m in [
         Material("fabric", "woven plain-weave cloth, red warp and cream weft yarns with twisted plies",
-                 _fabric, [_plastic(0.35, specular_reflectance=0.3), _diffuse(), _diffuse()], spp=16),
+                 _fabric, [_plastic(0.35, specular_reflectance=0.3), _diffuse(), _diffuse()],
+                 period=32, texel_mm=0.05,
+                 variation="threads meander (0.9 texel over 70), per-thread thickness (7 %), tint (5-6 %) "
+                           "and twist phase, slow colour field (5 %), fibre fuzz"),
         Material("wool", "knitted wool (stockinette), fuzzy V-shaped stitches with sheen",
                  _wool, [{"type": "principled", "base_color": COLOUR, "roughness": 0.85, "sheen": 1.0,
-                          "sheen_tint": 0.5, "specular": 0.25}, _diffuse()], spp=16),
+                          "sheen_tint": 0.5, "specular": 0.25}, _diffuse()],
+                 period=32, texel_mm=0.1,
+                 variation="stitch lattice wobbles (1.2 texels over 90), yarn thickness (8 % over 110), "
+                           "per-leg tint (12 %), width, height and angle (3 deg), slow colour field (7 %), fibre fuzz"),
         Material("wallpaper", "embossed vinyl wallpaper, glossy gold rosettes on striped paper",
-                 _wallpaper, [_plastic(0.12), _diffuse()], spp=16),
+                 _wallpaper, [_plastic(0.12), _diffuse()], period=64, texel_mm=0.2,
+                 variation="emboss depth (15 % over 100), print registration (1.2 texels over 120), "
+                           "per-rosette size (2 %) and rotation (2 deg), ink density (6 %), paper fibres"),
         Material("leather", "grained brown leather with creases and pores, satin finish",
-                 _leather, [_plastic(0.3), _plastic(0.5, specular_reflectance=0.5)], spp=16),
+                 _leather, [_plastic(0.3), _plastic(0.5, specular_reflectance=0.5)], period=64, texel_mm=0.1,
+                 variation="grain warped by the hide's stretch (0.35 texel over 80), crease width (20 % over 90), "
+                           "per-cell tint (12 %) and height (10 %), slow colour field (10 %), pores"),
         Material("tiles", "glazed ceramic tiles (blue and ivory) with bevelled edges and rough grout",
-                 _tiles, [_plastic(0.06), _diffuse()], spp=16),
+                 _tiles, [_plastic(0.06), _diffuse()], period=64, texel_mm=0.5,
+                 variation="hand-set tiles: grout lines off by 0.35 texel, per-tile tilt, height and glaze tint "
+                           "(4 %), glaze waviness (40 % over 100), grout dirt, slow colour field (2 %)"),
         Material("metal", "hammered copper, rough (GGX 0.18) with a tarnished, rougher patina (HDR)",
                  _metal,
                  [{"type": "roughconductor", "material": "Cu", "distribution": "ggx", "alpha": 0.18,
                    "specular_reflectance": COLOUR},
                   {"type": "roughconductor", "material": "Cu", "distribution": "ggx", "alpha": 0.4,
                    "specular_reflectance": COLOUR}],
-                 hdr=True, exposure=1.0, spp=16),
+                 hdr=True, exposure=1.0, period=64, texel_mm=0.1,
+                 variation="dent lattice warped (0.5 texel over 90), per-dent depth (25 %), patina patches "
+                           "denser in places (over 120), slow colour field (4 %), brushed scratches"),
     ]
 }
 
@@ -277,7 +397,7 @@ def get_material(name: str) -> Material:
         raise KeyError(f"unknown material {name!r}; known materials: {', '.join(MATERIALS)}") from None
 
 
-def flat(albedo=(0.5, 0.5, 0.5), *, bsdf=None, hdr=True, exposure=1.0, resolution=8) -> Material:
+def flat(albedo=(0.5, 0.5, 0.5), *, bsdf=None, hdr=True, exposure=1.0) -> Material:
     """A flat test material (height 0): a Lambertian of ``albedo`` unless ``bsdf`` is given.
 
     Its BTF has a closed form (``albedo * cos(theta_l) / pi`` for the diffuse
@@ -285,23 +405,34 @@ def flat(albedo=(0.5, 0.5, 0.5), *, bsdf=None, hdr=True, exposure=1.0, resolutio
     """
     albedo = np.asarray(albedo, dtype=float)
 
-    def build(n):
-        return Tile(np.zeros((n, n)), np.zeros((n, n), np.int32), np.broadcast_to(albedo, (n, n, 3)).copy())
+    def build(win):
+        m = win.count
+        return Surface(np.zeros((m, m)), np.zeros((m, m), np.int32), np.broadcast_to(albedo, (m, m, 3)).copy())
 
     return Material("flat", "flat test surface", build, [bsdf or _diffuse()], hdr=hdr, exposure=exposure,
-                    spp=1, resolution=resolution)
+                    spp=1, period=1, world=1, detail=1)
 
 
-def heightfield(height: np.ndarray, albedo=(0.5, 0.5, 0.5), *, bsdf=None, hdr=True, exposure=1.0) -> Material:
-    """A test material from an explicit periodic height field (one BSDF, uniform colour)."""
+def periodic(height: np.ndarray, texels: int, albedo=(0.5, 0.5, 0.5), *, colour=None, bsdf=None, hdr=True,
+             exposure=1.0, spp=4) -> Material:
+    """A test material: one periodic tile of ``texels`` texels, the whole surface repeating it.
+
+    ``height`` is an ``n x n`` periodic height field over the tile in tile
+    units (1 = the tile's width), ``n`` a multiple of ``texels``; ``colour``
+    an optional ``(n, n, 3)`` albedo (default: uniform ``albedo``).  Rendered
+    at ``texels`` texels, its BTF tiles like the old one-tile materials.
+    """
     height = np.asarray(height, dtype=float)
-    albedo = np.asarray(albedo, dtype=float)
     n = height.shape[0]
+    if n % texels:
+        raise ValueError(f"the height field's {n} vertices are not a multiple of {texels} texels")
+    col = np.broadcast_to(np.asarray(albedo, float), (n, n, 3)) if colour is None else np.asarray(colour, float)
 
-    def build(m):
-        if m != n:
-            raise ValueError(f"this height field has resolution {n}, asked for {m}")
-        return Tile(height, np.zeros((n, n), np.int32), np.broadcast_to(albedo, (n, n, 3)).copy())
+    def build(win):
+        idx = win.index % n
+        ix = np.ix_(idx, idx)
+        m = win.count
+        return Surface(height[ix] * texels, np.zeros((m, m), np.int32), col[ix].copy())
 
-    return Material("heightfield", "test height field", build, [bsdf or _diffuse()], hdr=hdr, exposure=exposure,
-                    spp=4, resolution=n)
+    return Material("periodic", "periodic test height field", build, [bsdf or _diffuse()], hdr=hdr,
+                    exposure=exposure, spp=spp, period=texels, world=texels, detail=n // texels)

@@ -4,12 +4,13 @@ How one value is measured
 -------------------------
 For view ``wi`` and light ``wo`` (unit vectors in the local frame of
 :mod:`compressor.parameterization`, which here is also the world frame: the
-tile's base plane is ``z = 0``, world ``x`` = texture ``u``), texel ``(y, x)``
-of an ``N x N`` BTF is the base-plane square ``[x/N, (x+1)/N) x [y/N, (y+1)/N)``.
-Each sample picks a point ``b`` in that square and shoots a ray from
-``b + s wi`` (``s`` puts the origin above the highest micro-geometry) along
-``-wi``.  Every image is thereby *rectified*: texel ``(y, x)`` is the same
-base-plane point in every view, as in a measured BTF after registration.
+surface's base plane is ``z = 0``, world ``x`` = texture ``u``, units texels),
+texel ``(y, x)`` of an ``N x N`` BTF is the base-plane square
+``[x, x+1) x [y, y+1)``.  Each sample picks a point ``b`` in that square and
+shoots a ray from ``b + s wi`` (``s`` puts the origin above the highest
+micro-geometry) along ``-wi``.  Every image is thereby *rectified*: texel
+``(y, x)`` is the same base-plane point in every view, as in a measured BTF
+after registration.
 
 At the first hit ``x1`` the value is
 
@@ -17,45 +18,68 @@ At the first hit ``x1`` the value is
     ``+ mean_j min(w_j f(x2_j, ..., wo) cos V(x2_j, wo), clamp)``  (one indirect bounce)
 
 where ``f cos`` is Mitsuba's ``BSDF.eval`` (it includes the cosine at the
-micro-surface), ``V`` a shadow ray, and ``x2_j`` the hits of ``bounces``
-BSDF-sampled rays from ``x1`` with sample weights ``w_j``; ``clamp`` (1 per
-unit irradiance) cuts the rare glossy second hits that would otherwise
-dominate the noise.  The light is a directional beam of unit
+micro-surface), ``V`` the visibility of the light, and ``x2_j`` the hits of
+``bounces`` BSDF-sampled rays from ``x1`` with sample weights ``w_j``;
+``clamp`` (1 per unit irradiance) cuts the rare glossy second hits that would
+otherwise dominate the noise.  The light is a directional beam of unit
 irradiance (perpendicular to the beam), so the value is reflected radiance per
 unit irradiance: the project's convention (:mod:`compressor.container`).
 A flat Lambertian plane of albedo ``a`` gives ``a cos(theta_l) / pi``.
 
-Neighbouring tiles
-------------------
-The scene holds the tile and its eight neighbours (3 x 3 copies).  Because the
-geometry is periodic, every secondary ray is first moved back into the centre
-tile by an integer offset (exact in floating point), so a ray always has at
-least one whole tile of geometry around it: oblique views and shadows see no
-edge.
+The geometry around the crop
+----------------------------
+The scene is the crop plus a margin of the material's surface
+(:func:`build_scene`): a measured sample is a crop of a larger surface, and an
+oblique view ray, a shadow ray or a bounce near the crop's edge sees the
+surface beyond it.  The margin is ``MARGIN_REACH`` times the relief height
+(plus 2 texels): a view ray at 75 deg or a shadow ray toward a 75 deg light
+crosses the whole relief within 3.7 times its height, so only bounce rays
+flatter than 11 deg can leave it while still below the highest point (they
+escape, as they would past the edge of a real sample's visible patch).  A
+crop of a whole world (256 texels) is surrounded by its own periodic
+continuation, so it tiles.
+
+Visibility
+----------
+``V`` is a shadow ray (``visibility="exact"``) or, by default
+(``"cached"``), looked up: before the first view, one shadow ray per light
+from every vertex of the height field gives a bit per (vertex, light); a hit
+point whose cell's four corner vertices agree takes their answer, the others
+(cells a shadow boundary crosses) trace their own shadow ray.  Shadow rays are
+the largest part of the work (about 70 % of a (hit, light) lane in the exact
+mode) and a hit point's visibility does not depend on the view, so the 81
+views share them.  A shadow too small to reach any corner of a cell (an
+occluder thinner than a quarter texel) is missed; bench/synth.py measures the
+difference from the exact mode (docs/materials.md).
 
 Determinism
 -----------
 The sample positions inside a texel are a fixed jittered Latin hypercube per
 texel, identical in every view and for every seed (:func:`sample_points`);
 the BSDF samples of the bounce, stratified the same way, come from numpy
-seeded by ``(seed, view index)``.  Dr.Jit evaluates each lane independently, so one seed gives identical bytes on every run.
+seeded by ``(seed, view index)``.  Dr.Jit evaluates each lane independently
+and every sum is a fixed-order block sum, so one seed gives identical bytes.
 
 Cost
 ----
 Primary and bounce hits depend on the view only, so they are traced once per
-view and gathered for every light; each light then costs one shadow ray and
-one BSDF evaluation per first hit and per bounce path that hit geometry
-(escaped paths are dropped before the light loop).  Lanes are processed in
-chunks of at most ``lane_budget`` (lights x samples), which bounds memory for
-256 x 256 texels.
+view and connected to every light.  Bounce paths are traced first for their
+hit alone (in chunks, to bound memory), and only those that hit geometry are
+traced again in full; escaped paths drop out before the light loop.  Lights
+are processed in chunks of at most ``lane_budget`` (samples x lights) lanes;
+the sums over samples and bounce paths run in Dr.Jit, so one view crosses into
+numpy once per light chunk, as ``texels^2`` values.
 """
 from __future__ import annotations
+
+import math
+from dataclasses import dataclass
 
 import numpy as np
 
 from .. import parameterization as param
 from ..errors import ConfigError
-from .geometry import tile_mesh_arrays
+from .geometry import Surface, Window, colour_bitmap, mesh_arrays
 from .materials import COLOUR, Material, get_material
 
 #: Preferred Mitsuba variants, fastest first.
@@ -64,6 +88,10 @@ VARIANTS = ("llvm_ad_rgb", "scalar_rgb")
 BOUNCE_CLAMP = 1.0
 #: Lanes (samples x lights) per Dr.Jit kernel launch.
 LANE_BUDGET = 1 << 22
+#: Margin around the crop in units of the relief height (see the module docstring).
+MARGIN_REACH = 5.0
+#: Visibility modes (module docstring).
+VISIBILITY = ("cached", "exact")
 
 
 def select_variant(variant: str | None = None) -> str:
@@ -90,51 +118,92 @@ def select_variant(variant: str | None = None) -> str:
 
 
 # ------------------------------------------------------------------ the scene
-def build_scene(material: Material, resolution: int | None = None):
-    """The material's tile and its eight neighbours as a Mitsuba scene.
+@dataclass
+class Setup:
+    """A crop's scene and what the measurement needs to know about it.
 
-    Returns
-    -------
+    Attributes
+    ----------
     scene : mitsuba.Scene
     h_min, h_max : float
-        Height range of the micro-geometry (tile units).
+        Height range of the meshed geometry (texels).
+    window : Window
+        The vertex grid (crop, margin and the normals' ring).
+    margin : int
+        Texels of geometry on each side of the crop.
+    heights : ndarray (m, m)
+        Heights of the meshed vertices (the window without its ring).
+    """
+
+    scene: object
+    h_min: float
+    h_max: float
+    window: Window
+    margin: int
+    heights: np.ndarray
+
+    @property
+    def mesh_count(self) -> int:
+        """Meshed vertices per side."""
+        return self.heights.shape[0]
+
+    @property
+    def mesh_start(self) -> float:
+        """Texel coordinate of the first meshed vertex."""
+        return (self.window.start + 1) / self.window.detail
+
+
+def margin_for(material: Material, texels: int, detail: int | None = None) -> int:
+    """Texels of geometry around an ``N x N`` crop: ``MARGIN_REACH`` x the relief + 2.
+
+    The relief is measured on one period of the surface at the crop's corner
+    (the variation between periods changes it by a few per cent, covered by
+    rounding up and the 2 texels).
+    """
+    detail = int(detail or material.detail)
+    world = material.world_for(texels)
+    side = min(int(texels), int(material.period)) + 2
+    probe = material.build(Window(start=0, count=side * detail + 1, detail=detail, world=world))
+    relief = float(np.ptp(probe.height))
+    return int(math.ceil(MARGIN_REACH * relief)) + 2
+
+
+def build_scene(material: Material, texels: int, detail: int | None = None) -> Setup:
+    """The crop ``[0, N)^2`` of the material's surface and its margin as a Mitsuba scene.
+
+    One mesh per BSDF label; the colours are one bitmap texture shared by
+    the BSDFs (bilinear between vertices).
     """
     import mitsuba as mi
 
-    n = int(resolution or material.resolution)
-    tile = material.build(n)
-    colour = mi.load_dict({"type": "bitmap", "bitmap": mi.Bitmap(np.ascontiguousarray(tile.colour, np.float32)),
-                           "raw": True, "wrap_mode": "repeat", "filter_type": "bilinear"})
+    detail = int(detail or material.detail)
+    margin = margin_for(material, texels, detail)
+    win = Window.around(int(texels), margin, detail, material.world_for(texels))
+    surf: Surface = material.build(win)
+    colour = mi.load_dict({"type": "bitmap", "bitmap": mi.Bitmap(colour_bitmap(surf)),
+                           "raw": True, "wrap_mode": "clamp", "filter_type": "bilinear"})
     shapes = {"type": "scene"}
     for label, bsdf in enumerate(material.bsdfs):
-        arrays = tile_mesh_arrays(tile, label)
+        arrays = mesh_arrays(surf, win, label)
         if arrays is None:
             continue
-        pos, faces, uv, col, nrm = arrays
-        offsets = np.array([(dx, dy, 0.0) for dy in (-1, 0, 1) for dx in (-1, 0, 1)], np.float32)
-        nv = len(pos)
-        pos9 = (pos[None] + offsets[:, None]).reshape(-1, 3)
-        faces9 = (faces[None] + (np.arange(9, dtype=np.uint32) * nv)[:, None, None]).reshape(-1, 3)
+        pos, faces, uv, nrm = arrays
         props = mi.Properties()
         props["bsdf"] = mi.load_dict(_with_colour(bsdf, colour))
-        mesh = mi.Mesh(f"{material.name}-{label}", len(pos9), len(faces9), props=props,
+        mesh = mi.Mesh(f"{material.name}-{label}", len(pos), len(faces), props=props,
                        has_vertex_normals=True, has_vertex_texcoords=True)
         p = mi.traverse(mesh)
         # Buffers keep their own array types (mi.Float in JIT variants, dynamic arrays in scalar ones).
-        buffers = {
-            "vertex_positions": pos9,
-            "faces": faces9,
-            "vertex_normals": np.tile(nrm, (9, 1)),
-            # Bitmap pixel k has its centre at (k + 0.5) / n: shift so vertex k reads pixel k.
-            "vertex_texcoords": np.tile(uv + 0.5 / n, (9, 1)),
-        }
-        for key, arr in buffers.items():
+        for key, arr in {"vertex_positions": pos, "faces": faces, "vertex_normals": nrm,
+                         "vertex_texcoords": uv}.items():
             p[key] = type(p[key])(np.ascontiguousarray(arr).ravel())
         p.update()
         shapes[f"label{label}"] = mesh
     if len(shapes) == 1:
         raise ValueError(f"material {material.name!r} has no geometry")
-    return mi.load_dict(shapes), float(tile.height.min()), float(tile.height.max())
+    inner = surf.height[1:-1, 1:-1]
+    return Setup(mi.load_dict(shapes), float(inner.min()), float(inner.max()), win, margin,
+                 np.ascontiguousarray(inner))
 
 
 def _with_colour(d, texture):
@@ -147,34 +216,30 @@ def _with_colour(d, texture):
 
 
 # ---------------------------------------------------------- per-sample physics
-def _spawn_wrapped(si, d):
-    """A ray leaving ``si`` along world ``d``, moved into the centre tile.
-
-    Moving by whole tiles is exact in floating point and the scene is
-    periodic, so the ray sees the same geometry with one tile of margin.
-    """
+def _shade(si, wo, lit):
+    """``f cos`` at ``si`` toward world ``wo`` where ``lit``, else 0."""
     import drjit as dr
     import mitsuba as mi
 
-    ray = si.spawn_ray(d)
-    ray.o = mi.Point3f(ray.o.x - dr.floor(si.p.x), ray.o.y - dr.floor(si.p.y), ray.o.z)
-    return ray
-
-
-def _direct(scene, si, wo, active):
-    """``f cos V`` at ``si`` for a unit-irradiance directional light from world ``wo``."""
-    import drjit as dr
-    import mitsuba as mi
-
-    active = active & si.is_valid() & (dr.dot(si.n, wo) > 0)
-    # ``^ True`` negates both a Dr.Jit mask and a Python bool (``~True`` would be -2).
-    lit = active & (scene.ray_test(_spawn_wrapped(si, wo), active) ^ True)
     if lit is False:
         # Scalar variants: a missed ray has no BSDF to call (JIT variants mask instead).
         return mi.Color3f(0.0)
-    ctx = mi.BSDFContext()
-    f = si.bsdf().eval(ctx, si, si.to_local(wo), lit)
+    f = si.bsdf().eval(mi.BSDFContext(), si, si.to_local(wo), lit)
     return dr.select(lit, f, 0.0)
+
+
+def _facing(si, wo, active):
+    import drjit as dr
+
+    return active & si.is_valid() & (dr.dot(si.n, wo) > 0)
+
+
+def _direct(scene, si, wo, active):
+    """``f cos V`` at ``si`` for a unit-irradiance directional light from world ``wo`` (a shadow ray)."""
+    active = _facing(si, wo, active)
+    # ``^ True`` negates both a Dr.Jit mask and a Python bool (``~True`` would be -2).
+    lit = active & (scene.ray_test(si.spawn_ray(wo), active) ^ True)
+    return _shade(si, wo, lit)
 
 
 def _first_hit(scene, origin, wi, active=True):
@@ -184,24 +249,33 @@ def _first_hit(scene, origin, wi, active=True):
     return scene.ray_intersect(mi.Ray3f(origin, -wi), active)
 
 
-def _bounce(scene, si1, rnd):
-    """Hit and weight of one BSDF-sampled bounce from ``si1``.
-
-    ``rnd`` holds three uniform numbers per lane.  Returns ``(si2, w)``;
-    ``si2`` is ``None`` in scalar variants when there is nothing to trace.
-    """
+def _bounce_ray(si1, rnd):
+    """The BSDF-sampled bounce from ``si1``: ``(ray, weight, active)``; ``rnd`` holds three uniforms per lane."""
     import drjit as dr
     import mitsuba as mi
 
     ok1 = si1.is_valid()
     if ok1 is False:
-        return None, mi.Color3f(0.0)  # scalar variants: nothing hit, nothing to sample
+        return None, mi.Color3f(0.0), False  # scalar variants: nothing hit, nothing to sample
     bs, w = si1.bsdf().sample(mi.BSDFContext(), si1, rnd[0], mi.Point2f(rnd[1], rnd[2]), ok1)
     d = si1.to_world(bs.wo)
     ok2 = ok1 & (bs.pdf > 0) & (dr.dot(si1.n, d) > 0) & (dr.max(w) > 0)
     if ok2 is False:
-        return None, mi.Color3f(0.0)
-    si2 = scene.ray_intersect(_spawn_wrapped(si1, d), ok2)
+        return None, mi.Color3f(0.0), False
+    return si1.spawn_ray(d), w, ok2
+
+
+def _bounce(scene, si1, rnd):
+    """Hit and weight of one BSDF-sampled bounce from ``si1``.
+
+    Returns ``(si2, w)``; ``si2`` is ``None`` in scalar variants when there is nothing to trace.
+    """
+    import drjit as dr
+
+    ray, w, ok2 = _bounce_ray(si1, rnd)
+    if ok2 is False:
+        return None, w
+    si2 = scene.ray_intersect(ray, ok2)
     return si2, dr.select(ok2 & si2.is_valid(), w, 0.0)
 
 
@@ -227,45 +301,146 @@ def _lhs(m: int, spp: int, dims: int, rng) -> np.ndarray:
 
 #: Seed of the fixed sample pattern inside each texel (not the render seed, see :func:`sample_points`).
 PATTERN_SEED = 0x7E7E1
+#: The texel sample patterns repeat every ``PATTERN_TILE`` texels (a crop's pattern does not depend on its size).
+PATTERN_TILE = 64
 
 
 def sample_points(n: int, spp: int) -> np.ndarray:
-    """Base-plane points ``(n*n*spp, 2)`` in tile units, texel-major (row ``y``, column ``x``).
+    """Base-plane points ``(n*n*spp, 2)`` in texels, texel-major (row ``y``, column ``x``).
 
     The ``spp`` points of a texel are a jittered Latin hypercube
-    (:func:`_lhs`), different for every texel but *the same in every view and
-    for every render seed*: each texel value is a fixed quadrature of the
-    texel's footprint, so it changes smoothly with the view and light
-    instead of carrying independent sampling noise in each of the 6561
-    images (noise that vector quantization could not share, see
-    mlvq-reference.md section 1).  The render seed drives the bounce only.
+    (:func:`_lhs`), different for every texel of a ``PATTERN_TILE`` square
+    but *the same in every view, for every render seed and every crop size*:
+    each texel value is a fixed quadrature of the texel's footprint, so it
+    changes smoothly with the view and light instead of carrying independent
+    sampling noise in each of the 6561 images (noise that vector quantization
+    could not share, see mlvq-reference.md section 1), and a crop's texel is
+    measured exactly as the same texel of a larger crop.  The render seed
+    drives the bounce only.
     """
-    rng = np.random.default_rng([PATTERN_SEED, n, spp])
-    frac = _lhs(n * n, spp, 2, rng)
+    rng = np.random.default_rng([PATTERN_SEED, spp])
+    frac = _lhs(PATTERN_TILE * PATTERN_TILE, spp, 2, rng)
     y, x = np.divmod(np.arange(n * n), n)
-    pts = (np.stack([x, y], -1)[:, None, :] + frac) / n
+    pts = np.stack([x, y], -1)[:, None, :] + frac[(y % PATTERN_TILE) * PATTERN_TILE + x % PATTERN_TILE]
     return pts.reshape(-1, 2)
 
 
 def _origins(pts: np.ndarray, wi: np.ndarray, h_top: float) -> np.ndarray:
-    """Ray origins above the tile on the lines through ``pts`` along ``wi``, wrapped into ``[0, 1)^2``."""
+    """Ray origins at height ``h_top`` on the lines through the base points ``pts`` along ``wi``."""
     s = h_top / max(wi[2], 1e-6)
     o = np.empty((len(pts), 3))
     o[:, :2] = pts + s * wi[:2]
-    o[:, :2] -= np.floor(o[:, :2])
     o[:, 2] = s * wi[2]
     return o
 
 
+def _h_top(setup: Setup) -> float:
+    return setup.h_max + 1e-3 + 1e-3 * abs(setup.h_max)
+
+
+# ------------------------------------------------------------ cached visibility
+#: Position of the visibility probes inside their cell (fractions of a probe step), off every edge.
+PROBE_OFFSET = (0.37, 0.21)
+
+
+class VertexVisibility:
+    """One bit per (meshed vertex, light): is the light visible from the vertex.
+
+    :meth:`lit` answers for arbitrary hit points: the four corners of the
+    hit's cell when they agree, a shadow ray otherwise (module docstring).
+    """
+
+    def __init__(self, setup: Setup, lights: np.ndarray, *, sub: int = 1, batch: int = 1 << 21,
+                 heights: bool = True):
+        import drjit as dr
+        import mitsuba as mi
+
+        self.setup = setup
+        self.sub = int(sub)
+        self.step = 1.0 / (setup.window.detail * self.sub)
+        # Probes sit off every triangle edge (on an edge the probe's triangle may face away from the
+        # light while its neighbour faces it, and the shadow ray would start below the surface).
+        self.m = m = (setup.mesh_count - 1) * self.sub
+        self.x0 = setup.mesh_start + PROBE_OFFSET[0] * self.step
+        self.y0 = setup.mesh_start + PROBE_OFFSET[1] * self.step
+        self.n_lights = len(lights)
+        self.words = -(-len(lights) // 32)
+        x, y = np.meshgrid(self.x0 + np.arange(m) * self.step, self.y0 + np.arange(m) * self.step, indexing="xy")
+        xf, yf = x.ravel(), y.ravel()
+        top = _h_top(setup)
+        bits = np.zeros((self.words, m * m), np.uint32)
+        z = np.full(m * m, np.nan, np.float32)
+        for v0 in range(0, m * m, batch):
+            sl = slice(v0, min(v0 + batch, m * m))
+            cnt = sl.stop - sl.start
+            # A vertical probe finds each point on the surface (a height field has no overhangs).
+            o = mi.Point3f(mi.Float(xf[sl]), mi.Float(yf[sl]), mi.Float(np.full(cnt, top)))
+            si = setup.scene.ray_intersect(mi.Ray3f(o, mi.Vector3f(0.0, 0.0, -1.0)))
+            dr.eval(si)
+            z[sl] = np.where(np.asarray(si.is_valid(), bool), np.asarray(si.p.z, np.float32), np.nan)
+            for l, wo in enumerate(np.asarray(lights, float)):
+                wo_v = mi.Vector3f(*[float(c) for c in wo])
+                hit = setup.scene.ray_test(si.spawn_ray(wo_v), si.is_valid())
+                lit = np.asarray(si.is_valid() & (hit ^ True), dtype=bool)
+                bits[l // 32, sl] |= lit.astype(np.uint32) << np.uint32(l % 32)
+        self.bits = mi.UInt32(bits.ravel())
+        self.heights = heights
+        if heights:
+            # Height range of each probe cell's corners (NaN where a probe missed: never trusted).
+            zz = z.reshape(m, m)
+            q = np.stack([zz[:-1, :-1], zz[:-1, 1:], zz[1:, :-1], zz[1:, 1:]])
+            lo = np.pad(q.min(axis=0), ((0, 1), (0, 1)), constant_values=np.nan)
+            hi = np.pad(q.max(axis=0), ((0, 1), (0, 1)), constant_values=np.nan)
+            self.lo, self.hi = mi.Float(lo.ravel()), mi.Float(hi.ravel())
+
+    def _bit(self, vertex, light):
+        import drjit as dr
+        import mitsuba as mi
+
+        word = dr.gather(mi.UInt32, self.bits, (light >> 5) * (self.m * self.m) + vertex)
+        return ((word >> (light & 31)) & 1) == 1
+
+    def lit(self, si, wo, light, active):
+        """Visibility of world ``wo`` (light index ``light``, a ``UInt32`` per lane) from hits ``si``."""
+        import drjit as dr
+        import mitsuba as mi
+
+        d = 1.0 / self.step
+        i = mi.UInt32(dr.clip(mi.Int32(dr.floor((si.p.x - self.x0) * d)), 0, self.m - 2))
+        j = mi.UInt32(dr.clip(mi.Int32(dr.floor((si.p.y - self.y0) * d)), 0, self.m - 2))
+        v = j * self.m + i
+        b00 = self._bit(v, light)
+        b10 = self._bit(v + 1, light)
+        b01 = self._bit(v + self.m, light)
+        b11 = self._bit(v + self.m + 1, light)
+        all_lit = b00 & b10 & b01 & b11
+        all_dark = (b00 | b10 | b01 | b11) ^ True
+        if self.heights:
+            # A point above all four corners (a peak or ridge inside the cell) may catch light they
+            # miss; one below them all (a dimple) may be shadowed where they are lit: trace those.
+            tol = 1e-4
+            all_dark &= si.p.z <= dr.gather(mi.Float, self.hi, v) + tol
+            all_lit &= si.p.z >= dr.gather(mi.Float, self.lo, v) - tol
+        mixed = active & ((all_lit | all_dark) ^ True)
+        blocked = self.setup.scene.ray_test(si.spawn_ray(wo), mixed)
+        return active & (all_lit | (mixed & (blocked ^ True)))
+
+
+def _direct_cached(setup, vis, si, wo, light, active):
+    """``f cos V`` with ``V`` from the cached vertex visibility."""
+    active = _facing(si, wo, active)
+    return _shade(si, wo, vis.lit(si, wo, light, active))
+
+
 # ------------------------------------------------------------------- one view
-def render_view(scene, h_range, wi, lights, n: int, spp: int, rng, *, bounces: int = 4,
-                clamp: float = BOUNCE_CLAMP, lane_budget: int = LANE_BUDGET):
+def render_view(setup: Setup, wi, lights, n: int, spp: int, rng, *, bounces: int = 4,
+                clamp: float = BOUNCE_CLAMP, lane_budget: int = LANE_BUDGET, visibility=None):
     """Values ``(n, n, n_lights, 3)`` (float64, before exposure) for one view.
 
     Parameters
     ----------
-    scene, h_range
-        From :func:`build_scene` (``h_range = (h_min, h_max)``).
+    setup : Setup
+        From :func:`build_scene`.
     wi : ndarray (3,)
         View direction (towards the camera).
     lights : ndarray (L, 3)
@@ -281,66 +456,96 @@ def render_view(scene, h_range, wi, lights, n: int, spp: int, rng, *, bounces: i
         clamp: glossy second hits otherwise dominate the noise).
     lane_budget : int
         Largest number of (sample, light) lanes per kernel launch.
+    visibility : VertexVisibility, optional
+        Cached visibility for these ``lights`` (default: a shadow ray per lane).
     """
     import mitsuba as mi
 
+    scene = setup.scene
     pts = sample_points(n, spp)
     m = len(pts)
     nb = m * bounces
     # Bounce samples: stratified per texel too (one stratum per path in each dimension).
     rnd = _lhs(n * n, spp * bounces, 3, rng).reshape(nb, 3).T if bounces else np.zeros((3, 0))
-    origins = _origins(pts, np.asarray(wi, float), h_range[1] + 1e-3 + 1e-3 * abs(h_range[1]))
+    origins = _origins(pts, np.asarray(wi, float), _h_top(setup))
     lights = np.asarray(lights, dtype=float)
     n_l = len(lights)
     if mi.variant().startswith("scalar"):
         return _render_view_scalar(scene, origins, wi, lights, n, spp, bounces, clamp, rnd)
     import drjit as dr
 
+    vis_first, vis_bounce = visibility if isinstance(visibility, tuple) else (visibility, visibility)
     wi_v = mi.Vector3f(*[float(c) for c in wi])
     si1 = _first_hit(scene, mi.Point3f(*[mi.Float(c) for c in origins.T]), wi_v)
     dr.eval(si1)
     k = 0
     if bounces:
-        # Path j bounces from first hit j // bounces (texel-major order is kept).
-        si1b = dr.gather(type(si1), si1, dr.arange(mi.UInt32, nb) // bounces)
-        si2, w = _bounce(scene, si1b, [mi.Float(r) for r in rnd])
-        # Most bounce rays of a shallow relief escape to the sky: trace lights only for
-        # the paths that hit something (compacted), and add them back by owner.
-        keep = np.flatnonzero(np.asarray(si2.is_valid() & (dr.max(w) > 0), dtype=bool))
+        keep, si2, w = _bounce_hits(scene, si1, rnd, bounces, lane_budget)
         k = len(keep)
-        owner = keep // bounces
-        if k:
-            si2 = dr.gather(type(si2), si2, mi.UInt32(keep))
-            w = dr.gather(mi.Color3f, w, mi.UInt32(keep))
-            dr.eval(si2, w)
     light_v = mi.Vector3f(*[mi.Float(c) for c in lights.T])
     per_chunk = max(1, min(n_l, lane_budget // (m + k)))
     out = np.empty((n_l, n * n, 3))
     for l0 in range(0, n_l, per_chunk):
         lc = min(per_chunk, n_l - l0)
         lane = dr.arange(mi.UInt32, lc * m)
-        wo = dr.gather(mi.Vector3f, light_v, lane // m + l0)
-        val = _as_rows(_direct(scene, dr.gather(type(si1), si1, lane % m), wo, True), lc * m)
+        light = lane // m + l0
+        wo = dr.gather(mi.Vector3f, light_v, light)
+        si = dr.gather(type(si1), si1, lane % m)
+        val = (_direct(scene, si, wo, True) if vis_first is None
+               else _direct_cached(setup, vis_first, si, wo, light, True))
+        dr.eval(val)  # one kernel for the three channels (each block sum would otherwise re-run it)
+        total = [dr.block_sum(val[c], spp) * (1.0 / spp) for c in range(3)]
         if k:
             lane = dr.arange(mi.UInt32, lc * k)
-            wo = dr.gather(mi.Vector3f, light_v, lane // k + l0)
-            ind = _as_rows(_bounce_light(scene, dr.gather(type(si2), si2, lane % k),
-                                         dr.gather(mi.Color3f, w, lane % k), wo, clamp), lc * k)
-            target = (np.arange(lc)[:, None] * m + owner[None, :]).ravel()
+            light = lane // k + l0
+            wo = dr.gather(mi.Vector3f, light_v, light)
+            s2 = dr.gather(type(si2), si2, lane % k)
+            if vis_bounce is None:
+                d2 = _direct(scene, s2, wo, True)
+            else:
+                d2 = _direct_cached(setup, vis_bounce, s2, wo, light, True)
+            ind = dr.minimum(dr.gather(mi.Color3f, w, lane % k) * d2, clamp)
+            dr.eval(ind)
+            # Back to every path's own slot (zero for escaped ones), then a fixed-order block sum per texel.
+            slot = (lane // k) * nb + dr.gather(mi.UInt32, keep, lane % k)
             for c in range(3):
-                val[:, c] += np.bincount(target, weights=ind[:, c], minlength=lc * m) / bounces
-        out[l0:l0 + lc] = val.reshape(lc, n * n, spp, 3).mean(axis=2)
+                full = dr.zeros(mi.Float, lc * nb)
+                dr.scatter(full, ind[c], slot)
+                total[c] = total[c] + dr.block_sum(full, spp * bounces) * (1.0 / (spp * bounces))
+        dr.eval(total)
+        out[l0:l0 + lc] = np.stack([np.asarray(t, np.float64) for t in total], -1).reshape(lc, n * n, 3)
     return out.reshape(n_l, n, n, 3).transpose(1, 2, 0, 3)
 
 
-def _as_rows(colour, count: int) -> np.ndarray:
-    """A Dr.Jit ``Color3f`` of ``count`` lanes as a float64 array ``(count, 3)``."""
-    arr = np.asarray(colour, dtype=np.float64)
-    return arr.T if arr.shape == (3, count) and count != 3 else arr.reshape(count, 3)
+def _bounce_hits(scene, si1, rnd, bounces: int, lane_budget: int):
+    """The bounce paths that hit geometry: ``(keep, si2, w)`` with ``keep`` their path indices (``UInt32``).
+
+    Pass 1 traces every path for its hit only, in chunks (memory); pass 2
+    traces the kept ones again in full.  Both passes see the same rays.
+    """
+    import drjit as dr
+    import mitsuba as mi
+
+    nb = rnd.shape[1]
+    keep = []
+    for p0 in range(0, nb, lane_budget):
+        p1 = min(p0 + lane_budget, nb)
+        idx = dr.arange(mi.UInt32, p0, p1)
+        s1 = dr.gather(type(si1), si1, idx // bounces)
+        ray, w, ok = _bounce_ray(s1, [mi.Float(r) for r in rnd[:, p0:p1]])
+        hit = ok & scene.ray_intersect_preliminary(ray, False, ok).is_valid()
+        keep.append(np.flatnonzero(np.asarray(hit, dtype=bool)) + p0)
+    keep = np.concatenate(keep).astype(np.uint32)
+    keep_v = mi.UInt32(keep)
+    s1 = dr.gather(type(si1), si1, keep_v // bounces)
+    r = [dr.gather(mi.Float, mi.Float(rr), keep_v) for rr in rnd]
+    si2, w = _bounce(scene, s1, r)
+    dr.eval(si2, w)
+    return keep_v, si2, w
 
 
 def _render_view_scalar(scene, origins, wi, lights, n, spp, bounces, clamp, rnd):
-    """The scalar-variant path: the same physics, one Python call per sample and light."""
+    """The scalar-variant path: the same physics (exact visibility), one Python call per sample and light."""
     import mitsuba as mi
 
     wi_v = mi.Vector3f(*[float(c) for c in wi])
@@ -373,8 +578,9 @@ def dtype_for(material: Material) -> str:
 
 def render(material="wool", texels: int = 32, spp: int | None = None, seed: int = 0, *,
            views: np.ndarray | None = None, lights: np.ndarray | None = None, out=None,
-           progress: bool = True, variant: str | None = None, resolution: int | None = None,
-           bounces: int | None = None, clamp: float = BOUNCE_CLAMP, lane_budget: int = LANE_BUDGET) -> np.ndarray:
+           progress: bool = True, variant: str | None = None, detail: int | None = None,
+           bounces: int | None = None, clamp: float = BOUNCE_CLAMP, lane_budget: int = LANE_BUDGET,
+           visibility: str = "cached") -> np.ndarray:
     """Render a material's BTF at the given view and light directions.
 
     Parameters
@@ -382,7 +588,7 @@ def render(material="wool", texels: int = 32, spp: int | None = None, seed: int 
     material : str or Material
         A name from :data:`compressor.synth.materials.MATERIALS` or a Material.
     texels : int
-        Texels per side of the (square) BTF; one tile of the material.
+        Texels per side of the (square) BTF: the crop ``[0, N)^2`` of the material's surface.
     spp : int, optional
         Samples per texel (default: the material's).
     seed : int
@@ -397,14 +603,16 @@ def render(material="wool", texels: int = 32, spp: int | None = None, seed: int 
         Show a tqdm bar over the views.
     variant : str, optional
         Mitsuba variant (default: :func:`select_variant`).
-    resolution : int, optional
-        Vertex grid of the tile (default: the material's).
+    detail : int, optional
+        Height-field vertices per texel (default: the material's).
     bounces : int, optional
         Indirect paths per first hit (default: the material's; 0 = direct light only).
     clamp : float
         Largest contribution of one indirect path (per unit irradiance, before exposure).
     lane_budget : int
         Largest number of samples x lights traced in one kernel launch.
+    visibility : {"cached", "exact"}
+        How light visibility is found (module docstring); the scalar variant is always exact.
 
     Returns
     -------
@@ -423,25 +631,30 @@ def render(material="wool", texels: int = 32, spp: int | None = None, seed: int 
     from tqdm import tqdm
 
     mat = get_material(material)
-    select_variant(variant)
+    used = select_variant(variant)
     views = param.direction_set("ubo2003") if views is None else np.asarray(views, float).reshape(-1, 3)
     lights = param.direction_set("ubo2003") if lights is None else np.asarray(lights, float).reshape(-1, 3)
     spp = int(spp or mat.spp)
     bounces = mat.bounces if bounces is None else int(bounces)
     if texels < 1 or spp < 1 or bounces < 0:
         raise ValueError(f"texels and spp must be positive, bounces non-negative; got {texels}, {spp}, {bounces}")
-    scene, h_min, h_max = build_scene(mat, resolution)
+    if visibility not in VISIBILITY:
+        raise ValueError(f"visibility must be one of {', '.join(VISIBILITY)}, got {visibility!r}")
+    setup = build_scene(mat, texels, detail)
     shape = (texels, texels, len(views), len(lights), 3)
     if out is None:
         out = np.zeros(shape, np.float32)
     elif tuple(out.shape) != shape:
         raise ValueError(f"out has shape {tuple(out.shape)}, expected {shape}")
+    vis = None
+    if visibility == "cached" and not used.startswith("scalar"):
+        vis = VertexVisibility(setup, lights)
     bar = tqdm(total=len(views), desc=f"synth {mat.name}", unit="view", disable=not progress)
     try:
         for v, wi in enumerate(views):
             rng = np.random.default_rng([int(seed), v])
-            vals = render_view(scene, (h_min, h_max), wi, lights, texels, spp, rng, bounces=bounces, clamp=clamp,
-                               lane_budget=lane_budget)
+            vals = render_view(setup, wi, lights, texels, spp, rng, bounces=bounces, clamp=clamp,
+                               lane_budget=lane_budget, visibility=vis)
             out[:, :, v] = finish(vals, mat).astype(out.dtype)
             bar.update(1)
     finally:
@@ -457,7 +670,7 @@ def angles(dirs: np.ndarray) -> np.ndarray:
 
 def render_to_file(path, material="wool", texels: int = 32, spp: int | None = None, seed: int = 0, *,
                    views=None, lights=None, progress: bool = True, variant: str | None = None,
-                   resolution: int | None = None, bounces: int | None = None):
+                   detail: int | None = None, bounces: int | None = None, visibility: str = "cached"):
     """Render straight into a ``.btfc`` container (kind ``measured``), streamed view by view.
 
     The file appears atomically when the render finishes (Ctrl-C leaves nothing).
@@ -471,9 +684,11 @@ def render_to_file(path, material="wool", texels: int = 32, spp: int | None = No
     spp = int(spp or mat.spp)
     bounces = mat.bounces if bounces is None else int(bounces)
     meta = {"material": mat.name, "description": mat.description, "seed": int(seed), "spp": spp,
-            "bounces": bounces, "bounce_clamp": BOUNCE_CLAMP,
+            "bounces": bounces, "bounce_clamp": BOUNCE_CLAMP, "visibility": visibility,
             "texels": int(texels), "exposure": float(mat.exposure), "source": "mlvq synth",
-            "renderer": "mitsuba " + _mitsuba_version(), "geometry_resolution": int(resolution or mat.resolution)}
+            "renderer": "mitsuba " + _mitsuba_version(), "period_texels": int(mat.period),
+            "texel_mm": float(mat.texel_mm), "world_texels": int(mat.world_for(texels)),
+            "detail": int(detail or mat.detail), "variation": mat.variation}
     # The writer only reads the template's shape and dtype: a zero-strided view costs no memory.
     shape = (texels, texels, len(views), len(lights), 3)
     data = np.lib.stride_tricks.as_strided(np.zeros(1, dtype_for(mat)), shape, (0,) * 5)
@@ -481,7 +696,7 @@ def render_to_file(path, material="wool", texels: int = 32, spp: int | None = No
                    metadata=meta)
     with BTFWriter(path, template) as w:
         render(mat, texels, spp, seed, views=views, lights=lights, out=w.data, progress=progress,
-               variant=variant, resolution=resolution, bounces=bounces)
+               variant=variant, detail=detail, bounces=bounces, visibility=visibility)
     return w.btf
 
 
