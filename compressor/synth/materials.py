@@ -151,10 +151,10 @@ def _wool(win: Window) -> Surface:
                 leg_tint = np.where(up, 1.0 + 0.12 * q_[..., 0], leg_tint)
                 leg_side = np.where(up, side, leg_side)
     # Fibres run along the legs: anisotropic noise, different everywhere on the surface.
-    fibres = win.noise(0.75, 105, anisotropy=(1.0, 0.35))
-    fibres2 = win.noise(0.75, 106, anisotropy=(0.35, 1.0))
+    fibres = win.noise(1.0, 105, anisotropy=(1.0, 0.35))
+    fibres2 = win.noise(1.0, 106, anisotropy=(0.35, 1.0))
     fuzz = np.where(leg_side == 0, fibres, fibres2)
-    h = h + 0.2 * fuzz * (labels == 0)
+    h = h + 0.12 * fuzz * (labels == 0)
     base = np.array([0.62, 0.50, 0.34])
     colour = base * leg_tint[..., None] * _hue_field(win, 107, 120.0, 0.07)
     colour *= (1.0 + 0.15 * fuzz)[..., None]
