@@ -256,7 +256,7 @@ def test14_ubo2003_jpeg_reads_back(tmp_path):
         for v in range(2):
             for l in range(3):
                 dec = np.asarray(Image.open(io.BytesIO(encode_jpeg(linear_to_srgb8(ref[:, :, v, l]), q))))
-                np.testing.assert_array_equal(back.data[:, :, v, l], srgb_to_linear(dec / np.float32(255)))
+                np.testing.assert_array_equal(back.data[:, :, v, l], srgb_to_linear(dec * np.float32(1 / 255)))
         # JPEG error, in 8-bit sRGB codes: small on average, larger at the lower quality.
         err = np.abs(linear_to_srgb8(back.data).astype(float) - linear_to_srgb8(ref).astype(float))
         assert err.mean() < (2.5 if q == 95 else 6.0), (q, err.mean())

@@ -426,15 +426,39 @@ class VertexVisibility:
         return active & (all_lit | (mixed & (blocked ^ True)))
 
 
+    def soft(self, si, light):
+        """Visibility interpolated bilinearly between the four probes around each hit (a ``Float`` in [0, 1])."""
+        import drjit as dr
+        import mitsuba as mi
+
+        d = 1.0 / self.step
+        fx = (si.p.x - self.x0) * d
+        fy = (si.p.y - self.y0) * d
+        i = dr.clip(mi.Int32(dr.floor(fx)), 0, self.m - 2)
+        j = dr.clip(mi.Int32(dr.floor(fy)), 0, self.m - 2)
+        tx = dr.clip(fx - mi.Float(i), 0.0, 1.0)
+        ty = dr.clip(fy - mi.Float(j), 0.0, 1.0)
+        v = mi.UInt32(j) * self.m + mi.UInt32(i)
+        b = [dr.select(self._bit(v + o, light), 1.0, 0.0) for o in (0, 1, self.m, self.m + 1)]
+        return dr.lerp(dr.lerp(b[0], b[1], tx), dr.lerp(b[2], b[3], tx), ty)
+
+
 def _direct_cached(setup, vis, si, wo, light, active):
     """``f cos V`` with ``V`` from the cached vertex visibility."""
     active = _facing(si, wo, active)
     return _shade(si, wo, vis.lit(si, wo, light, active))
 
 
+def _direct_soft(vis, si, wo, light, active):
+    """``f cos V`` with ``V`` interpolated between the probes: no shadow ray (the bounce paths' light)."""
+    active = _facing(si, wo, active)
+    return _shade(si, wo, active) * vis.soft(si, light)
+
+
 # ------------------------------------------------------------------- one view
 def render_view(setup: Setup, wi, lights, n: int, spp: int, rng, *, bounces: int = 4,
-                clamp: float = BOUNCE_CLAMP, lane_budget: int = LANE_BUDGET, visibility=None):
+                clamp: float = BOUNCE_CLAMP, lane_budget: int = LANE_BUDGET, visibility=None,
+                soft_bounce: bool = False):
     """Values ``(n, n, n_lights, 3)`` (float64, before exposure) for one view.
 
     Parameters
@@ -502,6 +526,8 @@ def render_view(setup: Setup, wi, lights, n: int, spp: int, rng, *, bounces: int
             s2 = dr.gather(type(si2), si2, lane % k)
             if vis_bounce is None:
                 d2 = _direct(scene, s2, wo, True)
+            elif soft_bounce:
+                d2 = _direct_soft(vis_bounce, s2, wo, light, True)
             else:
                 d2 = _direct_cached(setup, vis_bounce, s2, wo, light, True)
             ind = dr.minimum(dr.gather(mi.Color3f, w, lane % k) * d2, clamp)
@@ -536,6 +562,8 @@ def _bounce_hits(scene, si1, rnd, bounces: int, lane_budget: int):
         hit = ok & scene.ray_intersect_preliminary(ray, False, ok).is_valid()
         keep.append(np.flatnonzero(np.asarray(hit, dtype=bool)) + p0)
     keep = np.concatenate(keep).astype(np.uint32)
+    if len(keep) == 0:
+        return [], None, None
     keep_v = mi.UInt32(keep)
     s1 = dr.gather(type(si1), si1, keep_v // bounces)
     r = [dr.gather(mi.Float, mi.Float(rr), keep_v) for rr in rnd]
