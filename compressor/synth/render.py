@@ -43,14 +43,20 @@ Visibility
 ----------
 ``V`` is a shadow ray (``visibility="exact"``) or, by default
 (``"cached"``), looked up: before the first view, one shadow ray per light
-from every vertex of the height field gives a bit per (vertex, light); a hit
-point whose cell's four corner vertices agree takes their answer, the others
-(cells a shadow boundary crosses) trace their own shadow ray.  Shadow rays are
-the largest part of the work (about 70 % of a (hit, light) lane in the exact
-mode) and a hit point's visibility does not depend on the view, so the 81
-views share them.  A shadow too small to reach any corner of a cell (an
-occluder thinner than a quarter texel) is missed; bench/synth.py measures the
-difference from the exact mode (docs/materials.md).
+from each of a grid of surface points (:class:`VertexVisibility`, 8 probes per
+texel along each axis) gives a bit per (probe, light).  A first hit whose
+four surrounding probes agree takes their answer, unless it lies above all
+four (a peak that may catch light they miss) or below all four (a dimple);
+the others, about one lane in eight on wool, trace their own shadow ray.
+The bounce paths' second hits interpolate the four bits (a soft visibility,
+no shadow ray): their light is a fifth of a value and already carries the
+Monte Carlo noise.  Shadow rays are most of the work (a flat plane costs 8 ns
+a ray, the wool relief 90-130 ns) and a surface point's visibility does not
+depend on the view, so the 81 views share them.  What the cache misses are
+lit specks smaller than a probe spacing (an eighth of a texel): measured on
+wool 64 x 64, 0.46 % relative RMS from the exact mode, against 8 % between
+two equally valid texel quadratures and 2 % Monte Carlo noise
+(docs/materials.md).
 
 Determinism
 -----------
@@ -339,18 +345,24 @@ def _h_top(setup: Setup) -> float:
 
 
 # ------------------------------------------------------------ cached visibility
+#: Visibility probes per vertex spacing along each axis (2: eight per texel at 4 vertices per texel).
+PROBES_PER_VERTEX = 2
 #: Position of the visibility probes inside their cell (fractions of a probe step), off every edge.
 PROBE_OFFSET = (0.37, 0.21)
 
 
 class VertexVisibility:
-    """One bit per (meshed vertex, light): is the light visible from the vertex.
+    """One bit per (probe, light): is the light visible from this point of the surface.
 
-    :meth:`lit` answers for arbitrary hit points: the four corners of the
-    hit's cell when they agree, a shadow ray otherwise (module docstring).
+    The probes are a regular grid of surface points, ``sub`` per vertex
+    spacing along each axis, each found by a vertical ray and tested with one
+    shadow ray per light when the cache is built.  :meth:`lit` answers for
+    arbitrary hit points from the four probes around them when they agree
+    (and the hit is neither above nor below all four), a shadow ray
+    otherwise; :meth:`soft` interpolates the four bits (module docstring).
     """
 
-    def __init__(self, setup: Setup, lights: np.ndarray, *, sub: int = 1, batch: int = 1 << 21,
+    def __init__(self, setup: Setup, lights: np.ndarray, *, sub: int = PROBES_PER_VERTEX, batch: int = 1 << 21,
                  heights: bool = True):
         import drjit as dr
         import mitsuba as mi
@@ -457,8 +469,7 @@ def _direct_soft(vis, si, wo, light, active):
 
 # ------------------------------------------------------------------- one view
 def render_view(setup: Setup, wi, lights, n: int, spp: int, rng, *, bounces: int = 4,
-                clamp: float = BOUNCE_CLAMP, lane_budget: int = LANE_BUDGET, visibility=None,
-                soft_bounce: bool = False):
+                clamp: float = BOUNCE_CLAMP, lane_budget: int = LANE_BUDGET, visibility=None):
     """Values ``(n, n, n_lights, 3)`` (float64, before exposure) for one view.
 
     Parameters
@@ -481,7 +492,10 @@ def render_view(setup: Setup, wi, lights, n: int, spp: int, rng, *, bounces: int
     lane_budget : int
         Largest number of (sample, light) lanes per kernel launch.
     visibility : VertexVisibility, optional
-        Cached visibility for these ``lights`` (default: a shadow ray per lane).
+        Cached visibility for these ``lights`` (default: a shadow ray per lane): the first
+        hits take it where a cell's probes agree and trace a shadow ray elsewhere
+        (:meth:`VertexVisibility.lit`), the bounce paths interpolate it
+        (:meth:`VertexVisibility.soft`).
     """
     import mitsuba as mi
 
@@ -498,7 +512,6 @@ def render_view(setup: Setup, wi, lights, n: int, spp: int, rng, *, bounces: int
         return _render_view_scalar(scene, origins, wi, lights, n, spp, bounces, clamp, rnd)
     import drjit as dr
 
-    vis_first, vis_bounce = visibility if isinstance(visibility, tuple) else (visibility, visibility)
     wi_v = mi.Vector3f(*[float(c) for c in wi])
     si1 = _first_hit(scene, mi.Point3f(*[mi.Float(c) for c in origins.T]), wi_v)
     dr.eval(si1)
@@ -515,8 +528,8 @@ def render_view(setup: Setup, wi, lights, n: int, spp: int, rng, *, bounces: int
         light = lane // m + l0
         wo = dr.gather(mi.Vector3f, light_v, light)
         si = dr.gather(type(si1), si1, lane % m)
-        val = (_direct(scene, si, wo, True) if vis_first is None
-               else _direct_cached(setup, vis_first, si, wo, light, True))
+        val = (_direct(scene, si, wo, True) if visibility is None
+               else _direct_cached(setup, visibility, si, wo, light, True))
         dr.eval(val)  # one kernel for the three channels (each block sum would otherwise re-run it)
         total = [dr.block_sum(val[c], spp) * (1.0 / spp) for c in range(3)]
         if k:
@@ -524,12 +537,10 @@ def render_view(setup: Setup, wi, lights, n: int, spp: int, rng, *, bounces: int
             light = lane // k + l0
             wo = dr.gather(mi.Vector3f, light_v, light)
             s2 = dr.gather(type(si2), si2, lane % k)
-            if vis_bounce is None:
+            if visibility is None:
                 d2 = _direct(scene, s2, wo, True)
-            elif soft_bounce:
-                d2 = _direct_soft(vis_bounce, s2, wo, light, True)
             else:
-                d2 = _direct_cached(setup, vis_bounce, s2, wo, light, True)
+                d2 = _direct_soft(visibility, s2, wo, light, True)
             ind = dr.minimum(dr.gather(mi.Color3f, w, lane % k) * d2, clamp)
             dr.eval(ind)
             # Back to every path's own slot (zero for escaped ones), then a fixed-order block sum per texel.
