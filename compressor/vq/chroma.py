@@ -38,10 +38,13 @@ import numpy as np
 from .parallel import parallel_chunks
 
 MODES = ("wrms", "max")
-#: Chroma units per unit of the user's tolerance, per colour model.  A change of
-#: 0.01 in a (Cb/Y, Cr/Y) ratio and of 0.004 in (u', v') are about equally
-#: visible on mid-grey colours (CIEDE2000 about 1; docs/compressor.md).
-UNIT = {"ycbcr-ratio": 1.0, "luv-ratio": 0.4}
+#: Chroma units per unit of the user's tolerance, per colour model, so that one
+#: tolerance means about the same CIEDE2000 in both.  Measured with
+#: ``bench/chroma_unit.py`` (docs/compressor.md, "Quality"): a shift of 0.01 in
+#: a (Cb/Y, Cr/Y) ratio gives ΔE00 0.64-0.74 on mid-grey and on the materials'
+#: colours, one of 0.004 in (u', v') 1.8-2.4 (the value 0.4 used until
+#: 2026-12-15 let HDR chroma err three times as visibly); 0.13 evens them.
+UNIT = {"ycbcr-ratio": 1.0, "luv-ratio": 0.13}
 
 
 class ChromaCandidates:
