@@ -120,7 +120,7 @@ def test06_options():
     t = thresholds_for(0.9, {2: 0.5, "chroma": 0.1})
     assert t[2] == 0.5 and t["chroma"] == 0.1 and t[1] == t[3] == t[4] == 0.9
     # the chroma tolerance moves with the quality, within its bounds
-    assert thresholds_for(0.9)["chroma"] == pytest.approx(0.02)
+    assert thresholds_for(0.9)["chroma"] == pytest.approx(0.015) and thresholds_for(0.8)["chroma"] == pytest.approx(0.03)
     assert thresholds_for(1.0)["chroma"] == 0.005 and thresholds_for(0.1)["chroma"] == 0.05
     assert parse_threshold("chroma=0.01") == ("chroma", 0.01) and parse_threshold("3=0.9") == (3, 0.9)
     assert parse_scheme("3d") == 3

@@ -15,9 +15,15 @@ looser ones below would break the promise at every level.
 
 The chroma tolerance is a luminance-weighted RMS of the chroma difference
 (:mod:`compressor.vq.chroma`), in units of the LDR model's ratios: 0.01 is
-about one CIEDE2000 unit for a colour shifted by it everywhere.  It grows
-with ``1 - quality`` but far slower than the luminance's freedom: on the
-renders, chroma at 0.02 costs a tenth of what luminance costs in ΔE.
+about 0.7 CIEDE2000 for a colour shifted by it everywhere
+(``bench/chroma_unit.py``).  It grows with ``1 - quality``, at
+:data:`CHROMA_PER_Q`, chosen on the renders of the 64 x 64 wool
+(``bench/calibrate.py``, docs/compressor.md "The default quality"): at
+q 0.9 a tolerance of 0.01 gave C.R.4 1:14.4 at mean ΔE00 0.71, 0.015 1:26.0
+at 0.78 and 0.02 1:35.3 at 1.06.  The material's own chroma noise (about
+0.013 per sample) makes two noisy copies of one node differ by about 0.019,
+so below that little chroma is shared and above it colour starts to drift:
+0.015 at the default quality is the largest that stayed faithful.
 """
 from __future__ import annotations
 
@@ -26,7 +32,7 @@ from ..errors import ConfigError
 #: Default user quality.
 DEFAULT_QUALITY = 0.9
 #: Chroma tolerance per unit of (1 - quality), and its bounds.
-CHROMA_PER_Q = 0.2
+CHROMA_PER_Q = 0.15
 CHROMA_MIN, CHROMA_MAX = 0.005, 0.05
 #: Default candidates proposed by the search index per node before exact scoring (0: exhaustive).
 DEFAULT_PRESELECT = 16
