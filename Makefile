@@ -7,8 +7,9 @@ STAMP  := $(VENV)/.installed
 
 .PHONY: demo test venv clean bench
 
-# The stamp depends on pyproject.toml, so a changed dependency list re-installs.
-$(STAMP): pyproject.toml
+# The stamp depends on the packaging files, so a changed dependency list (or the
+# interpreter-start hook of setup.py, packaging/*.pth) re-installs.
+$(STAMP): pyproject.toml setup.py packaging/mitsuba_btf_llvm.pth
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
 	$(BIN)/python -m pip install -q -e '.[test]'

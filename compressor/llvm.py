@@ -2,9 +2,17 @@
 
 Dr.Jit loads libLLVM lazily, the first time an LLVM variant is used, from the
 path in ``DRJIT_LIBLLVM_PATH``.  The system LLVM on Debian (14/15) makes Dr.Jit
-1.5 abort ("Cannot select fminimum"), so the package wires the pip-installed
-library once, on import, before anything imports ``drjit``.  A path the user
-has already set wins.
+1.5 abort ("Cannot select fminimum").  :func:`configure` sets the variable to
+the pip-installed library, and it runs
+
+* at interpreter start: the installed ``mitsuba_btf_llvm.pth``
+  (``packaging/``, put into site-packages by ``setup.py`` for wheel and
+  editable installs alike) imports this module, so any import order works,
+  ``import mitsuba; mi.set_variant("llvm_ad_rgb")`` first included;
+* again on ``import compressor`` (a no-op then), for a checkout used without
+  installing it (``PYTHONPATH``).
+
+A path the user has already set wins (the ``.pth`` does nothing then).
 """
 from __future__ import annotations
 
@@ -37,9 +45,5 @@ def configure() -> str | None:
         return current
     path = find_libllvm()
     if path is not None:
-        if "drjit" in sys.modules:
-            # Too late for this process only if the LLVM backend is already
-            # initialised; setting the variable is still harmless.
-            pass
         os.environ[ENV_VAR] = path
     return path
