@@ -85,6 +85,9 @@ class MLVQ:
         Levels ``scheme+1..4`` with scales; level ``scheme+1`` indexes ``M``.
     metadata : dict
         Quality, thresholds, provenance.
+    mip : list of compressor.mip.MipLevel
+        Coarser levels of a mip pyramid (texel tables into the same codebooks,
+        see :mod:`compressor.mip`); empty when the material has none.
     """
 
     scheme: int
@@ -101,6 +104,7 @@ class MLVQ:
     M: np.ndarray
     upper: dict
     metadata: dict = field(default_factory=dict)
+    mip: list = field(default_factory=list)
 
     @property
     def n_texels(self) -> int:

@@ -39,6 +39,7 @@ import numpy as np
 
 from . import colour
 from . import huffman as hc
+from . import mip
 from . import parameterization as param
 from .atomic import atomic_open
 from .codebooks import DIMS, SCHEMES, MLVQ, Level
@@ -49,6 +50,10 @@ from .quantize import LogQuantizer, entry_quantizer, index_bits, scale_bits, tex
 
 MAGIC = b"MLVQ"
 VERSION = 1
+#: Version of files with a mip section (version 1 plus the optional block of :func:`_mip_header`).
+MIP_VERSION = 2
+#: Versions this reader understands.
+VERSIONS = (VERSION, MIP_VERSION)
 #: Largest header accepted, so a corrupt length cannot make the reader allocate gigabytes.
 MAX_HEADER = 16 << 20
 #: Section encodings.
@@ -192,6 +197,7 @@ def quantize_mlvq(m: MLVQ) -> MLVQ:
         texel_index=np.asarray(m.texel_index, dtype=np.uint32),
         M=np.asarray(m.M, dtype=np.uint32),
         metadata=dict(m.metadata),
+        mip=_quantize_mip(m),
     )
 
 
@@ -254,6 +260,7 @@ def write_mlvq(path, m: MLVQ, *, huffman: bool = True, delta: bool = True) -> di
     """
     m.validate()
     _check_values(m)
+    mip.validate(m)
     q = quantizers(m)
     sizes = m.codebook_sizes()
     streams = _streams(m)
@@ -284,9 +291,14 @@ def write_mlvq(path, m: MLVQ, *, huffman: bool = True, delta: bool = True) -> di
         "sections": sections,
         "metadata": m.metadata,
     }
+    if m.mip:
+        header["mip"], mip_payloads = _mip_header(m, offset, huffman, delta)
+        payloads += mip_payloads
+        sections = sections + header["mip"]["sections"]
+        offset += sum(len(p) for p in mip_payloads)
     raw = json.dumps(header, separators=(",", ":"), default=_json_default).encode()
     with atomic_open(path) as f:
-        f.write(pack_prefix(MAGIC, VERSION, raw))
+        f.write(pack_prefix(MAGIC, MIP_VERSION if m.mip else VERSION, raw))
         f.write(raw)
         for data in payloads:
             f.write(data)
@@ -352,8 +364,8 @@ def read_header(path) -> tuple[dict, int, bytes]:
         except ValueError:
             h = None
     param_found = h.get("parameterization") if isinstance(h, dict) else None
-    understood = f"version {VERSION} with parameterization {GRID_NAME!r}"
-    if version != VERSION:
+    understood = f"version {' or '.join(map(str, VERSIONS))} with parameterization {GRID_NAME!r}"
+    if version not in VERSIONS:
         raise BTFFormatError(path, "version", understood,
                              f"version {version} with parameterization {param_found!r}")
     if reserved != 0:
@@ -370,6 +382,9 @@ def read_header(path) -> tuple[dict, int, bytes]:
         raise BTFFormatError(path, "header.parameterization", understood,
                              f"version {version} with parameterization {param_found!r}, "
                              f"grid {h.get('grid_shape')!r}"[:200])
+    if (version == MIP_VERSION) != ("mip" in h):
+        raise BTFFormatError(path, "header.mip", f"a mip section exactly in version {MIP_VERSION} files",
+                             f"version {version} {'with' if 'mip' in h else 'without'} one")
     return h, PREFIX.size + hlen, blob
 
 
@@ -463,7 +478,8 @@ def read_mlvq(path) -> MLVQ:
     """
     path = os.fspath(path)
     h, data_start, blob = read_header(path)
-    secs = _validate_sections(path, h, data_start, len(blob))
+    mip_bytes = _mip_declared_bytes(path, h)
+    secs = _validate_sections(path, h, data_start, len(blob) - mip_bytes)
     hdr, scheme = h["hdr"], h["scheme"]
     q = {"entry": _quantizer(path, h, "entry", hdr), "texel": _quantizer(path, h, "texel", hdr)}
     if q["entry"] != entry_quantizer(hdr):
@@ -506,6 +522,8 @@ def read_mlvq(path) -> MLVQ:
         metadata=h.get("metadata", {}),
     )
     m.validate(path)
+    if "mip" in h:
+        m.mip = _read_mip(path, h, m, view[data_start:], len(blob) - data_start - mip_bytes)
     return m
 
 
@@ -528,15 +546,15 @@ def describe(path) -> dict:
     path = os.fspath(path)
     m = read_mlvq(path)
     h, data_start, blob = read_header(path)
-    secs = {s["name"]: s for s in h["sections"]}
+    secs = {s["name"]: s for s in h["sections"] + (h["mip"]["sections"] if "mip" in h else [])}
     # "stored" counts each index stream's payload after its mode byte, as huffman.plan does.
-    coded = {n: s["bytes"] - 1 for n, s in secs.items() if s["encoding"] == INDEX}
+    coded = {n: s["bytes"] - 1 for n, s in secs.items() if s["encoding"] == INDEX and not n.startswith("mip")}
     rep = size_report(m, stored_bytes=coded)
     return {
         "file": path,
         "file_bytes": len(blob),
         "header_bytes": data_start,
-        "format_version": VERSION,
+        "format_version": MIP_VERSION if m.mip else VERSION,
         "parameterization": h["parameterization"],
         "scheme": m.scheme,
         "hdr": m.hdr,
@@ -549,6 +567,8 @@ def describe(path) -> dict:
         "sizes": rep,
         "ratio_file": rep["raw_bytes"] / len(blob),
         "metadata": m.metadata,
+        "mip": [[L.height, L.width] for L in m.mip],
+        "mip_bytes": sum(s["bytes"] for s in h["mip"]["sections"]) if "mip" in h else 0,
     }
 
 
@@ -564,9 +584,136 @@ def format_description(d: dict) -> str:
         f"C.R.4 {s['cr4_bytes']:,} B = 1:{s['cr4']:.1f} | HC {s['hc_bytes']:,} B = 1:{s['hc']:.1f} | "
         f"stored {s['stored_bytes']:,} B = 1:{s['stored']:.1f}",
         f"  file {d['file_bytes']:,} B (header {d['header_bytes']:,} B) = 1:{d['ratio_file']:.1f}",
+    ]
+    if d.get("mip"):
+        lines.append(f"  mip levels: {len(d['mip'])} ({', '.join(f'{h} x {w}' for h, w in d['mip'])}), "
+                     f"{d['mip_bytes']:,} B of texel tables")
+    lines += [
         "  sections:",
     ]
     for n, sec in d["sections"].items():
         mode = f" ({sec['mode']})" if "mode" in sec else ""
         lines.append(f"    {n:<14} {sec['bytes']:>12,} B  {sec['encoding']}{mode}")
     return "\n".join(lines)
+
+
+# ------------------------------------------------------------------ mip section (version 2)
+# One block, kept apart from the base format: a version-2 file is a version-1
+# file whose header adds "mip" = {"levels": [[h, w], ...], "quantizer": {...},
+# "sections": [...]} and whose payload ends with the mip sections, two per
+# level (``mip<k>.index``: texel indices into the top codebook, an index
+# stream; ``mip<k>.scale``: texel scales, codes of the block's own texel
+# quantizer).  Offsets continue after the base sections.  docs/format.md.
+
+def _mip_quantizer(levels, hdr: bool) -> LogQuantizer:
+    """The texel quantizer of the mip levels (their own range: a coarse texel can be darker than any fine one)."""
+    return texel_quantizer(np.concatenate([np.asarray(L.texel_scale).ravel() for L in levels]), hdr)
+
+
+def _quantize_mip(m: MLVQ) -> list:
+    if not m.mip:
+        return []
+    q = _mip_quantizer(m.mip, m.hdr)
+    return [mip.MipLevel(L.height, L.width, np.asarray(L.texel_index, np.uint32).copy(),
+                         q.roundtrip(L.texel_scale)) for L in m.mip]
+
+
+def _mip_specs(levels: list, alphabet: int) -> list:
+    """``(name, encoding, count, alphabet)`` of the mip sections of ``levels`` ``[(h, w)]``."""
+    out = []
+    for k, (h, w) in enumerate(levels, start=1):
+        out += [(f"mip{k}.index", INDEX, h * w, alphabet), (f"mip{k}.scale", CODES, h * w, None)]
+    return out
+
+
+def _mip_header(m: MLVQ, offset: int, huff: bool, delta: bool):
+    """The header's ``mip`` block and the payloads of its sections (written after the base sections)."""
+    q = _mip_quantizer(m.mip, m.hdr)
+    alphabet = mip.top_codebook_size(m)
+    sections, payloads = [], []
+    for name, enc, count, a in _mip_specs([(L.height, L.width) for L in m.mip], alphabet):
+        L = m.mip[int(name[3:].split(".")[0]) - 1]
+        values = np.asarray(L.texel_index if enc == INDEX else L.texel_scale).ravel()
+        data = _payload("texels.scale" if enc == CODES else name, enc, values, a, {"texel": q}, huff, delta)
+        entry = {"name": name, "encoding": enc, "count": int(count), "offset": offset,
+                 "bytes": len(data), "crc32": zlib.crc32(data)}
+        if enc == INDEX:
+            entry["alphabet"] = int(a)
+            entry["mode"] = hc.MODE_NAMES[data[0]]
+        sections.append(entry)
+        payloads.append(data)
+        offset += len(data)
+    block = {"levels": [[L.height, L.width] for L in m.mip], "quantizer": _q_json(q), "sections": sections}
+    return block, payloads
+
+
+def _mip_declared_bytes(path, h: dict) -> int:
+    """Bytes the header's mip sections claim (0 without a mip block), checked to be non-negative integers."""
+    if "mip" not in h:
+        return 0
+    b = h["mip"]
+    if not isinstance(b, dict) or not isinstance(b.get("sections"), list):
+        raise BTFFormatError(path, "header.mip", "an object {levels, quantizer, sections}", repr(b)[:80])
+    total = 0
+    for s in b["sections"]:
+        if not isinstance(s, dict):
+            raise BTFFormatError(path, "header.mip.sections", "objects", repr(s)[:60])
+        total += _int(path, s, "bytes")
+    return total
+
+
+def _read_mip(path, h: dict, m: MLVQ, data, base_bytes: int) -> list:
+    """Validate the header's mip block against ``m`` and decode its sections (``data``: the payload)."""
+    b = h["mip"]
+    want = mip.level_sizes(m.height, m.width)[1:]
+    levels = b.get("levels")
+    ok = (isinstance(levels, list) and 0 < len(levels) <= len(want)
+          and all(isinstance(x, list) and x == list(s) for x, s in zip(levels, want)))
+    if not ok:
+        raise BTFFormatError(path, "header.mip.levels",
+                             f"1 to {len(want)} sizes {[list(s) for s in want]} for {m.height} x {m.width} texels "
+                             "(each half of the level above, rounded up)", repr(levels)[:120])
+    try:
+        q = _quantizer(path, {"quantizers": {"mip": b.get("quantizer")}}, "mip", m.hdr)
+    except BTFFormatError as e:
+        raise BTFFormatError(path, e.field.replace("header.quantizers.mip", "header.mip.quantizer"),
+                             e.expected, e.found) from None
+    specs = _mip_specs([tuple(x) for x in levels], mip.top_codebook_size(m))
+    secs = b["sections"]
+    if len(secs) != len(specs):
+        raise BTFFormatError(path, "header.mip.sections", f"{len(specs)} sections for {len(levels)} levels",
+                             str(len(secs)))
+    offset, arrays = base_bytes, {}
+    for s, (name, enc, count, alphabet) in zip(secs, specs):
+        f = f"section {name}"
+        if s.get("name") != name:
+            raise BTFFormatError(path, "header.mip.sections", f"section {name!r} here", repr(s.get("name"))[:60])
+        if s.get("encoding") != enc:
+            raise BTFFormatError(path, f"{f}.encoding", repr(enc), repr(s.get("encoding"))[:40])
+        if s.get("count") != count:
+            raise BTFFormatError(path, f"{f}.count", f"{count} (from the level size)", repr(s.get("count"))[:40])
+        if s.get("offset") != offset:
+            raise BTFFormatError(path, f"{f}.offset", f"{offset} (sections back to back)", repr(s.get("offset"))[:40])
+        nbytes, crc = _int(path, s, "bytes"), _int(path, s, "crc32")
+        buf = data[offset:offset + nbytes]
+        offset += nbytes
+        if enc == INDEX:
+            if s.get("alphabet") != alphabet:
+                raise BTFFormatError(path, f"{f}.alphabet", f"{alphabet} (top codebook size)",
+                                     repr(s.get("alphabet"))[:40])
+            if nbytes < 1 or count > 8 * nbytes:
+                raise BTFFormatError(path, f"{f}.bytes", f"at least {max(1, count // 8)} for {count} indices",
+                                     str(nbytes))
+        elif nbytes != count * (2 if q.bits > 8 else 1):
+            raise BTFFormatError(path, f"{f}.bytes", f"{count * (2 if q.bits > 8 else 1)} ({count} codes)", str(nbytes))
+        if zlib.crc32(buf) != crc:
+            raise BTFFormatError(path, f"{f}.crc32", f"{crc:08x}", f"{zlib.crc32(buf):08x}")
+        if enc == INDEX:
+            arrays[name] = hc.decode_stream(buf, count, alphabet, path=path, field=f)
+        else:
+            arrays[name] = q.decode(np.frombuffer(buf, dtype="<u2" if q.bits > 8 else "u1", count=count))
+    out = [mip.MipLevel(hh, ww, np.asarray(arrays[f"mip{k}.index"], np.uint32), arrays[f"mip{k}.scale"])
+           for k, (hh, ww) in enumerate(levels, start=1)]
+    probe = replace(m, mip=out)
+    mip.validate(probe, path)
+    return out

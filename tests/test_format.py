@@ -154,7 +154,7 @@ def test12_bad_magic(tmp_path, good):
 
 def test13_unknown_version_names_version_and_parameterization(tmp_path, good):
     blob = good[1]
-    msg = _refused(tmp_path, blob[:4] + struct.pack("<H", 2) + blob[6:], "version 2", GRID_NAME, "version 1")
+    msg = _refused(tmp_path, blob[:4] + struct.pack("<H", 7) + blob[6:], "version 7", GRID_NAME, "version 1")
     assert msg.count(GRID_NAME) == 2  # what the reader understands and what the file says
 
 

@@ -39,6 +39,9 @@ def register(subparsers) -> None:
     p.add_argument("--checkpoint-every", type=float, default=60.0, metavar="S",
                    help="seconds between checkpoints [60]")
     p.add_argument("--no-huffman", action="store_true", help="write every index stream fixed width (C.R.4)")
+    p.add_argument("--mip", action="store_true",
+                   help="also store mip levels (2 x 2 box-filtered pyramid down to 1 x 1, encoded against the same "
+                        "codebooks; a third more texels to encode) for filtered rendering under minification")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
@@ -89,10 +92,15 @@ def run(args) -> int:
             advice = memory_advice(btf.data.shape[0], btf.data.shape[1], args.jobs, args.bands, total)
             if advice:
                 print(f"mlvq compress: warning: {args.input}: {advice}", file=sys.stderr)
-        m = encoder.compress(btf, scheme=args.scheme, quality=quality, backend=args.backend,
-                             progress=not args.quiet, checkpoint=ckpt, resume=args.resume,
-                             preselect=preselect, thresholds=overrides, checkpoint_every=args.checkpoint_every,
-                             window=window, jobs=args.jobs, bands=args.bands)
+        run_encoder = encoder.compress
+        if args.mip:
+            from .. import mip
+
+            run_encoder = mip.compress
+        m = run_encoder(btf, scheme=args.scheme, quality=quality, backend=args.backend,
+                        progress=not args.quiet, checkpoint=ckpt, resume=args.resume,
+                        preselect=preselect, thresholds=overrides, checkpoint_every=args.checkpoint_every,
+                        window=window, jobs=args.jobs, bands=args.bands)
     m.metadata["source"] = os.path.basename(os.fspath(args.input))
     sizes = write_mlvq(args.output, m, huffman=not args.no_huffman)
     from ..parts import checkpoint_files
@@ -104,6 +112,7 @@ def run(args) -> int:
         from ..sizes import size_report
 
         rep = size_report(m)
-        print(f"{args.output}: scheme {m.scheme}d, {sizes['total']} bytes, C.R.4 1:{rep['cr4']:.0f}, "
+        mip_note = f", {len(m.mip)} mip levels" if m.mip else ""
+        print(f"{args.output}: scheme {m.scheme}d{mip_note}, {sizes['total']} bytes, C.R.4 1:{rep['cr4']:.0f}, "
               f"HC 1:{rep['hc']:.0f}, stored 1:{rep['stored']:.0f}, {m.metadata['time_s']:.1f} s on {m.metadata['device']}")
     return 0
