@@ -4,6 +4,8 @@
 variant and, through a variant callback, for every variant set later
 (Mitsuba's plugin registry is per variant).  See :mod:`mitsuba_btf.bsdf` for
 the parameters, and :mod:`mitsuba_btf.render` to render the bundled scenes.
+:func:`prepare` hands a scene's pixel footprint to its ``btf`` BSDFs (needed
+for mip levels only).
 """
 from __future__ import annotations
 
@@ -12,9 +14,9 @@ import compressor  # noqa: F401  (wires Dr.Jit's LLVM backend before drjit is im
 import mitsuba as mi
 
 from . import bsdf as _bsdf
-from .bsdf import bsdf_class, memory_source, register
+from .bsdf import bsdf_class, memory_source, prepare, register
 
-__all__ = ["register", "bsdf_class", "memory_source"]
+__all__ = ["register", "bsdf_class", "memory_source", "prepare"]
 
 
 def _on_variant_change(old, new):

@@ -19,7 +19,7 @@ def _is_scalar():
     return not dr.is_array_v(mi.Float)
 
 
-def _si(uv, wi):
+def _si(uv, wi, plane=None):
     import drjit as dr
     import mitsuba as mi
 
@@ -27,53 +27,67 @@ def _si(uv, wi):
     si = dr.zeros(mi.SurfaceInteraction3f, n)
     si.uv = mi.Point2f(mi.Float(uv[:, 0]), mi.Float(uv[:, 1]))
     si.wi = mi.Vector3f(*(mi.Float(wi[:, k]) for k in range(3)))
+    if plane is not None:
+        _plane(si, *plane)
     return si
 
 
-def eval_batch(bsdf, uv, wi, wo):
+def _plane(si, t, s):
+    """The local geometry of a plane: normal ``z``, ``dp_du = (s, 0, 0)``, ``dp_dv = (0, s, 0)``, ray length ``t``."""
+    import mitsuba as mi
+
+    si.sh_frame = mi.Frame3f(mi.Vector3f(1, 0, 0), mi.Vector3f(0, 1, 0), mi.Vector3f(0, 0, 1))
+    si.dp_du = mi.Vector3f(s, 0, 0)
+    si.dp_dv = mi.Vector3f(0, s, 0)
+    si.t = t
+
+
+def _call(method, bsdf, uv, wi, wo, plane, width):
+    """``bsdf.<method>(ctx, si, wo)`` on numpy batches, in JIT variants at once, in scalar ones per sample."""
+    import mitsuba as mi
+
+    uv, wi, wo = (np.ascontiguousarray(a, dtype=np.float32) for a in (uv, wi, wo))
+    ctx = mi.BSDFContext()
+    fn = getattr(bsdf, method)
+    if _is_scalar():
+        out = np.zeros((len(uv), width))
+        for k in range(len(uv)):
+            si = mi.SurfaceInteraction3f()
+            si.uv = mi.Point2f(*map(float, uv[k]))
+            si.wi = mi.Vector3f(*map(float, wi[k]))
+            if plane is not None:
+                _plane(si, *map(float, plane))
+            out[k] = np.array(fn(ctx, si, mi.Vector3f(*map(float, wo[k]))), dtype=np.float64).reshape(width)
+        return out if width > 1 else out[:, 0]
+    v = fn(ctx, _si(uv, wi, plane), mi.Vector3f(*(mi.Float(wo[:, k]) for k in range(3))))
+    if width == 1:
+        return np.array(v, dtype=np.float64)
+    return np.stack([np.array(v[k], dtype=np.float64) for k in range(3)], axis=-1)
+
+
+def eval_batch(bsdf, uv, wi, wo, plane=None):
     """``bsdf.eval`` at ``n`` points: ``uv (n, 2)``, local ``wi, wo (n, 3)`` -> ``(n, 3)`` float64.
 
     Parameters
     ----------
     bsdf : mi.BSDF
     uv, wi, wo : array_like
+    plane : (t, s), optional
+        Give the points the geometry of a plane seen from distance ``t``
+        (``dp_du = (s, 0, 0)``, ``dp_dv = (0, s, 0)``, shading frame = local
+        frame), which the mip level selection reads; without it ``si`` is
+        zero apart from ``uv`` and ``wi`` (no footprint: level 0).
 
     Returns
     -------
     ndarray (n, 3)
     """
-    import mitsuba as mi
-
-    uv, wi, wo = (np.ascontiguousarray(a, dtype=np.float32) for a in (uv, wi, wo))
-    ctx = mi.BSDFContext()
-    if _is_scalar():
-        out = np.zeros((len(uv), 3))
-        for k in range(len(uv)):
-            si = mi.SurfaceInteraction3f()
-            si.uv = mi.Point2f(*map(float, uv[k]))
-            si.wi = mi.Vector3f(*map(float, wi[k]))
-            out[k] = np.array(bsdf.eval(ctx, si, mi.Vector3f(*map(float, wo[k]))), dtype=np.float64).reshape(3)
-        return out
-    v = bsdf.eval(ctx, _si(uv, wi), mi.Vector3f(*(mi.Float(wo[:, k]) for k in range(3))))
-    return np.stack([np.array(v[k], dtype=np.float64) for k in range(3)], axis=-1)
+    return _call("eval", bsdf, uv, wi, wo, plane, 3)
 
 
-def pdf_batch(bsdf, uv, wi, wo):
+def pdf_batch(bsdf, uv, wi, wo, plane=None):
     """``bsdf.pdf`` at ``n`` points -> ``(n,)`` float64 (see :func:`eval_batch`)."""
-    import mitsuba as mi
-
-    uv, wi, wo = (np.ascontiguousarray(a, dtype=np.float32) for a in (uv, wi, wo))
-    ctx = mi.BSDFContext()
-    if _is_scalar():
-        out = np.zeros(len(uv))
-        for k in range(len(uv)):
-            si = mi.SurfaceInteraction3f()
-            si.uv = mi.Point2f(*map(float, uv[k]))
-            si.wi = mi.Vector3f(*map(float, wi[k]))
-            out[k] = float(bsdf.pdf(ctx, si, mi.Vector3f(*map(float, wo[k]))))
-        return out
-    p = bsdf.pdf(ctx, _si(uv, wi), mi.Vector3f(*(mi.Float(wo[:, k]) for k in range(3))))
-    return np.array(p, dtype=np.float64)
+    return _call("pdf", bsdf, uv, wi, wo, plane, 1)
 
 
 def texel_centres(texels, height, width):

@@ -24,13 +24,30 @@ BTF (:monosp:`btf`)
  * - scale
    - |float|
    - Multiplies every value (default: 1).
+ * - filter_type
+   - |string|
+   - Spatial filter, Mitsuba's names as for ``bitmap``: ``bilinear`` (default:
+     the four texels around the point, weighted, each decoded through the
+     codebook chain; wraps at the tile edge) or ``nearest`` (one texel).
+ * - mipmap
+   - |bool|
+   - Use mip levels under minification, blending the two levels around the
+     pixel's footprint (trilinear with ``bilinear``).  Default: the file's own
+     levels when it has them (``mlvq compress --mip``).  ``true`` on a
+     resampled ``.btfc`` builds a pyramid at load (the compressor's box
+     filter); ``false`` reads level 0 only.  The footprint needs the sensor:
+     :func:`mitsuba_btf.prepare` (called by :mod:`mitsuba_btf.render`).
 
 The BSDF decodes the BTF ``B(x, view, light)`` of its file at the surface
 point.  ``view`` is ``si.wi`` and ``light`` is ``wo``, both in the local
 shading frame (``z`` = normal, ``x`` = the texture's ``u`` direction).
 
-* Texel: nearest, wrapping: ``x = floor(frac(u') W)``, ``y = floor(frac(v') H)``
-  (row ``y``, column ``x`` of the container).
+* Texels: :mod:`mitsuba_btf.filtering` (the one place that decides which
+  texels a lookup reads, for ``eval``, ``sample`` and ``pdf`` alike).
+  ``nearest``: ``x = floor(frac(u') W)``, ``y = floor(frac(v') H)`` (row ``y``,
+  column ``x`` of the container); ``bilinear``: the four texels around
+  ``(frac(u') W - 1/2, frac(v') H - 1/2)``, wrapping; with mip levels, the
+  same on the two levels around ``log2`` of the footprint, blended.
 * Directions: linear interpolation over the 16 x 7 x 11 x 11
   ``(phi_v, theta_v, alpha, sin beta)`` grid of
   :mod:`compressor.parameterization`: ``phi_v`` periodic, ``theta_v`` clamped
@@ -44,7 +61,8 @@ shading frame (``z`` = normal, ``x`` = the texture's ``u`` direction).
   unchanged, which is what Mitsuba expects of ``eval`` (BSDF times cosine).
   Directions below the horizon (``wi.z <= 0`` or ``wo.z <= 0``) give zero.
 * Sampling: ``sample`` draws ``wo`` from the stored PDF chain with the view
-  fixed (view corner by luminance, then ``alpha`` from the level-2 scales,
+  fixed (texel tap and view corner by weight times luminance, then ``alpha``
+  from the level-2 scales,
   then ``sin beta`` from the level-1 vector, piecewise-linear CDFs; see
   :mod:`mitsuba_btf.sampling`); ``pdf`` is the exact density of that sampler.
 
@@ -79,7 +97,7 @@ import numpy as np
 
 from compressor.errors import BTFFormatError, ConfigError
 
-from . import decode, sampling, tables
+from . import decode, filtering, sampling, tables
 
 _DOC = __doc__
 
@@ -89,13 +107,17 @@ _MEMORY: dict = {}
 _KEYS = itertools.count()
 
 
-def _load_tables(filename):
+def _load_tables(filename, mipmap=None):
     if filename.startswith("memory:"):
         key = filename[len("memory:"):]
         if key not in _MEMORY:
             raise ConfigError(f"btf: no in-memory BTF registered as {filename!r}")
-        return _MEMORY[key]
-    return tables.load(filename)
+        host = _MEMORY[key]
+        if mipmap and isinstance(host, tables.DenseTables) and len(host.levels) == 1:
+            raise ConfigError(f"btf: {filename}: mipmap=true on an in-memory BTF needs "
+                              "memory_source(btf, mipmap=True)")
+        return host
+    return tables.load(filename, mipmap)
 
 
 def _uv_matrix(props):
@@ -118,7 +140,12 @@ def _define(base):
             if "filename" not in props:
                 raise ConfigError("btf: the parameter 'filename' (a .mlvq or resampled .btfc file) is required")
             filename = str(props.get("filename"))
-            host = _load_tables(filename)
+            filter_type = str(props.get("filter_type", "bilinear"))
+            if filter_type not in filtering.FILTERS:
+                raise ConfigError(f"btf: filter_type must be {' or '.join(map(repr, filtering.FILTERS))}, "
+                                  f"not {filter_type!r}")
+            mipmap = bool(props.get("mipmap")) if "mipmap" in props else None
+            host = _load_tables(filename, mipmap)
             uv = [[float(x) for x in row] for row in _uv_matrix(props)]  # Python floats: plain arithmetic
             scale = float(props.get("scale", 1.0))
             t = decode.device_tables(host)
@@ -129,19 +156,45 @@ def _define(base):
                 # The device arrays are copies: a 256 x 256 reference container is gigabytes.
                 self.host.release()
             self.uv, self.scale = uv, scale
+            self.filter_type = filter_type
+            self.levels = list(host.levels) if mipmap is not False else host.levels[:1]
+            #: A pixel spans ``pixel_offset + t * pixel_angle`` across a ray (set by :meth:`set_pixel_footprint`).
+            self.pixel_angle, self.pixel_offset = 0.0, 0.0
+            self._warned = False
+            if mipmap and len(self.levels) == 1:
+                mi.Log(mi.LogLevel.Warn, f"btf: {filename} has no mip levels (write it with `mlvq compress --mip`); "
+                                         "rendering level 0 only")
             flags = mi.BSDFFlags.GlossyReflection | mi.BSDFFlags.FrontSide
             self.m_components = [flags]
             self.m_flags = flags
 
+        def set_pixel_footprint(self, angle, offset=0.0):
+            """A pixel spans ``offset + t * angle`` across a ray at distance ``t`` (for the mip level)."""
+            self.pixel_angle, self.pixel_offset = float(angle), float(offset)
+
         # ------------------------------------------------------------ helpers
-        def _texel(self, si):
+        def _taps(self, si, active):
+            """The filter's ``[(texel, weight)]`` at ``si``: the one decision eval, sample and pdf share."""
             a = self.uv
             u = si.uv.x * a[0][0] + si.uv.y * a[0][1] + a[0][2]
             v = si.uv.x * a[1][0] + si.uv.y * a[1][1] + a[1][2]
-            return decode.texel_index((u, v), self.host.height, self.host.width)
+            lod = None
+            if len(self.levels) > 1:
+                if not (self.pixel_angle or self.pixel_offset) and not self._warned:
+                    self._warned = True
+                    mi.Log(mi.LogLevel.Warn,
+                           f"btf: {self.filename} has {len(self.levels) - 1} mip levels but no pixel footprint is "
+                           "known (call mitsuba_btf.prepare(scene)); a level above 0 is chosen only where the "
+                           "integrator provides ray differentials (Mitsuba's path and direct do not)")
+                f = filtering.footprint(si, a, self.host.height, self.host.width, self.pixel_angle, self.pixel_offset)
+                lod = filtering.lod_of(f)
+            return filtering.taps((u, v), self.levels, self.filter_type, lod, active)
 
-        def _eval(self, texel, axes, active):
-            r, g, b = decode.interpolate(self.fetchers[0], self.t, texel, axes, active)
+        def _eval(self, taps, axes, active):
+            r = g = b = 0.0
+            for texel, w in taps:
+                cr, cg, cb = decode.interpolate(self.fetchers[0], self.t, texel, axes, active & (w > 0.0))
+                r, g, b = r + w * cr, g + w * cg, b + w * cb
             return mi.Color3f(r, g, b) * self.scale
 
         @staticmethod
@@ -154,8 +207,8 @@ def _define(base):
                 return mi.Color3f(0.0)
             wi = si.wi
             active = active & (wi.z > 0.0) & (wo.z > 0.0)
-            texel = self._texel(si)
-            value = self._eval(texel, decode.grid_axes(wi, wo), active)
+            taps = self._taps(si, active)
+            value = self._eval(taps, decode.grid_axes(wi, wo), active)
             return dr.select(active, value, mi.Color3f(0.0))
 
         def pdf(self, ctx, si, wo, active=True):
@@ -163,19 +216,19 @@ def _define(base):
                 return mi.Float(0.0)
             wi = si.wi
             active = active & (wi.z > 0.0) & (wo.z > 0.0)
-            texel = self._texel(si)
+            taps = self._taps(si, active)
             axes = decode.grid_axes(wi, wo)
-            return sampling.pdf(self.fetchers, self.t, texel, wi, wo, axes, active)
+            return sampling.pdf(self.fetchers, self.t, taps, wi, wo, axes, active)
 
         def eval_pdf(self, ctx, si, wo, active=True):
             if not self._enabled(ctx):
                 return mi.Color3f(0.0), mi.Float(0.0)
             wi = si.wi
             active = active & (wi.z > 0.0) & (wo.z > 0.0)
-            texel = self._texel(si)
+            taps = self._taps(si, active)
             axes = decode.grid_axes(wi, wo)
-            value = dr.select(active, self._eval(texel, axes, active), mi.Color3f(0.0))
-            return value, sampling.pdf(self.fetchers, self.t, texel, wi, wo, axes, active)
+            value = dr.select(active, self._eval(taps, axes, active), mi.Color3f(0.0))
+            return value, sampling.pdf(self.fetchers, self.t, taps, wi, wo, axes, active)
 
         def sample(self, ctx, si, sample1, sample2, active=True):
             bs = dr.zeros(mi.BSDFSample3f)
@@ -183,15 +236,15 @@ def _define(base):
                 return bs, mi.Color3f(0.0)
             wi = si.wi
             active = active & (wi.z > 0.0)
-            texel = self._texel(si)
+            taps = self._taps(si, active)
             # The view corners depend on wi only; any light gives the same view axes.
             view_axes = decode.grid_axes(wi, wi)
-            x, y, z = sampling.sample(self.fetchers, self.t, texel, wi, view_axes, sample1, sample2, active)
+            x, y, z = sampling.sample(self.fetchers, self.t, taps, wi, view_axes, sample1, sample2, active)
             wo = mi.Vector3f(x, y, z)
             active = active & (wo.z > 0.0)
             axes = decode.grid_axes(wi, wo)
-            value = self._eval(texel, axes, active)
-            pdf = sampling.pdf(self.fetchers, self.t, texel, wi, wo, axes, active)
+            value = self._eval(taps, axes, active)
+            pdf = sampling.pdf(self.fetchers, self.t, taps, wi, wo, axes, active)
             bs.wo = wo
             bs.pdf = pdf
             bs.eta = 1.0
@@ -211,6 +264,7 @@ def _define(base):
             h = self.host
             extra = f", scheme={h.scheme}" if self.kind == "mlvq" else ""
             return (f"BTFBSDF[filename={self.filename!r}, kind={self.kind}{extra}, texels={h.width}x{h.height}, "
+                    f"filter_type={self.filter_type}, mip_levels={len(self.levels) - 1}, "
                     f"colour_model={h.colour_model}, scale={self.scale}, table_bytes={h.nbytes}]")
 
     BTFBSDF.__name__ = BTFBSDF.__qualname__ = "BTFBSDF"
@@ -251,13 +305,16 @@ def bsdf_class():
     return _CLASSES[mi.variant()]
 
 
-def memory_source(obj) -> str:
+def memory_source(obj, mipmap=False) -> str:
     """Register an in-memory BTF and return the ``filename`` that loads it.
 
     Parameters
     ----------
     obj : compressor.codebooks.MLVQ or compressor.container.BTF
-        MLVQ codebooks or a resampled BTF; validated exactly like a file.
+        MLVQ codebooks (with their ``mip`` levels, if any) or a resampled
+        BTF; validated exactly like a file.
+    mipmap : bool
+        For a BTF: build its mip pyramid (as ``mipmap=true`` does for a ``.btfc``).
 
     Returns
     -------
@@ -275,7 +332,62 @@ def memory_source(obj) -> str:
     if isinstance(obj, codebooks.MLVQ):
         _MEMORY[key] = tables.MLVQTables(obj, path=f"memory:{key}")
     elif isinstance(obj, container.BTF):
-        _MEMORY[key] = tables.DenseTables(obj, path=f"memory:{key}")
+        _MEMORY[key] = tables.DenseTables(obj, path=f"memory:{key}", mipmap=mipmap)
     else:
         raise TypeError(f"memory_source takes an MLVQ or a BTF, not {type(obj).__name__}")
     return f"memory:{key}"
+
+
+def prepare(scene, sensor=0) -> int:
+    """Tell every ``btf`` BSDF of ``scene`` the pixel footprint of its sensor (for the mip level).
+
+    Mitsuba 3's integrators carry no ray differentials to the BSDF, so the
+    plugin estimates a pixel's footprint from the ray length and the
+    sensor's pixel size: the differential rays of the sensor's central pixel
+    give the angle between neighbouring pixels' rays (perspective, thin lens)
+    and the offset of their origins (orthographic).  Only needed for files
+    with mip levels; :func:`mitsuba_btf.render.load_scene` calls it.
+
+    Parameters
+    ----------
+    scene : mi.Scene
+    sensor : int or mi.Sensor
+
+    Returns
+    -------
+    int
+        The number of ``btf`` BSDFs updated.
+    """
+    if isinstance(sensor, int):
+        sensors = scene.sensors()
+        if not sensors:
+            return 0
+        sensor = sensors[sensor]
+    angle, offset = pixel_footprint(sensor)
+    cls = bsdf_class()
+    n = 0
+    for shape in scene.shapes():
+        b = shape.bsdf()
+        if isinstance(b, cls):
+            b.set_pixel_footprint(angle, offset)
+            n += 1
+    return n
+
+
+def pixel_footprint(sensor):
+    """``(angle, offset)`` between the rays of neighbouring pixels at the centre of ``sensor``'s film.
+
+    From :meth:`mi.Sensor.sample_ray_differential` at the centre (the larger
+    of the x and y steps): ``angle`` in radians, ``offset`` in scene units.
+    """
+    ray, _ = sensor.sample_ray_differential(0.0, 0.5, mi.Point2f(0.5, 0.5), mi.Point2f(0.5, 0.5))
+    if not ray.has_differentials:
+        return 0.0, 0.0
+
+    def norm(v):
+        x = dr.norm(v)
+        return float(x[0]) if dr.is_array_v(x) else float(x)
+
+    angle = max(norm(ray.d_x - ray.d), norm(ray.d_y - ray.d))
+    offset = max(norm(ray.o_x - ray.o), norm(ray.o_y - ray.o))
+    return angle, offset

@@ -93,8 +93,10 @@ def load_scene(scene, btf_file, *, light="envmap", spp=16, resolution=(256, 256)
     kw = {k: str(v) for k, v in params.items()}
     bsdf.LAST_ERROR = None
     try:
-        return mi.load_file(path, btf=os.path.abspath(btf_file) if not btf_file.startswith("memory:") else btf_file,
-                            light=light, spp=str(int(spp)), width=str(w), height=str(h), **kw)
+        scene = mi.load_file(path, btf=os.path.abspath(btf_file) if not btf_file.startswith("memory:") else btf_file,
+                             light=light, spp=str(int(spp)), width=str(w), height=str(h), **kw)
+        bsdf.prepare(scene)  # the pixel footprint, for files with mip levels
+        return scene
     except RuntimeError:
         # The plugin keeps the original error: re-raise it whole (the CLI prints one line).
         if bsdf.LAST_ERROR is not None:

@@ -3,8 +3,12 @@
 The MLVQ scale chain is a chain of marginals (mlvq-reference.md section 3), so
 with the view fixed the sampler needs no tables beyond the codebooks:
 
-1. pick one of the four ``(phi_v, theta_v)`` view corners with probability
-   proportional to its bilinear weight times its total luminance;
+1. pick one of the texel taps of the spatial filter
+   (:func:`mitsuba_btf.filtering.taps`: one texel for ``nearest``, four for
+   ``bilinear``, twice as many between two mip levels) and one of the four
+   ``(phi_v, theta_v)`` view corners, the pair with probability proportional
+   to the tap's weight times the corner's bilinear weight times its total
+   luminance;
 2. at that corner, sample ``alpha`` from the piecewise-linear density through the
    11 alpha masses (luminance summed over beta: the level-2 scales times the
    scales above them);
@@ -17,8 +21,9 @@ with the view fixed the sampler needs no tables beyond the codebooks:
 
 The ``(alpha, u)`` map is equal-area, so the density over ``(alpha, u)`` is the
 solid-angle density (no Jacobian).  :func:`pdf` evaluates the mixture over the
-four corners of the same densities, so it is exactly the density of
-:func:`sample`.  A corner, or a row, whose luminance is zero falls back to the
+same (tap, corner) pairs of the same densities, so it is exactly the density
+of :func:`sample`; and since ``eval`` sums the same taps with the same
+weights, the mixture follows the filtered value's luminance.  A corner, or a row, whose luminance is zero falls back to the
 uniform density over its domain, in both functions alike.
 """
 from __future__ import annotations
@@ -94,19 +99,28 @@ def pl_pdf(v, x0: float, dx: float, x):
 
 
 # ---------------------------------------------------------------- the mixture
-def _view_corners(fetchers, t, texel, axes, active):
-    """The four view corners: (handle, probability numerator), and their sum."""
+def _view_corners(fetchers, t, taps, axes, active):
+    """The (tap, view corner) pairs: their handles and selection probabilities.
+
+    ``taps`` is ``[(texel, weight)]`` from :func:`mitsuba_btf.filtering.taps`.
+    A tap of zero weight gets probability zero and reads nothing (masked gathers).
+    """
     view = fetchers[1]
     ip0, ip1, wp = axes[4]
     it0, it1, wt = axes[3]
     out = []
-    for ip, w_p in ((ip0, 1.0 - wp), (ip1, wp)):
-        for it, w_t in ((it0, 1.0 - wt), (it1, wt)):
-            handle = view(t, texel, ip, it, active)
-            out.append((handle, w_p * w_t, w_p * w_t * handle[1]))
-    q_sum = out[0][2] + out[1][2] + out[2][2] + out[3][2]
+    for texel, w_tap in taps:
+        on = active & (w_tap > 0.0)
+        for ip, w_p in ((ip0, 1.0 - wp), (ip1, wp)):
+            for it, w_t in ((it0, 1.0 - wt), (it1, wt)):
+                handle = view(t, texel, ip, it, on)
+                w = w_tap * w_p * w_t
+                out.append((handle, w, w * handle[1]))
+    q_sum = 0.0
+    for _, _, q in out:
+        q_sum = q_sum + q
     use_lum = q_sum > 0.0
-    # Fallback when the four corners are all black: the bilinear weights alone.
+    # Fallback when every pair is black: the filter and bilinear weights alone.
     probs = [dr.select(use_lum, q / dr.select(use_lum, q_sum, 1.0), w) for _, w, q in out]
     return [h for h, _, _ in out], probs
 
@@ -122,19 +136,22 @@ def _corner_density(fetchers, t, handle, alpha, u, active):
     return g * pl_pdf(row, -1.0, param.D_U, u)
 
 
-def pdf(fetchers, t, texel, wi, wo, axes, active=True):
-    """Solid-angle density of :func:`sample` at light direction ``wo`` (zero below the horizon)."""
+def pdf(fetchers, t, taps, wi, wo, axes, active=True):
+    """Solid-angle density of :func:`sample` at light direction ``wo`` (zero below the horizon).
+
+    ``taps``: the filter's ``[(texel, weight)]`` (:func:`mitsuba_btf.filtering.taps`).
+    """
     xp = param.drjit_ops()
     _, _, alpha, u = param.view_light_to_angles((wi.x, wi.y, wi.z), (wo.x, wo.y, wo.z), xp)
-    handles, probs = _view_corners(fetchers, t, texel, axes, active)
+    handles, probs = _view_corners(fetchers, t, taps, axes, active)
     p = 0.0
     for h, q in zip(handles, probs):
-        p = p + q * _corner_density(fetchers, t, h, alpha, u, active)
+        p = p + q * _corner_density(fetchers, t, h, alpha, u, active & (q > 0.0))
     return dr.select(active & (wi.z > 0.0) & (wo.z > 0.0), p, 0.0)
 
 
-def sample(fetchers, t, texel, wi, axes, sample1, sample2, active=True):
-    """Draw a light direction for view ``wi``.
+def sample(fetchers, t, taps, wi, axes, sample1, sample2, active=True):
+    """Draw a light direction for view ``wi`` (``taps`` as in :func:`pdf`).
 
     Returns
     -------
@@ -142,8 +159,8 @@ def sample(fetchers, t, texel, wi, axes, sample1, sample2, active=True):
         Local light direction (always on or above the horizon).
     """
     _, _, alpha_masses, beta_row = fetchers
-    handles, probs = _view_corners(fetchers, t, texel, axes, active)
-    # Choose the corner with sample1 (cumulative search over four entries).
+    handles, probs = _view_corners(fetchers, t, taps, axes, active)
+    # Choose the (tap, corner) pair with sample1 (cumulative search).
     idx, s = handles[0]
     acc = probs[0]
     for h, q in zip(handles[1:], probs[1:]):

@@ -22,7 +22,7 @@ import os
 
 import numpy as np
 
-from compressor import codebooks, colour, container
+from compressor import codebooks, colour, container, mip
 from compressor import parameterization as param
 from compressor.errors import BTFFormatError
 
@@ -48,6 +48,8 @@ class _Tables:
         self.hdr = bool(hdr)
         self.colour_model = model
         self.host = {}
+        #: ``[(offset, height, width)]`` of every texel level in the texel tables, level 0 first.
+        self.levels = [(0, self.height, self.width)]
 
     @property
     def nbytes(self) -> int:
@@ -88,11 +90,12 @@ class MLVQTables(_Tables):
 
     kind = "mlvq"
 
-    def __init__(self, m: codebooks.MLVQ, path=None):
+    def __init__(self, m: codebooks.MLVQ, path=None, mipmap=True):
         _check_grid_name(path, m.metadata.get("parameterization") if isinstance(m.metadata, dict) else None)
         if m.colour_model not in colour.MODELS:
             raise BTFFormatError(path, "colour_model", " or ".join(colour.MODELS), repr(m.colour_model))
         m.validate(path)
+        mip.validate(m, path)
         if m.lum_values.ndim != 2 or m.lum_values.shape[1] != param.N_BETA:
             raise BTFFormatError(path, "P1", f"shape (n, {param.N_BETA})", f"shape {m.lum_values.shape}")
         if m.chroma_points.ndim != 2 or m.chroma_points.shape[1] != 2:
@@ -108,8 +111,15 @@ class MLVQTables(_Tables):
         f32 = lambda a: np.ascontiguousarray(a, dtype=np.float32).reshape(-1)  # noqa: E731
         u32 = lambda a: np.ascontiguousarray(a, dtype=np.uint32).reshape(-1)  # noqa: E731
         h = self.host
-        h["tex_idx"] = u32(m.texel_index)
-        h["tex_scale"] = f32(m.texel_scale)
+        # The mip levels' texel tables follow level 0's in the same arrays (same codebooks).
+        levels = list(m.mip) if mipmap else []
+        h["tex_idx"] = u32(np.concatenate([np.ravel(m.texel_index)] + [np.ravel(L.texel_index) for L in levels]))
+        h["tex_scale"] = f32(np.concatenate([np.ravel(m.texel_scale)] + [np.ravel(L.texel_scale) for L in levels]))
+        offset = m.n_texels
+        for L in levels:
+            self.levels.append((offset, L.height, L.width))
+            offset += L.n_texels
+        self.file_mip_levels = len(m.mip)
         for lv, L in m.upper.items():
             h[f"U{lv}_idx"], h[f"U{lv}_scale"] = u32(L.index), f32(L.scale)
         h["M_lum"], h["M_chr"] = u32(m.M[:, 0]), u32(m.M[:, 1])
@@ -147,7 +157,7 @@ class DenseTables(_Tables):
 
     kind = "resampled"
 
-    def __init__(self, btf: container.BTF, path=None):
+    def __init__(self, btf: container.BTF, path=None, mipmap=False):
         if btf.kind != "resampled":
             raise BTFFormatError(path, "header.kind", "resampled (run `mlvq resample` first)", repr(btf.kind))
         want = (*param.GRID_SHAPE, 3)
@@ -160,32 +170,50 @@ class DenseTables(_Tables):
         dt = np.float16 if np.dtype(btf.data.dtype) == np.float16 else np.float32
         H, W = btf.height, btf.width
         n_view = param.N_PHI_V * param.N_THETA_V
-        rgb = np.empty((H, W, *want), dtype=dt)
-        Y = np.empty((H, W, *param.GRID_SHAPE), dtype=dt)
-        A = np.empty((H, W, *param.GRID_SHAPE[:3]), dtype=np.float32)
         for y in range(H):
-            row = np.asarray(btf.data[y], dtype=np.float32)
-            if not np.all(np.isfinite(row)):
+            if not np.all(np.isfinite(np.asarray(btf.data[y], dtype=np.float32))):
                 raise BTFFormatError(path, "data", "finite values", f"NaN or Inf in texel row {y}")
-            row = np.maximum(row, 0.0)
-            lum, _ = colour.rgb_to_lum_chroma(row, model)
-            rgb[y] = row
-            Y[y] = lum
-            # The sums are taken from the stored (possibly rounded) luminance so that
-            # the sampler's marginals match the rows it samples from.
-            A[y] = Y[y].astype(np.float32).sum(axis=-1, dtype=np.float64)
+        # Level 0 row by row (no float32 copy of a float16 file), then the pyramid's levels if asked for
+        # (compressor.mip: the same box filter the compressor's mip levels come from).
+        sources = [(H, W, btf.data)]
+        if mipmap:
+            for level in mip.pyramid(btf.data):
+                sources.append((level.shape[0], level.shape[1], level))
+        N = sum(h * w for h, w, _ in sources)
+        rgb = np.empty((N, *want), dtype=dt)
+        Y = np.empty((N, *param.GRID_SHAPE), dtype=dt)
+        A = np.empty((N, *param.GRID_SHAPE[:3]), dtype=np.float32)
+        offset = 0
+        for k, (h, w, data) in enumerate(sources):
+            if k:
+                self.levels.append((offset, h, w))
+            for y in range(h):
+                row = np.maximum(np.asarray(data[y], dtype=np.float32), 0.0)
+                lum, _ = colour.rgb_to_lum_chroma(row, model)
+                sl = slice(offset + y * w, offset + (y + 1) * w)
+                rgb[sl] = row
+                Y[sl] = lum
+                # The sums are taken from the stored (possibly rounded) luminance so that
+                # the sampler's marginals match the rows it samples from.
+                A[sl] = Y[sl].astype(np.float32).sum(axis=-1, dtype=np.float64)
+            offset += h * w
+        self.file_mip_levels = 0
         self.host["rgb"] = rgb.reshape(-1)
         self.host["Y"] = Y.reshape(-1)
         self.host["A"] = A.reshape(-1)
-        self.host["V"] = A.reshape(H * W * n_view, param.N_ALPHA).sum(axis=-1, dtype=np.float64).astype(np.float32)
+        self.host["V"] = A.reshape(N * n_view, param.N_ALPHA).sum(axis=-1, dtype=np.float64).astype(np.float32)
 
 
-def load(filename) -> _Tables:
+def load(filename, mipmap=None) -> _Tables:
     """Open a ``.mlvq`` or resampled ``.btfc`` file and validate it.
 
     Parameters
     ----------
     filename : str or os.PathLike
+    mipmap : bool, optional
+        ``None``: the file's own mip levels (a ``.mlvq`` written with
+        ``mlvq compress --mip``; a ``.btfc`` has none).  ``True``: also build
+        a pyramid for a ``.btfc`` at load.  ``False``: level 0 only.
 
     Returns
     -------
@@ -203,7 +231,7 @@ def load(filename) -> _Tables:
     if ext == ".mlvq":
         from compressor import mlvq_format  # the format engineer's reader (no OpenCL)
 
-        return MLVQTables(mlvq_format.read_mlvq(path), path)
+        return MLVQTables(mlvq_format.read_mlvq(path), path, mipmap=mipmap is not False)
     if ext == ".btfc":
-        return DenseTables(container.open_btf(path), path)
+        return DenseTables(container.open_btf(path), path, mipmap=bool(mipmap))
     raise BTFFormatError(path, "file name", "a .mlvq file or a resampled .btfc file", repr(ext or "no extension"))

@@ -7,6 +7,7 @@
     <default name="height" value="256"/>
     <default name="max_depth" value="3"/>
     <default name="light" value="envmap"/>
+    <default name="filter_type" value="bilinear"/>
     <default name="env_rotate" value="0"/>
     <default name="env_scale" value="0.7"/>
     <default name="point_intensity" value="60"/>
@@ -34,6 +35,7 @@
 
     <bsdf type="btf" id="material">
         <string name="filename" value="$btf"/>
+        <string name="filter_type" value="$filter_type"/>
         <transform name="to_uv">
             <scale x="$tile_u" y="$tile_v"/>
         </transform>

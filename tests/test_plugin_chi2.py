@@ -12,6 +12,7 @@ import pytest
 
 from compressor import codebooks, container
 from compressor import parameterization as param
+from plugin_variants import JIT_VARIANT
 
 #: View directions (theta_v, phi_v) in degrees: normal, between grid samples, grazing.
 VIEWS = [(0.0, 0.0), (33.0, 47.0), (62.0, 200.0), (80.0, 300.0)]
@@ -32,7 +33,7 @@ def _source(kind, seed=0):
 def _jit_variant():
     import mitsuba as mi
 
-    mi.set_variant("llvm_ad_rgb")
+    mi.set_variant(JIT_VARIANT)
     import mitsuba_btf  # noqa: F401
     return mi
 
@@ -119,7 +120,7 @@ def test04_chi2_on_a_rendered_material(rendered_wool, kind, view):
                                   btf.height, btf.width, scheme=2)
         src = mitsuba_btf.memory_source(m)
     _run_chi2(src, view, uv=[0.6, 0.1], seed=2)
-    assert mi.variant() == "llvm_ad_rgb"
+    assert mi.variant() == JIT_VARIANT
 
 
 @pytest.mark.parametrize("view", VIEWS, ids=[f"tv{t:.0f}_pv{p:.0f}" for t, p in VIEWS])
@@ -134,3 +135,95 @@ def test03_chi2_on_a_rendered_material_file(view):
         pytest.skip("set MLVQ_CHI2_MATERIAL to a .btfc/.mlvq material file")
     _jit_variant()
     _run_chi2(path, view, uv=[0.3, 0.7], seed=1)
+
+
+# ------------------------------------------------------------------ filtered lookups: the tap mixture
+def _filtered_source(kind, seed=4):
+    """A 4 x 4 analytic material with mip levels: exact MLVQ codebooks, or the tensor with its pyramid."""
+    import mitsuba_btf
+    from compressor import mip
+    from mitsuba_btf import batch
+
+    btf = batch.analytic_btf(4, 4, seed=seed, exponent=12.0)
+    if kind == "resampled":
+        return mitsuba_btf.memory_source(btf, mipmap=True)
+    stacked, sizes, pos = mip.stack(btf.data)
+    return mitsuba_btf.memory_source(mip.split(codebooks.build_exact(stacked, 1, stacked.shape[0], 2), sizes, pos))
+
+
+def _plane_adapter(props, wi, uv, lod, t=1.0, s=1.0):
+    """Mitsuba's BSDFAdapter with the geometry of a plane, so the lookup reads two mip levels (8 taps)."""
+    import drjit as dr
+    import mitsuba as mi
+
+    from mitsuba_btf import batch
+
+    def make(n):
+        b = mi.load_dict(props)
+        # lod = log2(footprint): footprint = t * angle / (s cos theta) * W texels.
+        b.set_pixel_footprint(2.0 ** lod * s * wi[2] / (t * b.host.width))
+        si = dr.zeros(mi.SurfaceInteraction3f, n)
+        si.wi = wi
+        si.uv = uv
+        batch._plane(si, t, s)
+        return b, si
+
+    def sample_func(sample):
+        b, si = make(dr.width(sample))
+        bs, weight = b.sample(mi.BSDFContext(), si, sample[0], mi.Vector2f([sample[1], sample[2]]))
+        w = dr.full(mi.Float, 1.0, dr.width(weight))
+        w[dr.all(weight == 0)] = 0
+        return bs.wo, w
+
+    def pdf_func(wo):
+        b, si = make(dr.width(wo))
+        return b.pdf(mi.BSDFContext(), si, wo)
+
+    return sample_func, pdf_func
+
+
+@pytest.mark.parametrize("kind", ["resampled", "mlvq2"])
+@pytest.mark.parametrize("view", VIEWS[1:3], ids=[f"tv{t:.0f}_pv{p:.0f}" for t, p in VIEWS[1:3]])
+def test05_chi2_of_the_bilinear_mip_mixture(kind, view):
+    """Between mip levels 0 and 1 (lod 0.6) at a point between texel centres: 8 taps, 32 (tap, corner) pairs."""
+    from mitsuba.chi2 import ChiSquareTest, SphericalDomain
+
+    _jit_variant()
+    theta, phi = np.radians(view)
+    wi = [float(v) for v in param.spherical_to_local(theta, phi)]
+    sample_func, pdf_func = _plane_adapter({"type": "btf", "filename": _filtered_source(kind)}, wi,
+                                           uv=[0.33, 0.71], lod=0.6)
+    chi2 = ChiSquareTest(domain=SphericalDomain(), sample_func=sample_func, pdf_func=pdf_func,
+                         sample_dim=3, sample_count=200_000, res=48, ires=8, seed=3)
+    assert chi2.run(), chi2.messages
+
+
+def test06_filtered_sample_weight_is_eval_over_pdf():
+    mi = _jit_variant()
+    import drjit as dr
+
+    from mitsuba_btf import batch
+
+    b = mi.load_dict({"type": "btf", "filename": _filtered_source("mlvq2", seed=5)})
+    n = 4096
+    rng = np.random.default_rng(6)
+    wi = np.stack(param.spherical_to_local(np.radians(35.0), np.radians(70.0)), -1)
+    b.set_pixel_footprint(2.0 ** 1.3 * wi[2] / b.host.width)  # lod 1.3 on a unit plane at distance 1
+    si = dr.zeros(mi.SurfaceInteraction3f, n)
+    si.uv = mi.Point2f(0.41, 0.13)
+    si.wi = mi.Vector3f(*map(float, wi))
+    batch._plane(si, 1.0, 1.0)
+    bs, weight = b.sample(mi.BSDFContext(), si, mi.Float(rng.random(n)), mi.Point2f(rng.random((2, n))))
+    wo = np.stack([np.array(bs.wo[k]) for k in range(3)], -1)
+    uv = np.full((n, 2), [0.41, 0.13])
+    wis = np.repeat(wi[None], n, 0)
+    value = batch.eval_batch(b, uv, wis, wo, plane=(1.0, 1.0))
+    pdf = batch.pdf_batch(b, uv, wis, wo, plane=(1.0, 1.0))
+    np.testing.assert_allclose(np.array(bs.pdf), pdf, rtol=1e-4, atol=1e-6)
+    w = np.stack([np.array(weight[k]) for k in range(3)], -1)
+    ok = pdf > 1e-3
+    np.testing.assert_allclose(w[ok], value[ok] / pdf[ok, None], rtol=1e-4, atol=1e-5)
+    # The mixture really spans two levels: the value differs from either level alone.
+    b.set_pixel_footprint(2.0 ** 1.0 * wi[2] / b.host.width)
+    v1 = batch.eval_batch(b, uv[:64], wis[:64], wo[:64], plane=(1.0, 1.0))
+    assert np.abs(v1 - value[:64]).max() > 1e-4

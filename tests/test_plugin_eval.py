@@ -20,6 +20,7 @@ import pytest
 
 from compressor import codebooks, colour, container
 from compressor import parameterization as param
+from plugin_variants import JIT_VARIANT
 
 N_POINTS = 48  # per test: the scalar variant runs Python per sample
 
@@ -271,7 +272,7 @@ def test08_unknown_version_or_parameterization_is_refused_naming_both(tmp_path):
 
     path, _ = _write_mlvq(tmp_path)
     for field, out, change in (
-            ("version", "v2.mlvq", {"version": 2}),
+            ("version", "v7.mlvq", {"version": 7}),
             ("parameterization", "grid.mlvq", {"parameterization": "hfm10-24x9x13x13"})):
         bad = _rewrite_header(path, tmp_path / out, **change)
         with pytest.raises(RuntimeError) as e:
@@ -287,7 +288,7 @@ def test08_unknown_version_or_parameterization_is_refused_naming_both(tmp_path):
 def test09_codebooks_that_could_gather_out_of_bounds_are_refused(defect):
     import mitsuba as mi
 
-    mi.set_variant("llvm_ad_rgb")
+    mi.set_variant(JIT_VARIANT)
     import mitsuba_btf
     from compressor.errors import BTFFormatError
     from mitsuba_btf import batch
@@ -316,7 +317,7 @@ def test10_docs_mirror_the_docstring_parameters():
     from mitsuba_btf import bsdf
 
     names = re.findall(r"^ \* - (\w+)$", bsdf.__doc__, re.M)
-    assert names == ["filename", "to_uv", "tile", "scale"]
+    assert names == ["filename", "to_uv", "tile", "scale", "filter_type", "mipmap"]
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     doc = open(os.path.join(root, "docs", "plugin.md"), encoding="utf-8").read()
     for n in names:
@@ -347,7 +348,7 @@ def test12_corrupted_mlvq_files_load_cleanly_or_are_refused(tmp_path):
 
     import mitsuba as mi
 
-    mi.set_variant("llvm_ad_rgb")
+    mi.set_variant(JIT_VARIANT)
     import mitsuba_btf  # noqa: F401
     from mitsuba_btf import batch
 

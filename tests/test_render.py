@@ -19,6 +19,7 @@ import pytest
 
 from compressor import codebooks, container
 from compressor import parameterization as param
+from plugin_variants import JIT_VARIANT
 
 RES = (24, 24)
 
@@ -26,7 +27,7 @@ RES = (24, 24)
 def _llvm():
     import mitsuba as mi
 
-    mi.set_variant("llvm_ad_rgb")
+    mi.set_variant(JIT_VARIANT)
     import mitsuba_btf  # noqa: F401
     return mi
 
@@ -149,7 +150,7 @@ def test06_scalar_variant_renders_like_llvm(analytic_btfc):
 
     kw = dict(light="point", spp=64, resolution=(8, 8), progress=False, max_depth=2)
     s = render.render("sphere", analytic_btfc, variant="scalar_rgb", **kw)
-    v = render.render("sphere", analytic_btfc, variant="llvm_ad_rgb", **kw)
+    v = render.render("sphere", analytic_btfc, variant=JIT_VARIANT, **kw)
     assert np.all(np.isfinite(s)) and s.mean() > 0
     np.testing.assert_allclose(s.mean(axis=(0, 1)), v.mean(axis=(0, 1)), rtol=0.05)
 
