@@ -1,23 +1,30 @@
 """Decoding speed of the ``btf`` plugin, measured side by side in one run.
 
 1. BTF evaluations per second (``bsdf.eval`` on random uv, wi, wo, all inside
-   one Dr.Jit kernel) beside a plain Dr.Jit gather kernel that reads the same
+   one Dr.Jit kernel) for each texel filter side by side: ``nearest`` (one
+   texel), ``bilinear`` (four, the default) and ``mip`` (bilinear on the two
+   mip levels around a footprint drawn uniformly over the pyramid: up to
+   eight), with their ratios to ``nearest``; and ``sample`` (a sampled
+   direction with its ``eval`` and the exact ``pdf`` of the tap mixture) per
+   second the same way.
+2. Beside ``nearest``, a plain Dr.Jit gather kernel that reads the same
    number of random values per lane from a table of the same size: the
    memory-bound floor.  The ratio ``eval / floor`` says how close the decoder
    is to the cost of its memory traffic alone.
-2. Render time of the bunny (``scenes/bunny.xml``, envmap) with ``btf``
-   against the same scene with Mitsuba's ``diffuse``: the ratio is the
-   price of the BTF material in a full path tracer.
-3. Sampling efficiency: the relative standard deviation of ``eval / pdf``
+3. Render time of the bunny (``scenes/bunny.xml``, envmap) with ``btf`` in
+   each filter against the same scene with Mitsuba's ``diffuse``: the ratio
+   is the price of the BTF material in a full path tracer.
+4. Sampling efficiency: the relative standard deviation of ``eval / pdf``
    for the plugin's sampler and for cosine-weighted sampling, per view.
 
 Run in ``llvm_ad_rgb`` and, where a CUDA device exists, ``cuda_ad_rgb``::
 
-    python bench/decode.py [--btf FILE.mlvq] [--n 1000000] [--spp 16] [--res 256]
+    python bench/decode.py [--btf FILE.mlvq] [--n 1000000] [--spp 16] [--res 256] [--variants cuda_ad_rgb]
 
 Without ``--btf`` an in-memory MLVQ of a smooth analytic BTF (8 x 8 texels,
-exact codebooks, scheme 2) is used.  Each kernel runs once to compile and is
-then timed as the best of ``--repeat`` runs.
+exact codebooks, scheme 2, with its mip levels) is used.  A ``--btf`` file
+without mip levels skips the ``mip`` column.  Each kernel runs once to
+compile and is then timed as the best of ``--repeat`` runs.
 """
 from __future__ import annotations
 
@@ -71,19 +78,62 @@ def count_gathers(bsdf):
     return calls[0]
 
 
+def _random_si(n, levels=1):
+    """``n`` random surface points, views and lights (a PCG32 in the kernel).
+
+    The points lie on a plane (``dp_du = (1, 0, 0)``, ``dp_dv = (0, 1, 0)``)
+    at a distance ``t`` that, with the pixel angle :func:`configure` gives a
+    mip BSDF, spreads the level of detail uniformly over ``[-1, levels]``:
+    every blend of two levels, and magnified lookups, occur.
+    """
+    import drjit as dr
+    import mitsuba as mi
+
+    rng = mi.PCG32(n, dr.arange(mi.UInt64, n))
+    si = dr.zeros(mi.SurfaceInteraction3f, n)
+    si.uv = mi.Point2f(rng.next_float32(), rng.next_float32())
+    si.wi = mi.warp.square_to_uniform_hemisphere(mi.Point2f(rng.next_float32(), rng.next_float32()))
+    si.sh_frame = mi.Frame3f(mi.Vector3f(1, 0, 0), mi.Vector3f(0, 1, 0), mi.Vector3f(0, 0, 1))
+    si.dp_du, si.dp_dv = mi.Vector3f(1, 0, 0), mi.Vector3f(0, 1, 0)
+    si.t = dr.exp2(rng.next_float32() * (levels + 1.0) - 1.0) * si.wi.z
+    wo = mi.warp.square_to_uniform_hemisphere(mi.Point2f(rng.next_float32(), rng.next_float32()))
+    return rng, si, wo
+
+
+def configure(bsdf):
+    """Give a mip BSDF the pixel angle under which :func:`_random_si`'s ``t`` is the footprint in texels."""
+    if len(bsdf.levels) > 1:
+        bsdf.set_pixel_footprint(1.0 / bsdf.host.width)
+    return len(bsdf.levels) - 1
+
+
 def bench_eval(bsdf, n, repeat):
     """Seconds for ``n`` evaluations, inputs generated in-kernel by a PCG32."""
     import drjit as dr
     import mitsuba as mi
 
+    levels = configure(bsdf) if hasattr(bsdf, "levels") else 0
+
     def run():
-        rng = mi.PCG32(n, dr.arange(mi.UInt64, n))
-        si = dr.zeros(mi.SurfaceInteraction3f, n)
-        si.uv = mi.Point2f(rng.next_float32(), rng.next_float32())
-        si.wi = mi.warp.square_to_uniform_hemisphere(mi.Point2f(rng.next_float32(), rng.next_float32()))
-        wo = mi.warp.square_to_uniform_hemisphere(mi.Point2f(rng.next_float32(), rng.next_float32()))
+        _, si, wo = _random_si(n, levels)
         v = bsdf.eval(mi.BSDFContext(), si, wo)
         dr.eval(v.x + v.y + v.z)
+
+    return _timed(run, repeat)
+
+
+def bench_sample(bsdf, n, repeat):
+    """Seconds for ``n`` calls of ``sample`` (direction, ``eval`` and the mixture ``pdf``)."""
+    import drjit as dr
+    import mitsuba as mi
+
+    levels = configure(bsdf)
+
+    def run():
+        rng, si, _ = _random_si(n, levels)
+        bs, w = bsdf.sample(mi.BSDFContext(), si, rng.next_float32(), mi.Point2f(rng.next_float32(),
+                                                                                  rng.next_float32()))
+        dr.eval(w.x + w.y + w.z + bs.pdf)
 
     return _timed(run, repeat)
 
@@ -159,35 +209,59 @@ def diffuse_scene_xml():
     return re.sub(r'<bsdf type="btf".*?</bsdf>', '<bsdf type="diffuse" id="material"/>', text, flags=re.S)
 
 
-def bench_render(btf_file, spp, res, repeat):
+def bench_render(sources, spp, res, repeat):
+    """Seconds per bunny frame for each ``{name: (filename, filter_type)}`` and for ``diffuse``."""
     import drjit as dr
     import mitsuba as mi
 
     from mitsuba_btf import render
 
     params = dict(light="envmap", spp=str(spp), width=str(res), height=str(res))
-    sc_btf = render.load_scene("bunny", btf_file, light="envmap", spp=spp, resolution=(res, res),
-                               variant=mi.variant())
     mi.file_resolver().prepend(render.SCENES)
-    sc_dif = mi.load_string(diffuse_scene_xml(), **params)
+    scenes = {name: render.load_scene("bunny", fn, light="envmap", spp=spp, resolution=(res, res),
+                                      variant=mi.variant(), filter_type=ft)
+              for name, (fn, ft) in sources.items()}
+    scenes["diffuse"] = mi.load_string(diffuse_scene_xml(), **params)
 
     def run(sc):
         def f():
             dr.eval(mi.render(sc, spp=spp, seed=0))
         return f
 
-    return _timed(run(sc_btf), repeat), _timed(run(sc_dif), repeat)
+    return {name: _timed(run(sc), repeat) for name, sc in scenes.items()}
 
 
-def default_source():
-    import mitsuba_btf
-    from compressor import codebooks
+def default_material():
+    """The analytic 8 x 8 material as exact MLVQ codebooks with its mip levels (4 x 4, 2 x 2, 1 x 1)."""
+    from compressor import codebooks, mip
     from compressor import parameterization as param
     from mitsuba_btf import batch
 
-    rgb = batch.analytic_rgb(8, 8, seed=0, exponent=12.0)
-    m = codebooks.build_exact(rgb.reshape(64, *param.GRID_SHAPE, 3), 8, 8, scheme=2)
-    return mitsuba_btf.memory_source(m), "analytic 8x8 texels, exact codebooks, scheme 2 (in memory)"
+    rgb = batch.analytic_rgb(8, 8, seed=0, exponent=12.0).reshape(8, 8, *param.GRID_SHAPE, 3)
+    stacked, sizes, pos = mip.stack(rgb)
+    m = mip.split(codebooks.build_exact(stacked, 1, stacked.shape[0], scheme=2), sizes, pos)
+    return m, "analytic 8x8 texels, exact codebooks, scheme 2, 3 mip levels (in memory)"
+
+
+def sources(btf):
+    """In-memory sources of the material without and with mip levels: ``(plain, mip or None, description)``."""
+    from dataclasses import replace
+
+    import mitsuba_btf
+
+    if btf is None:
+        m, what = default_material()
+    elif btf.endswith(".mlvq"):
+        from compressor import mlvq_format
+
+        m, what = mlvq_format.read_mlvq(btf), btf
+    else:
+        from compressor import container
+
+        b = container.open_btf(btf)
+        return mitsuba_btf.memory_source(b), mitsuba_btf.memory_source(b, mipmap=True), btf + " (pyramid built at load)"
+    plain = mitsuba_btf.memory_source(replace(m, mip=[]))
+    return plain, (mitsuba_btf.memory_source(m) if m.mip else None), what
 
 
 def main(argv=None):
@@ -213,31 +287,48 @@ def main(argv=None):
         mi.set_variant(v)
         import mitsuba_btf  # noqa: F401
 
-        src, what = (args.btf, args.btf) if args.btf else default_source()
-        bsdf = mi.load_dict({"type": "btf", "filename": src})
-        host = bsdf.host if hasattr(bsdf, "host") else None
-        g = count_gathers(bsdf)
-        table = max(1, (host.nbytes // 4) if host is not None else 1 << 24)
-        t_eval = bench_eval(bsdf, args.n, args.repeat)
+        plain, with_mip, what = sources(args.btf)
+        configs = {"nearest": (plain, "nearest"), "bilinear": (plain, "bilinear")}
+        if with_mip is not None:
+            configs["mip"] = (with_mip, "bilinear")
+        bsdfs = {k: mi.load_dict({"type": "btf", "filename": fn, "filter_type": ft}) for k, (fn, ft) in configs.items()}
+        near = bsdfs["nearest"]
+        for b in bsdfs.values():
+            configure(b)
+        gathers = {k: count_gathers(b) for k, b in bsdfs.items()}
+        table = max(1, near.host.nbytes // 4)
+        t_eval = {k: bench_eval(b, args.n, args.repeat) for k, b in bsdfs.items()}
+        t_samp = {k: bench_sample(b, args.n, args.repeat) for k, b in bsdfs.items()}
+        g = gathers["nearest"]
         t_floor = bench_floor(table, g, args.n, args.repeat)
         t_coh = bench_floor(table, g, args.n, args.repeat, coherent=True)
-        t_trace = bench_eval(bsdf, 1, args.repeat)
-        t_btf, t_dif = bench_render(src, args.spp, args.res, args.repeat)
-        eff = sampling_efficiency(bsdf, 200_000)
-        print(f"\n[{v}] material: {what}; tables {table * 4 / 1e6:.1f} MB; {g} gathers per eval")
-        print(f"  btf eval         : {args.n / t_eval / 1e6:8.2f} M evals/s  ({t_eval * 1e3:.1f} ms)")
+        t_trace = bench_eval(near, 1, args.repeat)
+        t_render = bench_render(configs, args.spp, args.res, args.repeat)
+        eff = sampling_efficiency(bsdfs["bilinear"], 200_000)
+        print(f"\n[{v}] material: {what}; tables {table * 4 / 1e6:.1f} MB")
+        print("  filter      gathers/eval   eval M/s  (x nearest time)   sample M/s  (x nearest time)")
+        for k in bsdfs:
+            print(f"  {k:<10} {gathers[k]:>13}   {args.n / t_eval[k] / 1e6:8.2f}  ({t_eval[k] / t_eval['nearest']:5.2f})"
+                  f"          {args.n / t_samp[k] / 1e6:8.2f}  ({t_samp[k] / t_samp['nearest']:5.2f})")
+        if "mip" in bsdfs:
+            print("  (mip: footprints spread uniformly over 2**-1 .. 2**levels texels, so most lookups blend two "
+                  "levels; the gather count is of a traced lookup with all taps)")
         print(f"  gather floor     : {args.n / t_floor / 1e6:8.2f} M lanes/s  ({g} random gathers each, "
               f"{t_floor * 1e3:.1f} ms)")
         print(f"  coherent floor   : {args.n / t_coh / 1e6:8.2f} M lanes/s  ({g} consecutive values each, "
               f"{t_coh * 1e3:.1f} ms)")
-        print(f"  ratio eval time / random-gather time   : {t_eval / t_floor:6.2f}")
-        print(f"  ratio eval time / coherent-gather time : {t_eval / t_coh:6.2f}")
+        print(f"  ratio nearest eval time / random-gather time   : {t_eval['nearest'] / t_floor:6.2f}")
+        print(f"  ratio nearest eval time / coherent-gather time : {t_eval['nearest'] / t_coh:6.2f}")
         print(f"  (eval times include tracing the Python BSDF: {t_trace * 1e3:.1f} ms for a 1-lane call)")
-        print(f"  bunny render     : btf {t_btf:.2f} s, diffuse {t_dif:.2f} s, ratio {t_btf / t_dif:.2f}")
+        dif = t_render["diffuse"]
+        print("  bunny render     : " + ", ".join(f"{k} {t:.2f} s" for k, t in t_render.items()))
+        print("  ratio to diffuse : " + ", ".join(f"{k} {t / dif:.2f}" for k, t in t_render.items() if k != "diffuse")
+              + f"; bilinear / nearest {t_render['bilinear'] / t_render['nearest']:.2f}"
+              + (f", mip / nearest {t_render['mip'] / t_render['nearest']:.2f}" if "mip" in t_render else ""))
         for t, p, rb, rc in eff:
             ratio = f"variance ratio {(rc / rb) ** 2:.1f}" if rb > 1e-4 else "sampler exact to float precision"
-            print(f"  sampling, view ({t:2d}, {p:3d}) deg: relative std of eval/pdf {rb:.3g} (btf sampler) vs "
-                  f"{rc:.3f} (cosine), {ratio}")
+            print(f"  sampling (bilinear), view ({t:2d}, {p:3d}) deg: relative std of eval/pdf {rb:.3g} (btf sampler) "
+                  f"vs {rc:.3f} (cosine), {ratio}")
     return 0
 
 

@@ -230,6 +230,16 @@ def _payload(name: str, enc: str, values: np.ndarray, alphabet, q: dict, huff: b
     return f16.tobytes()
 
 
+def _section_entry(name: str, enc: str, count: int, alphabet, offset: int, data: bytes) -> dict:
+    """The header's description of one section's payload ``data``."""
+    entry = {"name": name, "encoding": enc, "count": int(count), "offset": offset,
+             "bytes": len(data), "crc32": zlib.crc32(data)}
+    if enc == INDEX:
+        entry["alphabet"] = int(alphabet)
+        entry["mode"] = hc.MODE_NAMES[data[0]]
+    return entry
+
+
 def write_mlvq(path, m: MLVQ, *, huffman: bool = True, delta: bool = True) -> dict:
     """Write ``m`` as a ``.mlvq`` file, atomically.
 
@@ -267,12 +277,7 @@ def write_mlvq(path, m: MLVQ, *, huffman: bool = True, delta: bool = True) -> di
     sections, payloads, offset = [], [], 0
     for name, enc, count, alphabet in _section_specs(m.scheme, sizes, m.height, m.width):
         data = _payload(name, enc, streams[name], alphabet, q, huffman, delta)
-        entry = {"name": name, "encoding": enc, "count": int(count), "offset": offset,
-                 "bytes": len(data), "crc32": zlib.crc32(data)}
-        if enc == INDEX:
-            entry["alphabet"] = int(alphabet)
-            entry["mode"] = hc.MODE_NAMES[data[0]]
-        sections.append(entry)
+        sections.append(_section_entry(name, enc, count, alphabet, offset, data))
         payloads.append(data)
         offset += len(data)
     header = {
@@ -635,12 +640,7 @@ def _mip_header(m: MLVQ, offset: int, huff: bool, delta: bool):
         L = m.mip[int(name[3:].split(".")[0]) - 1]
         values = np.asarray(L.texel_index if enc == INDEX else L.texel_scale).ravel()
         data = _payload("texels.scale" if enc == CODES else name, enc, values, a, {"texel": q}, huff, delta)
-        entry = {"name": name, "encoding": enc, "count": int(count), "offset": offset,
-                 "bytes": len(data), "crc32": zlib.crc32(data)}
-        if enc == INDEX:
-            entry["alphabet"] = int(a)
-            entry["mode"] = hc.MODE_NAMES[data[0]]
-        sections.append(entry)
+        sections.append(_section_entry(name, enc, count, a, offset, data))
         payloads.append(data)
         offset += len(data)
     block = {"levels": [[L.height, L.width] for L in m.mip], "quantizer": _q_json(q), "sections": sections}

@@ -2,8 +2,9 @@
 
 Conventions (mlvq-reference.md section 6)
 -----------------------------------------
-* Texel: nearest, wrapping (tiling), ``x = floor(frac(u) W)``,
-  ``y = floor(frac(v) H)`` (``u`` along texel columns, ``v`` along rows).
+* Texels: a flat texel index (``y * W + x``, mip levels after level 0),
+  chosen by :mod:`mitsuba_btf.filtering` (nearest, bilinear, mip levels);
+  this module decodes one texel at a time.
 * Linear interpolation in ``phi_v`` (periodic, 16 samples), ``theta_v``
   (clamped to ``[0, 90] deg``), ``alpha`` and ``u = sin beta`` (both clamped to
   their grid): ``2 x 2 x 2 x 2 = 16`` corners.  Every corner is decoded to RGB
@@ -70,15 +71,6 @@ def to_uint(x):
 
 
 # ------------------------------------------------------------------- lookup
-def texel_index(uv, height: int, width: int):
-    """Flat texel index ``y * W + x`` of (already transformed) texture coordinates, wrapping."""
-    u = uv[0] - dr.floor(uv[0])
-    v = uv[1] - dr.floor(uv[1])
-    x = dr.minimum(dr.floor(u * width), width - 1)
-    y = dr.minimum(dr.floor(v * height), height - 1)
-    return to_uint(y * width + x)
-
-
 def _clamped_axis(g, n):
     """Two neighbours and the weight of the second, ``g`` clamped to ``[0, n - 1]``."""
     g = dr.clip(g, 0.0, n - 1.0)
@@ -272,5 +264,5 @@ def evaluate(host_or_dev, kind, texel, wi, wo, active=True):
     return interpolate(fetch, host_or_dev, texel, grid_axes(wi, wo), active)
 
 
-__all__ = ["gather", "texel_index", "grid_axes", "interpolate", "mlvq_corners", "dense_corners",
+__all__ = ["gather", "grid_axes", "interpolate", "mlvq_corners", "dense_corners",
            "FETCHERS", "device_tables", "evaluate", "CORNERS"]

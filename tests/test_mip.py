@@ -23,6 +23,7 @@ from compressor import mlvq_format as mf
 from compressor import parameterization as param
 from compressor.errors import BTFFormatError
 from mlvq_samples import assert_same_mlvq, join_file, split_file
+from test_format import _refused  # the same refusal check as the base format's tests
 
 
 def _tensor(h, w, seed=0):
@@ -127,30 +128,6 @@ def _mip_file(tmp_path):
     p = tmp_path / "good.mlvq"
     mf.write_mlvq(p, m)
     return p.read_bytes()
-
-
-def _body_and_mip(blob):
-    fields, h, body = split_file(blob)
-    return fields, h, body
-
-
-def _refused(tmp_path, blob, *words):
-    bad = tmp_path / "bad.mlvq"
-    bad.write_bytes(blob)
-    with pytest.raises(BTFFormatError) as e:
-        mf.read_mlvq(bad)
-    msg = str(e.value)
-    assert "bad.mlvq" in msg, msg
-    for w in words:
-        assert w in msg, (w, msg)
-    return msg
-
-
-def _resign(blob, edit):
-    """Apply ``edit(header, sections_by_name, body) -> body`` and re-sign the header."""
-    fields, h, body = split_file(blob)
-    body = edit(h, body) or body
-    return join_file(fields, h, body)
 
 
 def test07_malformed_mip_sections_are_refused_naming_file_and_field(tmp_path):

@@ -57,30 +57,39 @@ def test01_chi2_sampler_matches_pdf(kind, view):
     _run_chi2(_source(kind), view, uv=[0.3, 0.7], seed=1)
 
 
-def test02_sample_weight_is_eval_over_pdf_and_pdf_integrates_to_one():
-    mi = _jit_variant()
+def _check_sample_against_eval_and_pdf(b, wi, uv, rng, n=4096, plane=None):
+    """``sample`` at one point: its ``bs.pdf`` equals ``pdf()`` and its weight ``eval / pdf``; returns the directions' values."""
     import drjit as dr
+    import mitsuba as mi
 
     from mitsuba_btf import batch
 
-    b = mi.load_dict({"type": "btf", "filename": _source("mlvq2", seed=2)})
-    n = 4096
-    rng = np.random.default_rng(0)
-    wi = np.stack(param.spherical_to_local(np.radians(40.0), np.radians(10.0)), -1)
     si = dr.zeros(mi.SurfaceInteraction3f, n)
-    si.uv = mi.Point2f(0.2, 0.2)
+    si.uv = mi.Point2f(*map(float, uv))
     si.wi = mi.Vector3f(*map(float, wi))
+    if plane is not None:
+        batch._plane(si, *plane)
     bs, weight = b.sample(mi.BSDFContext(), si, mi.Float(rng.random(n)), mi.Point2f(rng.random((2, n))))
     wo = np.stack([np.array(bs.wo[k]) for k in range(3)], -1)
     assert np.all(wo[:, 2] >= -1e-6)
-    uv = np.full((n, 2), 0.2)
-    wis = np.repeat(wi[None], n, 0)
-    value = batch.eval_batch(b, uv, wis, wo)
-    pdf = batch.pdf_batch(b, uv, wis, wo)
+    uvs, wis = np.full((n, 2), uv), np.repeat(np.asarray(wi)[None], n, 0)
+    value = batch.eval_batch(b, uvs, wis, wo, plane=plane)
+    pdf = batch.pdf_batch(b, uvs, wis, wo, plane=plane)
     np.testing.assert_allclose(np.array(bs.pdf), pdf, rtol=1e-4, atol=1e-6)
     w = np.stack([np.array(weight[k]) for k in range(3)], -1)
     ok = pdf > 1e-3
     np.testing.assert_allclose(w[ok], value[ok] / pdf[ok, None], rtol=1e-4, atol=1e-5)
+    return wo, value
+
+
+def test02_sample_weight_is_eval_over_pdf_and_pdf_integrates_to_one():
+    mi = _jit_variant()
+    from mitsuba_btf import batch
+
+    b = mi.load_dict({"type": "btf", "filename": _source("mlvq2", seed=2)})
+    rng = np.random.default_rng(0)
+    wi = np.stack(param.spherical_to_local(np.radians(40.0), np.radians(10.0)), -1)
+    _check_sample_against_eval_and_pdf(b, wi, [0.2, 0.2], rng)
     # Monte Carlo integral of the pdf over the hemisphere with uniform directions: 1 within 3%.
     m = 200_000
     z = rng.random(m)
@@ -200,30 +209,15 @@ def test05_chi2_of_the_bilinear_mip_mixture(kind, view):
 
 def test06_filtered_sample_weight_is_eval_over_pdf():
     mi = _jit_variant()
-    import drjit as dr
-
     from mitsuba_btf import batch
 
     b = mi.load_dict({"type": "btf", "filename": _filtered_source("mlvq2", seed=5)})
-    n = 4096
     rng = np.random.default_rng(6)
     wi = np.stack(param.spherical_to_local(np.radians(35.0), np.radians(70.0)), -1)
     b.set_pixel_footprint(2.0 ** 1.3 * wi[2] / b.host.width)  # lod 1.3 on a unit plane at distance 1
-    si = dr.zeros(mi.SurfaceInteraction3f, n)
-    si.uv = mi.Point2f(0.41, 0.13)
-    si.wi = mi.Vector3f(*map(float, wi))
-    batch._plane(si, 1.0, 1.0)
-    bs, weight = b.sample(mi.BSDFContext(), si, mi.Float(rng.random(n)), mi.Point2f(rng.random((2, n))))
-    wo = np.stack([np.array(bs.wo[k]) for k in range(3)], -1)
-    uv = np.full((n, 2), [0.41, 0.13])
-    wis = np.repeat(wi[None], n, 0)
-    value = batch.eval_batch(b, uv, wis, wo, plane=(1.0, 1.0))
-    pdf = batch.pdf_batch(b, uv, wis, wo, plane=(1.0, 1.0))
-    np.testing.assert_allclose(np.array(bs.pdf), pdf, rtol=1e-4, atol=1e-6)
-    w = np.stack([np.array(weight[k]) for k in range(3)], -1)
-    ok = pdf > 1e-3
-    np.testing.assert_allclose(w[ok], value[ok] / pdf[ok, None], rtol=1e-4, atol=1e-5)
+    wo, value = _check_sample_against_eval_and_pdf(b, wi, [0.41, 0.13], rng, plane=(1.0, 1.0))
+    uv, wis = np.full((64, 2), [0.41, 0.13]), np.repeat(wi[None], 64, 0)
     # The mixture really spans two levels: the value differs from either level alone.
     b.set_pixel_footprint(2.0 ** 1.0 * wi[2] / b.host.width)
-    v1 = batch.eval_batch(b, uv[:64], wis[:64], wo[:64], plane=(1.0, 1.0))
+    v1 = batch.eval_batch(b, uv, wis, wo[:64], plane=(1.0, 1.0))
     assert np.abs(v1 - value[:64]).max() > 1e-4
