@@ -15,12 +15,13 @@ Layout
   of odd size pairs its last texel with its first.  For power-of-two sizes
   this is exactly the mean of the 2 x 2 block.
 * All levels are encoded in **one** encoder run, through
-  :func:`compressor.encoder.compress` only: their texels are handed over as
+  :func:`compressor.vq.compress` only: their texels are handed over as
   one flat list, so the coarse texels share the codebooks of level 0 (a
   coarse texel adds only its texel-table entry where it matches existing
   entries) and the file needs one codebook set.  The encoder sees a coarse
-  row right after the fine rows it averages (:func:`row_order`), so its
-  recent-entry search window holds the neighbours it resembles most.
+  row right after the fine rows it averages (:func:`row_order`), so a
+  coarse row lands in the same batch, and with ``--bands`` in the same
+  band, as the texels it resembles most.
 * The texel tables are split afterwards: level 0 becomes the ``MLVQ``'s own
   ``texel_index``/``texel_scale``, the coarser levels its ``mip`` list of
   :class:`MipLevel`.  The ``.mlvq`` file stores them in an optional mip
@@ -242,14 +243,14 @@ def compress(btf, levels: int | None = None, workdir=None, **kwargs):
     workdir : str, optional
         Folder for the temporary memory map of large inputs (default: the system's).
     **kwargs
-        Passed to :func:`compressor.encoder.compress` (scheme, quality, backend, ...).
+        Passed to :func:`compressor.vq.compress` (scheme, quality, backend, ...).
 
     Returns
     -------
     compressor.codebooks.MLVQ
         With ``mip`` holding the coarser levels.
     """
-    from . import encoder
+    from . import vq
 
     data = btf if isinstance(btf, np.ndarray) else btf.data
     hdr = kwargs.pop("hdr", None)
@@ -268,7 +269,7 @@ def compress(btf, levels: int | None = None, workdir=None, **kwargs):
         # The encoder takes a flat list of texels; its (rows, columns) only label the result.  Row bands
         # cut the list into contiguous runs, which row_order keeps local (a coarse row beside its fine rows).
         shaped = stacked.reshape(*((n, 1) if banded else (1, n)), *param.GRID_SHAPE, 3)
-        m_all = encoder.compress(shaped, hdr=hdr, keep_raw_scales=not banded, **kwargs)
+        m_all = vq.compress(shaped, hdr=hdr, keep_raw_scales=not banded, **kwargs)
         raw = m_all.metadata.get("texel_scale_raw")
         m = split(m_all, sizes, pos, raw_scales=raw)
         del stacked, shaped, out

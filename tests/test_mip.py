@@ -207,6 +207,38 @@ def test09_writer_refuses_inconsistent_mip_levels(tmp_path):
         mip.validate(m)
 
 
+def test09b_mip_texel_tables_pass_the_value_bounds_of_check_bounds(tmp_path):
+    """A version-2 file's mip tables are bounded like level 0's (issue 18's ``check_bounds``, docs/format.md)."""
+    from mitsuba_btf.tables import MLVQTables
+
+    # In memory: a coarse texel scale beyond TEXEL_SCALE_MAX (or NaN, or negative) is refused by the
+    # bounds check itself, by the writer and by the plugin's tables, naming the mip section.
+    for bad in (2.0 * mf.TEXEL_SCALE_MAX, np.nan, -1.0):
+        m = exact_with_mip(_tensor(4, 4, seed=8))
+        m.mip[0].texel_scale = m.mip[0].texel_scale.copy()
+        m.mip[0].texel_scale[2] = bad
+        for check in (mf.check_bounds, mf.check_mlvq, lambda mm, path: MLVQTables(mm, path)):
+            with pytest.raises(BTFFormatError, match="mip1.scale|mip level 1.texel_scale") as e:
+                check(m, "mem.mlvq")
+            assert "mem.mlvq" in str(e.value)
+        with pytest.raises(BTFFormatError, match="mip1.scale|mip level 1.texel_scale"):
+            mf.write_mlvq(tmp_path / "never.mlvq", m)
+        assert not (tmp_path / "never.mlvq").exists()
+    # At the bound itself it passes.
+    m = exact_with_mip(_tensor(4, 4, seed=8))
+    m.mip[1].texel_scale = np.array([mf.TEXEL_SCALE_MAX], np.float32)
+    mf.check_mlvq(m, "mem.mlvq")
+    # In a file: a mip quantizer whose range exceeds the bound is refused before any code is decoded,
+    # so every decoded coarse scale lies in [lo, hi] within the bound.
+    blob = _mip_file(tmp_path)
+    fields, h, body = split_file(blob)
+    h["mip"]["quantizer"]["hi"] = 4.0 * mf.TEXEL_SCALE_MAX
+    _refused(tmp_path, join_file(fields, h, body), "header.mip.quantizer")
+    # And what a valid file's mip tables decode to passes check_bounds (the reader ran it on them).
+    back = mf.read_mlvq(tmp_path / "good.mlvq")
+    assert back.mip and all(float(L.texel_scale.max()) <= mf.TEXEL_SCALE_MAX for L in back.mip)
+
+
 # ------------------------------------------------------------------ the real encoder, through the CLI
 def test10_mlvq_compress_mip_end_to_end(tmp_path, capsys):
     """``mlvq compress --mip`` on a 4 x 4 rendered-like material: the coarse levels decode close to
@@ -224,13 +256,21 @@ def test10_mlvq_compress_mip_end_to_end(tmp_path, capsys):
     m = mf.read_mlvq(out)
     assert [(L.height, L.width) for L in m.mip] == [(2, 2), (1, 1)]
     assert m.metadata["mip_levels"] == 2
-    # Level 0 and the coarse levels are encoded like level 0 alone would be: within the quality's error.
+    # Sharing one codebook set costs no fidelity: every level decodes as close to its box-filtered tensor
+    # as the same level compressed alone, with the same settings, does (a second encoder run per level).
+    from compressor import vq
+
     ref = np.asarray(data, np.float32)
+
+    def rel_err(mm, want):
+        got = cbk.decode_texels(mm).reshape(want.shape)
+        return float(np.abs(got - want).mean() / np.abs(want).mean())
+
     for L, want in zip([None] + m.mip, [ref] + mip.pyramid(ref)):
         lvm = m if L is None else cbk.MLVQ(**{**m.__dict__, "height": L.height, "width": L.width,
                                               "texel_index": L.texel_index, "texel_scale": L.texel_scale,
                                               "mip": []})
-        got = cbk.decode_texels(lvm).reshape(want.shape)
-        rel = np.abs(got - want).mean() / np.abs(want).mean()
-        assert rel < 0.15, rel
+        alone = rel_err(vq.compress(want, scheme=2, quality=0.9, backend="numpy", progress=False), want)
+        shared = rel_err(lvm, want)
+        assert shared < 0.25 and shared <= 1.2 * alone + 0.01, (want.shape, shared, alone)
     assert "mip levels: 2" in mf.format_description(mf.describe(out))
