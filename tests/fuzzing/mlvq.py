@@ -24,7 +24,7 @@ EXT = ".mlvq"
 
 
 def bases() -> list:
-    """Valid files: every scheme, LDR and HDR, all three stream modes, and the extreme file."""
+    """Valid files: every scheme, LDR and HDR, all three stream modes, the extreme file, one with mip levels."""
     out = []
     with tempfile.TemporaryDirectory() as d:
         p = os.path.join(d, "b.mlvq")
@@ -41,7 +41,22 @@ def bases() -> list:
         # one longer file, so that Huffman streams have several sync chunks
         mf.write_mlvq(p, random_mlvq(7, 2, False, height=48, width=48, max_entries=40))
         out.append(("s2-ldr-48x48", {"case.mlvq": open(p, "rb").read()}))
+        # format version 2: a file with mip levels (its mip header, quantizer and texel tables)
+        mf.write_mlvq(p, _with_mip(random_mlvq(9, 3, False, height=4, width=4, max_entries=12)))
+        out.append(("s3-ldr-mip", {"case.mlvq": open(p, "rb").read()}))
     return out
+
+
+def _with_mip(m):
+    """``m`` with every mip level of its size, texels drawn from its own top codebook (a valid version-2 file)."""
+    from compressor import mip
+
+    rng = np.random.default_rng(m.n_texels)
+    top = mip.top_codebook_size(m)
+    m.mip = [mip.MipLevel(h, w, rng.integers(0, top, h * w).astype(np.uint32),
+                          rng.uniform(0.5, 50.0, h * w).astype(np.float32))
+             for h, w in mip.level_sizes(m.height, m.width)[1:]]
+    return m
 
 
 # ------------------------------------------------------------------ file parts
@@ -51,6 +66,9 @@ class Parts:
     def __init__(self, blob: bytes):
         self.fields, self.header, body = split_file(blob)
         self.payloads = [bytearray(body[s["offset"]:s["offset"] + s["bytes"]]) for s in self.header["sections"]]
+        # A version-2 file's mip sections follow the base sections; carried along and re-signed after them.
+        msecs = self.header["mip"]["sections"] if "mip" in self.header else []
+        self.mip_payloads = [bytes(body[s["offset"]:s["offset"] + s["bytes"]]) for s in msecs]
         self.resign_sections = True
 
     def join(self) -> bytes:
@@ -61,7 +79,15 @@ class Parts:
                 if isinstance(s, dict):
                     s["offset"], s["bytes"], s["crc32"] = offset, len(data), zlib.crc32(data)
                 offset += len(data)
-        return join_file(self.fields, self.header, b"".join(bytes(p) for p in self.payloads))
+            mip = self.header.get("mip")
+            msecs = mip.get("sections") if isinstance(mip, dict) else None
+            if isinstance(msecs, list):
+                for s, data in zip(msecs, self.mip_payloads):
+                    if isinstance(s, dict):
+                        s["offset"], s["bytes"], s["crc32"] = offset, len(data), zlib.crc32(data)
+                    offset += len(data)
+        body = b"".join(bytes(p) for p in self.payloads) + b"".join(self.mip_payloads)
+        return join_file(self.fields, self.header, body)
 
 
 # ------------------------------------------------------------------ mutators on parts
