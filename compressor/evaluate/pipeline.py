@@ -4,7 +4,7 @@ For every material the pipeline runs the project's stages in the order of the
 data flow, each through the module that owns it:
 
 1. render the material's BTF (``mlvq synth``, :mod:`compressor.synth`), cached
-   under ``.cache/`` by name, texels, spp and seed;
+   under ``.cache/`` by name, texels, spp, seed and the renderer's source;
 2. resample it onto the MLVQ grid (:func:`compressor.resample.resample`), cached;
 3. compress it in every requested scheme (:func:`compressor.vq.compress`),
    write the ``.mlvq`` (:func:`compressor.mlvq_format.write_mlvq`) and account
@@ -27,6 +27,11 @@ data flow, each through the module that owns it:
 8. write Table 1 (:mod:`.table`), one comparison figure per material and, with
    several qualities, the rate-distortion figure (:mod:`.figures`).
 
+Every piece of work is kept as it finishes (:mod:`.cache` names what each is
+keyed on: a compression on its source, settings and the encoder's source
+code), so a stopped run resumes where it was; one progress bar
+(:mod:`.progress`) covers the whole plan with the time left.
+
 The stages are plain callables in a :class:`Stages` record, bound by default
 to the modules above and imported only when used, so a missing stage fails
 with a :class:`~compressor.errors.ConfigError` naming the module, and a
@@ -35,7 +40,7 @@ as a lossless encoder).
 """
 from __future__ import annotations
 
-import hashlib
+import contextlib
 import importlib
 import inspect
 import json
@@ -47,13 +52,12 @@ from pathlib import Path
 from typing import Callable
 
 import numpy as np
-from tqdm.auto import tqdm
 
 from .. import metrics
-from ..atomic import atomic_path
 from ..errors import ConfigError
-from . import figures, table
+from . import cache, figures, table
 from .masks import stand_in_btf
+from .progress import Plan, Timer
 
 SCENES = ("sphere", "bunny")
 LIGHTS = ("envmap", "point")
@@ -177,9 +181,10 @@ def resample_btf(measured, out_path: Path):
     return _call(_need("compressor.resample", "resample"), measured, out_path, progress=True)
 
 
-def compress_btf(resampled, *, scheme: int, quality):
-    """Build the MLVQ codebooks of one scheme (:func:`compressor.vq.compress`)."""
-    kw = {"scheme": scheme, "progress": True}
+def compress_btf(resampled, *, scheme: int, quality, **options):
+    """Build the MLVQ codebooks of one scheme (:func:`compressor.vq.compress`; ``options`` such as
+    ``checkpoint``, ``resume`` are passed on where it accepts them)."""
+    kw = {"scheme": scheme, "progress": True, **options}
     if quality is not None:
         kw["quality"] = quality
     return _call(_need("compressor.vq", "compress"), resampled, **kw)
@@ -277,44 +282,136 @@ def cache_key(name: str, texels: int, spp, seed: int) -> str:
     return f"{name}-t{texels}-spp{'default' if spp is None else spp}-s{seed}"
 
 
+def _stage_name(fn) -> str:
+    return f"{getattr(fn, '__module__', '?')}.{getattr(fn, '__qualname__', repr(fn))}"
+
+
 def _image_cache(cache_dir: Path, btf_path: Path, **settings) -> Path:
-    # Keyed on the BTF file's identity (path, size, mtime) and every render
-    # setting, so a re-rendered material or a changed setting misses.
-    st = os.stat(btf_path)
-    blob = json.dumps({"btf": os.fspath(Path(btf_path).resolve()), "size": st.st_size,
-                       "mtime": st.st_mtime_ns, **settings}, sort_keys=True)
-    return cache_dir / "renders" / (hashlib.sha1(blob.encode()).hexdigest()[:20] + ".npy")
+    # Keyed on the BTF file's identity (path, size, mtime), every render
+    # setting and the plugin's source (cache.render_digest), so a re-rendered
+    # material, a recompressed file, a changed setting or decoder misses.
+    blob = {"btf": cache.identity(btf_path), "plugin": cache.render_digest(), **settings}
+    return cache_dir / "renders" / (cache.key_hash(blob) + ".npy")
 
 
 def cached_render(stages: Stages, cfg: EvalConfig, btf_path: Path, scene: str, light: str, seed: int,
-                  use_cache: bool = True) -> np.ndarray:
-    """A render of ``btf_path``, cached under ``cache_dir/renders`` (references are rendered once)."""
-    settings = dict(scene=scene, light=light, spp=cfg.spp, res=cfg.resolution, seed=seed, variant=cfg.variant)
+                  use_cache: bool = True, plan: Plan | None = None, label: str = "") -> np.ndarray:
+    """A render of ``btf_path``, cached under ``cache_dir/renders`` (every render is done once)."""
+    settings = dict(scene=scene, light=light, spp=cfg.spp, res=cfg.resolution, seed=seed, variant=cfg.variant,
+                    stage=_stage_name(stages.render))
     path = _image_cache(Path(cfg.cache_dir), btf_path, **settings)
-    if use_cache and path.is_file():
-        return np.load(path)
-    img = stages.render(scene, btf_path, light=light, spp=cfg.spp, resolution=cfg.resolution, seed=seed,
-                        variant=cfg.variant)
+    units = cfg.resolution ** 2 * cfg.spp
+    img = cache.load_npy(path) if use_cache else None
+    if img is not None:
+        if plan is not None:
+            plan.finish("render", units, cached=True)
+        return img
+    if plan is not None:
+        plan.note(f"render {label or Path(btf_path).name}: {scene}/{light}")
+    with Timer() as t:
+        img = stages.render(scene, btf_path, light=light, spp=cfg.spp, resolution=cfg.resolution, seed=seed,
+                            variant=cfg.variant)
     if not np.all(np.isfinite(img)):
         raise ConfigError(f"render of {scene} ({light}) from {btf_path} contains NaN or Inf")
     if use_cache:
-        with atomic_path(path, suffix=".npy") as tmp:
-            np.save(tmp, img)
+        cache.save_npy(path, img)
+    if plan is not None:
+        plan.finish("render", units, seconds=t.s)
     return img
 
 
-def prepare_material(stages: Stages, cfg: EvalConfig, name: str):
-    """The material's resampled BTF, rendered and resampled on a cache miss."""
-    cache = Path(cfg.cache_dir) / "materials"
-    cache.mkdir(parents=True, exist_ok=True)
-    stem = cache_key(name, cfg.texels, cfg.synth_spp, cfg.seed)
-    res_path = cache / f"{stem}.resampled.btfc"
-    if res_path.is_file():
-        from ..container import open_btf
+def cached_mask(stages: Stages, cfg: EvalConfig, stand_in: Path, scene: str, light: str,
+                plan: Plan | None = None) -> np.ndarray:
+    """:func:`render_mask` of one image, cached under ``cache_dir/masks``."""
+    key = {"scene": scene, "light": light, "res": cfg.resolution, "variant": cfg.variant,
+           "stand_in": cache.identity(stand_in), "plugin": cache.render_digest(), "stage": _stage_name(stages.mask)}
+    path = Path(cfg.cache_dir) / "masks" / (cache.key_hash(key) + ".npy")
+    m = cache.load_npy(path)
+    if m is not None:
+        if plan is not None:
+            plan.finish("mask", cfg.resolution ** 2, cached=True)
+        return m
+    with Timer() as t:
+        m = np.asarray(stages.mask(scene, stand_in, light=light, resolution=cfg.resolution, variant=cfg.variant))
+    cache.save_npy(path, m)
+    if plan is not None:
+        plan.finish("mask", cfg.resolution ** 2, seconds=t.s)
+    return m
 
+
+def cached_tensor_errors(stages: Stages, cfg: EvalConfig, resampled, res_path: Path, path: Path,
+                         plan: Plan | None = None) -> dict:
+    """The file's tensor errors (``stages.tensor``), cached under ``cache_dir/tensor`` by both files' identities."""
+    key = {"file": cache.identity(path), "source": cache.identity(res_path), "stage": _stage_name(stages.tensor),
+           "metrics": cache.package_digest("compressor.metrics", "compressor.codebooks", "compressor.mlvq_format")}
+    store = Path(cfg.cache_dir) / "tensor" / (cache.key_hash(key) + ".json")
+    units = int(resampled.n_texels)
+    rec = cache.load_json(store)
+    if rec is not None and rec.get("key") == json.loads(json.dumps(key)):
+        if plan is not None:
+            plan.finish("tensor", units, cached=True)
+        return rec["errors"]
+    if plan is not None:
+        plan.note(f"tensor errors of {Path(path).name}")
+    with Timer() as t:
+        errs = stages.tensor(resampled, path)
+    cache.save_json(store, {"key": key, "errors": errs})
+    if plan is not None:
+        plan.finish("tensor", units, seconds=t.s)
+    return json.loads(json.dumps(errs, default=cache._plain))  # the same values a resumed run reads back
+
+
+def material_stem(stages: Stages, cfg: EvalConfig, name: str) -> str:
+    """File stem of the cached material: :func:`cache_key`, and with the default renderer the digest of its source."""
+    stem = cache_key(name, cfg.texels, cfg.synth_spp, cfg.seed)
+    if stages.synth is synth_material and stages.resample is resample_btf:
+        stem += "-" + cache.synth_digest()[:10]
+    return stem
+
+
+def prepare_material(stages: Stages, cfg: EvalConfig, name: str, plan: Plan | None = None):
+    """The material's resampled BTF, rendered and resampled on a cache miss.
+
+    Both files are written atomically by their stages, so a file under its
+    name is complete: a run stopped after the render resumes with the
+    resampling.
+    """
+    from ..container import open_btf
+
+    cache_dir = Path(cfg.cache_dir) / "materials"
+    cache_dir.mkdir(parents=True, exist_ok=True)
+    stem = material_stem(stages, cfg, name)
+    raw_path, res_path = cache_dir / f"{stem}.btfc", cache_dir / f"{stem}.resampled.btfc"
+    texels = cfg.texels ** 2
+    if res_path.is_file():
+        if plan is not None:
+            plan.finish("synth", texels, cached=True)
+            plan.finish("resample", texels, cached=True)
         return open_btf(res_path), res_path
-    measured = stages.synth(name, cache / f"{stem}.btfc", texels=cfg.texels, spp=cfg.synth_spp, seed=cfg.seed)
-    resampled = stages.resample(measured, res_path)
+    measured = None
+    if raw_path.is_file():
+        from ..readers import read_btf
+
+        try:
+            measured = read_btf(raw_path)
+        except Exception:  # unreadable: rendered again
+            measured = None
+    if measured is not None:
+        if plan is not None:
+            plan.finish("synth", texels, cached=True)
+    else:
+        if plan is not None:
+            plan.note(f"{name}: material render")
+        with Timer() as t:
+            measured = stages.synth(name, raw_path, texels=cfg.texels, spp=cfg.synth_spp, seed=cfg.seed)
+        if plan is not None:
+            plan.finish("synth", texels, seconds=t.s)
+    if plan is not None:
+        plan.note(f"{name}: resample")
+    with Timer() as t:
+        resampled = stages.resample(measured, res_path)
+    if plan is not None:
+        plan.finish("resample", texels, seconds=t.s)
     return resampled, res_path
 
 
@@ -352,8 +449,20 @@ def score(reference: dict, test: dict, masks: dict | None = None) -> dict:
     return out
 
 
-def evaluate_material(name: str, cfg: EvalConfig, out_dir: Path, stages: Stages | None = None) -> dict:
+def _jobs(cfg: EvalConfig, files: Path, name: str) -> list:
+    """``(quality index, quality, scheme, .mlvq path)`` of every compression of one material."""
+    return [(qi, q, int(k), files / f"{name}-{k}d{'' if q is None else f'-q{q:g}'}.mlvq")
+            for qi, q in enumerate(cfg.quality) for k in cfg.schemes]
+
+
+def evaluate_material(name: str, cfg: EvalConfig, out_dir: Path, stages: Stages | None = None,
+                      plan: Plan | None = None) -> dict:
     """Every measurement of one material (one entry of ``results`` for :func:`table.write_table`).
+
+    Every piece of work is kept as it finishes (:mod:`.cache`): the material,
+    each compression (its ``.mlvq`` in ``out_dir/files``), each render, mask
+    and tensor error record and the baselines' rows, so a rerun after an
+    interruption does only what is left.
 
     Returns
     -------
@@ -370,15 +479,16 @@ def evaluate_material(name: str, cfg: EvalConfig, out_dir: Path, stages: Stages 
     out_dir = Path(out_dir)
     files = out_dir / "files"
     files.mkdir(parents=True, exist_ok=True)
-    resampled, res_path = prepare_material(stages, cfg, name)
+    resampled, res_path = prepare_material(stages, cfg, name, plan)
     hdr = bool(resampled.hdr)
     n_texels = int(resampled.n_texels)
     imgs = _images(cfg)
-    ref = {k: cached_render(stages, cfg, res_path, *k, seed=cfg.seed) for k in tqdm(imgs, desc=f"{name}: reference renders", leave=False)}
-    noise = {k: cached_render(stages, cfg, res_path, *k, seed=cfg.seed + 1) for k in imgs}
-    stand_in = stand_in_btf(Path(cfg.cache_dir) / "materials")
-    masks = {k: stages.mask(k[0], stand_in, light=k[1], resolution=cfg.resolution, variant=cfg.variant)
+    ref = {k: cached_render(stages, cfg, res_path, *k, seed=cfg.seed, plan=plan, label=f"{name} reference")
+           for k in imgs}
+    noise = {k: cached_render(stages, cfg, res_path, *k, seed=cfg.seed + 1, plan=plan, label=f"{name} reference")
              for k in imgs}
+    stand_in = stand_in_btf(Path(cfg.cache_dir) / "materials")
+    masks = {k: cached_mask(stages, cfg, stand_in, *k, plan=plan) for k in imgs}
     floor = score(ref, noise, masks)
     result = {"material": name, "texels": cfg.texels, "hdr": hdr, "resampled": os.fspath(res_path),
               "noise_floor_mssim": floor["mssim"], "noise_floor_images": floor["mssim_images"],
@@ -386,16 +496,14 @@ def evaluate_material(name: str, cfg: EvalConfig, out_dir: Path, stages: Stages 
               "mask_pixels": {"/".join(k): int(np.count_nonzero(v)) for k, v in masks.items()},
               "schemes": {}, "rate_quality": []}
     tests = {}
-    jobs = [(qi, q, int(k), files / f"{name}-{k}d{'' if q is None else f'-q{q:g}'}.mlvq")
-            for qi, q in enumerate(cfg.quality) for k in cfg.schemes]
-    compressed = _compress_all(stages, cfg, resampled, res_path, jobs, name)
+    jobs = _jobs(cfg, files, name)
+    compressed = _compress_all(stages, cfg, resampled, res_path, jobs, name, plan)
     for (qi, q, k, path), (m, t) in zip(jobs, compressed):
         sizes = ratios(stages.sizes(m), n_texels, hdr)
-        rendered = {key: stages.render(key[0], path, light=key[1], spp=cfg.spp, resolution=cfg.resolution,
-                                       seed=cfg.seed, variant=cfg.variant)
-                    for key in tqdm(imgs, desc=f"{name}: renders of {k}D", leave=False)}
+        rendered = {key: cached_render(stages, cfg, path, *key, seed=cfg.seed, plan=plan, label=path.name)
+                    for key in imgs}
         sc = score(ref, rendered, masks)
-        tens = stages.tensor(resampled, path)
+        tens = cached_tensor_errors(stages, cfg, resampled, res_path, path, plan)
         entry = {"time_s": t, **sizes, **sc, "tensor": tens, "file": os.fspath(path), "quality": q,
                  "codebooks": _codebook_sizes(m)}
         result["rate_quality"].append({"material": name, "scheme": k, "quality": q, "cr4": sizes["cr4"],
@@ -415,80 +523,83 @@ def evaluate_material(name: str, cfg: EvalConfig, out_dir: Path, stages: Stages 
                                    f"({cfg.texels}x{cfg.texels} texels, {cfg.spp} spp)", panels)
     result["figure"] = os.fspath(fig)
     if cfg.baselines and stages.baselines is not None:
-        result["baselines"] = _baselines(stages, cfg, name, resampled, result, ref, masks, out_dir)
+        result["baselines"] = _baselines(stages, cfg, name, resampled, res_path, result, ref, masks, out_dir, plan)
     return result
 
 
-def _identity(path) -> dict:
-    st = os.stat(path)
-    return {"path": os.fspath(Path(path).resolve()), "size": st.st_size, "mtime_ns": st.st_mtime_ns}
-
-
-def _tag(m, res_path, k, q, t) -> None:
-    # Recorded in the file's metadata, so a rerun can reuse a finished compression.
-    m.metadata = {**(m.metadata or {}), "evaluate": {"source": _identity(res_path), "scheme": k, "quality": q,
-                                                     "time_s": t}}
-
-
-def _reusable(res_path, k, q, path):
-    """``(codebooks, seconds)`` of an earlier run's file for the same source, scheme and quality, else None."""
-    if not Path(path).is_file():
-        return None
-    try:
-        m = _need("compressor.mlvq_format", "read_mlvq")(path)
-    except Exception:  # an unreadable or foreign file is simply redone
-        return None
-    ev = (m.metadata or {}).get("evaluate") or {}
-    if ev.get("source") == _identity(res_path) and ev.get("scheme") == k and ev.get("quality") == q:
-        return m, float(ev["time_s"])
-    return None
+# Kept under their old names for scripts that precompressed files for the evaluation.
+_identity = cache.identity
+_tag = cache.tag
+_reusable = cache.reusable
 
 
 def _compress_job(job):
-    """One (scheme, quality) compression in a worker process: default stages, file written there."""
+    """One (scheme, quality) compression in a worker process: default stages, file written there.
+
+    The encoder checkpoints every minute beside the file (named by the whole
+    key, :func:`.cache.checkpoint_path`), so a run stopped inside a long
+    compression resumes from its last checkpoint; the checkpoint goes once
+    the file is written.
+    """
     res_path, k, q, path = job
     from ..container import open_btf
 
+    ckpt = cache.checkpoint_path(path, res_path, k, q)
+    ckpt.parent.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    m = compress_btf(open_btf(res_path), scheme=k, quality=q)
-    t = time.perf_counter() - t0
-    _tag(m, res_path, k, q, t)
+    m = compress_btf(open_btf(res_path), scheme=k, quality=q, checkpoint=os.fspath(ckpt), resume=True)
+    t = max(time.perf_counter() - t0, float((m.metadata or {}).get("time_s") or 0.0))  # checkpointed time counts
+    cache.tag(m, res_path, k, q, t)
     write_mlvq(m, path)
+    with contextlib.suppress(FileNotFoundError):
+        ckpt.unlink()
     return m, t
 
 
-def _compress_all(stages: Stages, cfg: EvalConfig, resampled, res_path, jobs, name) -> list:
+def _compress_all(stages: Stages, cfg: EvalConfig, resampled, res_path, jobs, name, plan: Plan | None = None) -> list:
     """``(codebooks, seconds)`` per job, in ``cfg.jobs`` processes when the default stages are used.
 
     Schemes are independent, so on a multi-core machine they run side by
     side; each one's time is its own wall time (longer than alone, since the
     processes share the cores).  With the default stages a file left by an
-    earlier run for the same resampled source, scheme and quality is reused
-    (its recorded time kept), so a stopped run resumes where it was.
+    earlier run for the same resampled source, scheme, quality, encoder
+    settings and encoder source (:func:`.cache.reusable`) is reused, its
+    recorded time kept, so a stopped run resumes where it was.
     """
     default = stages.compress is compress_btf and stages.write is write_mlvq
-    out = [(_reusable(res_path, k, q, path) if default else None) for _, q, k, path in jobs]
+    units = int(resampled.n_texels)
+    out = [(cache.reusable(res_path, k, q, path) if default else None) for _, q, k, path in jobs]
     todo = [i for i, r in enumerate(out) if r is None]
+    if plan is not None:
+        for _ in range(len(jobs) - len(todo)):
+            plan.finish("compress", units, cached=True)
     if default and cfg.jobs > 1 and len(todo) > 1:
         from ..workers import spawn_pool
 
         work = [(os.fspath(res_path), jobs[i][2], jobs[i][1], os.fspath(jobs[i][3])) for i in todo]
+        if plan is not None:
+            plan.note(f"{name}: {len(work)} compressions in {min(cfg.jobs, len(work))} processes")
         with spawn_pool(min(cfg.jobs, len(work))) as pool:
-            done = list(tqdm(pool.imap(_compress_job, work), total=len(work),
-                             desc=f"{name}: compress {len(work)} schemes x qualities ({cfg.jobs} processes)",
-                             leave=False))
-        for i, r in zip(todo, done):
-            out[i] = r
+            for i, r in zip(todo, pool.imap(_compress_job, work)):
+                out[i] = r
+                if plan is not None:
+                    # side by side: each took its own wall time on a shared machine
+                    plan.finish("compress", units, seconds=r[1] / min(cfg.jobs, len(work)))
         return out
-    for i in tqdm(todo, desc=f"{name}: compress", leave=False):
+    for i in todo:
         _, q, k, path = jobs[i]
-        t0 = time.perf_counter()
-        m = stages.compress(resampled, scheme=k, quality=q)
-        t = time.perf_counter() - t0
+        if plan is not None:
+            plan.note(f"compress {path.name}")
         if default:
-            _tag(m, res_path, k, q, t)
-        stages.write(m, path)
-        out[i] = (m, t)
+            out[i] = _compress_job((os.fspath(res_path), k, q, os.fspath(path)))
+        else:
+            t0 = time.perf_counter()
+            m = stages.compress(resampled, scheme=k, quality=q)
+            t = time.perf_counter() - t0
+            stages.write(m, path)
+            out[i] = (m, t)
+        if plan is not None:
+            plan.finish("compress", units, seconds=out[i][1])
     return out
 
 
@@ -499,7 +610,32 @@ def _codebook_sizes(m) -> dict | None:
         return None
 
 
-def _baselines(stages, cfg, name, resampled, result, ref, masks, out_dir) -> list | None:
+def _baseline_rows(stages, cfg, name, resampled, res_path, budgets, out_dir, plan):
+    """``stages.baselines`` at ``budgets``, its rows cached under ``cache_dir/baselines`` (JSON) by the
+    resampled file's identity, the budgets and the baselines' source; ``None`` when they do not run."""
+    key = {"source": cache.identity(res_path), "budgets": budgets, "stage": _stage_name(stages.baselines),
+           "out": os.fspath((out_dir / "baselines").resolve()), "code": cache.package_digest("compressor.baselines")}
+    store = Path(cfg.cache_dir) / "baselines" / (cache.key_hash(key) + ".json")
+    rec = cache.load_json(store)
+    units = int(resampled.n_texels)
+    if (rec is not None and rec.get("key") == json.loads(json.dumps(key))
+            and all(Path(r["btfc"]).is_file() for r in rec["rows"] if r.get("fits") and r.get("btfc"))):
+        if plan is not None:
+            plan.finish("baselines", units, cached=True)
+        return rec["rows"]
+    if plan is not None:
+        plan.note(f"{name}: baselines")
+    with Timer() as t:
+        rows = stages.baselines(resampled, budgets, out_dir / "baselines", f"{name}-")
+    if rows is not None:
+        rows = json.loads(json.dumps(rows, default=cache._plain))
+        cache.save_json(store, {"key": key, "rows": rows})
+    if plan is not None:
+        plan.finish("baselines", units, seconds=t.s)
+    return rows
+
+
+def _baselines(stages, cfg, name, resampled, res_path, result, ref, masks, out_dir, plan=None) -> list | None:
     """Baseline rows at the table's budgets (``cr4``, ``hc``) and, for the rate-distortion figure, at the
     best C.R.4 size of every further quality (budget ``q<quality>``), each rendered and scored like MLVQ."""
     best = result["schemes"][result["best_scheme"]]
@@ -508,17 +644,27 @@ def _baselines(stages, cfg, name, resampled, result, ref, masks, out_dir) -> lis
         pts = [p for p in result["rate_quality"] if p["quality"] == q]
         if pts:
             budgets[f"q{q:g}"] = int(max(pts, key=lambda p: p["cr4"])["cr4_bytes"])
-    rows = stages.baselines(resampled, budgets, out_dir / "baselines", f"{name}-")
+    rows = _baseline_rows(stages, cfg, name, resampled, res_path, budgets, out_dir, plan)
     if rows is None:
+        if plan is not None:
+            for _ in range(_baseline_images(cfg)):
+                plan.finish("render", cfg.resolution ** 2 * cfg.spp, cached=True)
         return None
-    for row in rows:
-        if row.get("fits") and row.get("btfc"):
-            rendered = {key: stages.render(key[0], Path(row["btfc"]), light=key[1], spp=cfg.spp,
-                                           resolution=cfg.resolution, seed=cfg.seed, variant=cfg.variant)
-                        for key in tqdm(_images(cfg), desc=f"{name}: renders of {row['method']} @ {row['budget']}",
-                                        leave=False)}
-            row.update(score(ref, rendered, masks))
+    fitting = [r for r in rows if r.get("fits") and r.get("btfc")]
+    if plan is not None:  # the plan reserved renders for every budget of both methods; skip those not needed
+        for _ in range(_baseline_images(cfg) - len(fitting) * len(_images(cfg))):
+            plan.finish("render", cfg.resolution ** 2 * cfg.spp, cached=True)
+    for row in fitting:
+        rendered = {key: cached_render(stages, cfg, Path(row["btfc"]), *key, seed=cfg.seed, plan=plan,
+                                       label=f"{name} {row['method']} @ {row['budget']}")
+                    for key in _images(cfg)}
+        row.update(score(ref, rendered, masks))
     return rows
+
+
+def _baseline_images(cfg: EvalConfig) -> int:
+    """Renders the plan reserves for the baselines of one material: two methods, every budget, every image."""
+    return 2 * (1 + len(cfg.quality)) * len(_images(cfg))
 
 
 def stored_columns(results: list[dict]) -> list:
@@ -550,8 +696,34 @@ def baseline_columns(results: list[dict]) -> list:
 
 
 # ----------------------------------------------------------------- the run
-def evaluate(cfg: EvalConfig, out_dir, stages: Stages | None = None) -> dict:
+def make_plan(cfg: EvalConfig, stages: Stages, progress: bool = True) -> Plan:
+    """Every step of the run (:class:`.progress.Plan`), sized for the time-left estimate."""
+    plan = Plan(enabled=progress, desc=f"evaluate {len(cfg.materials)} material(s) at {cfg.texels}x{cfg.texels}")
+    texels = cfg.texels ** 2
+    n_img = len(_images(cfg))
+    n_jobs = len(cfg.quality) * len(cfg.schemes)
+    pixels = cfg.resolution ** 2 * cfg.spp
+    for _ in cfg.materials:
+        plan.add("synth", texels)
+        plan.add("resample", texels)
+        plan.add("render", pixels, 2 * n_img)
+        plan.add("mask", cfg.resolution ** 2, n_img)
+        plan.add("compress", texels, n_jobs)
+        plan.add("render", pixels, n_jobs * n_img)
+        plan.add("tensor", texels, n_jobs)
+        if cfg.baselines and stages.baselines is not None:
+            plan.add("baselines", texels)
+            plan.add("render", pixels, _baseline_images(cfg))
+    return plan
+
+
+def evaluate(cfg: EvalConfig, out_dir, stages: Stages | None = None, progress: bool = True) -> dict:
     """Run every material and write ``table1.{md,csv,json}``, the figures and the rate-quality plot.
+
+    Resumable: every finished piece of work is kept (:mod:`.cache`), so the
+    same command after an interruption (Ctrl-C, a killed process, a crash)
+    redoes only what had not finished, and writes the same table.  One
+    progress bar covers the whole plan, with the time left.
 
     Returns
     -------
@@ -567,10 +739,14 @@ def evaluate(cfg: EvalConfig, out_dir, stages: Stages | None = None) -> dict:
     out_dir.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     results = []
-    for name in tqdm(cfg.materials, desc="materials"):
-        results.append(evaluate_material(name, cfg, out_dir, stages))
-        if len(results) < len(cfg.materials):  # a long run keeps its finished rows if stopped
-            _write(cfg, out_dir, results, time.perf_counter() - t0)
+    plan = make_plan(cfg, stages, progress).start()
+    try:
+        for name in cfg.materials:
+            results.append(evaluate_material(name, cfg, out_dir, stages, plan))
+            if len(results) < len(cfg.materials):  # a long run keeps its finished rows if stopped
+                _write(cfg, out_dir, results, time.perf_counter() - t0)
+    finally:
+        plan.close()
     wall = time.perf_counter() - t0
     paths, rq, points = _write(cfg, out_dir, results, wall)
     return {"table": {k: os.fspath(v) for k, v in paths.items()}, "figures": [r["figure"] for r in results],

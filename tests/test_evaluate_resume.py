@@ -1,0 +1,281 @@
+"""A stopped evaluation resumes where it was, and never reuses work made by another encoder.
+
+The run under test is the production path at a tiny size: the real encoder
+(:func:`compressor.vq.compress`), the real ``.mlvq`` writer, real renders of
+the sphere (llvm_ad_rgb), the real tensor errors; only the material comes
+from the analytic BTF instead of ``mlvq synth`` (minutes at any size).  The
+interruption is real: a child process running the evaluation is killed with
+SIGKILL (no handler, no cleanup) as soon as its first ``.mlvq`` is on disk.
+"""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from compressor.evaluate import cache as C
+from compressor.evaluate import pipeline as P
+from compressor.evaluate.progress import Plan
+
+ROOT = Path(__file__).resolve().parents[1]
+
+# The child: one evaluation; it logs every compression and render it really
+# does (cached ones are not logged), one line each, flushed at once.
+SCRIPT = textwrap.dedent('''
+    import functools, json, sys
+    from pathlib import Path
+    import compressor.vq as vq
+    from compressor.evaluate import pipeline as P
+
+    out, cache_dir, log = sys.argv[1:4]
+    logf = open(log, "a")
+
+    def note(*words):
+        logf.write(" ".join(map(str, words)) + "\\n"); logf.flush()
+
+    real = vq.compress
+
+    @functools.wraps(real)
+    def counted(btf, **kw):
+        note("compress", kw["scheme"], kw["quality"])
+        return real(btf, **kw)
+
+    vq.compress = counted  # what compress_btf finds; the stage itself stays the default one
+
+    def synth(name, out_path, *, texels, spp, seed):
+        from mitsuba_btf.batch import analytic_btf
+        note("synth", name)
+        return analytic_btf(texels, texels, seed=7, hdr=False)
+
+    def render(scene, path, **kw):
+        note("render", Path(path).name, scene, kw["light"], kw["seed"])
+        return P.render_image(scene, path, **kw)
+
+    cfg = P.EvalConfig(materials=["analytic"], texels=2, spp=4, resolution=24, seed=3, schemes=(2, 4),
+                       quality=[0.9, 0.6], scenes=("sphere",), lights=("point",), baselines=False,
+                       cache_dir=cache_dir, variant="llvm_ad_rgb", jobs=1)
+    P.evaluate(cfg, out, P.Stages(synth=synth, render=render))
+    note("finished")
+''')
+
+
+def _child(tmp: Path, out: Path, cache_dir: Path, log: Path) -> subprocess.Popen:
+    script = tmp / "run_eval.py"
+    script.write_text(SCRIPT)
+    return subprocess.Popen([sys.executable, os.fspath(script), os.fspath(out), os.fspath(cache_dir), os.fspath(log)],
+                            cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+
+
+def _lines(log: Path) -> list[str]:
+    return log.read_text().splitlines() if log.exists() else []
+
+
+def _table(out: Path) -> list[dict]:
+    """Table rows and rate-distortion points, without the times (each sitting's own) and file paths."""
+    doc = json.loads((out / "table1.json").read_text())
+    flat = []
+    for r in doc["rows"] + doc["rate_quality"]:
+        flat.append({k: v for k, v in _flatten(r).items() if not (k == "t" or "time" in k or k in ("file", "figure"))})
+    return flat
+
+
+def _flatten(d: dict, pre: str = "") -> dict:
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flatten(v, f"{pre}{k}."))
+        else:
+            out[pre + k] = v
+    return out
+
+
+FILES = ["analytic-2d-q0.9.mlvq", "analytic-4d-q0.9.mlvq", "analytic-2d-q0.6.mlvq", "analytic-4d-q0.6.mlvq"]
+
+
+def test01_killed_run_resumes_without_redoing_work(tmp_path):
+    out, cache_dir, log = tmp_path / "out", tmp_path / "cache", tmp_path / "log.txt"
+    child = _child(tmp_path, out, cache_dir, log)
+    deadline = time.monotonic() + 300
+    while not (out / "files" / FILES[0]).exists():
+        assert child.poll() is None, child.stderr.read().decode()[-2000:]
+        assert time.monotonic() < deadline, "the first compression never appeared"
+        time.sleep(0.005)
+    child.send_signal(signal.SIGKILL)
+    child.wait()
+    child.stderr.close()
+    assert child.returncode == -signal.SIGKILL
+    killed = _lines(log)
+    assert "finished" not in killed and not (out / "table1.json").exists()  # really stopped part way
+    on_disk = {f: os.stat(out / "files" / f) for f in FILES if (out / "files" / f).exists()}
+    assert FILES[0] in on_disk
+
+    # resume: the same command
+    log2 = tmp_path / "log2.txt"
+    child = _child(tmp_path, out, cache_dir, log2)
+    _, err = child.communicate(timeout=600)
+    assert child.returncode == 0, err.decode()[-3000:]
+    resumed = _lines(log2)
+    assert resumed[-1] == "finished"
+    assert not any(line.startswith("synth") for line in resumed)  # the material came from the cache
+    redone = {tuple(line.split()[1:]) for line in resumed if line.startswith("compress")}
+    for f, st in on_disk.items():  # files finished before the kill: neither recompressed nor rewritten
+        k, q = f.split("-")[1][0], f.split("-q")[1][:-len(".mlvq")]
+        assert (k, q) not in redone
+        now = os.stat(out / "files" / f)
+        assert (now.st_ino, now.st_mtime_ns) == (st.st_ino, st.st_mtime_ns)
+    assert len(redone) == len(FILES) - len(on_disk)
+    renders_before = {line for line in killed if line.startswith("render")}
+    assert renders_before and not renders_before & {line for line in resumed if line.startswith("render")}
+
+    # an uninterrupted run from an empty cache writes the same table
+    out3, log3 = tmp_path / "out3", tmp_path / "log3.txt"
+    child = _child(tmp_path, out3, tmp_path / "cache3", log3)
+    _, err = child.communicate(timeout=600)
+    assert child.returncode == 0, err.decode()[-3000:]
+    # Equal to the renders' round-off: Dr.Jit's LLVM backend sums a pixel's
+    # samples in a thread order that varies between processes (1 ulp of
+    # float32 in some pixels), which the float ΔE sees at 1e-8 (and the
+    # 8-bit MSSIM could, rarely); the ratios and the tensor errors, which no
+    # render enters, are identical.
+    a, b = _table(out), _table(out3)
+    assert [r.keys() for r in a] == [r.keys() for r in b]
+    for ra, rb in zip(a, b):
+        for k, v in ra.items():
+            if isinstance(v, float):
+                assert v == pytest.approx(rb[k], rel=1e-6, abs=1e-9), k
+                if not k.startswith(("de_", "mssim", "noise_floor")):
+                    assert v == rb[k], k
+            else:
+                assert v == rb[k], k
+
+    # and a third sitting finds everything done: no compression, no render
+    log4 = tmp_path / "log4.txt"
+    child = _child(tmp_path, out, cache_dir, log4)
+    _, err = child.communicate(timeout=600)
+    assert child.returncode == 0, err.decode()[-3000:]
+    assert _lines(log4) == ["finished"]
+
+
+# ----------------------------------------------------------------- the encoder's key
+def _copy_tree(dst: Path) -> Path:
+    for pkg in ("compressor", "mitsuba_btf", "scenes"):
+        shutil.copytree(ROOT / pkg, dst / pkg, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+    return dst
+
+
+def test02_encoder_digest_follows_the_encoder_source(tmp_path):
+    root = _copy_tree(tmp_path)
+    files = {p.relative_to(root).as_posix() for p in C.encoder_files(root)}
+    # the engine, what it imports (colour model, codebooks, quantizers, SSIM), the kernels, the writer
+    assert {"compressor/vq/walk.py", "compressor/vq/thresholds.py", "compressor/colour.py",
+            "compressor/codebooks.py", "compressor/quantize.py", "compressor/ssim.py",
+            "compressor/kernels/pairs.cl", "compressor/mlvq_format.py"} <= files
+    assert not any(f.startswith("compressor/evaluate/") or f.startswith("mitsuba_btf/") for f in files)
+    base = C.digest_files(C.encoder_files(root), root)
+    assert base == C.encoder_digest()  # a copy of the same sources has the same digest
+    for rel, changed in (("compressor/vq/walk.py", True), ("compressor/colour.py", True),
+                         ("compressor/kernels/pairs.cl", True), ("compressor/evaluate/table.py", False)):
+        p = root / rel
+        text = p.read_text()
+        p.write_text(text + "\n// x\n" if rel.endswith(".cl") else text + "\n# a changed line\n")
+        assert (C.digest_files(C.encoder_files(root), root) != base) is changed, rel
+        p.write_text(text)
+    # a module the encoder starts importing joins the closure
+    (root / "compressor" / "newpart.py").write_text("X = 1\n")
+    walk = root / "compressor" / "vq" / "walk.py"
+    walk.write_text("from ..newpart import X\n" + walk.read_text())
+    assert "compressor/newpart.py" in {p.relative_to(root).as_posix() for p in C.encoder_files(root)}
+
+
+@pytest.fixture()
+def tagged(tmp_path):
+    """A real compression of a tiny resampled file, written and tagged as the evaluation does."""
+    from mitsuba_btf.batch import analytic_btf
+    from compressor.container import save_btf
+
+    res_path = tmp_path / "a.resampled.btfc"
+    save_btf(res_path, analytic_btf(2, 2, seed=1, hdr=False))
+    path = tmp_path / "a-2d-q0.8.mlvq"
+    m, t = P._compress_job((os.fspath(res_path), 2, 0.8, os.fspath(path)))
+    assert not (tmp_path / ".checkpoints").exists() or not any((tmp_path / ".checkpoints").iterdir())
+    return res_path, path, m
+
+
+def test03_stale_compressions_are_not_reused(tagged, monkeypatch):
+    from compressor import mlvq_format
+    from compressor.vq import thresholds
+
+    res_path, path, m = tagged
+    got = C.reusable(res_path, 2, 0.8, path)
+    assert got is not None and np.array_equal(got[0].texel_index, m.texel_index)
+    assert C.reusable(res_path, 2, 0.7, path) is None  # another quality
+    assert C.reusable(res_path, 4, 0.8, path) is None  # another scheme
+    # another encoder source
+    monkeypatch.setattr(C, "encoder_digest", lambda root=C.ROOT: "0" * 64)
+    assert C.reusable(res_path, 2, 0.8, path) is None
+    monkeypatch.undo()
+    assert C.reusable(res_path, 2, 0.8, path) is not None
+    # another threshold rule for the same quality
+    monkeypatch.setattr(thresholds, "CHROMA_PER_Q", thresholds.CHROMA_PER_Q * 0.5)
+    assert C.reusable(res_path, 2, 0.8, path) is None
+    monkeypatch.undo()
+    # a file tagged before the key held the encoder (the old tag): redone
+    old = mlvq_format.read_mlvq(path)
+    del old.metadata["evaluate"]["encoder"]
+    mlvq_format.write_mlvq(path, old)
+    assert C.reusable(res_path, 2, 0.8, path) is None
+    # the source rewritten (same content, new identity): redone
+    os.utime(res_path, ns=(time.time_ns(), time.time_ns()))
+    assert C.reusable(res_path, 2, 0.8, path) is None
+
+
+def test04_checkpoint_names_carry_the_whole_key(tagged, monkeypatch):
+    res_path, path, _ = tagged
+    a = C.checkpoint_path(path, res_path, 2, 0.8)
+    assert a == C.checkpoint_path(path, res_path, 2, 0.8) and a.parent.name == ".checkpoints"
+    assert a != C.checkpoint_path(path, res_path, 2, 0.7)
+    monkeypatch.setattr(C, "encoder_digest", lambda root=C.ROOT: "0" * 64)
+    assert a != C.checkpoint_path(path, res_path, 2, 0.8)
+
+
+# ----------------------------------------------------------------- time left
+def test05_plan_time_left():
+    plan = Plan(enabled=False)
+    plan.add("compress", 100, 3)
+    plan.add("render", 1000, 2)
+    assert plan.total == 5 and plan.n_done == 0
+    prior = plan.left_s()
+    assert prior == pytest.approx(300 * 0.01 + 2000 * 2e-6)
+    plan.finish("compress", 100, cached=True)  # from the cache: done, no rate learned
+    assert plan.rate("compress") == pytest.approx(0.01)
+    plan.finish("compress", 100, seconds=5.0)  # measured: 0.05 s per texel, 5x the prior
+    assert plan.rate("compress") == pytest.approx(0.05)
+    # the render prior is scaled by the measured kinds' ratio to their priors
+    assert plan.rate("render") == pytest.approx(5 * 2e-6)
+    assert plan.left_s() == pytest.approx(100 * 0.05 + 2000 * 1e-5)
+    plan.finish("render", 1000, seconds=0.5)
+    plan.finish("render", 1000, seconds=1.5)
+    plan.finish("compress", 100, seconds=1.0)
+    assert plan.n_done == 5 and plan.left_s() == 0.0
+    plan.finish("tensor", 10, seconds=1.0)  # a step the plan did not have is added, done
+    assert plan.total == 6 and plan.n_done == 6
+
+
+def test06_plan_of_an_evaluation_counts_every_step():
+    cfg = P.EvalConfig(materials=["wool", "metal"], texels=4, quality=[0.9, 0.6], schemes=(1, 2, 3, 4),
+                       scenes=("sphere", "bunny"), lights=("envmap", "point"), baselines=True)
+    plan = P.make_plan(cfg, P.Stages(), progress=False)
+    n_img, n_jobs = 4, 8
+    per = {"synth": 1, "resample": 1, "mask": n_img, "compress": n_jobs, "tensor": n_jobs, "baselines": 1,
+           "render": 2 * n_img + n_jobs * n_img + 2 * 3 * n_img}
+    assert {k: len(v) for k, v in plan.steps.items()} == {k: 2 * v for k, v in per.items()}
+
