@@ -279,3 +279,28 @@ def test06_plan_of_an_evaluation_counts_every_step():
            "render": 2 * n_img + n_jobs * n_img + 2 * 3 * n_img}
     assert {k: len(v) for k, v in plan.steps.items()} == {k: 2 * v for k, v in per.items()}
 
+
+
+def test07_material_given_as_a_file(tmp_path):
+    # NAME=PATH: a resampled .btfc is evaluated in place (no synth), under NAME.
+    from mitsuba_btf.batch import analytic_btf
+    from compressor.container import save_btf
+    from compressor.errors import ConfigError
+
+    src = tmp_path / "given.btfc"
+    save_btf(src, analytic_btf(2, 3, seed=2, hdr=False))
+
+    def no_synth(*a, **kw):
+        raise AssertionError("a material given as a file is not rendered")
+
+    cfg = P.EvalConfig(materials=[f"mine={src}"], texels=64, spp=2, resolution=16, seed=0, schemes=(2,),
+                       scenes=("sphere",), lights=("point",), baselines=False, cache_dir=str(tmp_path / "cache"),
+                       variant="llvm_ad_rgb", jobs=1)
+    out = P.evaluate(cfg, tmp_path / "out", P.Stages(synth=no_synth), progress=False)
+    res = out["results"][0]
+    assert res["material"] == "mine" and res["texels"] == "2x3" and res["resampled"] == os.fspath(src)
+    assert (tmp_path / "out" / "files" / "mine-2d.mlvq").is_file()
+    assert "texels: 2x3" in (tmp_path / "out" / "table1.md").read_text()
+    for bad, msg in ((f"mine={tmp_path / 'missing.btfc'}", "does not exist"), ("=x", "NAME=PATH")):
+        with pytest.raises(ConfigError, match=msg):
+            P.EvalConfig(materials=[bad]).validate()

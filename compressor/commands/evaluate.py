@@ -79,6 +79,8 @@ def register(subparsers) -> None:
                     "compressed data with the same seeds, and write table1.md/.csv/.json and one figure per "
                     "material into the output folder.")
     p.add_argument("--materials", nargs="+", default=["fabric", "wool", "wallpaper", "leather", "tiles", "metal"],
-                   help="materials (default: all six)")
+                   help="materials (default: all six): NAME renders the material with mlvq synth at --texels; "
+                        "NAME=PATH evaluates a BTF file instead (a .btfc, measured or resampled, a UBO2014 .btf, "
+                        "a folder of UBO2003 images)")
     add_options(p, texels=64, spp=16, synth_spp=None, resolution=128)
     p.set_defaults(func=run)

@@ -134,6 +134,24 @@ class EvalConfig:
         for q in self.quality:
             if q is not None and not (0.0 < float(q) <= 1.0):
                 raise ConfigError(f"evaluate: --quality must lie in (0, 1], got {q}")
+        names = [split_material(m)[0] for m in self.materials]
+        if len(set(names)) < len(names):
+            raise ConfigError(f"evaluate: material names must differ, got {names}")
+        for m in self.materials:
+            _, src = split_material(m)
+            if src is not None and not src.exists():
+                raise ConfigError(f"evaluate: material {m!r}: {src} does not exist")
+
+
+def split_material(spec: str) -> tuple[str, Path | None]:
+    """``NAME`` (rendered by ``mlvq synth``) or ``NAME=PATH`` (a BTF read as it is: a ``.btfc``, measured
+    or resampled, a UBO2014 ``.btf`` or a folder of UBO2003 images) as ``(name, path or None)``."""
+    name, eq, path = str(spec).partition("=")
+    if not eq:
+        return name, None
+    if not name or not path or "/" in name:
+        raise ConfigError(f"evaluate: material {spec!r}: expected NAME or NAME=PATH")
+    return name, Path(path)
 
 
 # ----------------------------------------------------------------- stages
@@ -370,16 +388,21 @@ def material_stem(stages: Stages, cfg: EvalConfig, name: str) -> str:
 
 
 def prepare_material(stages: Stages, cfg: EvalConfig, name: str, plan: Plan | None = None):
-    """The material's resampled BTF, rendered and resampled on a cache miss.
+    """The material's resampled BTF and its path, rendered and resampled on a cache miss.
 
     Both files are written atomically by their stages, so a file under its
     name is complete: a run stopped after the render resumes with the
-    resampling.
+    resampling.  ``name`` may be ``NAME=PATH`` (:func:`split_material`): a
+    resampled ``.btfc`` is used in place, any other BTF is resampled into the
+    cache, keyed on the file's identity.
     """
     from ..container import open_btf
 
     cache_dir = Path(cfg.cache_dir) / "materials"
     cache_dir.mkdir(parents=True, exist_ok=True)
+    name, src = split_material(name)
+    if src is not None:
+        return _given_material(stages, cfg, name, src, cache_dir, plan)
     stem = material_stem(stages, cfg, name)
     raw_path, res_path = cache_dir / f"{stem}.btfc", cache_dir / f"{stem}.resampled.btfc"
     texels = cfg.texels ** 2
@@ -412,6 +435,39 @@ def prepare_material(stages: Stages, cfg: EvalConfig, name: str, plan: Plan | No
         resampled = stages.resample(measured, res_path)
     if plan is not None:
         plan.finish("resample", texels, seconds=t.s)
+    return resampled, res_path
+
+
+def _given_material(stages: Stages, cfg: EvalConfig, name: str, src: Path, cache_dir: Path, plan):
+    from ..container import open_btf
+    from ..readers import detect, read_btf
+
+    stem = f"{name}-{cache.key_hash(cache.identity(src))}"
+    res_path = cache_dir / f"{stem}.resampled.btfc"
+    if detect(src) == "btfc":
+        btf = open_btf(src)
+        if btf.kind == "resampled":
+            res_path, measured = src, None
+        else:
+            measured = btf
+    else:
+        measured = None if res_path.is_file() else read_btf(src, cache_dir / f"{stem}.btfc")
+    texels = None
+    if plan is not None:
+        plan.finish("synth", None, cached=True)
+    if measured is not None and not res_path.is_file():
+        texels = int(measured.height) * int(measured.width)
+        if plan is not None:
+            plan.note(f"{name}: resample {src}")
+        with Timer() as t:
+            stages.resample(measured, res_path)
+        if plan is not None:
+            plan.finish("resample", texels, seconds=t.s)
+    elif plan is not None:
+        plan.finish("resample", None, cached=True)
+    resampled = open_btf(res_path)
+    if resampled.kind != "resampled":
+        raise ConfigError(f"evaluate: material {name}={src}: expected a BTF, got a {resampled.kind!r} file")
     return resampled, res_path
 
 
@@ -480,8 +536,14 @@ def evaluate_material(name: str, cfg: EvalConfig, out_dir: Path, stages: Stages 
     files = out_dir / "files"
     files.mkdir(parents=True, exist_ok=True)
     resampled, res_path = prepare_material(stages, cfg, name, plan)
+    name = split_material(name)[0]
     hdr = bool(resampled.hdr)
     n_texels = int(resampled.n_texels)
+    if plan is not None:  # sized for --texels; a material given as a file has its own size
+        n_jobs = len(cfg.quality) * len(cfg.schemes)
+        plan.resize("compress", n_jobs, n_texels)
+        plan.resize("tensor", n_jobs, n_texels)
+        plan.resize("baselines", 1, n_texels)
     imgs = _images(cfg)
     ref = {k: cached_render(stages, cfg, res_path, *k, seed=cfg.seed, plan=plan, label=f"{name} reference")
            for k in imgs}
@@ -490,7 +552,8 @@ def evaluate_material(name: str, cfg: EvalConfig, out_dir: Path, stages: Stages 
     stand_in = stand_in_btf(Path(cfg.cache_dir) / "materials")
     masks = {k: cached_mask(stages, cfg, stand_in, *k, plan=plan) for k in imgs}
     floor = score(ref, noise, masks)
-    result = {"material": name, "texels": cfg.texels, "hdr": hdr, "resampled": os.fspath(res_path),
+    result = {"material": name, "texels": f"{resampled.height}x{resampled.width}", "hdr": hdr,
+              "resampled": os.fspath(res_path),
               "noise_floor_mssim": floor["mssim"], "noise_floor_images": floor["mssim_images"],
               "noise_floor_de": floor.get("de_mean"), "noise_floor_de_p95": floor.get("de_p95"),
               "mask_pixels": {"/".join(k): int(np.count_nonzero(v)) for k, v in masks.items()},
@@ -520,7 +583,7 @@ def evaluate_material(name: str, cfg: EvalConfig, out_dir: Path, stages: Stages 
                "mssim": result["schemes"][best]["mssim_images"][f"{s}/{l}"],
                "de": result["schemes"][best].get("de_images", {}).get(f"{s}/{l}")} for s, l in imgs]
     figures.comparison_figure(fig, f"{name}: {best}D scheme, C.R.4 1:{result['schemes'][best]['cr4']:.0f} "
-                                   f"({cfg.texels}x{cfg.texels} texels, {cfg.spp} spp)", panels)
+                                   f"({result['texels']} texels, {cfg.spp} spp)", panels)
     result["figure"] = os.fspath(fig)
     if cfg.baselines and stages.baselines is not None:
         result["baselines"] = _baselines(stages, cfg, name, resampled, res_path, result, ref, masks, out_dir, plan)
@@ -698,7 +761,7 @@ def baseline_columns(results: list[dict]) -> list:
 # ----------------------------------------------------------------- the run
 def make_plan(cfg: EvalConfig, stages: Stages, progress: bool = True) -> Plan:
     """Every step of the run (:class:`.progress.Plan`), sized for the time-left estimate."""
-    plan = Plan(enabled=progress, desc=f"evaluate {len(cfg.materials)} material(s) at {cfg.texels}x{cfg.texels}")
+    plan = Plan(enabled=progress, desc=f"evaluate {len(cfg.materials)} material(s)")
     texels = cfg.texels ** 2
     n_img = len(_images(cfg))
     n_jobs = len(cfg.quality) * len(cfg.schemes)
@@ -734,7 +797,7 @@ def evaluate(cfg: EvalConfig, out_dir, stages: Stages | None = None, progress: b
     cfg.validate()
     stages = stages or Stages()
     if stages.synth is synth_material:
-        _check_materials(cfg.materials)
+        _check_materials([m for m in cfg.materials if split_material(m)[1] is None])
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
@@ -778,9 +841,11 @@ def _write(cfg: EvalConfig, out_dir: Path, results: list, wall: float):
         figures.rate_distortion(rq, points, noise_floor={r["material"]: (r["noise_floor_mssim"], r.get("noise_floor_de"))
                                                           for r in results},
                                 baselines=base, paper=paper,
-                                title=f"{', '.join(cfg.materials)}, {cfg.texels}x{cfg.texels} texels, "
+                                title=f"{', '.join(split_material(m)[0] for m in cfg.materials)}, "
+                                      f"{', '.join(sorted({str(r.get('texels')) for r in results}))} texels, "
                                       f"{cfg.resolution}x{cfg.resolution} px, {cfg.spp} spp")
-    meta = {"materials": ", ".join(cfg.materials), "texels": f"{cfg.texels}x{cfg.texels}",
+    sizes = sorted({str(r.get("texels")) for r in results}) or [f"{cfg.texels}x{cfg.texels}"]
+    meta = {"materials": ", ".join(cfg.materials), "texels": ", ".join(sizes),
             "material spp": "default" if cfg.synth_spp is None else cfg.synth_spp, "render spp": cfg.spp, "resolution": f"{cfg.resolution}x{cfg.resolution}",
             "seed": cfg.seed, "quality": ", ".join("default" if q is None else f"{q:g}" for q in cfg.quality),
             "schemes": " ".join(f"{k}D" for k in cfg.schemes),

@@ -73,6 +73,13 @@ class Plan:
             self.bar.total = self.total
             self.bar.refresh()
 
+    def resize(self, kind: str, count: int, units: float) -> None:
+        """Set the size of the next ``count`` open steps of ``kind`` (known once a material is read)."""
+        for s in [s for s in self.steps.get(kind, ()) if not s.done][:int(count)]:
+            s.units = float(units)
+        if self.bar is not None:
+            self._show()
+
     @property
     def total(self) -> int:
         return sum(len(v) for v in self.steps.values())
