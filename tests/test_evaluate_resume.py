@@ -304,3 +304,27 @@ def test07_material_given_as_a_file(tmp_path):
     for bad, msg in ((f"mine={tmp_path / 'missing.btfc'}", "does not exist"), ("=x", "NAME=PATH")):
         with pytest.raises(ConfigError, match=msg):
             P.EvalConfig(materials=[bad]).validate()
+
+
+def test08_compression_stopped_inside_resumes_from_its_checkpoint(tmp_path):
+    # A compression stopped part way (the encoder's own stop, after 16 of 25
+    # texels, as at a checkpoint) is finished from its checkpoint by the
+    # evaluation's job, with the codebooks of an uninterrupted compression.
+    from mitsuba_btf.batch import analytic_btf
+    from compressor import vq
+    from compressor.container import open_btf, save_btf
+
+    res_path = tmp_path / "b.resampled.btfc"
+    save_btf(res_path, analytic_btf(5, 5, seed=4, hdr=False))
+    path = tmp_path / "b-2d-q0.9.mlvq"
+    ckpt = C.checkpoint_path(path, res_path, 2, 0.9)
+    ckpt.parent.mkdir(parents=True)
+    with pytest.raises(KeyboardInterrupt):
+        P.compress_btf(open_btf(res_path), scheme=2, quality=0.9, checkpoint=os.fspath(ckpt), resume=True,
+                       stop_after=16)
+    assert ckpt.is_file()
+    m, _ = P._compress_job((os.fspath(res_path), 2, 0.9, os.fspath(path)))
+    assert not ckpt.exists() and C.reusable(res_path, 2, 0.9, path) is not None
+    whole = vq.compress(open_btf(res_path), scheme=2, quality=0.9, progress=False)
+    assert np.array_equal(m.texel_index, whole.texel_index)
+    assert m.codebook_sizes() == whole.codebook_sizes()
