@@ -357,26 +357,35 @@ def cached_mask(stages: Stages, cfg: EvalConfig, stand_in: Path, scene: str, lig
     return m
 
 
+def _cached_record(cfg: EvalConfig, folder: str, key: dict, compute: Callable, *, plan: Plan | None, kind: str,
+                   units: float, label: str, valid: Callable = lambda value: True):
+    """``compute()``, or its JSON record under ``cache_dir/<folder>`` when one was stored for the same ``key``
+    and ``valid(value)`` holds; the value returned is the JSON round trip, as a resumed run reads it back."""
+    key = json.loads(json.dumps(key, default=cache._plain))
+    store = Path(cfg.cache_dir) / folder / (cache.key_hash(key) + ".json")
+    rec = cache.load_json(store)
+    if rec is not None and rec.get("key") == key and valid(rec.get("value")):
+        if plan is not None:
+            plan.finish(kind, units, cached=True)
+        return rec["value"]
+    if plan is not None:
+        plan.note(label)
+    with Timer() as t:
+        value = json.loads(json.dumps(compute(), default=cache._plain))
+    if value is not None:
+        cache.save_json(store, {"key": key, "value": value})
+    if plan is not None:
+        plan.finish(kind, units, seconds=t.s)
+    return value
+
+
 def cached_tensor_errors(stages: Stages, cfg: EvalConfig, resampled, res_path: Path, path: Path,
                          plan: Plan | None = None) -> dict:
     """The file's tensor errors (``stages.tensor``), cached under ``cache_dir/tensor`` by both files' identities."""
     key = {"file": cache.identity(path), "source": cache.identity(res_path), "stage": _stage_name(stages.tensor),
            "metrics": cache.package_digest("compressor.metrics", "compressor.codebooks", "compressor.mlvq_format")}
-    store = Path(cfg.cache_dir) / "tensor" / (cache.key_hash(key) + ".json")
-    units = int(resampled.n_texels)
-    rec = cache.load_json(store)
-    if rec is not None and rec.get("key") == json.loads(json.dumps(key)):
-        if plan is not None:
-            plan.finish("tensor", units, cached=True)
-        return rec["errors"]
-    if plan is not None:
-        plan.note(f"tensor errors of {Path(path).name}")
-    with Timer() as t:
-        errs = stages.tensor(resampled, path)
-    cache.save_json(store, {"key": key, "errors": errs})
-    if plan is not None:
-        plan.finish("tensor", units, seconds=t.s)
-    return json.loads(json.dumps(errs, default=cache._plain))  # the same values a resumed run reads back
+    return _cached_record(cfg, "tensor", key, lambda: stages.tensor(resampled, path), plan=plan, kind="tensor",
+                          units=int(resampled.n_texels), label=f"tensor errors of {Path(path).name}")
 
 
 def material_stem(stages: Stages, cfg: EvalConfig, name: str) -> str:
@@ -678,24 +687,14 @@ def _baseline_rows(stages, cfg, name, resampled, res_path, budgets, out_dir, pla
     resampled file's identity, the budgets and the baselines' source; ``None`` when they do not run."""
     key = {"source": cache.identity(res_path), "budgets": budgets, "stage": _stage_name(stages.baselines),
            "out": os.fspath((out_dir / "baselines").resolve()), "code": cache.package_digest("compressor.baselines")}
-    store = Path(cfg.cache_dir) / "baselines" / (cache.key_hash(key) + ".json")
-    rec = cache.load_json(store)
-    units = int(resampled.n_texels)
-    if (rec is not None and rec.get("key") == json.loads(json.dumps(key))
-            and all(Path(r["btfc"]).is_file() for r in rec["rows"] if r.get("fits") and r.get("btfc"))):
-        if plan is not None:
-            plan.finish("baselines", units, cached=True)
-        return rec["rows"]
-    if plan is not None:
-        plan.note(f"{name}: baselines")
-    with Timer() as t:
-        rows = stages.baselines(resampled, budgets, out_dir / "baselines", f"{name}-")
-    if rows is not None:
-        rows = json.loads(json.dumps(rows, default=cache._plain))
-        cache.save_json(store, {"key": key, "rows": rows})
-    if plan is not None:
-        plan.finish("baselines", units, seconds=t.s)
-    return rows
+
+    def files_there(rows):  # the reconstructions the rows name are rendered next
+        return rows is not None and all(Path(r["btfc"]).is_file() for r in rows if r.get("fits") and r.get("btfc"))
+
+    return _cached_record(cfg, "baselines", key,
+                          lambda: stages.baselines(resampled, budgets, out_dir / "baselines", f"{name}-"),
+                          plan=plan, kind="baselines", units=int(resampled.n_texels), label=f"{name}: baselines",
+                          valid=files_there)
 
 
 def _baselines(stages, cfg, name, resampled, res_path, result, ref, masks, out_dir, plan=None) -> list | None:
