@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 
 
 def add_options(p: argparse.ArgumentParser, *, texels: int, spp: int, synth_spp: int, resolution: int) -> None:
@@ -67,7 +68,13 @@ def run(args) -> int:
     from ..evaluate import pipeline
 
     cfg = config_from_args(args)
-    report(pipeline.evaluate(cfg, args.output))
+    try:
+        out = pipeline.evaluate(cfg, args.output)
+    except KeyboardInterrupt:
+        print(f"mlvq evaluate: stopped; the work finished so far is kept ({cfg.cache_dir}/, {args.output}/files/): "
+              "the same command resumes from there", file=sys.stderr)
+        raise
+    report(out)
     return 0
 
 
