@@ -234,7 +234,7 @@ def rate_distortion(path, points: list[dict], noise_floor: dict | None = None, b
     ax_d.set_ylim(bottom=0)
     ax_m.set_title("rate against MSSIM (the paper's measure)", fontsize=9)
     ax_d.set_title("rate against colour difference", fontsize=9)
-    ax_m.legend(fontsize=6, ncol=2, loc="lower left")
+    ax_m.legend(fontsize=6, ncol=2, loc="best")
     ax_d.legend(fontsize=6, ncol=2, loc="best")
     if title:
         fig.suptitle(title, fontsize=10)
