@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 
 
 def add_options(p: argparse.ArgumentParser, *, texels: int, spp: int, synth_spp: int, resolution: int) -> None:
@@ -67,7 +68,13 @@ def run(args) -> int:
     from ..evaluate import pipeline
 
     cfg = config_from_args(args)
-    report(pipeline.evaluate(cfg, args.output))
+    try:
+        out = pipeline.evaluate(cfg, args.output)
+    except KeyboardInterrupt:
+        print(f"mlvq evaluate: stopped; the work finished so far is kept ({cfg.cache_dir}/, {args.output}/files/): "
+              "the same command resumes from there", file=sys.stderr)
+        raise
+    report(out)
     return 0
 
 
@@ -79,6 +86,8 @@ def register(subparsers) -> None:
                     "compressed data with the same seeds, and write table1.md/.csv/.json and one figure per "
                     "material into the output folder.")
     p.add_argument("--materials", nargs="+", default=["fabric", "wool", "wallpaper", "leather", "tiles", "metal"],
-                   help="materials (default: all six)")
+                   help="materials (default: all six): NAME renders the material with mlvq synth at --texels; "
+                        "NAME=PATH evaluates a BTF file instead (a .btfc, measured or resampled, a UBO2014 .btf, "
+                        "a folder of UBO2003 images)")
     add_options(p, texels=64, spp=16, synth_spp=None, resolution=128)
     p.set_defaults(func=run)
