@@ -318,3 +318,17 @@ def test18_a_crop_is_measured_like_the_same_texels_of_a_larger_crop():
     small = render("fabric", texels=4, **kw)
     big = render("fabric", texels=8, **kw)
     np.testing.assert_allclose(small, big[:4, :4], rtol=1e-5, atol=1e-6)
+
+
+def test19_cached_visibility_close_to_exact():
+    """The cached visibility (shared by the views) against a shadow ray per lane: same seed,
+    so only visibility differs.  Measured on wool 64 x 64 at 16 spp: 0.46 % relative RMS;
+    here 8 x 8 texels at 4 spp, grazing lights included, the bound is 1.5 % (the texel
+    quadrature alone moves values by 8 %, docs/materials.md)."""
+    kw = dict(texels=8, spp=4, views=VIEWS, lights=LIGHTS, progress=False, seed=3)
+    exact = render("wool", visibility="exact", **kw).astype(np.float64)
+    cached = render("wool", visibility="cached", **kw).astype(np.float64)
+    assert not np.array_equal(exact, cached)  # the modes really differ in how they find V
+    rel = np.sqrt(np.mean((cached - exact) ** 2) / np.mean(exact ** 2))
+    assert rel < 0.015, rel
+    assert abs(cached.mean() / exact.mean() - 1) < 0.005
