@@ -3,7 +3,7 @@
 Run::
 
     python bench/synth.py [--texels 32] [--materials wool,metal] [--sheets docs/img/materials] [--sheet-only]
-    python bench/synth.py --texels 64 --materials wool --baseline-src /tmp/synth-old
+    python bench/synth.py --texels 64 --materials wool --baseline 6eb9cd1
 
 For each material it renders the full UBO2003 81 x 81 set twice (seeds 0 and 1),
 prints the render time and the relative RMS difference between the two seeds
@@ -12,11 +12,16 @@ seed 0.  Times are wall clock and CPU seconds of the last seed's render (CPU
 time is the fairer figure on a shared machine; the renderer uses every core,
 so CPU seconds exceed the wall clock on an idle machine).
 
-``--baseline-src DIR`` first renders the same material, size, seeds, spp and
-bounces with another source tree of the project (``DIR`` holds its
-``compressor`` package, e.g. ``git archive <commit> compressor | tar -x -C DIR``)
-in a subprocess, then with this one, and prints both and their ratio: a
-before/after measured side by side on the same machine.
+``--baseline REV`` (a commit: its ``compressor`` package is taken with
+``git archive REV compressor`` into a temporary folder, as
+``bench/encoder_speed.py`` does) or ``--baseline-src DIR`` (a folder holding
+another tree's ``compressor`` package) measures a before/after side by side:
+the same material, size, seeds, spp and bounces are rendered by the other
+tree and by this one, each render in its own subprocess (the same cold start
+for both: Dr.Jit's kernel compilation is in both times), one after the
+other, and the bench prints both rows (wall, CPU, peak memory of the child,
+noise) and their ratio.  The materials of two trees need not be the same
+geometry (6eb9cd1's are one tile per crop): the rows say so.
 """
 from __future__ import annotations
 
@@ -51,35 +56,50 @@ def noise_of(a, b) -> float:
     return float(np.sqrt(np.mean((a - b) ** 2) / np.mean(0.5 * (a * a + b * b))) / np.sqrt(2))
 
 
-_BASELINE = """
-import json, os, sys, time
+_CHILD = """
+import json, os, resource, sys, time
+tree = os.environ["BENCH_TREE"]
+sys.path.insert(0, tree)
 import numpy as np
 import compressor
+assert compressor.__file__.startswith(tree), (compressor.__file__, tree)  # not the installed checkout
 from compressor.synth.render import render_to_file
 a = json.loads(sys.argv[1])
-kw = dict(views=None if a["dirs"] is None else np.array(a["dirs"]), lights=None if a["dirs"] is None else np.array(a["dirs"]),
-          progress=False, bounces=a["bounces"])
+d = None if a["dirs"] is None else np.array(a["dirs"])
+kw = dict(views=d, lights=d, progress=False, bounces=a["bounces"])
+if a["visibility"] is not None:
+    kw["visibility"] = a["visibility"]
 t0, c0 = time.perf_counter(), time.process_time()
 render_to_file(a["out"], a["name"], a["texels"], a["spp"], a["seed"], **kw)
-print(json.dumps({"wall": time.perf_counter() - t0, "cpu": time.process_time() - c0}))
+print(json.dumps({"wall": time.perf_counter() - t0, "cpu": time.process_time() - c0,
+                  "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
 """
 
 
-def baseline(src, tmp, name, texels, spp, bounces, seeds, dirs):
-    """Render with the source tree ``src`` in a subprocess; returns (outputs, wall, cpu) of the last seed."""
-    env = dict(os.environ, PYTHONPATH=os.path.abspath(src))
-    outs, wall, cpu = [], float("nan"), float("nan")
+def export_tree(rev: str, tmp: str) -> str:
+    """The ``compressor`` package of commit ``rev`` (``git archive``) unpacked under ``tmp``; returns the folder."""
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    arch = subprocess.run(["git", "-C", root, "archive", rev, "compressor"], check=True, capture_output=True).stdout
+    tree = os.path.join(tmp, f"tree-{rev}")
+    os.makedirs(tree)
+    subprocess.run(["tar", "-x", "-C", tree], input=arch, check=True)
+    return tree
+
+
+def child_renders(src, tmp, tag, name, texels, spp, bounces, seeds, dirs, visibility=None):
+    """Render with the tree ``src`` in one subprocess per seed; returns (outputs, wall, cpu, peak MB) of the last."""
+    env = dict(os.environ, BENCH_TREE=os.path.abspath(src))
+    outs, t = [], {}
     for seed in range(seeds):
-        out = os.path.join(tmp, f"base-{name}{seed}.btfc")
+        out = os.path.join(tmp, f"{tag}-{name}{seed}.btfc")
         arg = json.dumps({"out": out, "name": name, "texels": texels, "spp": spp, "seed": seed, "bounces": bounces,
-                          "dirs": None if dirs is None else dirs.tolist()})
-        res = subprocess.run([sys.executable, "-c", _BASELINE, arg], env=env, cwd=tmp, capture_output=True, text=True)
+                          "dirs": None if dirs is None else dirs.tolist(), "visibility": visibility})
+        res = subprocess.run([sys.executable, "-c", _CHILD, arg], env=env, cwd=tmp, capture_output=True, text=True)
         if res.returncode:
-            raise SystemExit(f"baseline render failed:\n{res.stderr[-2000:]}")
+            raise SystemExit(f"{tag} render failed:\n{res.stderr[-2000:]}")
         t = json.loads(res.stdout.strip().splitlines()[-1])
-        wall, cpu = t["wall"], t["cpu"]
         outs.append(open_btf(out))
-    return outs, wall, cpu
+    return outs, t["wall"], t["cpu"], t["peak_mb"]
 
 
 def main(argv=None) -> int:
@@ -95,6 +115,8 @@ def main(argv=None) -> int:
     ap.add_argument("--sheet-only", action="store_true",
                     help="render only the contact sheet's 4 views x 4 lights (implies --seeds 1)")
     ap.add_argument("--visibility", choices=VISIBILITY, default="cached")
+    ap.add_argument("--baseline", default=None, metavar="REV",
+                    help="also render with commit REV's compressor package (git archive), side by side")
     ap.add_argument("--baseline-src", default=None, metavar="DIR",
                     help="also render with the project tree in DIR (its compressor package), side by side")
     ap.add_argument("--cell", type=int, default=96, help="pixels per contact-sheet image")
@@ -109,31 +131,39 @@ def main(argv=None) -> int:
         full = direction_set("ubo2003")
         dirs = full[np.unique(np.round(np.linspace(0, len(full) - 1, args.directions)).astype(int))]
         views = lights = dirs
+    if args.sheet_only and (args.baseline or args.baseline_src):
+        raise SystemExit("--sheet-only renders different view and light sets; not with --baseline")
     print(f"load average at start: {open('/proc/loadavg').read().split()[0]}" if os.path.exists("/proc/loadavg")
           else "", flush=True)
-    print(f"{'material':10s} {'renderer':9s} {'texels':>6s} {'spp':>4s} {'bounces':>7s} {'seconds':>8s} {'CPU s':>7s} "
-          f"{'noise (rel. RMS)':>17s}", flush=True)
+    print(f"{'material':10s} {'renderer':16s} {'texels':>6s} {'spp':>4s} {'bounces':>7s} {'seconds':>8s} "
+          f"{'CPU s':>7s} {'peak MB':>7s} {'noise (rel. RMS)':>17s}", flush=True)
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     with tempfile.TemporaryDirectory() as tmp:
+        other = args.baseline_src and os.path.abspath(args.baseline_src)
+        other_tag = f"before ({args.baseline_src})" if other else None
+        if args.baseline:
+            other, other_tag = export_tree(args.baseline, tmp), f"before ({args.baseline})"
         for name in args.materials.split(","):
-            rows = {}
-            if args.baseline_src:
-                outs, dt, cpu = baseline(args.baseline_src, tmp, name, args.texels, args.spp, args.bounces,
-                                         args.seeds, views if args.sheet_only or dirs is not None else None)
-                rows["baseline"] = (outs, dt, cpu)
-                _row(name, "baseline", args, outs, dt, cpu)
-                del outs
-            out = []
-            for seed in range(args.seeds):
-                t0, c0 = time.perf_counter(), time.process_time()
-                btf = render_to_file(os.path.join(tmp, f"{name}{seed}.btfc"), name, args.texels, args.spp, seed,
-                                     views=views, lights=lights, progress=False, bounces=args.bounces,
-                                     visibility=args.visibility)
-                dt, cpu = time.perf_counter() - t0, time.process_time() - c0
-                out.append(btf)
-            _row(name, "this", args, out, dt, cpu)
-            if "baseline" in rows:
-                b = rows["baseline"]
-                print(f"{name:10s} speed-up {b[1] / dt:5.2f}x wall, {b[2] / cpu:5.2f}x CPU", flush=True)
+            if other:
+                # Before/after: both trees in the same kind of child process, one after the other.
+                b = child_renders(other, tmp, "before", name, args.texels, args.spp, args.bounces, args.seeds, dirs)
+                _row(name, other_tag, args, *b)
+                out, dt, cpu, peak = child_renders(root, tmp, "after", name, args.texels, args.spp, args.bounces,
+                                                   args.seeds, dirs, visibility=args.visibility)
+                _row(name, f"after ({args.visibility})", args, out, dt, cpu, peak)
+                print(f"{name:10s} speed-up {b[1] / dt:5.2f}x wall, {b[2] / cpu:5.2f}x CPU "
+                      f"(load average now {open('/proc/loadavg').read().split()[0]})", flush=True)
+                del b
+            else:
+                out = []
+                for seed in range(args.seeds):
+                    t0, c0 = time.perf_counter(), time.process_time()
+                    btf = render_to_file(os.path.join(tmp, f"{name}{seed}.btfc"), name, args.texels, args.spp,
+                                         seed, views=views, lights=lights, progress=False, bounces=args.bounces,
+                                         visibility=args.visibility)
+                    dt, cpu = time.perf_counter() - t0, time.process_time() - c0
+                    out.append(btf)
+                _row(name, "this", args, out, dt, cpu, float("nan"))
             if args.sheets and dirs is None:
                 what = "4 x 4 directions" if args.sheet_only else "81 x 81"
                 contact_sheet(out[0], os.path.join(args.sheets, f"{name}.png"), cell=args.cell,
@@ -143,10 +173,10 @@ def main(argv=None) -> int:
     return 0
 
 
-def _row(name, who, args, out, dt, cpu):
+def _row(name, who, args, out, dt, cpu, peak):
     noise = noise_of(out[0].data, out[1].data) if len(out) == 2 else float("nan")
-    print(f"{name:10s} {who:9s} {args.texels:6d} {out[0].metadata['spp']:4d} {out[0].metadata['bounces']:7d} "
-          f"{dt:8.1f} {cpu:7.1f} {100 * noise:16.2f}%", flush=True)
+    print(f"{name:10s} {who:16s} {args.texels:6d} {out[0].metadata['spp']:4d} {out[0].metadata['bounces']:7d} "
+          f"{dt:8.1f} {cpu:7.1f} {peak:7.0f} {100 * noise:16.2f}%", flush=True)
 
 
 if __name__ == "__main__":
