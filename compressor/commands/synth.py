@@ -32,7 +32,14 @@ def register(subparsers) -> None:
                    help="image format of --layout ubo2003: png (default) or jpg (8-bit, like the Bonn files) "
                         "for LDR materials, exr for HDR ones")
     p.add_argument("--jpeg-quality", type=int, default=None, metavar="Q",
-                   help=f"JPEG quality 1-100 of --format jpg (default {JPEG_QUALITY}, a guess at the Bonn files')")
+                   help=f"JPEG quality 1-100 of --format jpg (default {JPEG_QUALITY}, a guess at the Bonn files', "
+                        "docs/data.md)")
+    p.add_argument("--jpeg-exposure", type=float, default=None, metavar="E",
+                   help="JPEG of an HDR material: store clip(E x value, 0, 1) (highlights above 1/E saturate, as "
+                        "in one camera exposure); refused without it")
+    p.add_argument("--from", dest="source", default=None, metavar="BTFC",
+                   help="with --layout ubo2003: write the images of this already rendered measured container "
+                        "instead of rendering (NAME and the render options are then ignored)")
     p.add_argument("--visibility", choices=("cached", "exact"), default="cached",
                    help="light visibility: cached per surface point and shared by the views (default), or one "
                         "shadow ray per sample and light (slower; the reference)")
@@ -60,6 +67,10 @@ def run(args) -> int:
     if args.layout != "ubo2003" and (args.image_format is not None or args.jpeg_quality is not None):
         raise ConfigError("--format and --jpeg-quality choose the images of --layout ubo2003; "
                           "a .btfc container stores the values themselves")
+    if args.jpeg_exposure is not None and args.image_format != "jpg":
+        raise ConfigError("--jpeg-exposure needs --format jpg")
+    if args.source is not None and args.layout != "ubo2003":
+        raise ConfigError("--from writes an existing container as an image folder: it needs --layout ubo2003")
     if args.jpeg_quality is not None:
         if args.image_format != "jpg":
             raise ConfigError("--jpeg-quality needs --format jpg")
@@ -73,12 +84,19 @@ def run(args) -> int:
         dirs = full[np.unique(np.round(np.linspace(0, len(full) - 1, args.directions)).astype(int))]
     kw = dict(views=dirs, lights=dirs, progress=not args.no_progress, variant=args.variant, bounces=args.bounces,
               visibility=args.visibility)
-    if args.layout == "ubo2003":
+    if args.source is not None:
+        from ..readers import read_btf
+        from ..synth.layout import JPEG_QUALITY, write_folder
+
+        write_folder(read_btf(args.source), args.output, image_format=args.image_format,
+                     jpeg_quality=args.jpeg_quality or JPEG_QUALITY, jpeg_exposure=args.jpeg_exposure,
+                     progress=not args.no_progress)
+    elif args.layout == "ubo2003":
         from ..synth.layout import JPEG_QUALITY, check_format, render_to_folder
 
-        fmt = check_format(args.name, args.image_format)
+        fmt = check_format(args.name, args.image_format, args.jpeg_exposure)
         render_to_folder(args.output, args.name, args.texels, args.spp, args.seed, image_format=fmt,
-                         jpeg_quality=args.jpeg_quality or JPEG_QUALITY, **kw)
+                         jpeg_quality=args.jpeg_quality or JPEG_QUALITY, jpeg_exposure=args.jpeg_exposure, **kw)
     else:
         render_to_file(args.output, args.name, args.texels, args.spp, args.seed, **kw)
     print(f"wrote {args.output}")

@@ -10,6 +10,17 @@ UBO2003 files, 8-bit sRGB JPEG (``image_format="jpg"``, quality
 :data:`JPEG_QUALITY`, 4:2:0 chroma subsampling); HDR materials as float32
 OpenEXR.  Image row 0 is texel row ``y = 0``, the reader's convention, so
 reading the folder gives back the container's layout.
+
+JPEG of an HDR material is refused unless an exposure is given
+(``jpeg_exposure``): an 8-bit image holds [0, 1], so the values are
+multiplied by it and clipped, as one camera exposure records a shiny sample
+(highlights above ``1 / exposure`` saturate, dark values fall into 8-bit
+steps).  The folder then reads back as an LDR material whose reference is
+``clip(exposure * values, 0, 1)``, not the HDR container.
+
+:func:`write_folder` writes the images of an already rendered container
+(``mlvq synth --from``): the same values in both forms, for comparing a
+material stored as float with the same material stored as JPEG.
 """
 from __future__ import annotations
 
@@ -23,10 +34,10 @@ from .. import parameterization as param
 from ..colour import linear_to_srgb8
 from ..errors import ConfigError
 from .materials import get_material
-from .render import render
+from .render import dtype_for, render
 
-#: Image formats per dynamic range (the first is the default).
-FORMATS = {False: ("png", "jpg"), True: ("exr",)}
+#: Image formats per dynamic range (the first is the default; JPEG of HDR data needs an exposure).
+FORMATS = {False: ("png", "jpg"), True: ("exr", "jpg")}
 #: Default JPEG quality (IJG scale, libjpeg through Pillow).  The quality of the Bonn
 #: UBO2003 files is not published; 90 is a guess (docs/materials.md), which
 #: :func:`jpeg_quality` can check against a real file's quantization tables.
@@ -96,11 +107,12 @@ _STD_LUMINANCE = np.array([
 class _FolderSink:
     """Array-like target for :func:`~compressor.synth.render.render`: each view written as images."""
 
-    def __init__(self, root, shape, hdr, views, lights, image_format, quality):
-        self.root, self.shape, self.hdr = root, shape, hdr
+    def __init__(self, root, shape, views, lights, image_format, quality, exposure=None, store=np.float32):
+        self.root, self.shape = root, shape
+        self.store = np.dtype(store)  # the container's value type: a folder holds the container's values
         self.dtype = np.dtype(np.float32)
         self.views, self.lights = views, lights
-        self.image_format, self.quality = image_format, quality
+        self.image_format, self.quality, self.exposure = image_format, quality, exposure
 
     def __setitem__(self, key, value):
         v = key[2]
@@ -109,8 +121,10 @@ class _FolderSink:
             folder, name = image_name(v * len(self.lights) + l, self.views[v], light, ext)
             os.makedirs(os.path.join(self.root, folder), exist_ok=True)
             path = os.path.join(self.root, folder, name)
-            img = np.ascontiguousarray(value[:, :, l], np.float32)
-            if self.hdr:
+            img = np.ascontiguousarray(np.asarray(value[:, :, l], self.store), np.float32)
+            if self.exposure is not None:  # HDR values as one camera exposure records them
+                img = np.clip(img * np.float32(self.exposure), 0.0, 1.0)
+            if self.image_format == "exr":
                 import OpenEXR
 
                 OpenEXR.File({"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage},
@@ -124,45 +138,48 @@ class _FolderSink:
                 Image.fromarray(linear_to_srgb8(img)).save(path)
 
 
-def check_format(material, image_format: str | None) -> str:
-    """The image format for a material: ``image_format`` if it suits the material's range, else a ConfigError."""
-    mat = get_material(material)
-    allowed = FORMATS[mat.hdr]
+def check_format(material, image_format: str | None, jpeg_exposure: float | None = None, *,
+                 hdr: bool | None = None) -> str:
+    """The image format for a material: ``image_format`` if it suits the material's range, else a ConfigError.
+
+    ``hdr`` overrides the material's own flag (a container being written by
+    :func:`write_folder`).  JPEG of HDR data needs ``jpeg_exposure``; an
+    exposure for anything else is refused (LDR values are already exposed).
+    """
+    mat = get_material(material) if material is not None else None
+    hdr = mat.hdr if hdr is None else bool(hdr)
+    name = repr(mat.name) if mat is not None else "this container"
+    allowed = FORMATS[hdr]
     fmt = allowed[0] if image_format is None else image_format.lower().lstrip(".").replace("jpeg", "jpg")
     if fmt not in allowed:
-        kind = "HDR (linear float radiance)" if mat.hdr else "LDR (8-bit sRGB)"
-        raise ConfigError(f"material {mat.name!r} is {kind}: its images can be {' or '.join(allowed)}, "
+        kind = "HDR (linear float radiance)" if hdr else "LDR (8-bit sRGB)"
+        raise ConfigError(f"material {name} is {kind}: its images can be {' or '.join(allowed)}, "
                           f"not {image_format!r}")
+    if jpeg_exposure is not None and not (hdr and fmt == "jpg"):
+        raise ConfigError("--jpeg-exposure is for JPEG images of an HDR material "
+                          f"(material {name} is {'HDR' if hdr else 'LDR'}, format {fmt})")
+    if hdr and fmt == "jpg":
+        if jpeg_exposure is None:
+            raise ConfigError(f"material {name} is HDR (values above 1): an 8-bit JPEG holds [0, 1], so its "
+                              "highlights would be lost. Use --format exr, or --jpeg-exposure E to store "
+                              "clip(E x value, 0, 1) as one camera exposure would (E = 1 keeps the units; "
+                              "the folder then reads back as an LDR material)")
+        if not (np.isfinite(jpeg_exposure) and jpeg_exposure > 0):
+            raise ConfigError(f"--jpeg-exposure must be a positive number, got {jpeg_exposure}")
     return fmt
 
 
-def render_to_folder(path, material="wool", texels: int = 32, spp: int | None = None, seed: int = 0, *,
-                     views=None, lights=None, progress: bool = True, variant: str | None = None,
-                     detail: int | None = None, bounces: int | None = None, image_format: str | None = None,
-                     jpeg_quality: int = JPEG_QUALITY, visibility: str = "cached") -> str:
-    """Render a material into a UBO2003-layout image folder at ``path``.
+def _into_folder(path, fill) -> str:
+    """Call ``fill(tmp)`` on a fresh temporary folder beside ``path``, which replaces ``path`` when it returns.
 
-    ``image_format``: ``"png"`` (default) or ``"jpg"`` for LDR materials
-    (``jpeg_quality`` 1-100, IJG scale), ``"exr"`` for HDR ones.  The images
-    are written into a temporary folder beside ``path`` that replaces it only
-    when the render is complete (an interrupted render leaves the old folder,
-    or nothing).  Returns ``path``.
+    An interrupted or failed write leaves the old folder, or nothing.
     """
-    mat = get_material(material)
-    fmt = check_format(mat, image_format)
-    if not 1 <= int(jpeg_quality) <= 100:
-        raise ConfigError(f"JPEG quality must be between 1 and 100, got {jpeg_quality}")
-    views = param.direction_set("ubo2003") if views is None else np.asarray(views, float).reshape(-1, 3)
-    lights = param.direction_set("ubo2003") if lights is None else np.asarray(lights, float).reshape(-1, 3)
     path = os.path.abspath(os.fspath(path))
     parent = os.path.dirname(path)
     os.makedirs(parent, exist_ok=True)
     tmp = tempfile.mkdtemp(prefix="." + os.path.basename(path) + ".", suffix=".part", dir=parent)
     try:
-        sink = _FolderSink(tmp, (texels, texels, len(views), len(lights), 3), mat.hdr, views, lights, fmt,
-                           int(jpeg_quality))
-        render(mat, texels, spp, seed, views=views, lights=lights, out=sink, progress=progress,
-               variant=variant, detail=detail, bounces=bounces, visibility=visibility)
+        fill(tmp)
         old = None
         if os.path.exists(path):
             old = path + ".old"
@@ -175,3 +192,66 @@ def render_to_folder(path, material="wool", texels: int = 32, spp: int | None = 
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return path
+
+
+def _check_quality(q) -> int:
+    if not 1 <= int(q) <= 100:
+        raise ConfigError(f"JPEG quality must be between 1 and 100, got {q}")
+    return int(q)
+
+
+def render_to_folder(path, material="wool", texels: int = 32, spp: int | None = None, seed: int = 0, *,
+                     views=None, lights=None, progress: bool = True, variant: str | None = None,
+                     detail: int | None = None, bounces: int | None = None, image_format: str | None = None,
+                     jpeg_quality: int = JPEG_QUALITY, jpeg_exposure: float | None = None,
+                     visibility: str = "cached") -> str:
+    """Render a material into a UBO2003-layout image folder at ``path``.
+
+    ``image_format``: ``"png"`` (default) or ``"jpg"`` for LDR materials
+    (``jpeg_quality`` 1-100, IJG scale), ``"exr"`` for HDR ones (or ``"jpg"``
+    with ``jpeg_exposure``, see the module docstring).  The images are
+    written into a temporary folder beside ``path`` that replaces it only
+    when the render is complete (an interrupted render leaves the old
+    folder, or nothing).  Returns ``path``.
+    """
+    mat = get_material(material)
+    fmt = check_format(mat, image_format, jpeg_exposure)
+    quality = _check_quality(jpeg_quality)
+    views = param.direction_set("ubo2003") if views is None else np.asarray(views, float).reshape(-1, 3)
+    lights = param.direction_set("ubo2003") if lights is None else np.asarray(lights, float).reshape(-1, 3)
+
+    def fill(tmp):
+        sink = _FolderSink(tmp, (texels, texels, len(views), len(lights), 3), views, lights, fmt, quality,
+                           jpeg_exposure, store=dtype_for(mat))
+        render(mat, texels, spp, seed, views=views, lights=lights, out=sink, progress=progress,
+               variant=variant, detail=detail, bounces=bounces, visibility=visibility)
+
+    return _into_folder(path, fill)
+
+
+def write_folder(btf, path, *, image_format: str | None = None, jpeg_quality: int = JPEG_QUALITY,
+                 jpeg_exposure: float | None = None, progress: bool = True) -> str:
+    """Write the images of a measured container ``btf`` (:class:`~compressor.container.BTF`) as a UBO2003 folder.
+
+    The same values as the container (rounded to the image format), the same
+    views and lights; ``image_format`` and the JPEG options as in
+    :func:`render_to_folder`, checked against the container's ``hdr`` flag.
+    Written atomically like :func:`render_to_folder`.  Returns ``path``.
+    """
+    from tqdm import tqdm
+
+    if getattr(btf, "kind", "measured") != "measured":
+        raise ConfigError(f"{getattr(btf, 'path', 'the container')}: kind {btf.kind!r}; an image folder holds "
+                          "measured images (views x lights), not the resampled parameterization")
+    fmt = check_format(None, image_format, jpeg_exposure, hdr=btf.hdr)
+    quality = _check_quality(jpeg_quality)
+    views = np.stack(param.spherical_to_local(*np.asarray(btf.views, float).T), axis=-1)
+    lights = np.stack(param.spherical_to_local(*np.asarray(btf.lights, float).T), axis=-1)
+    data = btf.data
+
+    def fill(tmp):
+        sink = _FolderSink(tmp, tuple(data.shape), views, lights, fmt, quality, jpeg_exposure)
+        for v in tqdm(range(len(views)), desc="images", unit="view", disable=not progress):
+            sink[:, :, v] = np.asarray(data[:, :, v], np.float32)
+
+    return _into_folder(path, fill)
