@@ -4,6 +4,7 @@ Run::
 
     python bench/synth.py [--texels 32] [--materials wool,metal] [--sheets docs/img/materials] [--sheet-only]
     python bench/synth.py --texels 64 --materials wool --baseline 6eb9cd1
+    python bench/synth.py --folder-vs /work/data/wool64_jpg /work/data/wool64.btfc
 
 For each material it renders the full UBO2003 81 x 81 set twice (seeds 0 and 1),
 prints the render time and the relative RMS difference between the two seeds
@@ -102,6 +103,43 @@ def child_renders(src, tmp, tag, name, texels, spp, bounces, seeds, dirs, visibi
     return outs, t["wall"], t["cpu"], t["peak_mb"]
 
 
+def folder_vs(folder, btfc) -> str:
+    """A Markdown row: an image folder read back through the UBO2003 reader against the container it was written from.
+
+    Mean and 99th percentile of the absolute difference in 8-bit sRGB codes
+    over every value, relative RMS of the linear values, share of the
+    container's values above 1 (an HDR container is compared clipped at 1,
+    as an 8-bit folder stores it).
+    """
+    import subprocess
+
+    from compressor.colour import linear_to_srgb8
+    from compressor.readers.ubo2003 import read_folder
+
+    ref = open_btf(btfc)
+    back = read_folder(folder, progress=False)
+    if back.data.shape != ref.data.shape or not np.allclose(back.views, ref.views, atol=1e-9) \
+            or not np.allclose(back.lights, ref.lights, atol=1e-9):
+        raise SystemExit(f"{folder} does not hold the views, lights and texels of {btfc}")
+    hist = np.zeros(256, np.int64)
+    se = ss = 0.0
+    above = 0
+    for v in range(ref.data.shape[2]):
+        r = np.asarray(ref.data[:, :, v], np.float32)
+        above += int((r > 1).sum())
+        r = np.clip(r, 0, 1)
+        b = np.asarray(back.data[:, :, v], np.float32)
+        d = np.abs(linear_to_srgb8(b).astype(np.int16) - linear_to_srgb8(r).astype(np.int16))
+        hist += np.bincount(d.ravel(), minlength=256)[:256]
+        se += float(((b.astype(np.float64) - r) ** 2).sum())
+        ss += float((r.astype(np.float64) ** 2).sum())
+    mean = float((hist * np.arange(256)).sum() / hist.sum())
+    p99 = int(np.searchsorted(np.cumsum(hist), 0.99 * hist.sum()))
+    size = subprocess.run(["du", "-sh", folder], capture_output=True, text=True).stdout.split()[0]
+    return (f"| `{os.path.basename(os.path.normpath(folder))}` | {size} | {mean:.2f} | {p99} | "
+            f"{100 * np.sqrt(se / ss):.2f} % | {100 * above / ref.data.size:.2f} % |")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--texels", type=int, default=32)
@@ -120,7 +158,16 @@ def main(argv=None) -> int:
     ap.add_argument("--baseline-src", default=None, metavar="DIR",
                     help="also render with the project tree in DIR (its compressor package), side by side")
     ap.add_argument("--cell", type=int, default=96, help="pixels per contact-sheet image")
+    ap.add_argument("--folder-vs", nargs=2, metavar=("FOLDER", "BTFC"), action="append", default=None,
+                    help="only compare an image folder (e.g. JPEG, from mlvq synth --from) with its container; "
+                         "repeatable")
     args = ap.parse_args(argv)
+    if args.folder_vs:
+        print("| folder | size | mean abs error (sRGB codes) | 99th percentile | rel. RMS (linear) | values above 1 |")
+        print("|---|--:|--:|--:|--:|--:|")
+        for folder, btfc in args.folder_vs:
+            print(folder_vs(folder, btfc), flush=True)
+        return 0
     dirs = None
     views = lights = None
     if args.sheet_only:
