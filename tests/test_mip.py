@@ -256,21 +256,22 @@ def test10_mlvq_compress_mip_end_to_end(tmp_path, capsys):
     m = mf.read_mlvq(out)
     assert [(L.height, L.width) for L in m.mip] == [(2, 2), (1, 1)]
     assert m.metadata["mip_levels"] == 2
-    # Sharing one codebook set costs no fidelity: every level decodes as close to its box-filtered tensor
-    # as the same level compressed alone, with the same settings, does (a second encoder run per level).
-    from compressor import vq
+    # Sharing one codebook set keeps the encoder's promise at every level: each texel of each level
+    # decodes with vector SSIM >= q against its box-filtered tensor (the same bound a level compressed
+    # alone has; a mean absolute error is not what the encoder bounds, so it is only checked loosely).
+    from compressor import colour
+    from compressor.ssim import vector_ssim
 
     ref = np.asarray(data, np.float32)
-
-    def rel_err(mm, want):
-        got = cbk.decode_texels(mm).reshape(want.shape)
-        return float(np.abs(got - want).mean() / np.abs(want).mean())
-
     for L, want in zip([None] + m.mip, [ref] + mip.pyramid(ref)):
         lvm = m if L is None else cbk.MLVQ(**{**m.__dict__, "height": L.height, "width": L.width,
                                               "texel_index": L.texel_index, "texel_scale": L.texel_scale,
                                               "mip": []})
-        alone = rel_err(vq.compress(want, scheme=2, quality=0.9, backend="numpy", progress=False), want)
-        shared = rel_err(lvm, want)
-        assert shared < 0.25 and shared <= 1.2 * alone + 0.01, (want.shape, shared, alone)
+        got = cbk.decode_texels(lvm).reshape(want.shape)
+        n = want.shape[0] * want.shape[1]
+        y0, _ = colour.rgb_to_lum_chroma(want.reshape(n, -1, 3), m.colour_model)
+        y1, _ = colour.rgb_to_lum_chroma(got.reshape(n, -1, 3), m.colour_model)
+        s = np.array([vector_ssim(y0[i:i + 1], y1[i:i + 1])[0, 0] for i in range(n)])
+        assert s.min() >= 0.9 - 1e-4, (want.shape, s.min())
+        assert float(np.abs(got - want).mean() / np.abs(want).mean()) < 0.25
     assert "mip levels: 2" in mf.format_description(mf.describe(out))
