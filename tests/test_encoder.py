@@ -250,14 +250,13 @@ def test15_memory_advice_closed_form():
     from compressor.vq.bands import CACHE_BYTES_PER_TEXEL as C
     from compressor.vq.bands import memory_advice
 
-    gib24 = 24 * 2 ** 30
-    msg = memory_advice(256, 256, 1, None, gib24)
-    # 65,536 texels x 1.3 MB = 85 GB; half of 24 GiB is 12.9 GB -> 19 rows per band for 2 processes -> 14 bands
-    assert "about 85 GB" in msg and "--jobs 2 --bands 14" in msg
-    rows = -(-256 // 14)
-    assert 2 * rows * 256 * C <= 0.5 * gib24 < 2 * (rows + 1) * 256 * C
-    assert memory_advice(256, 256, 2, 14, gib24) is None          # the suggestion itself fits
-    assert memory_advice(256, 256, 2, 256, gib24) is None         # the measured 256-band run
-    assert memory_advice(256, 256, 2, 13, gib24) is not None      # 20 rows x 2 processes does not
-    assert memory_advice(64, 64, 1, None, gib24) is None          # 4,096 texels: 5.3 GB
-    assert "--jobs 3" in memory_advice(256, 256, 3, 3, gib24)     # keeps the user's process count
+    gib24, gib2 = 24 * 2 ** 30, 2 * 2 ** 30
+    assert memory_advice(256, 256, 1, None, gib24) is None        # one set at full size fits here (issue 14)
+    # on a 2 GiB machine: 65,536 texels x 30 KB = 2.0 GB > 1 GiB -> 69 rows per band for 2 processes -> 4 bands
+    msg = memory_advice(256, 256, 1, None, gib2)
+    assert f"about {256 * 256 * C / 1e9:.1f} GB" in msg and "--jobs 2 --bands 4" in msg and "30 KB per texel" in msg
+    rows = -(-256 // 4)
+    assert 2 * 69 * 256 * C <= 0.5 * gib2 < 2 * 70 * 256 * C and rows <= 69
+    assert memory_advice(256, 256, 2, 4, gib2) is None            # the suggestion itself fits
+    assert memory_advice(256, 256, 2, 3, gib2) is not None        # 86 rows x 2 processes does not
+    assert "--jobs 3" in memory_advice(256, 256, 3, 3, gib2)      # keeps the user's process count

@@ -257,10 +257,14 @@ def checkpoint_files(checkpoint: str, parts: int) -> list:
 
 
 # ---------------------------------------------------------------------- memory advice
-#: Memory one set of codebooks with its reconstruction caches takes per texel
-#: encoded into it, measured on the rendered materials (docs/compressor.md,
-#: "Full size": about 85 GB for the 65,536 texels of a 256 x 256 wool).
-CACHE_BYTES_PER_TEXEL = 1.3e6
+#: Memory one set of codebooks with its search indexes and working arrays takes
+#: per texel encoded into it.  Measured on the 256 x 256 wool (2d, q 0.9,
+#: docs/compressor.md "Full size"): the books and indexes
+#: (``metadata["memory_bytes"]``) 795 MB, 12 KB per texel; peak resident 7.0 GB of
+#: which 5.3 GB are the memory-mapped input's pages (file-backed, reclaimable),
+#: so about 26 KB per texel of the process's own memory.  Rounded up.  (The old
+#: engine's reconstruction caches took 1.3 MB per texel.)
+CACHE_BYTES_PER_TEXEL = 30e3
 
 
 def memory_advice(height: int, width: int, jobs: int, bands: int | None, total_bytes: float) -> str | None:
@@ -282,6 +286,6 @@ def memory_advice(height: int, width: int, jobs: int, bands: int | None, total_b
     rows = max(1, int(budget // (procs * width * CACHE_BYTES_PER_TEXEL)))
     suggest = -(-height // rows)
     return (f"{height} x {width} texels in {bands} band(s) on {jobs} process(es) may need about "
-            f"{need / 1e9:.0f} GB for the codebooks (about {CACHE_BYTES_PER_TEXEL / 1e6:.1f} MB per texel held at "
+            f"{need / 1e9:.1f} GB for the codebooks (about {CACHE_BYTES_PER_TEXEL / 1e3:.0f} KB per texel held at "
             f"once), against {total_bytes / 1e9:.0f} GB of memory here; consider --jobs {procs} "
             f"--bands {suggest} or more (docs/compressor.md, 'Full size')")
