@@ -48,20 +48,18 @@ def compact(m: MLVQ) -> MLVQ:
     masks["M"], child_maps["M"] = mask, remap
     M = m.M[mask]
     lum_used, chr_used = M[:, 0], M[:, 1]
-    for lv in range(k, 1, -1):
-        L = m.lum[lv]
-        mask, remap = _keep(L.n, lum_used)
-        masks[f"P{lv}"], child_maps[f"P{lv}"] = mask, remap
-        lum_used = L.index[mask]
-    mask, remap = _keep(m.lum_values.shape[0], lum_used)
-    masks["P1"], child_maps["P1"] = mask, remap
-    for lv in range(k, 0, -1):
-        L = m.chroma[lv]
-        mask, remap = _keep(L.n, chr_used)
-        masks[f"C{lv}"], child_maps[f"C{lv}"] = mask, remap
-        chr_used = L.index[mask]
-    mask, remap = _keep(m.chroma_points.shape[0], chr_used)
-    masks["C0"], child_maps["C0"] = mask, remap
+    def chain(prefix, levels, lowest, leaf_count, used):
+        """Walk one separated chain (P_k .. P2 then P1, or C_k .. C1 then C0) down from the used entries."""
+        for lv in range(k, lowest, -1):
+            L = levels[lv]
+            mask, remap = _keep(L.n, used)
+            masks[f"{prefix}{lv}"], child_maps[f"{prefix}{lv}"] = mask, remap
+            used = L.index[mask]
+        mask, remap = _keep(leaf_count, used)
+        masks[f"{prefix}{lowest}"], child_maps[f"{prefix}{lowest}"] = mask, remap
+
+    chain("P", m.lum, 1, m.lum_values.shape[0], lum_used)
+    chain("C", m.chroma, 0, m.chroma_points.shape[0], chr_used)
 
     def child_of(name):
         if name.startswith("U"):

@@ -149,18 +149,7 @@ class Walk:
         """
         uniq, inv = np.unique(ids, return_inverse=True)
         rl, rc = book.decode(uniq)
-        if book.has_lum:
-            ent = LumEntries(rl)
-            score = self.scorer.ssim_pairs(lum, rows, ent, inv)
-            valid = score >= thr
-            if book.has_chroma:
-                (p,) = np.nonzero(valid)
-                if len(p):
-                    valid[p] = self.scorer.chroma_pairs(chroma, rows[p], rc, inv[p]) <= self.tol
-        else:
-            err = self.scorer.chroma_pairs(chroma, rows, rc, inv)
-            valid = err <= self.tol
-            score = -err
+        valid, score = self._pairs_local(book, lum, chroma, rows, inv, thr, self.tol, rl, rc)
         return valid, score, uniq, inv, (rl, rc)
 
     @staticmethod
