@@ -424,6 +424,42 @@ class Walk:
         fol = np.nonzero(target >= 0)[0]
         return lead, fol, target[fol]
 
+    def _build(self, lv, xl, ll, children, exact):
+        """Build new entries of level ``lv >= 2`` from their children, keeping the promise.
+
+        ``children(i, group=True)`` encodes the children of leaders ``i`` (an index array)
+        and returns ``(entries, luminance reconstructions, chroma reconstructions or None)``;
+        ``exact(b)`` does the same for leader ``b`` without sharing.  A node whose
+        reconstruction misses the level's threshold has its children encoded again with
+        stricter thresholds, then (if still short) without sharing.  Returns the child
+        indices ``(n, d)``, the scales ``(n, d)`` and the node reconstructions (luminance,
+        chroma or None).
+        """
+        d, n = DIMS[lv], len(xl)
+        ce, cl, cc = children(np.arange(n))
+        ce, cl = ce.reshape(n, d), cl.reshape(n, d, NVEC[lv - 1])
+        rec_c = None if cc is None else cc.reshape(n, NVEC[lv], 2)
+        sc = self._child_scales(xl, cl, d)
+        rec_l = (sc[:, :, None] * cl).reshape(n, -1)
+        bad = self._promise(lv, ll, rec_l)
+        if len(bad):  # re-encode these nodes' children more strictly, then (if still short) without sharing
+            self.fallbacks += len(bad)
+            with self._stricter(lv - 1):
+                ce_b, cl_b, cc_b = children(bad, group=False)
+            ce[bad], cl_b = ce_b.reshape(len(bad), d), cl_b.reshape(len(bad), d, -1)
+            sc[bad] = self._child_scales(xl[bad], cl_b, d)
+            rec_l[bad] = (sc[bad][:, :, None] * cl_b).reshape(len(bad), -1)
+            if rec_c is not None:
+                rec_c[bad] = cc_b.reshape(len(bad), -1, 2)
+            for b in bad[self._promise(lv, ll.take(bad), rec_l[bad])]:
+                self.exact_fallbacks += 1
+                ce[b], cl_b, cc_b = exact(b)
+                sc[b] = self._child_scales(xl[b:b + 1], cl_b.reshape(1, d, -1), d)[0]
+                rec_l[b] = (sc[b][:, None] * cl_b.reshape(d, -1)).reshape(-1)
+                if rec_c is not None:
+                    rec_c[b] = cc_b.reshape(-1, 2)
+        return ce, sc, rec_l, rec_c
+
     def _lum(self, lv, x, group=True):
         """Encode luminance nodes ``(n, NVEC[lv])`` into ``P_lv``: entries ``(n,)`` and reconstructions."""
         book = self.books.P[lv]
@@ -442,25 +478,13 @@ class Walk:
             rec = self._level1_values(xl)
             rows = {"values": rec}
         else:
-            d = DIMS[lv]
-            ce, cr = self._lum(lv - 1, xl.reshape(len(L) * d, NVEC[lv - 1]))
-            ce, cr = ce.reshape(len(L), d), cr.reshape(len(L), d, NVEC[lv - 1])
-            sc = self._child_scales(xl, cr, d)
-            rec = (sc[:, :, None] * cr).reshape(len(L), -1)
-            bad = self._promise(lv, ll, rec)
-            if len(bad):  # re-encode these nodes' children more strictly, then (if still short) without sharing
-                self.fallbacks += len(bad)
-                xb = xl[bad].reshape(len(bad) * d, NVEC[lv - 1])
-                with self._stricter(lv - 1):
-                    ce_b, cr_b = self._lum(lv - 1, xb, group=False)
-                ce[bad], cr_b = ce_b.reshape(len(bad), d), cr_b.reshape(len(bad), d, -1)
-                sc[bad] = self._child_scales(xl[bad], cr_b, d)
-                rec[bad] = (sc[bad][:, :, None] * cr_b).reshape(len(bad), -1)
-                for b in bad[self._promise(lv, ll.take(bad), rec[bad])]:
-                    self.exact_fallbacks += 1
-                    ce[b], cr_b = self._exact_lum(lv - 1, xl[b].reshape(d, NVEC[lv - 1]))
-                    sc[b] = self._child_scales(xl[b:b + 1], cr_b.reshape(1, d, -1), d)[0]
-                    rec[b] = (sc[b][:, None] * cr_b).reshape(-1)
+            def children(i, group=True):  # children of leaders i: (entries, luminance, no chroma)
+                return (*self._lum(lv - 1, xl[i].reshape(-1, NVEC[lv - 1]), group=group), None)
+
+            def exact(b):
+                return (*self._exact_lum(lv - 1, xl[b].reshape(DIMS[lv], NVEC[lv - 1])), None)
+
+            ce, sc, rec, _ = self._build(lv, xl, ll, children, exact)
             rows = {"index": ce, "scale": sc}
         target = self._dedup(book, lv, ll, None, rec, None)
         self._count(book, target, fol)
@@ -559,31 +583,17 @@ class Walk:
             rec_l, rec_c = rec_l[src], rec_c[src]
             entry[L] = e
         else:
-            d = DIMS[lv]
-            ce, crl, crc = self._joint(lv - 1, xl.reshape(len(L) * d, NVEC[lv - 1]),
-                                       c[L].reshape(len(L) * d, NVEC[lv - 1], 2))
-            ce, crl = ce.reshape(len(L), d), crl.reshape(len(L), d, NVEC[lv - 1])
-            rec_c = crc.reshape(len(L), NVEC[lv], 2)
-            sc = self._child_scales(xl, crl, d)
-            rec_l = (sc[:, :, None] * crl).reshape(len(L), -1)
-            bad = self._promise(lv, ll, rec_l)
-            if len(bad):  # re-encode these nodes' children more strictly, then (if still short) without sharing
-                self.fallbacks += len(bad)
-                xb = xl[bad].reshape(len(bad) * d, NVEC[lv - 1])
-                cb = c[L[bad]].reshape(len(bad) * d, NVEC[lv - 1], 2)
-                with self._stricter(lv - 1):
-                    ce_b, cl_b, cc_b = self._joint(lv - 1, xb, cb, group=False)
-                ce[bad], cl_b = ce_b.reshape(len(bad), d), cl_b.reshape(len(bad), d, -1)
-                sc[bad] = self._child_scales(xl[bad], cl_b, d)
-                rec_l[bad] = (sc[bad][:, :, None] * cl_b).reshape(len(bad), -1)
-                rec_c[bad] = cc_b.reshape(len(bad), -1, 2)
-                for b in bad[self._promise(lv, ll.take(bad), rec_l[bad])]:
-                    self.exact_fallbacks += 1
-                    ce[b], cl_b, cc_b = self._exact_joint(lv - 1, xl[b].reshape(d, NVEC[lv - 1]),
-                                                          c[L[b]].reshape(d, NVEC[lv - 1], 2))
-                    sc[b] = self._child_scales(xl[b:b + 1], cl_b.reshape(1, d, -1), d)[0]
-                    rec_l[b] = (sc[b][:, None] * cl_b).reshape(-1)
-                    rec_c[b] = cc_b.reshape(-1, 2)
+            cL = c[L]
+
+            def children(i, group=True):  # children of leaders i: entries, luminance, chroma
+                return self._joint(lv - 1, xl[i].reshape(-1, NVEC[lv - 1]),
+                                   cL[i].reshape(-1, NVEC[lv - 1], 2), group=group)
+
+            def exact(b):
+                d = DIMS[lv]
+                return self._exact_joint(lv - 1, xl[b].reshape(d, NVEC[lv - 1]), cL[b].reshape(d, NVEC[lv - 1], 2))
+
+            ce, sc, rec_l, rec_c = self._build(lv, xl, ll, children, exact)
             target = self._dedup(book, lv, ll, cl, rec_l, rec_c)
             self._count(book, target, fol)
             entry[L] = self._commit(book, target, rec_l, rec_c, {"index": ce, "scale": sc})
