@@ -32,6 +32,15 @@ def _wmean(a: np.ndarray) -> np.ndarray:
     return np.add.reduce(a, axis=-1) / a.shape[-1]
 
 
+def _moments(v: np.ndarray):
+    """Rows ``(k, n)`` scaled to mean one and their window moments: ``(W, float32 rows, float64 rows, mean, E[v^2])``."""
+    W = max(1, v.shape[1] // WINDOW)
+    vn = mean_one(v)
+    v64 = vn.astype(np.float64)
+    vw = v64.reshape(len(v), W, WINDOW)
+    return W, vn, v64, _wmean(vw), np.einsum("kwi,kwi->kw", vw, vw) / WINDOW
+
+
 class LumCandidates:
     """Candidates ``(C, n)`` prepared once for many pairs: mean-one rows (float32 and float64), window moments, range."""
 
@@ -39,12 +48,7 @@ class LumCandidates:
         x = np.asarray(x, np.float32)
         self.raw = x
         self.n = x.shape[1]
-        self.W = max(1, self.n // WINDOW)
-        self.xn = mean_one(x)
-        self.x64 = self.xn.astype(np.float64)
-        xw = self.x64.reshape(len(x), self.W, WINDOW)
-        self.mu = _wmean(xw)
-        self.ex2 = np.einsum("cwi,cwi->cw", xw, xw) / WINDOW
+        self.W, self.xn, self.x64, self.mu, self.ex2 = _moments(x)
         s = x.sum(axis=1, dtype=np.float64)
         # the data range L: the largest value of the candidate scaled to mean one (1 for a zero candidate)
         self.L = np.where(s > 0, self.xn.max(axis=1), 1.0).astype(np.float64)
@@ -67,12 +71,7 @@ class LumEntries:
     def __init__(self, y: np.ndarray):
         y = np.asarray(y, np.float32)
         self.n = y.shape[1]
-        self.W = max(1, self.n // WINDOW)
-        self.yn = mean_one(y)
-        self.y64 = self.yn.astype(np.float64)
-        yw = self.y64.reshape(len(y), self.W, WINDOW)
-        self.mu = _wmean(yw)
-        self.ex2 = np.einsum("ewi,ewi->ew", yw, yw) / WINDOW
+        self.W, self.yn, self.y64, self.mu, self.ex2 = _moments(y)
 
 
 def ssim_formula(mux, ex2x, muy, ex2y, exy, L):
