@@ -43,6 +43,24 @@ def encoder_digest() -> str:
     return h.hexdigest()[:12]
 
 
+#: The settings of the encoder as issue 15 found it (2026-12-13): per-level thresholds shrinking by 0.75
+#: below the texel, chroma as the largest difference at 0.5 (1 - q) (``thresholds.CHROMA_PER_Q_OTHER["max"]``).
+RULES = {"2026-12-13": lambda q: {"chroma_mode": "max",
+                                  "thresholds": {lv: 1.0 - (1.0 - q) * 0.75 ** (4 - lv) for lv in (1, 2, 3)}}}
+
+
+def _settings(kw: dict, q: float) -> dict:
+    """compress() arguments of a variant at quality ``q`` (a ``"rule"`` expands into its settings)."""
+    kw = dict(kw)
+    rule = kw.pop("rule", None)
+    if rule is not None:
+        if rule not in RULES:
+            raise SystemExit(f"calibrate: unknown rule {rule!r}; known: {', '.join(RULES)}")
+        base = RULES[rule](q)
+        kw = {**base, **kw, "thresholds": {**base.get("thresholds", {}), **kw.get("thresholds", {})}}
+    return kw
+
+
 def _overrides(d: dict) -> dict:
     out = dict(d)
     if "thresholds" in out:
@@ -62,6 +80,8 @@ def main(argv=None) -> int:
     ap.add_argument("--resolution", type=int, default=128)
     ap.add_argument("--max-de", type=float, default=1.0, help="faithful: mean ΔE00 at most this (default 1)")
     ap.add_argument("--min-mssim", type=float, default=0.95, help="faithful: MSSIM at least this (default 0.95)")
+    ap.add_argument("--no-noise-floor", action="store_true",
+                    help="skip the second set of reference renders (seed + 1) that measures the renders' noise floor")
     ap.add_argument("--cache", default=str(ROOT / ".cache" / "calibrate"))
     ap.add_argument("--png", default=None)
     ap.add_argument("--json", default=None, help="write every row here")
@@ -93,26 +113,29 @@ def main(argv=None) -> int:
         res = open_btf(inp)
         name = Path(inp).stem
         ref = {k: pipeline.cached_render(stages, cfg, Path(inp), *k, seed=cfg.seed) for k in imgs}
-        noise = {k: pipeline.cached_render(stages, cfg, Path(inp), *k, seed=cfg.seed + 1) for k in imgs}
         stand_in = stand_in_btf(cache / "materials")
         masks = {k: stages.mask(k[0], stand_in, light=k[1], resolution=cfg.resolution) for k in imgs}
-        floor = pipeline.score(ref, noise, masks)
-        print(f"{name}: noise floor MSSIM {floor['mssim']:.4f}, ΔE {floor['de_mean']:.2f} "
-              f"(two reference renders, seeds {cfg.seed} and {cfg.seed + 1}, {args.spp} spp)", flush=True)
-        rows.append({"material": name, "variant": "noise floor", "scheme": None, "quality": None,
-                     "mssim": floor["mssim"], "de_mean": floor["de_mean"], "de_p95": floor["de_p95"]})
+        if not args.no_noise_floor:
+            noise = {k: pipeline.cached_render(stages, cfg, Path(inp), *k, seed=cfg.seed + 1) for k in imgs}
+            floor = pipeline.score(ref, noise, masks)
+            print(f"{name}: noise floor MSSIM {floor['mssim']:.4f}, ΔE {floor['de_mean']:.2f} "
+                  f"(two reference renders, seeds {cfg.seed} and {cfg.seed + 1}, {args.spp} spp)", flush=True)
+            rows.append({"material": name, "variant": "noise floor", "scheme": None, "quality": None,
+                         "mssim": floor["mssim"], "de_mean": floor["de_mean"], "de_p95": floor["de_p95"]})
         st = os.stat(inp)
         for vname, kw in variants:
             for k in args.scheme:
                 for q in args.quality:
+                    kwq = _overrides(_settings(kw, q))
+                    kw_key = {**kwq, "thresholds": {str(a): v for a, v in kwq.get("thresholds", {}).items()}}
                     key = hashlib.sha256(json.dumps([os.path.abspath(inp), st.st_size, st.st_mtime_ns, k, q,
-                                                     kw, digest], sort_keys=True, default=str).encode()).hexdigest()[:16]
+                                                     kw_key, digest], sort_keys=True, default=str).encode()).hexdigest()[:16]
                     path = cache / "files" / f"{name}-{vname}-{k}d-q{q:g}-{key}.mlvq"
                     if path.is_file():
                         m = read_mlvq(path)
                     else:
                         t0 = time.perf_counter()
-                        m = compress(res, scheme=k, quality=q, progress=False, **kw)
+                        m = compress(res, scheme=k, quality=q, progress=False, **kwq)
                         m.metadata["calibrate_time_s"] = time.perf_counter() - t0
                         write_mlvq(path, m)
                     rendered = {kk: pipeline.cached_render(stages, cfg, path, *kk, seed=cfg.seed) for kk in imgs}
@@ -140,40 +163,45 @@ def main(argv=None) -> int:
 
 
 def _plot(rows, args):
+    """One column per material: mean ΔE00 (top) and MSSIM (bottom) of the renders against C.R.4, a line per variant."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(12, 4.6))
-    groups = {}
-    for r in rows:
-        if r["scheme"] is None:
-            continue
-        groups.setdefault((r["material"], r["variant"], r["scheme"]), []).append(r)
-    for (mat, var, k), pts in sorted(groups.items()):
-        pts = sorted(pts, key=lambda r: r["cr4"])
-        lab = f"{mat} {var} {k}d"
-        a1.plot([p["cr4"] for p in pts], [p["mssim"] for p in pts], "o-", label=lab)
-        a2.plot([p["cr4"] for p in pts], [p["de_mean"] for p in pts], "o-", label=lab)
-        for p in pts:
-            a2.annotate(f"{p['quality']:g}", (p["cr4"], p["de_mean"]), fontsize=7, xytext=(2, 2),
-                        textcoords="offset points")
-    for r in rows:
-        if r["scheme"] is None:
-            a1.axhline(r["mssim"], ls=":", lw=0.8, color="grey")
-            a2.axhline(r["de_mean"], ls=":", lw=0.8, color="grey")
-    a1.axhline(args.min_mssim, color="k", lw=0.8)
-    a2.axhline(args.max_de, color="k", lw=0.8)
-    for a, yl in ((a1, "MSSIM of the renders"), (a2, "mean CIEDE2000 over the object")):
-        a.set_xscale("log")
-        a.set_xlabel("C.R.4 (1 : x)")
-        a.set_ylabel(yl)
-        a.grid(True, which="both", alpha=0.3)
-    a1.legend(fontsize=7)
-    fig.suptitle("rate-distortion on renders (dotted: noise floor; solid: the faithfulness bars)")
+    mats = list(dict.fromkeys(r["material"] for r in rows))
+    fig, axes = plt.subplots(2, len(mats), figsize=(4.2 * len(mats), 7.2), squeeze=False)
+    for j, mat in enumerate(mats):
+        a1, a2 = axes[0, j], axes[1, j]
+        groups = {}
+        for r in rows:
+            if r["material"] != mat:
+                continue
+            if r["scheme"] is None:
+                a1.axhline(r["de_mean"], ls=":", lw=0.8, color="grey", label="noise floor (seed + 1)")
+                a2.axhline(r["mssim"], ls=":", lw=0.8, color="grey")
+                continue
+            groups.setdefault((r["variant"], r["scheme"]), []).append(r)
+        for (var, k), pts in sorted(groups.items()):
+            pts = sorted(pts, key=lambda r: r["cr4"])
+            lab = f"{var} {k}d"
+            a1.plot([p["cr4"] for p in pts], [p["de_mean"] for p in pts], "o-", label=lab)
+            a2.plot([p["cr4"] for p in pts], [p["mssim"] for p in pts], "o-", label=lab)
+            for p in pts:
+                a1.annotate(f"{p['quality']:g}", (p["cr4"], p["de_mean"]), fontsize=7, xytext=(2, 2),
+                            textcoords="offset points")
+        a1.axhline(args.max_de, color="k", lw=0.8)
+        a2.axhline(args.min_mssim, color="k", lw=0.8)
+        a1.set_title(mat)
+        for a, yl in ((a1, "mean CIEDE2000 of the renders"), (a2, "MSSIM of the renders")):
+            a.set_xscale("log")
+            a.set_xlabel("C.R.4 (1 : x)")
+            a.set_ylabel(yl)
+            a.grid(True, which="both", alpha=0.3)
+        a1.legend(fontsize=7)
+    fig.suptitle("rate-distortion on renders (labels: quality; solid black: the faithfulness bars)")
     fig.tight_layout()
-    fig.savefig(args.png, dpi=120)
+    fig.savefig(args.png, dpi=110)
     print(f"wrote {args.png}")
 
 

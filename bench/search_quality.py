@@ -40,11 +40,16 @@ from compressor.vq import compress
 from compressor.sizes import size_report
 from compressor.metrics import tensor_errors
 path, n, q, scheme, preselect, audit = sys.argv[1], int(sys.argv[2]), float(sys.argv[3]), int(sys.argv[4]), int(sys.argv[5]), int(sys.argv[6])
+extra = json.loads(sys.argv[7])
+from compressor.vq import sketch
+if extra.get("joint_lum_rms") is not None:
+    sketch.JOINT_LUM_RMS = float(extra["joint_lum_rms"])
 btf = open_btf(path)
 data = np.asarray(btf.data[:n, :n], np.float32)
 t0 = time.perf_counter()
 m = compress(data, scheme=scheme, quality=q, backend="numpy", progress=False, hdr=btf.hdr, preselect=preselect,
-             audit=audit)
+             audit=audit, chroma_mode=extra.get("chroma_mode", "bias"),
+             thresholds={(int(k) if k.isdigit() else k): v for k, v in extra.get("thresholds", {}).items()} or None)
 dt = time.perf_counter() - t0
 rep = size_report(m)
 err = tensor_errors(data, m, hdr=btf.hdr)
@@ -64,10 +69,20 @@ def encoder_digest() -> str:
     return h.hexdigest()[:12]
 
 
+def _extra(args) -> dict:
+    """Encoder settings beyond quality and scheme, as the child reads them."""
+    out = {"chroma_mode": args.chroma_error, "joint_lum_rms": args.joint_lum_rms, "thresholds": {}}
+    for spec in args.threshold:
+        k, v = spec.split("=", 1)
+        out["thresholds"][k.strip()] = float(v)
+    return out
+
+
 def run(args, n, preselect, audit, digest):
     st = os.stat(args.input)
+    extra = _extra(args)
     key = hashlib.sha256(json.dumps([os.path.abspath(args.input), st.st_size, int(st.st_mtime), n, args.quality,
-                                     args.scheme, preselect, audit, digest]).encode()).hexdigest()[:16]
+                                     args.scheme, preselect, audit, digest, extra]).encode()).hexdigest()[:16]
     cfile = os.path.join(CACHE, key + ".json")
     if os.path.exists(cfile) and not args.fresh:
         r = json.load(open(cfile))
@@ -75,7 +90,7 @@ def run(args, n, preselect, audit, digest):
         return r
     env = dict(os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""))
     res = subprocess.run([sys.executable, "-c", CHILD, args.input, str(n), str(args.quality), str(args.scheme),
-                          str(preselect), str(audit)], capture_output=True, text=True, env=env, cwd=ROOT)
+                          str(preselect), str(audit), json.dumps(extra)], capture_output=True, text=True, env=env, cwd=ROOT)
     if res.returncode:
         sys.stderr.write(res.stderr)
         raise SystemExit(f"search_quality: the run at {n} x {n}, preselect {preselect} failed")
@@ -99,11 +114,16 @@ def main(argv=None) -> int:
     ap.add_argument("--preselect", type=int, default=DEFAULT_PRESELECT)
     ap.add_argument("--audit", type=int, default=0, help="indexed run: audit every N-th node exhaustively")
     ap.add_argument("--no-exhaustive", action="store_true", help="skip the exhaustive run (audit only)")
+    ap.add_argument("--chroma-error", default="bias", help="chroma error (compressor.vq.chroma.MODES)")
+    ap.add_argument("--threshold", action="append", default=[], metavar="KEY=V",
+                    help="expert override as `mlvq compress --threshold` (1-4, chroma, chroma_rms)")
+    ap.add_argument("--joint-lum-rms", type=float, default=None,
+                    help="sketch.JOINT_LUM_RMS for the run (0: joint books indexed by luminance alone)")
     ap.add_argument("--fresh", action="store_true")
     args = ap.parse_args(argv)
     os.makedirs(CACHE, exist_ok=True)
     digest = encoder_digest()
-    print(f"{args.input}, scheme {args.scheme}d, q {args.quality}, encoder {digest}", flush=True)
+    print(f"{args.input}, scheme {args.scheme}d, q {args.quality}, {_extra(args)}, encoder {digest}", flush=True)
     for n in args.sizes:
         rows = [("index", run(args, n, args.preselect, args.audit, digest))]
         if not args.no_exhaustive:

@@ -20,19 +20,23 @@ def small():
     return synthetic_btf(4, 4, seed=1, repeats=3)
 
 
-def _texel_ssim(ref_rgb, m, mode="wrms"):
+def _texel_ssim(ref_rgb, m, mode=None):
     """Vector SSIM (up to scale) of each decoded texel's luminance, its largest chroma error, texel scale error.
 
     Chroma is compared as stored (decode_at), not re-derived from clamped RGB; the error is the
-    encoder's (``mode``), computed here per texel by :func:`compressor.vq.chroma.node_error`.
+    encoder's (``mode``, default: the one the file was made with, and its RMS ratio), computed here per
+    texel by :func:`compressor.vq.chroma.node_error`.
     """
+    t = m.metadata.get("thresholds", {})
+    mode = mode or m.metadata.get("chroma_mode", "wrms")
+    ratio = t["chroma_rms"] / t["chroma"] if mode == "bias" else 1.0
     g = np.meshgrid(*[np.arange(n) for n in param.GRID_SHAPE], indexing="ij")
     y1, c1 = decode_at(m, np.arange(m.n_texels).reshape(-1, 1, 1, 1, 1), *g)
     y1, c1 = y1.reshape(m.n_texels, -1), c1.reshape(m.n_texels, -1, 2)
     y0, c0 = colour.rgb_to_lum_chroma(ref_rgb.reshape(m.n_texels, -1, 3), m.colour_model)
     s = np.array([vector_ssim(y0[i:i + 1], y1[i:i + 1])[0, 0] for i in range(m.n_texels)])
     scale_err = np.abs(y1.sum(1) / y0.sum(1) - 1)
-    return s, node_error(c0, y0, c1, mode).max(), scale_err
+    return s, node_error(c0, y0, c1, mode, ratio).max(), scale_err
 
 
 def _assert_same_codebooks(a, b, tol):
@@ -120,8 +124,17 @@ def test06_options():
     t = thresholds_for(0.9, {2: 0.5, "chroma": 0.1})
     assert t[2] == 0.5 and t["chroma"] == 0.1 and t[1] == t[3] == t[4] == 0.9
     # the chroma tolerance moves with the quality, within its bounds
-    assert thresholds_for(0.9)["chroma"] == pytest.approx(0.015) and thresholds_for(0.8)["chroma"] == pytest.approx(0.03)
-    assert thresholds_for(1.0)["chroma"] == 0.005 and thresholds_for(0.1)["chroma"] == 0.05
+    # (default error "bias": shift 0.06 (1 - q), RMS four times that; "wrms": 0.15 (1 - q))
+    assert thresholds_for(0.9)["chroma"] == pytest.approx(0.006) and thresholds_for(0.8)["chroma"] == pytest.approx(0.012)
+    assert thresholds_for(0.8)["chroma_rms"] == pytest.approx(0.048)
+    assert thresholds_for(0.8, {"chroma": 0.01})["chroma_rms"] == pytest.approx(0.04)      # moves with the shift
+    assert thresholds_for(0.8, {"chroma_rms": 0.1})["chroma_rms"] == 0.1
+    assert thresholds_for(0.9, chroma_mode="wrms")["chroma"] == pytest.approx(0.015)
+    assert "chroma_rms" not in thresholds_for(0.9, chroma_mode="wrms")
+    assert thresholds_for(1.0)["chroma"] == 0.002 and thresholds_for(0.1)["chroma"] == 0.05
+    with pytest.raises(ConfigError, match="chroma_rms applies to --chroma-error bias only"):
+        thresholds_for(0.9, {"chroma_rms": 0.1}, chroma_mode="wrms")
+    assert parse_threshold("chroma_rms=0.03") == ("chroma_rms", 0.03)
     assert parse_threshold("chroma=0.01") == ("chroma", 0.01) and parse_threshold("3=0.9") == (3, 0.9)
     assert parse_scheme("3d") == 3
     for bad in (lambda: thresholds_for(1.5), lambda: parse_threshold("x"), lambda: parse_scheme("5d"),

@@ -29,7 +29,7 @@ def test01_ssim_pairs(scorers, n):
     assert (b == a).mean() > 0.95
 
 
-@pytest.mark.parametrize("n,mode", [(1, "wrms"), (11, "wrms"), (121, "max"), (847, "wrms")])
+@pytest.mark.parametrize("n,mode", [(1, "wrms"), (11, "wrms"), (121, "max"), (847, "wrms"), (121, "bias"), (847, "bias")])
 def test02_chroma_pairs(scorers, n, mode):
     ref, dev = scorers
     rng = np.random.default_rng(n + 1)

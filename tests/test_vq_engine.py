@@ -84,13 +84,13 @@ def test04_chroma_error_closed_forms_and_averaging():
     c = rng.normal(0, 0.1, (1, 121, 2)).astype(np.float32)
     y = rng.uniform(0, 1, (1, 121)).astype(np.float32)
     r = c + np.float32(0.03) * np.array([0.6, 0.8], np.float32)      # a constant shift of norm 0.03
-    assert node_error(c, y, r)[0] == pytest.approx(0.03, rel=1e-5)
+    assert node_error(c, y, r, "wrms")[0] == pytest.approx(0.03, rel=1e-5)
     assert node_error(c, y, r, "max")[0] == pytest.approx(0.024, rel=1e-5)
-    assert node_error(c, np.zeros_like(y), r + 5)[0] == 0.0            # black: no visible colour
+    assert node_error(c, np.zeros_like(y), r + 5, "wrms")[0] == 0.0            # black: no visible colour
     # a node's error is a weighted mean of its children's: never above the largest
     r2 = c + rng.normal(0, 0.02, c.shape).astype(np.float32)
-    kids = [node_error(c[:, s:s + 11], y[:, s:s + 11], r2[:, s:s + 11])[0] for s in range(0, 121, 11)]
-    parent = node_error(c, y, r2)[0]
+    kids = [node_error(c[:, s:s + 11], y[:, s:s + 11], r2[:, s:s + 11], "wrms")[0] for s in range(0, 121, 11)]
+    parent = node_error(c, y, r2, "wrms")[0]
     assert min(kids) - 1e-9 <= parent <= max(kids) + 1e-9
     w = y[0].reshape(11, 11).sum(1)
     assert parent ** 2 == pytest.approx(np.dot(w, np.square(kids)) / w.sum(), rel=1e-5)
@@ -100,9 +100,34 @@ def test04_chroma_error_closed_forms_and_averaging():
     c3 = np.zeros((1, 11, 2), np.float32)
     r3 = c3.copy()
     r3[0, 4] = 0.5
-    assert node_error(c3, y3, r3)[0] < 0.02 < node_error(c3, y3, r3, "max")[0]
-    cand = ChromaCandidates(c3, y3)
+    assert node_error(c3, y3, r3, "wrms")[0] < 0.02 < node_error(c3, y3, r3, "max")[0]
+    cand = ChromaCandidates(c3, y3, "wrms")
     assert pairs(cand, [0, 0], np.concatenate([c3, r3]), [0, 1]).tolist()[0] == 0.0
+
+
+def test04b_chroma_bias_error_separates_a_shift_from_noise():
+    """Mode "bias": max(|weighted mean difference|, weighted RMS / ratio), closed forms."""
+    rng = np.random.default_rng(5)
+    c = rng.normal(0, 0.1, (1, 121, 2)).astype(np.float32)
+    y = rng.uniform(0.1, 1, (1, 121)).astype(np.float32)
+    shift = np.float32(0.01) * np.array([0.6, 0.8], np.float32)
+    # a constant shift: mean difference = RMS = 0.01, the shift decides
+    assert node_error(c, y, c + shift, "bias", ratio=2.5)[0] == pytest.approx(0.01, rel=1e-5)
+    # +-0.03 alternating over pairs of samples of equal weight: no shift, RMS 0.03, error 0.03 / ratio
+    d = np.zeros((1, 121, 2), np.float32)
+    d[0, :120:2, 0], d[0, 1:120:2, 0] = 0.03, -0.03
+    yy = np.ones((1, 121), np.float32)
+    yy[0, 120] = 0.0                                       # the odd sample out weighs nothing
+    e = node_error(c, yy, c + d, "bias", ratio=2.5)[0]
+    assert e == pytest.approx(0.03 * np.sqrt(120 / 120) / 2.5, rel=1e-5)
+    assert node_error(c, yy, c + d, "wrms")[0] == pytest.approx(0.03, rel=1e-5)
+    # the same noise with a shift on top: the shift shows once it exceeds RMS / ratio
+    e2 = node_error(c, yy, c + d + 2 * shift, "bias", ratio=2.5)[0]
+    assert e2 == pytest.approx(0.02, rel=1e-4)
+    # a parent keeps the largest error of its children (both parts are weighted means)
+    r2 = c + rng.normal(0.003, 0.02, c.shape).astype(np.float32)
+    kids = [node_error(c[:, s:s + 11], y[:, s:s + 11], r2[:, s:s + 11], "bias")[0] for s in range(0, 121, 11)]
+    assert node_error(c, y, r2, "bias")[0] <= max(kids) + 1e-9
 
 
 def test05_compaction_keeps_the_decode_and_drops_only_unreferenced_entries():

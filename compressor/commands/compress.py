@@ -24,10 +24,15 @@ def register(subparsers) -> None:
                    help="the one quality knob in (0, 1]: the vector SSIM every node must keep at every level; "
                         "the chroma tolerance is derived from it (docs/compressor.md, 'Quality') "
                         f"[{DEFAULT_QUALITY}]")
-    p.add_argument("--chroma-error", choices=("wrms", "max"), default="wrms",
-                   help="chroma error: luminance-weighted RMS (wrms) or largest difference (max) [wrms]")
+    from ..vq.chroma import DEFAULT_MODE, MODES
+
+    p.add_argument("--chroma-error", choices=MODES, default=DEFAULT_MODE,
+                   help="chroma error: bias (the colour shift of a node within the tolerance, the RMS difference "
+                        "within chroma_rms), wrms (luminance-weighted RMS) or max (largest difference) "
+                        f"[{DEFAULT_MODE}]")
     p.add_argument("--threshold", action="append", default=[], metavar="LEVEL=V",
-                   help="expert override of one threshold: LEVEL 1-4 (SSIM) or chroma (tolerance); repeatable")
+                   help="expert override of one threshold: LEVEL 1-4 (SSIM), chroma (tolerance) or chroma_rms "
+                        "(RMS tolerance of --chroma-error bias); repeatable")
     p.add_argument("--backend", choices=("auto", "opencl", "numpy"), default="auto",
                    help="scoring backend; auto = opencl where a GPU exists (or MLVQ_OPENCL_DEVICE is set), "
                         "else numpy [auto]")
@@ -77,7 +82,7 @@ def run(args) -> int:
     signal.signal(signal.SIGTERM, _terminate_as_interrupt)
     quality = vq.DEFAULT_QUALITY if args.quality is None else args.quality
     overrides = dict(vq.parse_threshold(t) for t in args.threshold)
-    vq.thresholds_for(quality, overrides)  # option errors before any work
+    vq.thresholds_for(quality, overrides, args.chroma_error)  # option errors before any work
     preselect = vq.DEFAULT_PRESELECT if args.preselect is None else args.preselect
     if preselect < 0 or args.jobs < 1 or (args.bands is not None and args.bands < 1):
         from ..errors import ConfigError

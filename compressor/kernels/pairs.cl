@@ -47,25 +47,31 @@ __kernel void ssim_pairs(__global const float *x, __global const REAL *mux, __gl
 
 // out[p] = chroma error of candidate rows[p] against entry cols[p]; c (C, n, 2), w (C, n), rc (E, n, 2).
 // mode 0: luminance-weighted RMS of the Euclidean chroma difference (weights sum to one per candidate);
-// mode 1: largest absolute difference of a chroma coordinate.
+// mode 1: largest absolute difference of a chroma coordinate;
+// mode 2: max(|weighted mean difference|, weighted RMS / ratio).
 __kernel void chroma_pairs(__global const float *c, __global const float *w, __global const float *rc,
                            __global const int *rows, __global const int *cols,
-                           const int n, const int mode, __global REAL *out)
+                           const int n, const int mode, const REAL ratio, __global REAL *out)
 {
     size_t p = get_global_id(0);
     size_t r = rows[p], e = cols[p];
     __global const float *cr = c + r * 2 * n;
     __global const float *er = rc + e * 2 * n;
-    REAL acc = 0;
-    if (mode == 0) {
+    REAL acc = 0, b0 = 0, b1 = 0;
+    if (mode != 1) {
         __global const float *wr = w + r * n;
         for (int i = 0; i < n; ++i) {
             float d0 = cr[2 * i] - er[2 * i];
             float d1 = cr[2 * i + 1] - er[2 * i + 1];
             REAL e2 = (REAL)(d0 * d0) + (REAL)(d1 * d1);
             acc += (REAL)wr[i] * e2;
+            b0 += (REAL)wr[i] * (REAL)d0;
+            b1 += (REAL)wr[i] * (REAL)d1;
         }
-        out[p] = sqrt(acc);
+        if (mode == 0)
+            out[p] = sqrt(acc);
+        else
+            out[p] = fmax(sqrt(b0 * b0 + b1 * b1), sqrt(acc) / ratio);
     } else {
         float m = 0.0f;
         for (int i = 0; i < 2 * n; ++i)

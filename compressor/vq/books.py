@@ -73,7 +73,8 @@ class Book:
         :class:`SearchIndex` kind, ``None`` for no index (exhaustive search).
     """
 
-    def __init__(self, name: str, kind: str, level: int, child=None, chroma_child=None, index_kind="auto"):
+    def __init__(self, name: str, kind: str, level: int, child=None, chroma_child=None, index_kind="auto",
+                 chroma_weight: float = 0.0):
         assert kind in KINDS
         self.name, self.kind, self.level = name, kind, level
         self.child, self.chroma_child = child, chroma_child
@@ -89,10 +90,15 @@ class Book:
             dt = np.uint32 if a == "index" else np.float32
             self.arrays[a] = np.zeros((0, width), dt)
         #: The nearest-neighbour index over the entries' sketches (None: exhaustive search).
-        #: What it holds: the luminance sketch (joint and luminance books) or the chroma sketch.
+        #: What it holds: the luminance sketch (luminance books), the chroma sketch (chroma books), or
+        #: both side by side, the chroma part times ``chroma_weight`` (joint books, see
+        #: :func:`compressor.vq.sketch.joint_weight`; 0: the luminance sketch alone).
         self.index_chroma = not self.has_lum
+        self.chroma_weight = float(chroma_weight) if (self.has_lum and self.has_chroma) else 0.0
         self.index_kind = index_kind
         self.sketch_d = sketch_dim(level, self.index_chroma)
+        if self.chroma_weight > 0:
+            self.sketch_d += sketch_dim(level, True)
         self.nn = SearchIndex(self.sketch_d, index_kind) if index_kind else None
 
     # -------------------------------------------------------------- storage
@@ -137,13 +143,19 @@ class Book:
         """The index vectors of reconstructions (or of candidates: the same map)."""
         if self.index_chroma:
             return chroma_sketch(self.level, chroma)
-        return lum_sketch(self.level, mean_one(lum))
+        s = lum_sketch(self.level, mean_one(lum))
+        if self.chroma_weight > 0:
+            s = np.concatenate([s, self.chroma_weight * chroma_sketch(self.level, chroma)], axis=1)
+        return s
 
     def query(self, lum=None, chroma=None) -> np.ndarray:
         """Index vectors of candidates: :class:`~compressor.vq.score.LumCandidates` (already mean one) or chroma ones."""
         if self.index_chroma:
             return chroma_sketch(self.level, chroma.c)
-        return lum_sketch(self.level, lum.xn)
+        s = lum_sketch(self.level, lum.xn)
+        if self.chroma_weight > 0:
+            s = np.concatenate([s, self.chroma_weight * chroma_sketch(self.level, chroma.c)], axis=1)
+        return s
 
     def truncate(self, count: int) -> None:
         self.count = int(count)
@@ -216,7 +228,7 @@ class BookSet:
         ``U(k+1)..U4``.
     """
 
-    def __init__(self, scheme: int, index_kind="auto"):
+    def __init__(self, scheme: int, index_kind="auto", chroma_weight: float = 0.0):
         k = self.k = int(scheme)
         self.P = {1: Book("P1", "values", 1, index_kind=index_kind)}
         for lv in range(2, k + 1):
@@ -224,11 +236,13 @@ class BookSet:
         self.C = {0: Book("C0", "point", 0, index_kind=index_kind)}
         for lv in range(1, k + 1):
             self.C[lv] = Book(f"C{lv}", "chroma", lv, child=self.C[lv - 1], index_kind=index_kind)
-        self.M = Book("M", "pair", k, child=self.P[k], chroma_child=self.C[k], index_kind=index_kind)
+        self.M = Book("M", "pair", k, child=self.P[k], chroma_child=self.C[k], index_kind=index_kind,
+                      chroma_weight=chroma_weight)
         self.U = {}
         below = self.M
         for lv in range(k + 1, 5):
-            self.U[lv] = below = Book(f"U{lv}", "upper", lv, child=below, index_kind=index_kind)
+            self.U[lv] = below = Book(f"U{lv}", "upper", lv, child=below, index_kind=index_kind,
+                                      chroma_weight=chroma_weight)
 
     def joint(self, lv: int) -> Book:
         """The joint (luminance and chroma) book of level ``lv >= k``: ``M`` or ``U_lv``."""

@@ -6,7 +6,7 @@ in a bright and in a dark sample: in a dark sample it changes the RGB (and
 what a viewer sees) by almost nothing, and there chroma as a ratio is also
 noisiest.  Two errors are defined:
 
-``"wrms"`` (default)
+``"wrms"``
     Luminance-weighted RMS of the chroma difference over the node's samples::
 
         e = sqrt( sum_i w_i |c_i - r_i|^2 / sum_i w_i ),   w_i = y_i
@@ -22,6 +22,22 @@ noisiest.  Two errors are defined:
     has no visible colour: its error is 0.  Because the weights of a node are
     the sum of its children's, a node built from children that each keep
     ``e <= t`` keeps ``e <= t`` itself: one tolerance serves every level.
+``"bias"`` (default)
+    Two conditions folded into one number::
+
+        b = | sum_i w_i (c_i - r_i) |          (the weighted mean difference: a colour shift)
+        e = max(b, wrms / RMS_RATIO)
+
+    so ``e <= t`` asks for a shift of at most ``t`` and an RMS difference of
+    at most ``RMS_RATIO * t``.  Why: what a viewer sees as wrong colour is a
+    shift (a yellowed cloth), and that one is kept tight; sample-to-sample
+    differences at the level of the material's own noise (a measured or
+    rendered BTF has chroma noise of about 0.013 per sample, so two noisy
+    copies of one node differ by about 0.019 RMS) average out over the
+    directions a pixel integrates, and a tolerance below that noise keeps
+    noisy nodes from ever sharing.  Both parts are weighted means over the
+    samples, so, like ``"wrms"``, a node whose children each keep ``e <= t``
+    keeps it itself (the shift by the triangle inequality).
 ``"max"``
     The largest absolute difference of a chroma coordinate over all samples
     (the encoder of 2026-12-13 and earlier): exact but blind to luminance, so
@@ -37,7 +53,11 @@ import numpy as np
 
 from .parallel import parallel_chunks
 
-MODES = ("wrms", "max")
+MODES = ("wrms", "max", "bias")
+#: The default chroma error (chosen on the renders of three materials, docs/compressor.md "The default quality").
+DEFAULT_MODE = "bias"
+#: In mode ``"bias"``: the RMS difference allowed per unit of the allowed shift.
+RMS_RATIO = 4.0
 #: Chroma units per unit of the user's tolerance, per colour model, so that one
 #: tolerance means about the same CIEDE2000 in both.  Measured with
 #: ``bench/chroma_unit.py`` (docs/compressor.md, "Quality"): a shift of 0.01 in
@@ -50,14 +70,16 @@ UNIT = {"ycbcr-ratio": 1.0, "luv-ratio": 0.13}
 class ChromaCandidates:
     """Chroma candidates ``(C, n, 2)`` with the luminance ``(C, n)`` that weighs their samples."""
 
-    def __init__(self, c: np.ndarray, y: np.ndarray, mode: str = "wrms"):
+    def __init__(self, c: np.ndarray, y: np.ndarray, mode: str = DEFAULT_MODE, ratio: float = RMS_RATIO):
         if mode not in MODES:
             raise ValueError(f"unknown chroma error {mode!r}; use {' or '.join(MODES)}")
         c = np.asarray(c, np.float32)
         self.c = c.reshape(len(c), c.size // (2 * len(c)) if len(c) else (c.shape[1] if c.ndim == 3 else 1), 2)
         self.mode = mode
+        #: mode ``"bias"``: RMS allowed per unit of shift
+        self.ratio = float(ratio)
         self.n = self.c.shape[1]
-        if mode == "wrms":
+        if mode in ("wrms", "bias"):
             y = np.maximum(np.asarray(y, np.float64).reshape(len(c), -1), 0.0)
             s = y.sum(axis=1)
             self.w = np.where(s[:, None] > 0, y / np.where(s > 0, s, 1.0)[:, None], 0.0).astype(np.float32)
@@ -68,8 +90,8 @@ class ChromaCandidates:
     def take(self, rows) -> "ChromaCandidates":
         """The candidates ``rows``."""
         out = object.__new__(ChromaCandidates)
-        out.mode, out.n, out.c = self.mode, self.n, self.c[rows]
-        if self.mode == "wrms":
+        out.mode, out.n, out.c, out.ratio = self.mode, self.n, self.c[rows], self.ratio
+        if self.mode != "max":
             out.w = self.w[rows]
         return out
 
@@ -89,13 +111,18 @@ def pairs(cand: ChromaCandidates, rows, rc: np.ndarray, cols=None) -> np.ndarray
         d = cand.c[r] - rc[cols[p0:p1]]
         if cand.mode == "max":
             return np.abs(d).max(axis=(1, 2))
+        w = cand.w[r].astype(np.float64)
         e2 = (d * d).sum(axis=2, dtype=np.float64)
-        return np.sqrt(np.einsum("pi,pi->p", cand.w[r].astype(np.float64), e2))
+        rms = np.sqrt(np.einsum("pi,pi->p", w, e2))
+        if cand.mode == "wrms":
+            return rms
+        b = np.einsum("pi,pic->pc", w, d.astype(np.float64))
+        return np.maximum(np.sqrt((b * b).sum(axis=1)), rms / cand.ratio)
 
     return parallel_chunks(part, P, 2 * cand.n, np.empty(P, np.float64))
 
 
-def node_error(c: np.ndarray, y: np.ndarray, rc: np.ndarray, mode: str = "wrms") -> np.ndarray:
+def node_error(c: np.ndarray, y: np.ndarray, rc: np.ndarray, mode: str = DEFAULT_MODE, ratio: float = RMS_RATIO) -> np.ndarray:
     """Error of each node ``c[i]`` (weights ``y[i]``) against its own reconstruction ``rc[i]`` (a reference loop-free form)."""
-    cand = ChromaCandidates(c, y, mode)
+    cand = ChromaCandidates(c, y, mode, ratio)
     return pairs(cand, np.arange(len(cand)), rc)

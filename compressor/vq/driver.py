@@ -10,13 +10,14 @@ from .. import codebooks as cbk
 from ..errors import ConfigError
 from .encode import compress_one
 from .source import open_worker_source, texels, worker_source
+from .chroma import DEFAULT_MODE
 from .thresholds import DEFAULT_PRESELECT, DEFAULT_QUALITY, TEXEL_BATCH, parse_scheme
 
 
 def compress(btf, scheme=2, quality=DEFAULT_QUALITY, backend="auto", progress=True, checkpoint=None,
              resume=False, preselect=DEFAULT_PRESELECT, thresholds=None, checkpoint_every=60.0,
              hdr=None, batch=TEXEL_BATCH, stop_after=None, jobs=1, bands=None,
-             on_progress=None, keep_raw_scales=False, chroma_mode="wrms", audit=0) -> cbk.MLVQ:
+             on_progress=None, keep_raw_scales=False, chroma_mode=DEFAULT_MODE, audit=0) -> cbk.MLVQ:
     """Compress a resampled BTF into MLVQ codebooks.
 
     Parameters
@@ -57,7 +58,7 @@ def compress(btf, scheme=2, quality=DEFAULT_QUALITY, backend="auto", progress=Tr
         Called with the number of texels done after every batch.
     keep_raw_scales : bool
         Keep the unquantized texel scales in ``metadata["texel_scale_raw"]``.
-    chroma_mode : {"wrms", "max"}
+    chroma_mode : {"bias", "wrms", "max"}
         The chroma error (:mod:`compressor.vq.chroma`).
     audit : int
         Every ``audit``-th searched node is also scored exhaustively, and

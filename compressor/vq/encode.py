@@ -18,6 +18,7 @@ from ..errors import ConfigError
 from ..quantize import texel_quantizer
 from .compact import compact
 from .source import run_key, texels
+from .chroma import DEFAULT_MODE
 from .thresholds import DEFAULT_PRESELECT, DEFAULT_QUALITY, TEXEL_BATCH, thresholds_for
 from .walk import Walk
 
@@ -115,7 +116,7 @@ def to_mlvq(walk: Walk, height, width, texel_index, texel_scale_raw, metadata) -
 def compress_one(btf, scheme=2, quality=DEFAULT_QUALITY, backend="auto", progress=True, checkpoint=None,
                  resume=False, preselect=DEFAULT_PRESELECT, thresholds=None, checkpoint_every=60.0, hdr=None,
                  batch=TEXEL_BATCH, stop_after=None, on_progress=None, keep_raw_scales=False,
-                 chroma_mode="wrms", audit=0, **_ignored) -> cbk.MLVQ:
+                 chroma_mode=DEFAULT_MODE, audit=0, **_ignored) -> cbk.MLVQ:
     """Compress a resampled BTF into one set of MLVQ codebooks (one process).
 
     See :func:`compressor.vq.compress` for the parameters.
@@ -128,7 +129,7 @@ def compress_one(btf, scheme=2, quality=DEFAULT_QUALITY, backend="auto", progres
     H, W = (btf if isinstance(btf, np.ndarray) else btf.data).shape[:2]
     N = data.shape[0]
     model = colour.default_model(hdr)
-    t = thresholds_for(quality, thresholds)
+    t = thresholds_for(quality, thresholds, chroma_mode, hdr)
     scorer = make_scorer(backend)
     walk = Walk(k, hdr, model, t, scorer, preselect, chroma_mode, audit)
     cfg = {"scheme": k, "quality": quality, "thresholds": {str(a): b for a, b in t.items()},

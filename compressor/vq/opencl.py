@@ -96,10 +96,10 @@ class OpenCLScorer:
         P = len(rows)
         if P * cand.n < self.min_work or P == 0:
             return self.host.chroma_pairs(cand, rows, rc, cols)
-        w = cand.w if cand.mode == "wrms" else np.zeros(1, np.float32)
+        w = cand.w if cand.mode != "max" else np.zeros(1, np.float32)
         out = self._run(self.k["chroma_pairs"], P, self._dev(cand.c, np.float32), self._dev(w, np.float32),
                         self._dev(rc, np.float32), self._dev(rows, np.int32), self._dev(cols, np.int32),
-                        np.int32(cand.n), np.int32(MODES.index(cand.mode)))
+                        np.int32(cand.n), np.int32(MODES.index(cand.mode)), self.real(cand.ratio))
         return np.round(out, SCORE_DECIMALS)
 
     # -------------------------------------------------------------- colour

@@ -39,6 +39,26 @@ SHAPES = {1: (param.N_BETA,), 2: (param.N_ALPHA, param.N_BETA),
 LUM_KEEP = {1: None, 2: (6, 6), 3: (4, 4, 4), 4: (6, 3, 3, 3)}
 #: Coefficients kept per axis for each of the two chroma channels.
 CHROMA_KEEP = {0: None, 1: (4,), 2: (4, 4), 3: (3, 3, 3), 4: (4, 2, 2, 2)}
+#: Joint books (``M``, ``U``): the relative luminance RMS that counts as much, in the sketch, as a
+#: chroma RMS at the tolerance (0: index the luminance alone).  See :func:`joint_weight`.
+JOINT_LUM_RMS = 0.2
+
+
+def joint_weight(chroma_rms_tolerance: float) -> float:
+    """Weight of the chroma sketch beside the luminance sketch in the index of a joint book.
+
+    A joint node matches when its luminance SSIM reaches the threshold *and*
+    its chroma error stays within the tolerance; indexed by luminance alone,
+    the nearest entries are often chroma-invalid (the recall of ``M`` was
+    0.67 at a chroma tolerance of 0.015).  Both sketches are orthonormal
+    transforms of the samples, so their distances are RMS differences times
+    the square root of the length: weighting chroma by
+    ``JOINT_LUM_RMS / tolerance`` makes a chroma difference at the tolerance
+    as far as a relative luminance difference of :data:`JOINT_LUM_RMS`
+    (roughly where the vector SSIM of mean-one BTF slices reaches 0.9).
+    """
+    t = float(chroma_rms_tolerance)
+    return JOINT_LUM_RMS / t if (JOINT_LUM_RMS > 0 and t > 0) else 0.0
 
 
 @functools.lru_cache(maxsize=None)

@@ -1,9 +1,10 @@
-"""The one quality knob and what it sets: per-level SSIM thresholds and the chroma tolerance.
+"""The one quality knob and what it sets: per-level SSIM thresholds and the chroma tolerances.
 
 Thresholds from ``quality`` (measurements in docs/compressor.md, "Quality")::
 
-    t_l = quality                                       every level l = 1..4 (vector SSIM)
-    chroma tolerance = clip(CHROMA_PER_Q * (1 - quality), CHROMA_MIN, CHROMA_MAX)
+    t_l = 1 - SSIM_UNIT[model] (1 - quality)           every level l = 1..4 (vector SSIM)
+    chroma tolerance = clip(per_q(mode) * (1 - quality), CHROMA_MIN, CHROMA_MAX)
+    chroma RMS tolerance = RMS_RATIO * chroma tolerance   (chroma error "bias" only)
 
 Why one SSIM threshold for every level: the vector SSIM is a mean over
 windows of 11 samples, and the windows of a node are its children's, so a
@@ -13,61 +14,94 @@ nodes of that last, unshared fallback are not scored again).  Stricter threshold
 until 2026-12-14) bought texel SSIM far above the promise at twice the size;
 looser ones below would break the promise at every level.
 
-The chroma tolerance is a luminance-weighted RMS of the chroma difference
-(:mod:`compressor.vq.chroma`), in units of the LDR model's ratios: 0.01 is
-about 0.7 CIEDE2000 for a colour shifted by it everywhere
-(``bench/chroma_unit.py``).  It grows with ``1 - quality``, at
-:data:`CHROMA_PER_Q`, chosen on the renders of the 64 x 64 wool
-(``bench/calibrate.py``, docs/compressor.md "The default quality"): at
-q 0.9 a tolerance of 0.01 gave C.R.4 1:14.4 at mean ΔE00 0.71, 0.015 1:26.0
-at 0.78 and 0.02 1:35.3 at 1.06.  The material's own chroma noise (about
-0.013 per sample) makes two noisy copies of one node differ by about 0.019,
-so below that little chroma is shared and above it colour starts to drift:
-0.015 at the default quality is the largest that stayed faithful.
+The chroma tolerance is in units of the LDR model's ratios (0.01 is about
+0.7 CIEDE2000 for a colour shifted by it everywhere, ``bench/chroma_unit.py``)
+and means what the chroma error (:mod:`compressor.vq.chroma`) measures: for
+the default error ``"bias"`` the largest colour *shift* (luminance-weighted
+mean difference) of a node, with the sample-to-sample RMS difference allowed
+:data:`~compressor.vq.chroma.RMS_RATIO` times more; for ``"wrms"`` the RMS
+difference itself.  Chosen on the renders of the 64 x 64 wool, metal and
+fabric (``bench/calibrate.py``, docs/compressor.md "The default quality"):
+on wool at q 0.9, ``"wrms"`` at 0.015 gave C.R.4 1:26.0 at mean ΔE00 0.78
+and at 0.03 1:43.6 at 1.48, while ``"bias"`` with a shift of 0.0075 and an
+RMS of 0.03 gave 1:41.6 at 0.79: the renders see the shift, not differences
+at the level of the material's own chroma noise (about 0.013 per sample).
 """
 from __future__ import annotations
 
 from ..errors import ConfigError
+from .chroma import DEFAULT_MODE, MODES, RMS_RATIO
 
-#: Default user quality.
-DEFAULT_QUALITY = 0.9
-#: Chroma tolerance per unit of (1 - quality), and its bounds.
-CHROMA_PER_Q = 0.15
-CHROMA_MIN, CHROMA_MAX = 0.005, 0.05
+#: Default user quality (the largest ratio whose renders stayed faithful on three materials).
+DEFAULT_QUALITY = 0.875
+#: SSIM freedom ``1 - t`` per unit of ``1 - quality``, per colour model (the model tells LDR from HDR).
+#: HDR luminance gets less: the vector SSIM's constants scale with a node's data range, which an HDR
+#: highlight dominates, so one threshold let metal's renders err more (mean ΔE00 1.03 at t 0.875
+#: against 0.95 for the wool, 0.86 at t 0.9; docs/compressor.md, "The default quality").
+SSIM_UNIT = {"ycbcr-ratio": 1.0, "luv-ratio": 0.8}
+#: Chroma tolerance per unit of (1 - quality) for the default chroma error ("bias": the shift).
+CHROMA_PER_Q = 0.06
+#: The same for the other chroma errors ("wrms": 0.15 was the default of 2026-12-15; "max": that of 2026-12-13).
+CHROMA_PER_Q_OTHER = {"wrms": 0.15, "max": 0.5}
+CHROMA_MIN, CHROMA_MAX = 0.002, 0.05
 #: Default candidates proposed by the search index per node before exact scoring (0: exhaustive).
 DEFAULT_PRESELECT = 16
 #: Texels encoded together (breadth-first: each level of the batch is scored in one call).
 TEXEL_BATCH = 16
+#: Keys of expert overrides besides the levels 1-4.
+CHROMA_KEYS = ("chroma", "chroma_rms")
 
 
-def thresholds_for(quality: float, overrides: dict | None = None) -> dict:
-    """Per-level SSIM thresholds and the chroma tolerance of a ``quality`` in (0, 1].
+def thresholds_for(quality: float, overrides: dict | None = None, chroma_mode: str = DEFAULT_MODE,
+                   hdr: bool = False) -> dict:
+    """Per-level SSIM thresholds and the chroma tolerances of a ``quality`` in (0, 1].
 
     Parameters
     ----------
     quality : float
         Target vector SSIM of a whole texel (level 4).
     overrides : dict, optional
-        ``{1..4: ssim, "chroma": tol}``: expert overrides.
+        ``{1..4: ssim, "chroma": tol, "chroma_rms": tol}``: expert overrides
+        (an overridden ``chroma`` moves the default ``chroma_rms`` with it).
+    chroma_mode : str
+        The chroma error (:data:`compressor.vq.chroma.MODES`) the tolerance is for.
+    hdr : bool
+        HDR input: SSIM thresholds ``1 - SSIM_UNIT["luv-ratio"] (1 - quality)``.
 
     Returns
     -------
     dict
-        Keys ``1, 2, 3, 4`` and ``"chroma"``.
+        Keys ``1, 2, 3, 4``, ``"chroma"`` and, for the error ``"bias"``, ``"chroma_rms"``.
 
     Examples
     --------
-    >>> thresholds_for(0.9)[4], thresholds_for(0.9)[1], round(thresholds_for(0.9)["chroma"], 4)
-    (0.9, 0.9, 0.02)
+    >>> t = thresholds_for(0.875)
+    >>> t[4], t[1], round(t["chroma"], 4), round(t["chroma_rms"], 4)
+    (0.875, 0.875, 0.0075, 0.03)
+    >>> round(thresholds_for(0.875, hdr=True)[4], 4)
+    0.9
     """
     if not (0.0 < quality <= 1.0):
         raise ConfigError(f"--quality must be in (0, 1], got {quality}")
-    t = {lv: float(quality) for lv in (1, 2, 3, 4)}
-    t["chroma"] = float(min(CHROMA_MAX, max(CHROMA_MIN, CHROMA_PER_Q * (1.0 - quality))))
-    for k, v in (overrides or {}).items():
-        if k not in t:
-            raise ConfigError(f"--threshold: unknown level {k!r}; use 1, 2, 3, 4 or chroma")
-        t[k] = float(v)
+    if chroma_mode not in MODES:
+        raise ConfigError(f"--chroma-error {chroma_mode!r}: use {', '.join(MODES)}")
+    over = dict(overrides or {})
+    for k in over:
+        if k not in (1, 2, 3, 4) + CHROMA_KEYS:
+            raise ConfigError(f"--threshold: unknown level {k!r}; use 1, 2, 3, 4, chroma or chroma_rms")
+    if "chroma_rms" in over and chroma_mode != "bias":
+        raise ConfigError(f"--threshold chroma_rms applies to --chroma-error bias only, not {chroma_mode}")
+    from ..colour import default_model
+
+    unit = SSIM_UNIT[default_model(hdr)]
+    t = {lv: float(1.0 - unit * (1.0 - quality)) for lv in (1, 2, 3, 4)}
+    per_q = CHROMA_PER_Q if chroma_mode == DEFAULT_MODE else CHROMA_PER_Q_OTHER[chroma_mode]
+    t["chroma"] = float(min(CHROMA_MAX, max(CHROMA_MIN, per_q * (1.0 - quality))))
+    for k, v in over.items():
+        if k != "chroma_rms":
+            t[k] = float(v)
+    if chroma_mode == "bias":
+        t["chroma_rms"] = float(over.get("chroma_rms", RMS_RATIO * t["chroma"]))
     return t
 
 
@@ -76,7 +110,7 @@ def parse_threshold(spec: str):
     try:
         k, v = spec.split("=", 1)
         k = k.strip().lower()
-        key = k if k == "chroma" else int(k)
+        key = k if k in ("chroma", "chroma_rms") else int(k)
         return key, float(v)
     except ValueError:
         raise ConfigError(f"--threshold {spec!r}: expected LEVEL=VALUE with LEVEL 1-4 or chroma") from None

@@ -48,8 +48,9 @@ import numpy as np
 
 from ..quantize import entry_quantizer
 from .books import DIMS, NVEC, BookSet
-from .chroma import UNIT, ChromaCandidates
+from .chroma import DEFAULT_MODE, RMS_RATIO, UNIT, ChromaCandidates
 from .score import LumCandidates, LumEntries
+from .sketch import joint_weight
 
 #: Neighbours looked at when a new node searches the entries earlier nodes of its batch created.
 INTRA_K = 8
@@ -117,7 +118,7 @@ class Walk:
         :data:`compressor.vq.chroma.MODES`.
     """
 
-    def __init__(self, scheme, hdr, model, thresholds, scorer, preselect=16, chroma_mode="wrms", audit=0):
+    def __init__(self, scheme, hdr, model, thresholds, scorer, preselect=16, chroma_mode=DEFAULT_MODE, audit=0):
         self.k, self.hdr, self.model = int(scheme), bool(hdr), model
         self.t = thresholds
         self.tol = float(thresholds["chroma"]) * UNIT[model]
@@ -127,7 +128,12 @@ class Walk:
         #: Every ``audit``-th node searched is also searched exhaustively (recall of the index; 0: never).
         self.audit = int(audit or 0)
         self.chroma_mode = chroma_mode
-        self.books = BookSet(self.k, index_kind=None if self.exhaustive else "auto")
+        #: mode "bias": RMS allowed per unit of shift (``thresholds["chroma_rms"]`` over ``["chroma"]``)
+        self.chroma_ratio = (float(thresholds["chroma_rms"]) / float(thresholds["chroma"])
+                             if thresholds.get("chroma_rms") and thresholds["chroma"] > 0 else RMS_RATIO)
+        rms_tol = self.tol * (self.chroma_ratio if chroma_mode == "bias" else 1.0)
+        self.books = BookSet(self.k, index_kind=None if self.exhaustive else "auto",
+                             chroma_weight=0.0 if chroma_mode == "max" else joint_weight(rms_tol))
         self.q = entry_quantizer(self.hdr)
         self.pairs: dict = {}
         #: nodes whose reconstruction missed the level's threshold, and those of them still short after
@@ -502,7 +508,7 @@ class Walk:
     def _chroma(self, lv, c, w, group=True):
         """Encode chroma nodes ``(n, NVEC[lv], 2)`` (weights: luminance ``w``) into ``C_lv``."""
         book = self.books.C[lv]
-        chroma = ChromaCandidates(c, w, self.chroma_mode)
+        chroma = ChromaCandidates(c, w, self.chroma_mode, self.chroma_ratio)
         entry, _, rc = self._match(book, lv, chroma=chroma)
         um = np.nonzero(entry < 0)[0]
         if len(um) == 0:
@@ -539,7 +545,7 @@ class Walk:
         """Encode joint nodes of level ``lv >= k`` (``U_lv``, or ``M`` at ``k``): entries and reconstructions."""
         k, book = self.k, self.books.joint(lv)
         x = np.ascontiguousarray(x, np.float32)
-        lum, chroma = LumCandidates(x), ChromaCandidates(c, x, self.chroma_mode)
+        lum, chroma = LumCandidates(x), ChromaCandidates(c, x, self.chroma_mode, self.chroma_ratio)
         entry, rl, rc = self._match(book, lv, lum, chroma)
         um = np.nonzero(entry < 0)[0]
         if len(um) == 0:
