@@ -70,7 +70,9 @@ def _overrides(d: dict) -> dict:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--inputs", nargs="+", required=True, help="resampled .btfc files")
+    ap.add_argument("--inputs", nargs="+", default=[], help="resampled .btfc files")
+    ap.add_argument("--from-json", nargs="+", default=[], metavar="ROWS.json",
+                    help="draw --png from the rows of earlier runs (their --json) instead of measuring")
     ap.add_argument("--quality", type=float, nargs="+", default=[0.9])
     ap.add_argument("--scheme", type=int, nargs="+", default=[2])
     ap.add_argument("--variant", action="append", default=[], metavar="NAME=JSON",
@@ -86,6 +88,13 @@ def main(argv=None) -> int:
     ap.add_argument("--png", default=None)
     ap.add_argument("--json", default=None, help="write every row here")
     args = ap.parse_args(argv)
+    if args.from_json:
+        rows = [r for f in args.from_json for r in json.load(open(f))]
+        if args.png:
+            _plot(rows, args)
+        return 0
+    if not args.inputs:
+        ap.error("--inputs or --from-json is required")
 
     import compressor  # noqa: F401  (LLVM wiring before mitsuba)
     from compressor import metrics

@@ -14,8 +14,12 @@ Usage::
         --png docs/img/scaling_wool.png
 
 Each (size, quality) runs in its own process (so peak memory is per run) and
-its result is kept in ``.cache/bench/scaling/`` so an interrupted run resumes
-(``--fresh`` reruns).  Nothing here is a test.
+its result is kept in ``.cache/bench/scaling/`` (keyed on the input, the
+settings and a digest of the encoder's source) so an interrupted run resumes
+(``--fresh`` reruns).  ``--point N=FILE.mlvq`` adds a size measured elsewhere
+(the whole 256 x 256 material compressed by ``mlvq compress`` under
+``/usr/bin/time -v``), read from the file's sizes and metadata.  Nothing here
+is a test.
 """
 from __future__ import annotations
 
@@ -51,6 +55,29 @@ print(json.dumps({"texels": n * n, "seconds": dt, "cr4": rep["cr4"], "hc": rep["
 """
 
 
+def encoder_digest() -> str:
+    """The evaluation's digest of the encoder's source and what it imports, so results of another encoder miss."""
+    from compressor.evaluate.cache import encoder_digest as digest
+
+    return digest()[:12]
+
+
+def from_file(path: str, n: int) -> dict:
+    """A row of the table from a finished ``.mlvq`` of ``n x n`` texels (its sizes and its metadata)."""
+    sys.path.insert(0, ROOT)
+    from compressor.mlvq_format import read_mlvq
+    from compressor.sizes import size_report
+
+    m = read_mlvq(path)
+    if m.height != n or m.width != n:
+        raise SystemExit(f"scaling: {path} has {m.height} x {m.width} texels, not {n} x {n}")
+    rep = size_report(m)
+    md = m.metadata
+    return {"texels": n * n, "seconds": float(md.get("time_s", float("nan"))), "cr4": rep["cr4"], "hc": rep["hc"],
+            "stored": rep["stored"], "books": m.codebook_sizes(), "memory_bytes": md.get("memory_bytes", 0),
+            "peak_rss": float("nan"), "load": ["-", "-", "-"], "quality": md.get("quality")}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--input", required=True, help="resampled .btfc (e.g. 256 x 256 texels)")
@@ -59,15 +86,18 @@ def main(argv=None) -> int:
     ap.add_argument("--scheme", type=int, default=2)
     ap.add_argument("--extra", default="{}", help="JSON of further compress() arguments")
     ap.add_argument("--png", default=None, help="write C.R.4 against texels here")
+    ap.add_argument("--point", action="append", default=[], metavar="N=FILE.mlvq",
+                    help="add the N x N point from a file compressed elsewhere (at the first --quality)")
     ap.add_argument("--fresh", action="store_true")
     args = ap.parse_args(argv)
     os.makedirs(CACHE, exist_ok=True)
     st = os.stat(args.input)
+    digest = encoder_digest()
     rows = []
     for q in args.quality:
         for n in args.sizes:
             key = hashlib.sha256(json.dumps([os.path.abspath(args.input), st.st_size, int(st.st_mtime), n, q,
-                                             args.scheme, args.extra]).encode()).hexdigest()[:16]
+                                             args.scheme, args.extra, digest]).encode()).hexdigest()[:16]
             cfile = os.path.join(CACHE, key + ".json")
             if os.path.exists(cfile) and not args.fresh:
                 r = json.load(open(cfile))
@@ -83,6 +113,13 @@ def main(argv=None) -> int:
                 json.dump(r, open(cfile, "w"))
                 print(f"  {n} x {n}, q {q}: {time.perf_counter() - t:.0f} s", file=sys.stderr, flush=True)
             rows.append((q, n, r))
+    for spec in args.point:
+        n, _, path = spec.partition("=")
+        r = from_file(path, int(n))
+        if r["quality"] is not None and abs(float(r["quality"]) - args.quality[0]) > 1e-9:
+            raise SystemExit(f"scaling: {path} was compressed at quality {r['quality']}, not {args.quality[0]}")
+        rows.append((args.quality[0], int(n), r))
+    rows.sort(key=lambda t: (args.quality.index(t[0]) if t[0] in args.quality else 99, t[1]))
     print(f"{args.input}, scheme {args.scheme}d, one codebook set, crops of the top-left N x N texels\n")
     print("| quality | crop | C.R.4 | HC | stored | time | texels/s | books (P1 / M / U3 / U4) | memory | peak RSS | load |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")
@@ -90,7 +127,8 @@ def main(argv=None) -> int:
         b = r["books"]
         print(f"| {q} | {n} x {n} | 1:{r['cr4']:.1f} | 1:{r['hc']:.1f} | 1:{r['stored']:.1f} | {r['seconds']:.0f} s | "
               f"{r['texels'] / r['seconds']:.1f} | {b.get('P1')} / {b.get('M')} / {b.get('U3', '-')} / "
-              f"{b.get('U4', b.get('M'))} | {r['memory_bytes'] / 1e6:.0f} MB | {r['peak_rss'] / 1e9:.2f} GB | "
+              f"{b.get('U4', b.get('M'))} | {r['memory_bytes'] / 1e6:.0f} MB | "
+              f"{'(time -v)' if r['peak_rss'] != r['peak_rss'] else format(r['peak_rss'] / 1e9, '.2f') + ' GB'} | "
               f"{' '.join(r['load'])} |")
     if args.png:
         import matplotlib

@@ -61,12 +61,10 @@ print(json.dumps({"seconds": dt, "cr4": rep["cr4"], "hc": rep["hc"], "books": m.
 
 
 def encoder_digest() -> str:
-    h = hashlib.sha256()
-    for d in ("vq", ""):
-        for p in sorted(os.listdir(os.path.join(ROOT, "compressor", d))):
-            if p.endswith(".py"):
-                h.update(open(os.path.join(ROOT, "compressor", d, p), "rb").read())
-    return h.hexdigest()[:12]
+    """The evaluation's digest of the encoder's source and what it imports, so results of another encoder miss."""
+    from compressor.evaluate.cache import encoder_digest as digest
+
+    return digest()[:12]
 
 
 def _extra(args) -> dict:
