@@ -16,8 +16,10 @@ Usage::
     .venv/bin/python bench/search_quality.py --input wool64r.btfc --sizes 32 64 --quality 0.9
 
 Every run is cached under ``.cache/bench/search_quality/`` (key: input file,
-crop, settings, a digest of the encoder source), so an interrupted sweep
-resumes.  Nothing here is a test.
+crop, settings, a digest of the encoder source), and each compression
+checkpoints there every two minutes (``KEY.ckpt``), so an interrupted sweep,
+or an exhaustive run at 64 x 64 that takes hours, resumes where it was
+stopped when the same command is run again.  Nothing here is a test.
 """
 from __future__ import annotations
 
@@ -47,7 +49,9 @@ if extra.get("joint_lum_rms") is not None:
 btf = open_btf(path)
 data = np.asarray(btf.data[:n, :n], np.float32)
 t0 = time.perf_counter()
+ckpt = extra.get("checkpoint")
 m = compress(data, scheme=scheme, quality=q, backend="numpy", progress=False, hdr=btf.hdr, preselect=preselect,
+             checkpoint=ckpt, resume=bool(ckpt), checkpoint_every=120.0,
              audit=audit, chroma_mode=extra.get("chroma_mode", "bias"),
              thresholds={(int(k) if k.isdigit() else k): v for k, v in extra.get("thresholds", {}).items()} or None)
 dt = time.perf_counter() - t0
@@ -82,6 +86,8 @@ def run(args, n, preselect, audit, digest):
     key = hashlib.sha256(json.dumps([os.path.abspath(args.input), st.st_size, int(st.st_mtime), n, args.quality,
                                      args.scheme, preselect, audit, digest, extra]).encode()).hexdigest()[:16]
     cfile = os.path.join(CACHE, key + ".json")
+    # a checkpoint beside the result, so an exhaustive run of hours resumes where it was stopped
+    extra = dict(extra, checkpoint=os.path.join(CACHE, key + ".ckpt"))
     if os.path.exists(cfile) and not args.fresh:
         r = json.load(open(cfile))
         r["note"] = f"cached {r['when']}"
