@@ -389,11 +389,11 @@ class VertexVisibility:
             o = mi.Point3f(mi.Float(xf[sl]), mi.Float(yf[sl]), mi.Float(np.full(cnt, top)))
             si = setup.scene.ray_intersect(mi.Ray3f(o, mi.Vector3f(0.0, 0.0, -1.0)))
             dr.eval(si)
-            z[sl] = np.where(np.asarray(si.is_valid(), bool), np.asarray(si.p.z, np.float32), np.nan)
+            z[sl] = np.where(_host(si.is_valid()), _host(si.p.z), np.nan)
             for l, wo in enumerate(np.asarray(lights, float)):
                 wo_v = mi.Vector3f(*[float(c) for c in wo])
                 hit = setup.scene.ray_test(si.spawn_ray(wo_v), si.is_valid())
-                lit = np.asarray(si.is_valid() & (hit ^ True), dtype=bool)
+                lit = _host(si.is_valid() & (hit ^ True))
                 bits[l // 32, sl] |= lit.astype(np.uint32) << np.uint32(l % 32)
         self.bits = mi.UInt32(bits.ravel())
         self.heights = heights
@@ -521,37 +521,64 @@ def render_view(setup: Setup, wi, lights, n: int, spp: int, rng, *, bounces: int
         k = len(keep)
     light_v = mi.Vector3f(*[mi.Float(c) for c in lights.T])
     per_chunk = max(1, min(n_l, lane_budget // (m + k)))
+    # Sizes and offsets that change from view to view (k) or chunk to chunk (l0) enter the kernels as
+    # opaque values, not literals: otherwise every view compiled its own copy of the same kernels
+    # (about a third of the render time at 64 x 64 texels, measured with Dr.Jit's kernel history).
+    m_v = dr.opaque(mi.UInt32, m)
+    if k:
+        k_v = dr.opaque(mi.UInt32, k)
+        seg = _texel_segments(_host(keep).astype(np.int64), spp * bounces)
     out = np.empty((n_l, n * n, 3))
     for l0 in range(0, n_l, per_chunk):
         lc = min(per_chunk, n_l - l0)
+        l0_v = dr.opaque(mi.UInt32, l0)
         lane = dr.arange(mi.UInt32, lc * m)
-        light = lane // m + l0
+        light = lane // m_v + l0_v
         wo = dr.gather(mi.Vector3f, light_v, light)
-        si = dr.gather(type(si1), si1, lane % m)
+        si = dr.gather(type(si1), si1, lane % m_v)
         val = (_direct(scene, si, wo, True) if visibility is None
                else _direct_cached(setup, visibility, si, wo, light, True))
         dr.eval(val)  # one kernel for the three channels (each block sum would otherwise re-run it)
         total = [dr.block_sum(val[c], spp) * (1.0 / spp) for c in range(3)]
+        ind = None
         if k:
             lane = dr.arange(mi.UInt32, lc * k)
-            light = lane // k + l0
+            light = lane // k_v + l0_v
+            path = lane % k_v
             wo = dr.gather(mi.Vector3f, light_v, light)
-            s2 = dr.gather(type(si2), si2, lane % k)
+            s2 = dr.gather(type(si2), si2, path)
             if visibility is None:
                 d2 = _direct(scene, s2, wo, True)
             else:
                 d2 = _direct_soft(visibility, s2, wo, light, True)
-            ind = dr.minimum(dr.gather(mi.Color3f, w, lane % k) * d2, clamp)
-            dr.eval(ind)
-            # Back to every path's own slot (zero for escaped ones), then a fixed-order block sum per texel.
-            slot = (lane // k) * nb + dr.gather(mi.UInt32, keep, lane % k)
-            for c in range(3):
-                full = dr.zeros(mi.Float, lc * nb)
-                dr.scatter(full, ind[c], slot)
-                total[c] = total[c] + dr.block_sum(full, spp * bounces) * (1.0 / (spp * bounces))
-        dr.eval(total)
-        out[l0:l0 + lc] = np.stack([np.asarray(t, np.float64) for t in total], -1).reshape(lc, n * n, 3)
+            ind = dr.minimum(dr.gather(mi.Color3f, w, path) * d2, clamp)
+        dr.eval(total, ind)
+        vals = out[l0:l0 + lc]
+        for c in range(3):
+            vals[..., c] = _host(total[c]).reshape(lc, n * n)
+            if k:
+                # The kept paths are in path order, so each texel's are one contiguous run: a
+                # fixed-order sum per run (escaped paths add nothing), on the host, where the
+                # old scatter into every path's slot cost three memsets of lc * nb floats.
+                runs = np.add.reduceat(_host(ind[c]).reshape(lc, k), seg[0], axis=1, dtype=np.float64)
+                vals[:, seg[1], c] += runs * (1.0 / (spp * bounces))
     return out.reshape(n_l, n, n, 3).transpose(1, 2, 0, 3)
+
+
+def _host(x) -> np.ndarray:
+    """A JIT array's values as numpy (zero-copy on the LLVM backend; ``np.asarray`` copies element-wise, slowly)."""
+    return x.numpy()
+
+
+def _texel_segments(keep: np.ndarray, per_texel: int):
+    """Runs of kept paths by texel: ``(starts, texels)``, ``keep`` sorted ascending (path indices).
+
+    Path ``p`` belongs to texel ``p // per_texel``; ``starts`` are the positions in ``keep``
+    where a texel's run begins (for ``np.add.reduceat``), ``texels`` the texel of each run.
+    """
+    t = keep // per_texel
+    starts = np.flatnonzero(np.diff(t, prepend=-1))
+    return starts, t[starts]
 
 
 def _bounce_hits(scene, si1, rnd, bounces: int, lane_budget: int):
@@ -571,7 +598,7 @@ def _bounce_hits(scene, si1, rnd, bounces: int, lane_budget: int):
         s1 = dr.gather(type(si1), si1, idx // bounces)
         ray, w, ok = _bounce_ray(s1, [mi.Float(r) for r in rnd[:, p0:p1]])
         hit = ok & scene.ray_intersect_preliminary(ray, False, ok).is_valid()
-        keep.append(np.flatnonzero(np.asarray(hit, dtype=bool)) + p0)
+        keep.append(np.flatnonzero(_host(hit)) + p0)
     keep = np.concatenate(keep).astype(np.uint32)
     if len(keep) == 0:
         return [], None, None
