@@ -378,3 +378,23 @@ def test20_from_container_writes_its_values(tmp_path, capsys):
     # 4 x 4 texel images of highlights at 4x exposure: high contrast, chroma subsampled 4:2:0 (measured 4.0).
     assert err8.mean() < 6.0, err8.mean()
     assert back.data[hdr * e > 1.2].min() > 0.8  # saturated highlights, not wrapped or scaled down
+
+
+def test21_chunked_and_threaded_sums_match_one_chunk_in_order():
+    """The light loop in many chunks (opaque offsets, one host thread summing each chunk while
+    Dr.Jit runs the next) gives the values of one chunk per view summed in order: same seed,
+    identical up to float32 rounding of the per-texel block sums."""
+    from compressor.synth import render as R
+
+    kw = dict(texels=8, spp=4, views=VIEWS, lights=LIGHTS, progress=False, seed=5)
+    chunked = render("wool", lane_budget=600, **kw)  # 256 first hits and ~100 bounce paths: 1-2 lights a chunk
+    whole = render("wool", **kw)
+    assert np.abs(chunked.astype(np.float64) - whole).max() < 1e-6
+    # And the per-view call with the sums done at once, in this thread (no host thread at all).
+    mat = get_material("wool")
+    setup = R.build_scene(mat, 8)
+    vis = R.VertexVisibility(setup, LIGHTS)
+    for v in (0, 3):
+        vals = R.render_view(setup, VIEWS[v], LIGHTS, 8, 4, np.random.default_rng([5, v]), bounces=mat.bounces,
+                             visibility=vis)
+        np.testing.assert_array_equal(R.finish(vals, mat).astype(np.float32), whole[:, :, v])

@@ -79,6 +79,8 @@ numpy once per light chunk, as ``texels^2`` values.
 from __future__ import annotations
 
 import math
+from collections import deque
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -391,7 +393,7 @@ class VertexVisibility:
             dr.eval(si)
             z[sl] = np.where(_host(si.is_valid()), _host(si.p.z), np.nan)
             for l, wo in enumerate(np.asarray(lights, float)):
-                wo_v = mi.Vector3f(*[float(c) for c in wo])
+                wo_v = mi.Vector3f(*[dr.opaque(mi.Float, float(c)) for c in wo])  # one kernel for every light
                 hit = setup.scene.ray_test(si.spawn_ray(wo_v), si.is_valid())
                 lit = _host(si.is_valid() & (hit ^ True))
                 bits[l // 32, sl] |= lit.astype(np.uint32) << np.uint32(l % 32)
@@ -468,8 +470,13 @@ def _direct_soft(vis, si, wo, light, active):
 
 
 # ------------------------------------------------------------------- one view
+def _now(fn, *args):
+    """Run ``fn(*args)`` here (the ``host`` of :func:`render_view` when no thread is given)."""
+    fn(*args)
+
+
 def render_view(setup: Setup, wi, lights, n: int, spp: int, rng, *, bounces: int = 4,
-                clamp: float = BOUNCE_CLAMP, lane_budget: int = LANE_BUDGET, visibility=None):
+                clamp: float = BOUNCE_CLAMP, lane_budget: int = LANE_BUDGET, visibility=None, host=_now):
     """Values ``(n, n, n_lights, 3)`` (float64, before exposure) for one view.
 
     Parameters
@@ -496,6 +503,11 @@ def render_view(setup: Setup, wi, lights, n: int, spp: int, rng, *, bounces: int
         hits take it where a cell's probes agree and trace a shadow ray elsewhere
         (:meth:`VertexVisibility.lit`), the bounce paths interpolate it
         (:meth:`VertexVisibility.soft`).
+    host : callable, optional
+        ``host(fn, *args)`` runs the numpy sums of each light chunk: at once by
+        default; :func:`render` passes a one-thread executor's ``submit``, so
+        the sums of one chunk overlap Dr.Jit's work on the next, and the
+        returned array is complete only when the submitted calls have run.
     """
     import mitsuba as mi
 
@@ -512,7 +524,7 @@ def render_view(setup: Setup, wi, lights, n: int, spp: int, rng, *, bounces: int
         return _render_view_scalar(scene, origins, wi, lights, n, spp, bounces, clamp, rnd)
     import drjit as dr
 
-    wi_v = mi.Vector3f(*[float(c) for c in wi])
+    wi_v = mi.Vector3f(*[dr.opaque(mi.Float, float(c)) for c in wi])  # opaque: one kernel for every view
     si1 = _first_hit(scene, mi.Point3f(*[mi.Float(c) for c in origins.T]), wi_v)
     dr.eval(si1)
     k = 0
@@ -529,6 +541,7 @@ def render_view(setup: Setup, wi, lights, n: int, spp: int, rng, *, bounces: int
         k_v = dr.opaque(mi.UInt32, k)
         seg = _texel_segments(_host(keep).astype(np.int64), spp * bounces)
     out = np.empty((n_l, n * n, 3))
+    scale = 1.0 / (spp * bounces) if bounces else 0.0
     for l0 in range(0, n_l, per_chunk):
         lc = min(per_chunk, n_l - l0)
         l0_v = dr.opaque(mi.UInt32, l0)
@@ -540,7 +553,7 @@ def render_view(setup: Setup, wi, lights, n: int, spp: int, rng, *, bounces: int
                else _direct_cached(setup, visibility, si, wo, light, True))
         dr.eval(val)  # one kernel for the three channels (each block sum would otherwise re-run it)
         total = [dr.block_sum(val[c], spp) * (1.0 / spp) for c in range(3)]
-        ind = None
+        ind = []
         if k:
             lane = dr.arange(mi.UInt32, lc * k)
             light = lane // k_v + l0_v
@@ -551,18 +564,29 @@ def render_view(setup: Setup, wi, lights, n: int, spp: int, rng, *, bounces: int
                 d2 = _direct(scene, s2, wo, True)
             else:
                 d2 = _direct_soft(visibility, s2, wo, light, True)
-            ind = dr.minimum(dr.gather(mi.Color3f, w, path) * d2, clamp)
+            c3 = dr.minimum(dr.gather(mi.Color3f, w, path) * d2, clamp)
+            ind = [c3[c] for c in range(3)]
         dr.eval(total, ind)
-        vals = out[l0:l0 + lc]
-        for c in range(3):
-            vals[..., c] = _host(total[c]).reshape(lc, n * n)
-            if k:
-                # The kept paths are in path order, so each texel's are one contiguous run: a
-                # fixed-order sum per run (escaped paths add nothing), on the host, where the
-                # old scatter into every path's slot cost three memsets of lc * nb floats.
-                runs = np.add.reduceat(_host(ind[c]).reshape(lc, k), seg[0], axis=1, dtype=np.float64)
-                vals[:, seg[1], c] += runs * (1.0 / (spp * bounces))
+        # Waits for this chunk's kernels (here, in Dr.Jit's thread); the sums run on ``host``.
+        arrays = [_host(x) for x in total + ind]
+        host(_chunk_sums, out[l0:l0 + lc], arrays, (total, ind), seg if k else None, scale)
     return out.reshape(n_l, n, n, 3).transpose(1, 2, 0, 3)
+
+
+def _chunk_sums(vals, arrays, keep_alive, seg, scale):
+    """One light chunk's values into ``vals`` ``(lc, n*n, 3)``: direct sums plus the bounce paths' runs.
+
+    The kept paths are in path order, so each texel's are one contiguous run: a
+    fixed-order sum per run (escaped paths add nothing).  Pure numpy on arrays
+    already computed (``keep_alive`` holds the Dr.Jit arrays they view), so it
+    may run on a host thread while Dr.Jit computes the next chunk.
+    """
+    lc = vals.shape[0]
+    for c in range(3):
+        vals[..., c] = arrays[c].reshape(lc, -1)
+        if seg is not None:
+            runs = np.add.reduceat(arrays[3 + c].reshape(lc, -1), seg[0], axis=1, dtype=np.float64)
+            vals[:, seg[1], c] += runs * scale
 
 
 def _host(x) -> np.ndarray:
@@ -716,16 +740,39 @@ def render(material="wool", texels: int = 32, spp: int | None = None, seed: int 
     if visibility == "cached" and not used.startswith("scalar"):
         vis = VertexVisibility(setup, lights)
     bar = tqdm(total=len(views), desc=f"synth {mat.name}", unit="view", disable=not progress)
+    # One host thread sums each light chunk and writes each finished view (numpy, in order) while
+    # this thread drives Dr.Jit's kernels for the next chunk: both cores stay busy.  It never
+    # calls Dr.Jit; the values do not depend on the timing.
+    pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="synth-host")
+    pending, chunks = deque(), []
+
+    def host(fn, *args):
+        chunks.append(pool.submit(fn, *args))
+
     try:
         for v, wi in enumerate(views):
             rng = np.random.default_rng([int(seed), v])
             vals = render_view(setup, wi, lights, texels, spp, rng, bounces=bounces, clamp=clamp,
-                               lane_budget=lane_budget, visibility=vis)
-            out[:, :, v] = finish(vals, mat).astype(out.dtype)
+                               lane_budget=lane_budget, visibility=vis, host=host)
+            pending.append(pool.submit(_store, out, v, vals, mat, chunks[:]))
+            chunks.clear()
+            while pending and (len(pending) > 1 or pending[0].done()):
+                pending.popleft().result()  # raises what the host thread raised
+                bar.update(1)
+        while pending:
+            pending.popleft().result()
             bar.update(1)
     finally:
+        pool.shutdown(wait=True, cancel_futures=True)
         bar.close()
     return out
+
+
+def _store(out, v, vals, mat, chunks) -> None:
+    """Write view ``v`` once its chunk sums (``chunks``: futures, already run on this same thread) are in."""
+    for c in chunks:
+        c.result()  # re-raises a failed sum instead of storing a partial view
+    out[:, :, v] = finish(vals, mat).astype(out.dtype)
 
 
 def angles(dirs: np.ndarray) -> np.ndarray:
