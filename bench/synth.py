@@ -3,7 +3,7 @@
 Run::
 
     python bench/synth.py [--texels 32] [--materials wool,metal] [--sheets docs/img/materials] [--sheet-only]
-    python bench/synth.py --texels 64 --materials wool --baseline 6eb9cd1
+    python bench/synth.py --texels 64 --materials wool --baseline 6eb9cd1 --baseline 9138646
     python bench/synth.py --folder-vs /work/data/wool64_jpg /work/data/wool64.btfc
 
 For each material it renders the full UBO2003 81 x 81 set twice (seeds 0 and 1),
@@ -21,8 +21,11 @@ the same material, size, seeds, spp and bounces are rendered by the other
 tree and by this one, each render in its own subprocess (the same cold start
 for both: Dr.Jit's kernel compilation is in both times), one after the
 other, and the bench prints both rows (wall, CPU, peak memory of the child,
-noise) and their ratio.  The materials of two trees need not be the same
-geometry (6eb9cd1's are one tile per crop): the rows say so.
+noise) and their ratio.  ``--baseline`` repeats (one row and one ratio
+per tree).  The materials of two trees need not be the same geometry
+(6eb9cd1's are one tile per crop): where the shapes agree, the bench also
+prints how far this tree's seed-0 render is from the other's (a faster
+renderer of the same material should give the same values).
 """
 from __future__ import annotations
 
@@ -153,8 +156,9 @@ def main(argv=None) -> int:
     ap.add_argument("--sheet-only", action="store_true",
                     help="render only the contact sheet's 4 views x 4 lights (implies --seeds 1)")
     ap.add_argument("--visibility", choices=VISIBILITY, default="cached")
-    ap.add_argument("--baseline", default=None, metavar="REV",
-                    help="also render with commit REV's compressor package (git archive), side by side")
+    ap.add_argument("--baseline", action="append", default=None, metavar="REV",
+                    help="also render with commit REV's compressor package (git archive), side by side; "
+                         "repeatable (each gets its row and its speed-up)")
     ap.add_argument("--baseline-src", default=None, metavar="DIR",
                     help="also render with the project tree in DIR (its compressor package), side by side")
     ap.add_argument("--cell", type=int, default=96, help="pixels per contact-sheet image")
@@ -186,21 +190,33 @@ def main(argv=None) -> int:
           f"{'CPU s':>7s} {'peak MB':>7s} {'noise (rel. RMS)':>17s}", flush=True)
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     with tempfile.TemporaryDirectory() as tmp:
-        other = args.baseline_src and os.path.abspath(args.baseline_src)
-        other_tag = f"before ({args.baseline_src})" if other else None
-        if args.baseline:
-            other, other_tag = export_tree(args.baseline, tmp), f"before ({args.baseline})"
+        others = []  # (tree, tag) of each "before"
+        if args.baseline_src:
+            others.append((os.path.abspath(args.baseline_src), f"before ({args.baseline_src})"))
+        for rev in args.baseline or ():
+            others.append((export_tree(rev, tmp), f"before ({rev})"))
         for name in args.materials.split(","):
-            if other:
-                # Before/after: both trees in the same kind of child process, one after the other.
-                b = child_renders(other, tmp, "before", name, args.texels, args.spp, args.bounces, args.seeds, dirs)
-                _row(name, other_tag, args, *b)
+            if others:
+                # Before/after: every tree in the same kind of child process, one after the other.
+                befores = []
+                for other, other_tag in others:
+                    b = child_renders(other, tmp, f"before{len(befores)}", name, args.texels, args.spp,
+                                      args.bounces, args.seeds, dirs)
+                    _row(name, other_tag, args, *b)
+                    befores.append((other_tag, b[1], b[2], b[0][0]))
+                    del b
                 out, dt, cpu, peak = child_renders(root, tmp, "after", name, args.texels, args.spp, args.bounces,
                                                    args.seeds, dirs, visibility=args.visibility)
                 _row(name, f"after ({args.visibility})", args, out, dt, cpu, peak)
-                print(f"{name:10s} speed-up {b[1] / dt:5.2f}x wall, {b[2] / cpu:5.2f}x CPU "
-                      f"(load average now {open('/proc/loadavg').read().split()[0]})", flush=True)
-                del b
+                for other_tag, bw, bc, first in befores:
+                    print(f"{name:10s} speed-up over {other_tag}: {bw / dt:5.2f}x wall, {bc / cpu:5.2f}x CPU "
+                          f"(load average now {open('/proc/loadavg').read().split()[0]})", flush=True)
+                    if first.data.shape == out[0].data.shape:
+                        # Same material geometry: the same seed should give the same values (rounding aside).
+                        a = np.asarray(first.data, np.float64)
+                        c = np.asarray(out[0].data, np.float64)
+                        print(f"{name:10s} seed 0 vs {other_tag}: max abs difference {np.abs(a - c).max():.3g}, "
+                              f"rel. RMS {np.sqrt(np.mean((a - c) ** 2) / np.mean(a * a)):.3g}", flush=True)
             else:
                 out = []
                 for seed in range(args.seeds):

@@ -72,9 +72,15 @@ Primary and bounce hits depend on the view only, so they are traced once per
 view and connected to every light.  Bounce paths are traced first for their
 hit alone (in chunks, to bound memory), and only those that hit geometry are
 traced again in full; escaped paths drop out before the light loop.  Lights
-are processed in chunks of at most ``lane_budget`` (samples x lights) lanes;
-the sums over samples and bounce paths run in Dr.Jit, so one view crosses into
-numpy once per light chunk, as ``texels^2`` values.
+are processed in chunks of at most ``lane_budget`` (samples x lights) lanes.
+The sums over a texel's samples run in Dr.Jit (fixed-size block sums); the
+sums over its bounce paths, which after the compaction are a run of variable
+length per texel, run in numpy (``np.add.reduceat``, fixed order) on one host
+thread while Dr.Jit's threads compute the next chunk, and the same thread
+stores each finished view.  Every size and offset that changes between views
+or chunks (the number of kept paths, the first light of a chunk, the view
+direction) enters the kernels as an opaque value, so all views run the same
+few compiled kernels.
 """
 from __future__ import annotations
 
@@ -608,28 +614,29 @@ def _texel_segments(keep: np.ndarray, per_texel: int):
 def _bounce_hits(scene, si1, rnd, bounces: int, lane_budget: int):
     """The bounce paths that hit geometry: ``(keep, si2, w)`` with ``keep`` their path indices (``UInt32``).
 
-    Pass 1 traces every path for its hit only, in chunks (memory); pass 2
-    traces the kept ones again in full.  Both passes see the same rays.
+    One pass samples every path's ray and finds its preliminary hit (kept as
+    they are, a few floats per path); the kept paths' full surface
+    interactions are then computed from those hits, without tracing again
+    (what ``scene.ray_intersect`` does in one step).  ``lane_budget`` is not
+    used here (the light loop's bound; this pass holds only a ray, a weight
+    and a hit record per path).
     """
     import drjit as dr
     import mitsuba as mi
 
     nb = rnd.shape[1]
-    keep = []
-    for p0 in range(0, nb, lane_budget):
-        p1 = min(p0 + lane_budget, nb)
-        idx = dr.arange(mi.UInt32, p0, p1)
-        s1 = dr.gather(type(si1), si1, idx // bounces)
-        ray, w, ok = _bounce_ray(s1, [mi.Float(r) for r in rnd[:, p0:p1]])
-        hit = ok & scene.ray_intersect_preliminary(ray, False, ok).is_valid()
-        keep.append(np.flatnonzero(_host(hit)) + p0)
-    keep = np.concatenate(keep).astype(np.uint32)
+    s1 = dr.gather(type(si1), si1, dr.arange(mi.UInt32, nb) // bounces)
+    ray, w, ok = _bounce_ray(s1, [mi.Float(r) for r in rnd])
+    pi = scene.ray_intersect_preliminary(ray, False, ok)
+    hit = ok & pi.is_valid()
+    dr.eval(ray, w, pi, hit)
+    keep = np.flatnonzero(_host(hit)).astype(np.uint32)
     if len(keep) == 0:
         return [], None, None
     keep_v = mi.UInt32(keep)
-    s1 = dr.gather(type(si1), si1, keep_v // bounces)
-    r = [dr.gather(mi.Float, mi.Float(rr), keep_v) for rr in rnd]
-    si2, w = _bounce(scene, s1, r)
+    ray_k = dr.gather(mi.Ray3f, ray, keep_v)
+    si2 = dr.gather(type(pi), pi, keep_v).compute_surface_interaction(ray_k, mi.RayFlags.All)
+    w = dr.gather(mi.Color3f, w, keep_v)
     dr.eval(si2, w)
     return keep_v, si2, w
 
