@@ -72,13 +72,21 @@ Primary and bounce hits depend on the view only, so they are traced once per
 view and connected to every light.  Bounce paths are traced first for their
 hit alone (in chunks, to bound memory), and only those that hit geometry are
 traced again in full; escaped paths drop out before the light loop.  Lights
-are processed in chunks of at most ``lane_budget`` (samples x lights) lanes;
-the sums over samples and bounce paths run in Dr.Jit, so one view crosses into
-numpy once per light chunk, as ``texels^2`` values.
+are processed in chunks of at most ``lane_budget`` (samples x lights) lanes.
+The sums over a texel's samples run in Dr.Jit (fixed-size block sums); the
+sums over its bounce paths, which after the compaction are a run of variable
+length per texel, run in numpy (``np.add.reduceat``, fixed order) on one host
+thread while Dr.Jit's threads compute the next chunk, and the same thread
+stores each finished view.  Every size and offset that changes between views
+or chunks (the number of kept paths, the first light of a chunk, the view
+direction) enters the kernels as an opaque value, so all views run the same
+few compiled kernels.
 """
 from __future__ import annotations
 
 import math
+from collections import deque
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -389,11 +397,11 @@ class VertexVisibility:
             o = mi.Point3f(mi.Float(xf[sl]), mi.Float(yf[sl]), mi.Float(np.full(cnt, top)))
             si = setup.scene.ray_intersect(mi.Ray3f(o, mi.Vector3f(0.0, 0.0, -1.0)))
             dr.eval(si)
-            z[sl] = np.where(np.asarray(si.is_valid(), bool), np.asarray(si.p.z, np.float32), np.nan)
+            z[sl] = np.where(_host(si.is_valid()), _host(si.p.z), np.nan)
             for l, wo in enumerate(np.asarray(lights, float)):
-                wo_v = mi.Vector3f(*[float(c) for c in wo])
+                wo_v = mi.Vector3f(*[dr.opaque(mi.Float, float(c)) for c in wo])  # one kernel for every light
                 hit = setup.scene.ray_test(si.spawn_ray(wo_v), si.is_valid())
-                lit = np.asarray(si.is_valid() & (hit ^ True), dtype=bool)
+                lit = _host(si.is_valid() & (hit ^ True))
                 bits[l // 32, sl] |= lit.astype(np.uint32) << np.uint32(l % 32)
         self.bits = mi.UInt32(bits.ravel())
         self.heights = heights
@@ -468,8 +476,13 @@ def _direct_soft(vis, si, wo, light, active):
 
 
 # ------------------------------------------------------------------- one view
+def _now(fn, *args):
+    """Run ``fn(*args)`` here (the ``host`` of :func:`render_view` when no thread is given)."""
+    fn(*args)
+
+
 def render_view(setup: Setup, wi, lights, n: int, spp: int, rng, *, bounces: int = 4,
-                clamp: float = BOUNCE_CLAMP, lane_budget: int = LANE_BUDGET, visibility=None):
+                clamp: float = BOUNCE_CLAMP, lane_budget: int = LANE_BUDGET, visibility=None, host=_now):
     """Values ``(n, n, n_lights, 3)`` (float64, before exposure) for one view.
 
     Parameters
@@ -496,6 +509,11 @@ def render_view(setup: Setup, wi, lights, n: int, spp: int, rng, *, bounces: int
         hits take it where a cell's probes agree and trace a shadow ray elsewhere
         (:meth:`VertexVisibility.lit`), the bounce paths interpolate it
         (:meth:`VertexVisibility.soft`).
+    host : callable, optional
+        ``host(fn, *args)`` runs the numpy sums of each light chunk: at once by
+        default; :func:`render` passes a one-thread executor's ``submit``, so
+        the sums of one chunk overlap Dr.Jit's work on the next, and the
+        returned array is complete only when the submitted calls have run.
     """
     import mitsuba as mi
 
@@ -512,7 +530,7 @@ def render_view(setup: Setup, wi, lights, n: int, spp: int, rng, *, bounces: int
         return _render_view_scalar(scene, origins, wi, lights, n, spp, bounces, clamp, rnd)
     import drjit as dr
 
-    wi_v = mi.Vector3f(*[float(c) for c in wi])
+    wi_v = mi.Vector3f(*[dr.opaque(mi.Float, float(c)) for c in wi])  # opaque: one kernel for every view
     si1 = _first_hit(scene, mi.Point3f(*[mi.Float(c) for c in origins.T]), wi_v)
     dr.eval(si1)
     k = 0
@@ -521,64 +539,104 @@ def render_view(setup: Setup, wi, lights, n: int, spp: int, rng, *, bounces: int
         k = len(keep)
     light_v = mi.Vector3f(*[mi.Float(c) for c in lights.T])
     per_chunk = max(1, min(n_l, lane_budget // (m + k)))
+    # Sizes and offsets that change from view to view (k) or chunk to chunk (l0) enter the kernels as
+    # opaque values, not literals: otherwise every view compiled its own copy of the same kernels
+    # (about a third of the render time at 64 x 64 texels, measured with Dr.Jit's kernel history).
+    m_v = dr.opaque(mi.UInt32, m)
+    if k:
+        k_v = dr.opaque(mi.UInt32, k)
+        seg = _texel_segments(_host(keep).astype(np.int64), spp * bounces)
     out = np.empty((n_l, n * n, 3))
+    scale = 1.0 / (spp * bounces) if bounces else 0.0
     for l0 in range(0, n_l, per_chunk):
         lc = min(per_chunk, n_l - l0)
+        l0_v = dr.opaque(mi.UInt32, l0)
         lane = dr.arange(mi.UInt32, lc * m)
-        light = lane // m + l0
+        light = lane // m_v + l0_v
         wo = dr.gather(mi.Vector3f, light_v, light)
-        si = dr.gather(type(si1), si1, lane % m)
+        si = dr.gather(type(si1), si1, lane % m_v)
         val = (_direct(scene, si, wo, True) if visibility is None
                else _direct_cached(setup, visibility, si, wo, light, True))
         dr.eval(val)  # one kernel for the three channels (each block sum would otherwise re-run it)
         total = [dr.block_sum(val[c], spp) * (1.0 / spp) for c in range(3)]
+        ind = []
         if k:
             lane = dr.arange(mi.UInt32, lc * k)
-            light = lane // k + l0
+            light = lane // k_v + l0_v
+            path = lane % k_v
             wo = dr.gather(mi.Vector3f, light_v, light)
-            s2 = dr.gather(type(si2), si2, lane % k)
+            s2 = dr.gather(type(si2), si2, path)
             if visibility is None:
                 d2 = _direct(scene, s2, wo, True)
             else:
                 d2 = _direct_soft(visibility, s2, wo, light, True)
-            ind = dr.minimum(dr.gather(mi.Color3f, w, lane % k) * d2, clamp)
-            dr.eval(ind)
-            # Back to every path's own slot (zero for escaped ones), then a fixed-order block sum per texel.
-            slot = (lane // k) * nb + dr.gather(mi.UInt32, keep, lane % k)
-            for c in range(3):
-                full = dr.zeros(mi.Float, lc * nb)
-                dr.scatter(full, ind[c], slot)
-                total[c] = total[c] + dr.block_sum(full, spp * bounces) * (1.0 / (spp * bounces))
-        dr.eval(total)
-        out[l0:l0 + lc] = np.stack([np.asarray(t, np.float64) for t in total], -1).reshape(lc, n * n, 3)
+            c3 = dr.minimum(dr.gather(mi.Color3f, w, path) * d2, clamp)
+            ind = [c3[c] for c in range(3)]
+        dr.eval(total, ind)
+        # Waits for this chunk's kernels (here, in Dr.Jit's thread); the sums run on ``host``.
+        arrays = [_host(x) for x in total + ind]
+        host(_chunk_sums, out[l0:l0 + lc], arrays, (total, ind), seg if k else None, scale)
     return out.reshape(n_l, n, n, 3).transpose(1, 2, 0, 3)
+
+
+def _chunk_sums(vals, arrays, keep_alive, seg, scale):
+    """One light chunk's values into ``vals`` ``(lc, n*n, 3)``: direct sums plus the bounce paths' runs.
+
+    The kept paths are in path order, so each texel's are one contiguous run: a
+    fixed-order sum per run (escaped paths add nothing).  Pure numpy on arrays
+    already computed (``keep_alive`` holds the Dr.Jit arrays they view), so it
+    may run on a host thread while Dr.Jit computes the next chunk.
+    """
+    lc = vals.shape[0]
+    for c in range(3):
+        vals[..., c] = arrays[c].reshape(lc, -1)
+        if seg is not None:
+            runs = np.add.reduceat(arrays[3 + c].reshape(lc, -1), seg[0], axis=1, dtype=np.float64)
+            vals[:, seg[1], c] += runs * scale
+
+
+def _host(x) -> np.ndarray:
+    """A JIT array's values as numpy (zero-copy on the LLVM backend; ``np.asarray`` copies element-wise, slowly)."""
+    return x.numpy()
+
+
+def _texel_segments(keep: np.ndarray, per_texel: int):
+    """Runs of kept paths by texel: ``(starts, texels)``, ``keep`` sorted ascending (path indices).
+
+    Path ``p`` belongs to texel ``p // per_texel``; ``starts`` are the positions in ``keep``
+    where a texel's run begins (for ``np.add.reduceat``), ``texels`` the texel of each run.
+    """
+    t = keep // per_texel
+    starts = np.flatnonzero(np.diff(t, prepend=-1))
+    return starts, t[starts]
 
 
 def _bounce_hits(scene, si1, rnd, bounces: int, lane_budget: int):
     """The bounce paths that hit geometry: ``(keep, si2, w)`` with ``keep`` their path indices (``UInt32``).
 
-    Pass 1 traces every path for its hit only, in chunks (memory); pass 2
-    traces the kept ones again in full.  Both passes see the same rays.
+    One pass samples every path's ray and finds its preliminary hit (kept as
+    they are, a few floats per path); the kept paths' full surface
+    interactions are then computed from those hits, without tracing again
+    (what ``scene.ray_intersect`` does in one step).  ``lane_budget`` is not
+    used here (the light loop's bound; this pass holds only a ray, a weight
+    and a hit record per path).
     """
     import drjit as dr
     import mitsuba as mi
 
     nb = rnd.shape[1]
-    keep = []
-    for p0 in range(0, nb, lane_budget):
-        p1 = min(p0 + lane_budget, nb)
-        idx = dr.arange(mi.UInt32, p0, p1)
-        s1 = dr.gather(type(si1), si1, idx // bounces)
-        ray, w, ok = _bounce_ray(s1, [mi.Float(r) for r in rnd[:, p0:p1]])
-        hit = ok & scene.ray_intersect_preliminary(ray, False, ok).is_valid()
-        keep.append(np.flatnonzero(np.asarray(hit, dtype=bool)) + p0)
-    keep = np.concatenate(keep).astype(np.uint32)
+    s1 = dr.gather(type(si1), si1, dr.arange(mi.UInt32, nb) // bounces)
+    ray, w, ok = _bounce_ray(s1, [mi.Float(r) for r in rnd])
+    pi = scene.ray_intersect_preliminary(ray, False, ok)
+    hit = ok & pi.is_valid()
+    dr.eval(ray, w, pi, hit)
+    keep = np.flatnonzero(_host(hit)).astype(np.uint32)
     if len(keep) == 0:
         return [], None, None
     keep_v = mi.UInt32(keep)
-    s1 = dr.gather(type(si1), si1, keep_v // bounces)
-    r = [dr.gather(mi.Float, mi.Float(rr), keep_v) for rr in rnd]
-    si2, w = _bounce(scene, s1, r)
+    ray_k = dr.gather(mi.Ray3f, ray, keep_v)
+    si2 = dr.gather(type(pi), pi, keep_v).compute_surface_interaction(ray_k, mi.RayFlags.All)
+    w = dr.gather(mi.Color3f, w, keep_v)
     dr.eval(si2, w)
     return keep_v, si2, w
 
@@ -689,16 +747,39 @@ def render(material="wool", texels: int = 32, spp: int | None = None, seed: int 
     if visibility == "cached" and not used.startswith("scalar"):
         vis = VertexVisibility(setup, lights)
     bar = tqdm(total=len(views), desc=f"synth {mat.name}", unit="view", disable=not progress)
+    # One host thread sums each light chunk and writes each finished view (numpy, in order) while
+    # this thread drives Dr.Jit's kernels for the next chunk: both cores stay busy.  It never
+    # calls Dr.Jit; the values do not depend on the timing.
+    pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="synth-host")
+    pending, chunks = deque(), []
+
+    def host(fn, *args):
+        chunks.append(pool.submit(fn, *args))
+
     try:
         for v, wi in enumerate(views):
             rng = np.random.default_rng([int(seed), v])
             vals = render_view(setup, wi, lights, texels, spp, rng, bounces=bounces, clamp=clamp,
-                               lane_budget=lane_budget, visibility=vis)
-            out[:, :, v] = finish(vals, mat).astype(out.dtype)
+                               lane_budget=lane_budget, visibility=vis, host=host)
+            pending.append(pool.submit(_store, out, v, vals, mat, chunks[:]))
+            chunks.clear()
+            while pending and (len(pending) > 1 or pending[0].done()):
+                pending.popleft().result()  # raises what the host thread raised
+                bar.update(1)
+        while pending:
+            pending.popleft().result()
             bar.update(1)
     finally:
+        pool.shutdown(wait=True, cancel_futures=True)
         bar.close()
     return out
+
+
+def _store(out, v, vals, mat, chunks) -> None:
+    """Write view ``v`` once its chunk sums (``chunks``: futures, already run on this same thread) are in."""
+    for c in chunks:
+        c.result()  # re-raises a failed sum instead of storing a partial view
+    out[:, :, v] = finish(vals, mat).astype(out.dtype)
 
 
 def angles(dirs: np.ndarray) -> np.ndarray:
