@@ -187,3 +187,13 @@ def test09_rate_distortion_figure(tmp_path):
     assert drawn[("de", "floor wool")] == [(None, 1.5)] and drawn[("mssim", "floor wool")] == [(None, 0.9)]
     if paper:
         assert len(drawn[("mssim", "paper")]) == 10 and ("de", "paper") not in drawn
+
+
+def test_stage_names_are_stable_across_instances():
+    """A callable stage object is named by its class and stage_key, never by its repr (an address)."""
+    from compressor.evaluate import demo
+
+    a, b = P._stage_name(demo.TiledRender(32)), P._stage_name(demo.TiledRender(32))
+    assert a == b and "0x" not in a and "32 texels" in a
+    assert P._stage_name(demo.TiledRender(64)) != a
+    assert P._stage_name(P.Stages().render).endswith("pipeline.render_image")

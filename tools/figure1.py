@@ -105,9 +105,6 @@ def main(argv=None) -> int:
     cfg = pipeline.EvalConfig(materials=[ref_file.stem], texels=n, spp=args.spp, seed=args.seed,
                               resolution=args.resolution, cache_dir=args.cache, variant=args.variant)
     render = demo.TiledRender(n)
-    # The cache key names the render stage: give this one a stable name (an instance's repr carries
-    # its address, which would make every run miss) that says what it tiles for.
-    render.__qualname__ = f"TiledRender[{n} texels, 1 px per texel]"
     stages = pipeline.Stages(render=render)
     images = [(s, l) for s in ("bunny", "sphere") for l in pipeline.LIGHTS]
     out = Path(args.output)

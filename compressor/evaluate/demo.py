@@ -73,6 +73,8 @@ class TiledRender:
     def __init__(self, texels: int):
         self.texels = int(texels)
         self.images = {}
+        #: what instances differ in, for the render cache's key (:func:`pipeline._stage_name`)
+        self.stage_key = f"{self.texels} texels, 1 px per texel"
 
     def __call__(self, scene, btf_file, *, light, spp, resolution, seed, variant=None):
         from mitsuba_btf.render import render

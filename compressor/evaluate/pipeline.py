@@ -301,7 +301,13 @@ def cache_key(name: str, texels: int, spp, seed: int) -> str:
 
 
 def _stage_name(fn) -> str:
-    return f"{getattr(fn, '__module__', '?')}.{getattr(fn, '__qualname__', repr(fn))}"
+    """A stage's name in cache keys: its module and qualified name; a callable object's class, and its
+    ``stage_key`` (what its instances differ in), never its repr (which carries an address: every run
+    would miss)."""
+    if hasattr(fn, "__qualname__"):
+        return f"{getattr(fn, '__module__', '?')}.{fn.__qualname__}"
+    cls = type(fn)
+    return f"{cls.__module__}.{cls.__qualname__}[{getattr(fn, 'stage_key', '')}]"
 
 
 def _image_cache(cache_dir: Path, btf_path: Path, **settings) -> Path:
