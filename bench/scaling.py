@@ -87,7 +87,9 @@ def main(argv=None) -> int:
     ap.add_argument("--extra", default="{}", help="JSON of further compress() arguments")
     ap.add_argument("--png", default=None, help="write C.R.4 against texels here")
     ap.add_argument("--point", action="append", default=[], metavar="N=FILE.mlvq",
-                    help="add the N x N point from a file compressed elsewhere (at the first --quality)")
+                    help="add the N x N point from a file compressed elsewhere (at the quality it was made with)")
+    ap.add_argument("--only-cached", action="store_true",
+                    help="measure nothing new: table and PNG from the cached results (and --point) only")
     ap.add_argument("--fresh", action="store_true")
     args = ap.parse_args(argv)
     os.makedirs(CACHE, exist_ok=True)
@@ -101,6 +103,8 @@ def main(argv=None) -> int:
             cfile = os.path.join(CACHE, key + ".json")
             if os.path.exists(cfile) and not args.fresh:
                 r = json.load(open(cfile))
+            elif args.only_cached:
+                continue
             else:
                 t = time.perf_counter()
                 res = subprocess.run([sys.executable, "-c", CHILD, args.input, str(n), str(q), str(args.scheme),
@@ -116,9 +120,10 @@ def main(argv=None) -> int:
     for spec in args.point:
         n, _, path = spec.partition("=")
         r = from_file(path, int(n))
-        if r["quality"] is not None and abs(float(r["quality"]) - args.quality[0]) > 1e-9:
-            raise SystemExit(f"scaling: {path} was compressed at quality {r['quality']}, not {args.quality[0]}")
-        rows.append((args.quality[0], int(n), r))
+        q = float(r["quality"]) if r["quality"] is not None else args.quality[0]
+        if q not in args.quality:
+            raise SystemExit(f"scaling: {path} was compressed at quality {q}, not one of --quality")
+        rows.append((q, int(n), r))
     rows.sort(key=lambda t: (args.quality.index(t[0]) if t[0] in args.quality else 99, t[1]))
     print(f"{args.input}, scheme {args.scheme}d, one codebook set, crops of the top-left N x N texels\n")
     print("| quality | crop | C.R.4 | HC | stored | time | texels/s | books (P1 / M / U3 / U4) | memory | peak RSS | load |")
