@@ -207,7 +207,7 @@ def encoder_settings(scheme: int, quality) -> dict:
           if p.default is not inspect.Parameter.empty and k not in NOT_SETTINGS}
     kw["scheme"] = int(scheme)
     kw["quality"] = float(vq.DEFAULT_QUALITY if quality is None else quality)
-    kw["resolved_thresholds"] = {str(a): b for a, b in vq.thresholds_for(kw["quality"], kw.get("thresholds"), kw.get("chroma_mode", "bias")).items()}
+    kw["resolved_thresholds"] = {str(a): b for a, b in vq.thresholds_for(kw["quality"], kw.get("thresholds"), kw["chroma_mode"]).items()}
     return json.loads(json.dumps(kw, default=repr))  # JSON-comparable (tuples to lists, objects to text)
 
 

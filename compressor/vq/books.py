@@ -143,19 +143,19 @@ class Book:
         """The index vectors of reconstructions (or of candidates: the same map)."""
         if self.index_chroma:
             return chroma_sketch(self.level, chroma)
-        s = lum_sketch(self.level, mean_one(lum))
-        if self.chroma_weight > 0:
-            s = np.concatenate([s, self.chroma_weight * chroma_sketch(self.level, chroma)], axis=1)
-        return s
+        return self._joint(lum_sketch(self.level, mean_one(lum)), chroma)
 
     def query(self, lum=None, chroma=None) -> np.ndarray:
         """Index vectors of candidates: :class:`~compressor.vq.score.LumCandidates` (already mean one) or chroma ones."""
         if self.index_chroma:
             return chroma_sketch(self.level, chroma.c)
-        s = lum_sketch(self.level, lum.xn)
-        if self.chroma_weight > 0:
-            s = np.concatenate([s, self.chroma_weight * chroma_sketch(self.level, chroma.c)], axis=1)
-        return s
+        return self._joint(lum_sketch(self.level, lum.xn), None if chroma is None else chroma.c)
+
+    def _joint(self, lum_sketch_rows: np.ndarray, chroma) -> np.ndarray:
+        """A luminance sketch, with the weighted chroma sketch of ``chroma`` beside it in joint books."""
+        if self.chroma_weight <= 0:
+            return lum_sketch_rows
+        return np.concatenate([lum_sketch_rows, self.chroma_weight * chroma_sketch(self.level, chroma)], axis=1)
 
     def truncate(self, count: int) -> None:
         self.count = int(count)

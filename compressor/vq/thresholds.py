@@ -39,7 +39,7 @@ DEFAULT_QUALITY = 0.875
 #: highlight dominates, so one threshold let metal's renders err more (mean ΔE00 1.03 at t 0.875
 #: against 0.95 for the wool, 0.86 at t 0.9; docs/compressor.md, "The default quality").
 SSIM_UNIT = {"ycbcr-ratio": 1.0, "luv-ratio": 0.8}
-#: Chroma tolerance per unit of (1 - quality) for the default chroma error ("bias": the shift).
+#: Chroma tolerance per unit of (1 - quality) for the chroma error "bias" (the default; the shift).
 CHROMA_PER_Q = 0.06
 #: The same for the other chroma errors ("wrms": 0.15 was the default of 2026-12-15; "max": that of 2026-12-13).
 CHROMA_PER_Q_OTHER = {"wrms": 0.15, "max": 0.5}
@@ -95,7 +95,7 @@ def thresholds_for(quality: float, overrides: dict | None = None, chroma_mode: s
 
     unit = SSIM_UNIT[default_model(hdr)]
     t = {lv: float(1.0 - unit * (1.0 - quality)) for lv in (1, 2, 3, 4)}
-    per_q = CHROMA_PER_Q if chroma_mode == DEFAULT_MODE else CHROMA_PER_Q_OTHER[chroma_mode]
+    per_q = CHROMA_PER_Q if chroma_mode == "bias" else CHROMA_PER_Q_OTHER[chroma_mode]
     t["chroma"] = float(min(CHROMA_MAX, max(CHROMA_MIN, per_q * (1.0 - quality))))
     for k, v in over.items():
         if k != "chroma_rms":
@@ -110,10 +110,10 @@ def parse_threshold(spec: str):
     try:
         k, v = spec.split("=", 1)
         k = k.strip().lower()
-        key = k if k in ("chroma", "chroma_rms") else int(k)
+        key = k if k in CHROMA_KEYS else int(k)
         return key, float(v)
     except ValueError:
-        raise ConfigError(f"--threshold {spec!r}: expected LEVEL=VALUE with LEVEL 1-4 or chroma") from None
+        raise ConfigError(f"--threshold {spec!r}: expected LEVEL=VALUE with LEVEL 1-4, chroma or chroma_rms") from None
 
 
 def parse_scheme(scheme) -> int:
