@@ -35,14 +35,6 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def encoder_digest() -> str:
-    """A hash of the encoder's source (compressor/vq), so cached files of another encoder are not reused."""
-    h = hashlib.sha256()
-    for p in sorted((ROOT / "compressor" / "vq").glob("*.py")):
-        h.update(p.read_bytes())
-    return h.hexdigest()[:12]
-
-
 #: The settings of the encoder as issue 15 found it (2026-12-13): per-level thresholds shrinking by 0.75
 #: below the texel, chroma as the largest difference at 0.5 (1 - q) (``thresholds.CHROMA_PER_Q_OTHER["max"]``).
 RULES = {"2026-12-13": lambda q: {"chroma_mode": "max",
@@ -116,7 +108,9 @@ def main(argv=None) -> int:
     cfg = pipeline.EvalConfig(spp=args.spp, resolution=args.resolution, cache_dir=os.fspath(cache), baselines=False)
     stages = pipeline.Stages()
     imgs = pipeline._images(cfg)
-    digest = encoder_digest()
+    from compressor.evaluate.cache import encoder_digest
+
+    digest = encoder_digest()[:12]  # the encoder's source and what it imports: files of another encoder miss
     rows = []
     for inp in args.inputs:
         res = open_btf(inp)

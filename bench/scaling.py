@@ -55,13 +55,6 @@ print(json.dumps({"texels": n * n, "seconds": dt, "cr4": rep["cr4"], "hc": rep["
 """
 
 
-def encoder_digest() -> str:
-    """The evaluation's digest of the encoder's source and what it imports, so results of another encoder miss."""
-    from compressor.evaluate.cache import encoder_digest as digest
-
-    return digest()[:12]
-
-
 def from_file(path: str, n: int) -> dict:
     """A row of the table from a finished ``.mlvq`` of ``n x n`` texels (its sizes and its metadata)."""
     sys.path.insert(0, ROOT)
@@ -94,7 +87,9 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     os.makedirs(CACHE, exist_ok=True)
     st = os.stat(args.input)
-    digest = encoder_digest()
+    from compressor.evaluate.cache import encoder_digest
+
+    digest = encoder_digest()[:12]  # the encoder's source and what it imports: results of another encoder miss
     rows = []
     for q in args.quality:
         for n in args.sizes:

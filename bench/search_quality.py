@@ -64,13 +64,6 @@ print(json.dumps({"seconds": dt, "cr4": rep["cr4"], "hc": rep["hc"], "books": m.
 """
 
 
-def encoder_digest() -> str:
-    """The evaluation's digest of the encoder's source and what it imports, so results of another encoder miss."""
-    from compressor.evaluate.cache import encoder_digest as digest
-
-    return digest()[:12]
-
-
 def _extra(args) -> dict:
     """Encoder settings beyond quality and scheme, as the child reads them."""
     out = {"chroma_mode": args.chroma_error, "joint_lum_rms": args.joint_lum_rms, "thresholds": {}}
@@ -126,7 +119,9 @@ def main(argv=None) -> int:
     ap.add_argument("--fresh", action="store_true")
     args = ap.parse_args(argv)
     os.makedirs(CACHE, exist_ok=True)
-    digest = encoder_digest()
+    from compressor.evaluate.cache import encoder_digest
+
+    digest = encoder_digest()[:12]  # the encoder's source and what it imports: results of another encoder miss
     print(f"{args.input}, scheme {args.scheme}d, q {args.quality}, {_extra(args)}, encoder {digest}", flush=True)
     for n in args.sizes:
         rows = [("index", run(args, n, args.preselect, args.audit, digest))]
