@@ -97,6 +97,27 @@ def test03_quality_trades_size(small):
     assert s_hi.min() >= 0.99 - 1e-6 and s_lo.min() >= 0.7 - 1e-6
 
 
+def test03b_texel_chroma_of_4d_shares_within_its_own_rms(small):
+    """Two texels whose chroma differs by 3x the shift tolerance, RMS, without a shift.
+
+    The second texel has the first's luminance with a ramp across the 16 view azimuths (so the
+    texel-level pair book ``M`` cannot match) and its chroma plus an alternating offset.  Every chroma node below the texel may share
+    (RMS allowance 4x the shift); the 4d scheme's texel-level chroma book ``C4`` may not (2x)
+    unless ``chroma_rms_4`` is raised to the others' allowance.
+    """
+    model = colour.default_model(False)
+    y, c = colour.rgb_to_lum_chroma(small[:1, :1], model)
+    sign = np.where(np.arange(y.size).reshape(y.shape) % 2 == 0, 1.0, -1.0)[..., None]
+    ramp = np.linspace(0.2, 1.8, y.shape[2]).reshape(1, 1, -1, 1, 1, 1)
+    t = thresholds_for(0.9)
+    c_b = c + 3.0 * t["chroma"] / np.sqrt(2.0) * sign
+    data = np.concatenate([small[:1, :1], colour.lum_chroma_to_rgb(y * ramp, c_b, model).astype(np.float32)], axis=1)
+    for over, c4 in (({}, 2), ({"chroma_rms_4": t["chroma_rms"]}, 1)):
+        m = compress(data, scheme=4, quality=0.9, backend="numpy", progress=False, thresholds=over or None)
+        sizes = m.codebook_sizes()
+        assert sizes["M"] == 2 and sizes["C4"] == c4 and sizes["C3"] < 2 * 8, (over, sizes)
+
+
 def test04_exhaustive_and_preselected_keep_the_promise(small):
     ex = compress(small, scheme=2, quality=0.95, backend="numpy", progress=False, preselect=0)
     pre = compress(small, scheme=2, quality=0.95, backend="numpy", progress=False, preselect=2)
@@ -129,6 +150,12 @@ def test06_options():
     assert thresholds_for(0.8)["chroma_rms"] == pytest.approx(0.048)
     assert thresholds_for(0.8, {"chroma": 0.01})["chroma_rms"] == pytest.approx(0.04)      # moves with the shift
     assert thresholds_for(0.8, {"chroma_rms": 0.1})["chroma_rms"] == 0.1
+    # the texel-level chroma book of the 4d scheme: RMS twice the shift, not four times; overridable alone
+    assert thresholds_for(0.8)["chroma_rms_4"] == pytest.approx(0.024)
+    assert thresholds_for(0.8, {"chroma": 0.01})["chroma_rms_4"] == pytest.approx(0.02)
+    t = thresholds_for(0.8, {"chroma_rms_4": 0.03, "chroma_rms_3": 0.05})
+    assert (t["chroma_rms_4"], t["chroma_rms_3"], t["chroma_rms"]) == (0.03, 0.05, pytest.approx(0.048))
+    assert parse_threshold("chroma_rms_4=0.02") == ("chroma_rms_4", 0.02)
     assert thresholds_for(0.9, chroma_mode="wrms")["chroma"] == pytest.approx(0.015)
     assert "chroma_rms" not in thresholds_for(0.9, chroma_mode="wrms")
     assert thresholds_for(1.0)["chroma"] == 0.002 and thresholds_for(0.1)["chroma"] == 0.05

@@ -48,8 +48,16 @@ CHROMA_MIN, CHROMA_MAX = 0.002, 0.05
 DEFAULT_PRESELECT = 16
 #: Texels encoded together (breadth-first: each level of the batch is scored in one call).
 TEXEL_BATCH = 16
-#: Keys of expert overrides besides the levels 1-4.
-CHROMA_KEYS = ("chroma", "chroma_rms")
+#: Chroma-only books of whole or near-whole texels (``C3``, ``C4`` of the 3d and 4d schemes): the RMS
+#: difference they allow, per unit of the allowed shift, where it differs from :data:`RMS_RATIO`.
+#: Why: a lower-level entry is shared inside texels, where sample-to-sample chroma differences average
+#: over the directions a pixel integrates; a texel-level chroma entry replaces the colour pattern of whole
+#: texels, with no luminance SSIM to tie it to the texel's structure (the joint books ``U`` have one), and
+#: its differences show as texel-to-texel colour error. Measured on wool 64 x 64, 4d at q 0.875
+#: (docs/compressor.md, "Every scheme").
+CHROMA_RMS_RATIO_LEVEL = {4: 2.0}
+#: Keys of expert overrides besides the levels 1-4 (``chroma_rms_L``: the RMS tolerance of ``C_L`` alone).
+CHROMA_KEYS = ("chroma", "chroma_rms", "chroma_rms_3", "chroma_rms_4")
 
 
 def thresholds_for(quality: float, overrides: dict | None = None, chroma_mode: str = DEFAULT_MODE,
@@ -61,8 +69,9 @@ def thresholds_for(quality: float, overrides: dict | None = None, chroma_mode: s
     quality : float
         Target vector SSIM of a whole texel (level 4).
     overrides : dict, optional
-        ``{1..4: ssim, "chroma": tol, "chroma_rms": tol}``: expert overrides
-        (an overridden ``chroma`` moves the default ``chroma_rms`` with it).
+        ``{1..4: ssim, "chroma": tol, "chroma_rms": tol, "chroma_rms_3": tol, "chroma_rms_4": tol}``:
+        expert overrides (an overridden ``chroma`` moves the default RMS tolerances with it;
+        ``chroma_rms_L`` applies to the chroma-only book ``C_L`` alone).
     chroma_mode : str
         The chroma error (:data:`compressor.vq.chroma.MODES`) the tolerance is for.
     hdr : bool
@@ -71,13 +80,14 @@ def thresholds_for(quality: float, overrides: dict | None = None, chroma_mode: s
     Returns
     -------
     dict
-        Keys ``1, 2, 3, 4``, ``"chroma"`` and, for the error ``"bias"``, ``"chroma_rms"``.
+        Keys ``1, 2, 3, 4``, ``"chroma"`` and, for the error ``"bias"``, ``"chroma_rms"`` and the
+        ``"chroma_rms_L"`` of :data:`CHROMA_RMS_RATIO_LEVEL` (and of the overrides).
 
     Examples
     --------
     >>> t = thresholds_for(0.875)
-    >>> t[4], t[1], round(t["chroma"], 4), round(t["chroma_rms"], 4)
-    (0.875, 0.875, 0.0075, 0.03)
+    >>> t[4], t[1], round(t["chroma"], 4), round(t["chroma_rms"], 4), round(t["chroma_rms_4"], 4)
+    (0.875, 0.875, 0.0075, 0.03, 0.015)
     >>> round(thresholds_for(0.875, hdr=True)[4], 4)
     0.9
     """
@@ -88,9 +98,10 @@ def thresholds_for(quality: float, overrides: dict | None = None, chroma_mode: s
     over = dict(overrides or {})
     for k in over:
         if k not in (1, 2, 3, 4) + CHROMA_KEYS:
-            raise ConfigError(f"--threshold: unknown level {k!r}; use 1, 2, 3, 4, chroma or chroma_rms")
-    if "chroma_rms" in over and chroma_mode != "bias":
-        raise ConfigError(f"--threshold chroma_rms applies to --chroma-error bias only, not {chroma_mode}")
+            raise ConfigError(f"--threshold: unknown level {k!r}; use 1, 2, 3, 4, {', '.join(CHROMA_KEYS)}")
+    for k in ("chroma_rms", "chroma_rms_3", "chroma_rms_4"):
+        if k in over and chroma_mode != "bias":
+            raise ConfigError(f"--threshold {k} applies to --chroma-error bias only, not {chroma_mode}")
     from ..colour import default_model
 
     unit = SSIM_UNIT[default_model(hdr)]
@@ -98,10 +109,15 @@ def thresholds_for(quality: float, overrides: dict | None = None, chroma_mode: s
     per_q = CHROMA_PER_Q if chroma_mode == "bias" else CHROMA_PER_Q_OTHER[chroma_mode]
     t["chroma"] = float(min(CHROMA_MAX, max(CHROMA_MIN, per_q * (1.0 - quality))))
     for k, v in over.items():
-        if k != "chroma_rms":
+        if not str(k).startswith("chroma_rms"):
             t[k] = float(v)
     if chroma_mode == "bias":
         t["chroma_rms"] = float(over.get("chroma_rms", RMS_RATIO * t["chroma"]))
+        for lv, r in CHROMA_RMS_RATIO_LEVEL.items():
+            t[f"chroma_rms_{lv}"] = r * t["chroma"]
+        for lv in (3, 4):
+            if f"chroma_rms_{lv}" in over:
+                t[f"chroma_rms_{lv}"] = float(over[f"chroma_rms_{lv}"])
     return t
 
 
@@ -113,7 +129,8 @@ def parse_threshold(spec: str):
         key = k if k in CHROMA_KEYS else int(k)
         return key, float(v)
     except ValueError:
-        raise ConfigError(f"--threshold {spec!r}: expected LEVEL=VALUE with LEVEL 1-4, chroma or chroma_rms") from None
+        raise ConfigError(f"--threshold {spec!r}: expected LEVEL=VALUE with LEVEL 1-4, "
+                          f"{', '.join(CHROMA_KEYS)}") from None
 
 
 def parse_scheme(scheme) -> int:

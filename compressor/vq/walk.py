@@ -131,6 +131,10 @@ class Walk:
         #: mode "bias": RMS allowed per unit of shift (``thresholds["chroma_rms"]`` over ``["chroma"]``)
         self.chroma_ratio = (float(thresholds["chroma_rms"]) / float(thresholds["chroma"])
                              if thresholds.get("chroma_rms") and thresholds["chroma"] > 0 else RMS_RATIO)
+        #: chroma-only books with their own RMS allowance (``thresholds["chroma_rms_L"]``; mode "bias")
+        self.chroma_ratio_level = {lv: float(thresholds[f"chroma_rms_{lv}"]) / float(thresholds["chroma"])
+                                   for lv in (3, 4) if f"chroma_rms_{lv}" in thresholds
+                                   and chroma_mode == "bias" and thresholds["chroma"] > 0}
         rms_tol = self.tol * (self.chroma_ratio if chroma_mode == "bias" else 1.0)
         self.books = BookSet(self.k, index_kind=None if self.exhaustive else "auto",
                              chroma_weight=0.0 if chroma_mode == "max" else joint_weight(rms_tol))
@@ -508,7 +512,7 @@ class Walk:
     def _chroma(self, lv, c, w, group=True):
         """Encode chroma nodes ``(n, NVEC[lv], 2)`` (weights: luminance ``w``) into ``C_lv``."""
         book = self.books.C[lv]
-        chroma = ChromaCandidates(c, w, self.chroma_mode, self.chroma_ratio)
+        chroma = ChromaCandidates(c, w, self.chroma_mode, self.chroma_ratio_level.get(lv, self.chroma_ratio))
         entry, _, rc = self._match(book, lv, chroma=chroma)
         um = np.nonzero(entry < 0)[0]
         if len(um) == 0:
