@@ -50,13 +50,31 @@ def gather(table, index, active=True):
 
     ``dr.gather`` of scalar types is unsupported in scalar variants, so there
     the table is a Python list and is indexed directly.  Half-float tables
-    (uncompressed float16 containers) are gathered as such and widened.
+    (uncompressed float16 containers) are :class:`mitsuba_btf.tables.HalfTable`:
+    the 32-bit word holding the half is gathered and the half widened
+    (:func:`half_to_float`).
     """
     if isinstance(table, list):
         return table[int(index)] if active else table[0] * 0
     if isinstance(table, (mi.UInt32, mi.Float)):
         return dr.gather(type(table), table, index, active)
-    return mi.Float(dr.gather(type(table), table, index, active))
+    word = dr.gather(mi.UInt32, table.words, index >> 1, active)  # a HalfTable (mitsuba_btf.tables)
+    return half_to_float(dr.select((index & 1) == 1, word >> 16, word & 0xFFFF))
+
+
+def half_to_float(bits):
+    """``mi.Float`` of IEEE half-float bit patterns (the low 16 bits of ``bits``; finite values).
+
+    Normal halves move their exponent from bias 15 to bias 127 (add 112 << 23
+    to the shifted bits); subnormals (exponent 0) are their mantissa times
+    2**-24, computed in float arithmetic (no float32 subnormal is formed, so
+    flush-to-zero modes cannot lose them).
+    """
+    mag = bits & 0x7FFF
+    normal = dr.reinterpret_array(mi.Float, (mag << 13) + 0x38000000)
+    sub = mi.Float(mag) * (2.0 ** -24)
+    f = dr.select(mag < 0x400, sub, normal)
+    return dr.select((bits & 0x8000) != 0, -f, f)
 
 
 def to_uint(x):

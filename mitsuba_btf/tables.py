@@ -72,10 +72,31 @@ class _Tables:
             # Scalar variants: plain Python lists index fastest per sample.
             return {k: a.tolist() for k, a in self.host.items()}
         out = {}
-        half = dr.float16_array_t(mi.Float)
         for k, a in self.host.items():
-            out[k] = mi.UInt32(a) if a.dtype == np.uint32 else half(a) if a.dtype == np.float16 else mi.Float(a)
+            out[k] = mi.UInt32(a) if a.dtype == np.uint32 else HalfTable(a) if a.dtype == np.float16 else mi.Float(a)
         return out
+
+
+class HalfTable:
+    """A float16 table on the device, held as 32-bit words of two halves.
+
+    Why not a ``Float16`` array: LLVM has no vector gather of 16-bit lanes, so
+    every half-float gather becomes one branchy load per lane, and a render
+    kernel with the reference decoder's hundreds of gathers took about
+    110 s to compile on these machines (the same kernel gathering 32-bit
+    words: seconds; ``bench/decode.py --compile``).
+    :func:`mitsuba_btf.decode.gather` reads the word and widens the half with
+    integer arithmetic, exactly (finite values; the loaders refuse others).
+    """
+
+    def __init__(self, a: np.ndarray):
+        import mitsuba as mi
+
+        a = np.ascontiguousarray(a, np.float16).reshape(-1)
+        if len(a) % 2:
+            a = np.concatenate([a, np.zeros(1, np.float16)])
+        self.words = mi.UInt32(a.view(np.uint32))
+        self.size = len(a)
 
 
 class MLVQTables(_Tables):

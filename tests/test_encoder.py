@@ -229,8 +229,10 @@ def test12_bands_merge_into_one_file(small):
     assert bands(5, 2) == [(0, 2), (2, 5)] and bands(1, 4) == [(0, 1)]
     m = compress(small, scheme=3, backend="numpy", progress=False, jobs=2)
     m.validate()
-    top = compress(small[:2], scheme=3, backend="numpy", progress=False)
-    bottom = compress(small[2:], scheme=3, backend="numpy", progress=False)
+    # the bands share the chroma noise measured on the whole input (it sets the RMS tolerance)
+    noise = m.metadata["chroma_noise"]
+    top = compress(small[:2], scheme=3, backend="numpy", progress=False, chroma_noise=noise)
+    bottom = compress(small[2:], scheme=3, backend="numpy", progress=False, chroma_noise=noise)
     sizes = {k: v for k, v in m.codebook_sizes().items() if k != "texels"}
     assert sizes == {k: top.codebook_sizes()[k] + bottom.codebook_sizes()[k] for k in sizes}
     assert m.metadata["jobs"] == 2 and m.metadata["bands"] == 2 and len(m.metadata["band_time_s"]) == 2

@@ -133,6 +133,27 @@ def test03_resampled_file_equals_tensor_at_grid_points(variant, tmp_path, dtype)
     np.testing.assert_allclose(got, want, rtol=2e-5, atol=1e-6)
 
 
+def test03b_half_tables_widen_every_finite_half_exactly():
+    """Every finite float16 bit pattern, gathered from a HalfTable (odd length: padded), equals numpy's widening."""
+    import drjit as dr
+    import mitsuba as mi
+
+    mi.set_variant(JIT_VARIANT)
+    from mitsuba_btf import decode, tables
+
+    bits = np.arange(2 ** 16, dtype=np.uint16)
+    h = bits.view(np.float16)
+    h = h[np.isfinite(h)][:-1]                      # odd length
+    t = tables.HalfTable(h)
+    idx = np.random.default_rng(1).permutation(len(h)).astype(np.uint32)
+    got = np.asarray(decode.gather(t, mi.UInt32(idx), True))
+    np.testing.assert_array_equal(got, h[idx].astype(np.float32))
+    # inactive lanes read 0, as dr.gather does
+    off = np.asarray(decode.gather(t, mi.UInt32(idx[:8]), mi.Bool(False)))
+    np.testing.assert_array_equal(off, np.zeros(8, np.float32))
+    dr.flush_malloc_cache()
+
+
 def _padded_interpolator(tensor):
     """Independent multilinear interpolator of one texel's (16, 7, 11, 11, 3) tensor."""
     from scipy.interpolate import RegularGridInterpolator

@@ -126,3 +126,43 @@ def node_error(c: np.ndarray, y: np.ndarray, rc: np.ndarray, mode: str = DEFAULT
     """Error of each node ``c[i]`` (weights ``y[i]``) against its own reconstruction ``rc[i]`` (a reference loop-free form)."""
     cand = ChromaCandidates(c, y, mode, ratio)
     return pairs(cand, np.arange(len(cand)), rc)
+
+
+def input_noise(data: np.ndarray, model: str, max_texels: int = 256) -> float:
+    """The input's chroma noise per sample, in the units of the chroma tolerance (LDR model units).
+
+    Estimated from the second difference along beta (the innermost grid axis,
+    11 samples), where a chroma function that varies smoothly with the light
+    direction contributes little and independent noise of RMS ``s`` per sample
+    contributes ``6 s**2`` to the mean square (``|c[b-1] - 2 c[b] + c[b+1]|**2``)::
+
+        s = sqrt( sum w |d2|^2 / (6 sum w) ),   w = the sample's luminance
+
+    weighted by luminance like the chroma errors above, over up to
+    ``max_texels`` texels spread evenly over the input (so a 256 x 256 memory
+    map is read only there).  Curvature of the signal itself counts as noise,
+    so this is an upper bound.  Measured (``bench/calibrate.py`` materials,
+    64 x 64): rendered wool 0.009, fabric 0.028, metal 0.0005; the same stored as
+    quality-95 JPEG (UBO2003 folders) wool and metal 0.026, fabric 0.039.
+
+    Parameters
+    ----------
+    data : ndarray
+        ``(N, 16, 7, 11, 11, 3)`` resampled RGB texels.
+    model : str
+        Colour model (:data:`compressor.colour.MODELS`).
+    """
+    from .. import colour
+
+    n = len(data)
+    if n == 0:
+        return 0.0
+    pick = np.unique(np.linspace(0, n - 1, min(n, int(max_texels))).astype(np.int64))
+    num = den = 0.0
+    for i in pick:  # texel by texel: a memory map is read only at the picked texels
+        y, c = colour.rgb_to_lum_chroma(np.maximum(np.asarray(data[i], np.float32), 0.0), model)
+        d2 = c[..., :-2, :] - 2.0 * c[..., 1:-1, :] + c[..., 2:, :]
+        w = np.maximum(y[..., 1:-1], 0.0).astype(np.float64)
+        num += float((w * (d2.astype(np.float64) ** 2).sum(axis=-1)).sum())
+        den += float(w.sum())
+    return float(np.sqrt(num / (6.0 * den)) / UNIT[model]) if den > 0 else 0.0

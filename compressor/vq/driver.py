@@ -17,7 +17,8 @@ from .thresholds import DEFAULT_PRESELECT, DEFAULT_QUALITY, TEXEL_BATCH, parse_s
 def compress(btf, scheme=2, quality=DEFAULT_QUALITY, backend="auto", progress=True, checkpoint=None,
              resume=False, preselect=DEFAULT_PRESELECT, thresholds=None, checkpoint_every=60.0,
              hdr=None, batch=TEXEL_BATCH, stop_after=None, jobs=1, bands=None,
-             on_progress=None, keep_raw_scales=False, chroma_mode=DEFAULT_MODE, audit=0) -> cbk.MLVQ:
+             on_progress=None, keep_raw_scales=False, chroma_mode=DEFAULT_MODE, audit=0,
+             chroma_noise=None) -> cbk.MLVQ:
     """Compress a resampled BTF into MLVQ codebooks.
 
     Parameters
@@ -60,6 +61,10 @@ def compress(btf, scheme=2, quality=DEFAULT_QUALITY, backend="auto", progress=Tr
         Keep the unquantized texel scales in ``metadata["texel_scale_raw"]``.
     chroma_mode : {"bias", "wrms", "max"}
         The chroma error (:mod:`compressor.vq.chroma`).
+    chroma_noise : float, optional
+        The input's chroma noise per sample (:func:`compressor.vq.chroma.input_noise`, which measures
+        it when not given); it raises the default RMS tolerance of noisy inputs
+        (:data:`compressor.vq.thresholds.NOISE_RMS`).
     audit : int
         Every ``audit``-th searched node is also scored exhaustively, and
         ``metadata["match_stats"]`` records how often the index's candidates
@@ -72,8 +77,16 @@ def compress(btf, scheme=2, quality=DEFAULT_QUALITY, backend="auto", progress=Tr
         With ``metadata`` holding quality, thresholds, time_s, backend, device.
     """
     banded = (jobs and int(jobs) > 1) or (bands and int(bands) > 1)
+    # The input's chroma noise sets the default RMS tolerance (thresholds_for): measured once on texels
+    # spread over the whole input, so that bands and schemes use one value.
+    from .. import colour
+    from .chroma import input_noise
+
+    h = bool(getattr(btf, "hdr", False) if hdr is None else hdr)
     kw = dict(quality=quality, backend=backend, preselect=preselect, thresholds=thresholds,
-              batch=batch, chroma_mode=chroma_mode)
+              batch=batch, chroma_mode=chroma_mode,
+              chroma_noise=(input_noise(texels(btf), colour.default_model(h)) if chroma_noise is None
+                            else float(chroma_noise)))
     if str(scheme).lower() == "best":
         if banded:
             raise ConfigError("--scheme best already runs the four schemes in parallel processes; "

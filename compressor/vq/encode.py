@@ -18,7 +18,7 @@ from ..errors import ConfigError
 from ..quantize import texel_quantizer
 from .compact import compact
 from .source import run_key, texels
-from .chroma import DEFAULT_MODE
+from .chroma import DEFAULT_MODE, input_noise
 from .thresholds import DEFAULT_PRESELECT, DEFAULT_QUALITY, TEXEL_BATCH, thresholds_for
 from .walk import Walk
 
@@ -116,7 +116,7 @@ def to_mlvq(walk: Walk, height, width, texel_index, texel_scale_raw, metadata) -
 def compress_one(btf, scheme=2, quality=DEFAULT_QUALITY, backend="auto", progress=True, checkpoint=None,
                  resume=False, preselect=DEFAULT_PRESELECT, thresholds=None, checkpoint_every=60.0, hdr=None,
                  batch=TEXEL_BATCH, stop_after=None, on_progress=None, keep_raw_scales=False,
-                 chroma_mode=DEFAULT_MODE, audit=0, **_ignored) -> cbk.MLVQ:
+                 chroma_mode=DEFAULT_MODE, audit=0, chroma_noise=None, **_ignored) -> cbk.MLVQ:
     """Compress a resampled BTF into one set of MLVQ codebooks (one process).
 
     See :func:`compressor.vq.compress` for the parameters.
@@ -129,12 +129,14 @@ def compress_one(btf, scheme=2, quality=DEFAULT_QUALITY, backend="auto", progres
     H, W = (btf if isinstance(btf, np.ndarray) else btf.data).shape[:2]
     N = data.shape[0]
     model = colour.default_model(hdr)
-    t = thresholds_for(quality, thresholds, chroma_mode, hdr)
+    if chroma_noise is None:  # the driver measures it once on the whole input (bands share it)
+        chroma_noise = input_noise(data, model)
+    t = thresholds_for(quality, thresholds, chroma_mode, hdr, noise=chroma_noise)
     scorer = make_scorer(backend)
     walk = Walk(k, hdr, model, t, scorer, preselect, chroma_mode, audit)
     cfg = {"scheme": k, "quality": quality, "thresholds": {str(a): b for a, b in t.items()},
            "preselect": int(preselect), "hdr": hdr, "batch": int(batch), "chroma_mode": chroma_mode,
-           "engine": "vq-bfs-1"}
+           "chroma_noise": round(float(chroma_noise), 6), "engine": "vq-bfs-1"}
     key = run_key(data, cfg)
     tex_idx = np.zeros(N, np.int64)
     tex_scale = np.zeros(N, np.float64)
@@ -183,7 +185,7 @@ def compress_one(btf, scheme=2, quality=DEFAULT_QUALITY, backend="auto", progres
         if bar is not None:
             bar.close()
     meta = {"encoder": "mlvq-online-vq", "engine": cfg["engine"], "quality": float(quality),
-            "thresholds": cfg["thresholds"], "chroma_mode": chroma_mode,
+            "thresholds": cfg["thresholds"], "chroma_mode": chroma_mode, "chroma_noise": cfg["chroma_noise"],
             "time_s": elapsed0 + time.perf_counter() - t0, "backend": scorer.name,
             "device": getattr(scorer, "device", "host numpy"), "preselect": int(preselect), "batch": int(batch),
             "fallbacks": walk.fallbacks, "exact_fallbacks": walk.exact_fallbacks, "memory_bytes": walk.books.nbytes(), "match_stats": walk.stats}

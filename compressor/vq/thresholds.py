@@ -4,7 +4,8 @@ Thresholds from ``quality`` (measurements in docs/compressor.md, "Quality")::
 
     t_l = 1 - SSIM_UNIT[model] (1 - quality)           every level l = 1..4 (vector SSIM)
     chroma tolerance = clip(per_q(mode) * (1 - quality), CHROMA_MIN, CHROMA_MAX)
-    chroma RMS tolerance = RMS_RATIO * chroma tolerance   (chroma error "bias" only)
+    chroma RMS tolerance = max(RMS_RATIO * chroma tolerance, NOISE_RMS * input chroma noise)   ("bias" only)
+    texel-level chroma (C4, 4d) RMS = CHROMA_RMS_RATIO_LEVEL[4] * chroma tolerance
 
 Why one SSIM threshold for every level: the vector SSIM is a mean over
 windows of 11 samples, and the windows of a node are its children's, so a
@@ -48,6 +49,12 @@ CHROMA_MIN, CHROMA_MAX = 0.002, 0.05
 DEFAULT_PRESELECT = 16
 #: Texels encoded together (breadth-first: each level of the batch is scored in one call).
 TEXEL_BATCH = 16
+#: In mode "bias", the RMS tolerance is at least this many times the input's own chroma noise per sample
+#: (:func:`compressor.vq.chroma.input_noise`): two noisy copies of one node differ by sqrt(2) times the
+#: noise, and a tolerance below that keeps every node of a noisy input (JPEG-stored, or a fabric) from
+#: sharing. 2.5 leaves the rendered wool (noise 0.0106: 0.027 < 4 x 0.0075) as it was and lets JPEG
+#: wool reach 1:2x at the default (docs/compressor.md, "Noisy inputs").
+NOISE_RMS = 2.5
 #: Chroma-only books of whole or near-whole texels (``C3``, ``C4`` of the 3d and 4d schemes): the RMS
 #: difference they allow, per unit of the allowed shift, where it differs from :data:`RMS_RATIO`.
 #: Why: a lower-level entry is shared inside texels, where sample-to-sample chroma differences average
@@ -61,7 +68,7 @@ CHROMA_KEYS = ("chroma", "chroma_rms", "chroma_rms_3", "chroma_rms_4")
 
 
 def thresholds_for(quality: float, overrides: dict | None = None, chroma_mode: str = DEFAULT_MODE,
-                   hdr: bool = False) -> dict:
+                   hdr: bool = False, noise: float = 0.0) -> dict:
     """Per-level SSIM thresholds and the chroma tolerances of a ``quality`` in (0, 1].
 
     Parameters
@@ -76,6 +83,9 @@ def thresholds_for(quality: float, overrides: dict | None = None, chroma_mode: s
         The chroma error (:data:`compressor.vq.chroma.MODES`) the tolerance is for.
     hdr : bool
         HDR input: SSIM thresholds ``1 - SSIM_UNIT["luv-ratio"] (1 - quality)``.
+    noise : float
+        The input's chroma noise per sample (:func:`compressor.vq.chroma.input_noise`): the default
+        ``chroma_rms`` is at least :data:`NOISE_RMS` times it (not ``chroma_rms_4``).
 
     Returns
     -------
@@ -90,6 +100,8 @@ def thresholds_for(quality: float, overrides: dict | None = None, chroma_mode: s
     (0.875, 0.875, 0.0075, 0.03, 0.015)
     >>> round(thresholds_for(0.875, hdr=True)[4], 4)
     0.9
+    >>> round(thresholds_for(0.875, noise=0.03)["chroma_rms"], 4)    # a noisy (JPEG-stored) input
+    0.075
     """
     if not (0.0 < quality <= 1.0):
         raise ConfigError(f"--quality must be in (0, 1], got {quality}")
@@ -112,7 +124,7 @@ def thresholds_for(quality: float, overrides: dict | None = None, chroma_mode: s
         if not str(k).startswith("chroma_rms"):
             t[k] = float(v)
     if chroma_mode == "bias":
-        t["chroma_rms"] = float(over.get("chroma_rms", RMS_RATIO * t["chroma"]))
+        t["chroma_rms"] = float(over.get("chroma_rms", max(RMS_RATIO * t["chroma"], NOISE_RMS * float(noise))))
         for lv, r in CHROMA_RMS_RATIO_LEVEL.items():
             t[f"chroma_rms_{lv}"] = r * t["chroma"]
         for lv in (3, 4):
