@@ -84,7 +84,7 @@ class HalfTable:
     every half-float gather becomes one branchy load per lane, and a render
     kernel with the reference decoder's hundreds of gathers took about
     110 s to compile on these machines (the same kernel gathering 32-bit
-    words: seconds; ``bench/decode.py --compile``).
+    words: seconds; ``bench/kernel_compile.py``).
     :func:`mitsuba_btf.decode.gather` reads the word and widens the half with
     integer arithmetic, exactly (finite values; the loaders refuse others).
     """

@@ -52,9 +52,10 @@ TEXEL_BATCH = 16
 #: In mode "bias", the RMS tolerance is at least this many times the input's own chroma noise per sample
 #: (:func:`compressor.vq.chroma.input_noise`): two noisy copies of one node differ by sqrt(2) times the
 #: noise, and a tolerance below that keeps every node of a noisy input (JPEG-stored, or a fabric) from
-#: sharing. 2.5 leaves the rendered wool (noise 0.0106: 0.027 < 4 x 0.0075) as it was and lets JPEG
-#: wool reach 1:2x at the default (docs/compressor.md, "Noisy inputs").
-NOISE_RMS = 2.5
+#: sharing. Chosen on the JPEG-stored metal, the most sensitive input measured (noise 0.039: RMS 0.06
+#: gave mean dE00 0.98, 0.098 gave 1.11); the rendered wool (0.0106) and metal keep 4 x the shift
+#: (docs/compressor.md, "Noisy inputs").
+NOISE_RMS = 1.5
 #: Chroma-only books of whole or near-whole texels (``C3``, ``C4`` of the 3d and 4d schemes): the RMS
 #: difference they allow, per unit of the allowed shift, where it differs from :data:`RMS_RATIO`.
 #: Why: a lower-level entry is shared inside texels, where sample-to-sample chroma differences average
@@ -100,8 +101,8 @@ def thresholds_for(quality: float, overrides: dict | None = None, chroma_mode: s
     (0.875, 0.875, 0.0075, 0.03, 0.015)
     >>> round(thresholds_for(0.875, hdr=True)[4], 4)
     0.9
-    >>> round(thresholds_for(0.875, noise=0.03)["chroma_rms"], 4)    # a noisy (JPEG-stored) input
-    0.075
+    >>> round(thresholds_for(0.875, noise=0.04)["chroma_rms"], 4)    # a noisy (JPEG-stored) input
+    0.06
     """
     if not (0.0 < quality <= 1.0):
         raise ConfigError(f"--quality must be in (0, 1], got {quality}")
