@@ -42,8 +42,12 @@ def test01_compress_writes_what_the_encoder_built(resampled, tmp_path, capsys):
     out = tmp_path / "o.mlvq"
     assert main(["compress", str(src), "-o", str(out), "--backend", "numpy", "--scheme", "3d",
                    "--quality", "0.85", "--threshold", "chroma=0.03"]) == 0
-    assert "C.R.4 1:" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "C.R.4 1:" in printed and "chroma: input noise" in printed
     got = read_mlvq(out)
+    # the RMS tolerance: 4x the shift, or 1.5x the input's chroma noise where that is larger
+    noise = got.metadata["chroma_noise"]
+    assert got.metadata["thresholds"]["chroma_rms"] == pytest.approx(max(4 * 0.03, 1.5 * noise), rel=1e-6)
     ref = quantize_mlvq(compress(data, scheme=3, quality=0.85, backend="numpy", progress=False,
                                  thresholds={"chroma": 0.03}))
     _same(got, ref)

@@ -123,4 +123,9 @@ def run(args) -> int:
         mip_note = f", {len(m.mip)} mip levels" if m.mip else ""
         print(f"{args.output}: scheme {m.scheme}d{mip_note}, {sizes['total']} bytes, C.R.4 1:{rep['cr4']:.0f}, "
               f"HC 1:{rep['hc']:.0f}, stored 1:{rep['stored']:.0f}, {m.metadata['time_s']:.1f} s on {m.metadata['device']}")
+        t = m.metadata.get("thresholds", {})
+        if "chroma_noise" in m.metadata and "chroma_rms" in t:
+            # the input's noise can widen the RMS tolerance (compressor.vq.thresholds.NOISE_RMS): say so
+            print(f"  chroma: input noise {m.metadata['chroma_noise']:.4f} per sample; tolerances shift "
+                  f"{t['chroma']:.4f}, RMS {t['chroma_rms']:.4f}")
     return 0
