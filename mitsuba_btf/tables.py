@@ -96,7 +96,6 @@ class HalfTable:
         if len(a) % 2:
             a = np.concatenate([a, np.zeros(1, np.float16)])
         self.words = mi.UInt32(a.view(np.uint32))
-        self.size = len(a)
 
 
 class MLVQTables(_Tables):

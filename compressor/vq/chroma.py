@@ -142,8 +142,9 @@ def input_noise(data: np.ndarray, model: str, max_texels: int = 256) -> float:
     ``max_texels`` texels spread evenly over the input (so a 256 x 256 memory
     map is read only there).  Curvature of the signal itself counts as noise,
     so this is an upper bound.  Measured (``bench/calibrate.py`` materials,
-    64 x 64): rendered wool 0.009, fabric 0.028, metal 0.0005; the same stored as
-    quality-95 JPEG (UBO2003 folders) wool and metal 0.026, fabric 0.039.
+    64 x 64): rendered wool 0.0106, fabric 0.0306, metal 0.0059; the same stored
+    as quality-95 JPEG (UBO2003 folders) wool 0.0317, metal 0.0393, fabric 0.0432
+    (docs/compressor.md, "Noisy inputs").
 
     Parameters
     ----------

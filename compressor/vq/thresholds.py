@@ -64,8 +64,10 @@ NOISE_RMS = 1.5
 #: its differences show as texel-to-texel colour error. Measured on wool 64 x 64, 4d at q 0.875
 #: (docs/compressor.md, "Every scheme").
 CHROMA_RMS_RATIO_LEVEL = {4: 2.0}
+#: Levels whose chroma-only book ``C_L`` may have an RMS tolerance of its own (``chroma_rms_L``).
+CHROMA_RMS_LEVELS = (3, 4)
 #: Keys of expert overrides besides the levels 1-4 (``chroma_rms_L``: the RMS tolerance of ``C_L`` alone).
-CHROMA_KEYS = ("chroma", "chroma_rms", "chroma_rms_3", "chroma_rms_4")
+CHROMA_KEYS = ("chroma", "chroma_rms") + tuple(f"chroma_rms_{lv}" for lv in CHROMA_RMS_LEVELS)
 
 
 def thresholds_for(quality: float, overrides: dict | None = None, chroma_mode: str = DEFAULT_MODE,
@@ -112,7 +114,7 @@ def thresholds_for(quality: float, overrides: dict | None = None, chroma_mode: s
     for k in over:
         if k not in (1, 2, 3, 4) + CHROMA_KEYS:
             raise ConfigError(f"--threshold: unknown level {k!r}; use 1, 2, 3, 4, {', '.join(CHROMA_KEYS)}")
-    for k in ("chroma_rms", "chroma_rms_3", "chroma_rms_4"):
+    for k in CHROMA_KEYS[1:]:
         if k in over and chroma_mode != "bias":
             raise ConfigError(f"--threshold {k} applies to --chroma-error bias only, not {chroma_mode}")
     from ..colour import default_model
@@ -128,7 +130,7 @@ def thresholds_for(quality: float, overrides: dict | None = None, chroma_mode: s
         t["chroma_rms"] = float(over.get("chroma_rms", max(RMS_RATIO * t["chroma"], NOISE_RMS * float(noise))))
         for lv, r in CHROMA_RMS_RATIO_LEVEL.items():
             t[f"chroma_rms_{lv}"] = r * t["chroma"]
-        for lv in (3, 4):
+        for lv in CHROMA_RMS_LEVELS:
             if f"chroma_rms_{lv}" in over:
                 t[f"chroma_rms_{lv}"] = float(over[f"chroma_rms_{lv}"])
     return t

@@ -51,6 +51,7 @@ from .books import DIMS, NVEC, BookSet
 from .chroma import DEFAULT_MODE, RMS_RATIO, UNIT, ChromaCandidates
 from .score import LumCandidates, LumEntries
 from .sketch import joint_weight
+from .thresholds import CHROMA_RMS_LEVELS
 
 #: Neighbours looked at when a new node searches the entries earlier nodes of its batch created.
 INTRA_K = 8
@@ -133,7 +134,7 @@ class Walk:
                              if thresholds.get("chroma_rms") and thresholds["chroma"] > 0 else RMS_RATIO)
         #: chroma-only books with their own RMS allowance (``thresholds["chroma_rms_L"]``; mode "bias")
         self.chroma_ratio_level = {lv: float(thresholds[f"chroma_rms_{lv}"]) / float(thresholds["chroma"])
-                                   for lv in (3, 4) if f"chroma_rms_{lv}" in thresholds
+                                   for lv in CHROMA_RMS_LEVELS if f"chroma_rms_{lv}" in thresholds
                                    and chroma_mode == "bias" and thresholds["chroma"] > 0}
         rms_tol = self.tol * (self.chroma_ratio if chroma_mode == "bias" else 1.0)
         self.books = BookSet(self.k, index_kind=None if self.exhaustive else "auto",
