@@ -196,6 +196,37 @@ def test02_encoder_digest_follows_the_encoder_source(tmp_path):
     assert "compressor/newpart.py" in {p.relative_to(root).as_posix() for p in C.encoder_files(root)}
 
 
+def test02b_renders_and_materials_do_not_follow_the_encoder(tmp_path):
+    # the file format imports compressor.mip, whose compress_mip calls the encoder: an import the
+    # plugin and the material renderer never run, so an encoder change must not re-render a
+    # material or a reference image of a Table 1 run that spans sittings
+    root = _copy_tree(tmp_path)
+    render = {p.relative_to(root).as_posix() for p in C.render_files(root)}
+    synth = {p.relative_to(root).as_posix() for p in C.synth_files(root)}
+    assert {"mitsuba_btf/bsdf.py", "compressor/mlvq_format.py", "compressor/mip.py",
+            "compressor/colour.py", "compressor/parameterization.py"} <= render
+    assert {"compressor/synth/render.py", "compressor/resample.py", "compressor/container.py",
+            "compressor/parameterization.py"} <= synth
+    assert not any(f.startswith("compressor/vq/") for f in render | synth)
+    digests = lambda: (C.digest_files(C.render_files(root), root), C.digest_files(C.synth_files(root), root))
+    base = digests()
+    assert base == (C.render_digest(), C.synth_digest())  # a copy of the same sources
+    for rel, changed in (("compressor/vq/walk.py", (False, False)), ("mitsuba_btf/decode.py", (True, False)),
+                         ("compressor/synth/materials.py", (False, True)),
+                         ("compressor/parameterization.py", (True, True))):
+        p = root / rel
+        text = p.read_text()
+        p.write_text(text + "\n# a changed line\n")
+        now = digests()
+        assert (now[0] != base[0], now[1] != base[1]) == changed, rel
+        p.write_text(text)
+    # but a module imported by the plugin outside the encoder still joins
+    (root / "compressor" / "newpart.py").write_text("X = 1\n")
+    dec = root / "mitsuba_btf" / "decode.py"
+    dec.write_text("from compressor.newpart import X\n" + dec.read_text())
+    assert "compressor/newpart.py" in {p.relative_to(root).as_posix() for p in C.render_files(root)}
+
+
 @pytest.fixture()
 def tagged(tmp_path):
     """A real compression of a tiny resampled file, written and tagged as the evaluation does."""

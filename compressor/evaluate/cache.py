@@ -91,7 +91,7 @@ def _imports(root: Path, path: Path) -> set[str]:
     return {m for m in out if m.split(".")[0] in PROJECT_PACKAGES}
 
 
-def module_closure(start, root: Path = ROOT) -> list[Path]:
+def module_closure(start, root: Path = ROOT, exclude=()) -> list[Path]:
     """The project's Python files reachable from ``start`` by imports, ``start`` included, sorted.
 
     Parameters
@@ -101,8 +101,17 @@ def module_closure(start, root: Path = ROOT) -> list[Path]:
         of its modules (``compressor/vq/*.py``).
     root : Path
         Folder holding the packages (a copy of the project in the tests).
+    exclude : iterable of str
+        Modules or packages (``"compressor.vq"`` and everything under it) the
+        walk does not enter: code that is imported but never runs on the path
+        being keyed.
     """
     root = Path(root)
+    exclude = tuple(exclude)
+
+    def _excluded(mod: str) -> bool:
+        return any(mod == e or mod.startswith(e + ".") for e in exclude)
+
     todo = []
     for s in start:
         p = Path(s) if isinstance(s, Path) else _module_file(root, s)
@@ -119,6 +128,8 @@ def module_closure(start, root: Path = ROOT) -> list[Path]:
             continue
         seen.add(p)
         for mod in _imports(root, p):
+            if _excluded(mod):
+                continue
             f = _module_file(root, mod)
             if f is not None:
                 todo.append(f)
@@ -146,10 +157,18 @@ def encoder_files(root: Path = ROOT) -> list[Path]:
     return files + sorted((root / "compressor" / "kernels").glob("*"))
 
 
+# The file format module imports :mod:`compressor.mip`, whose ``compress_mip``
+# calls the encoder; neither the plugin nor the material renderer ever runs it.
+# Without this cut every encoder change re-rendered every material and every
+# reference image of a Table 1 run that spans sittings.
+NOT_RUN_BY_READERS = ("compressor.vq",)
+
+
 def render_files(root: Path = ROOT) -> list[Path]:
-    """What a render depends on besides its BTF: the plugin (``mitsuba_btf/``, its imports) and the scenes."""
+    """What a render depends on besides its BTF: the plugin (``mitsuba_btf/``, its imports but not the
+    encoder, :data:`NOT_RUN_BY_READERS`) and the scenes."""
     root = Path(root)
-    return module_closure(["mitsuba_btf"], root) + sorted(p for p in (root / "scenes").rglob("*") if p.is_file())
+    return module_closure(["mitsuba_btf"], root, NOT_RUN_BY_READERS) + sorted(p for p in (root / "scenes").rglob("*") if p.is_file())
 
 
 @functools.lru_cache(maxsize=None)
@@ -165,14 +184,22 @@ def render_digest(root: Path = ROOT) -> str:
 
 
 @functools.lru_cache(maxsize=None)
-def package_digest(*modules: str, root: Path = ROOT) -> str:
+def package_digest(*modules: str, root: Path = ROOT, exclude=()) -> str:
     """:func:`digest_files` of the closure of ``modules`` (``"compressor.synth"``, ``"compressor.metrics"``...)."""
-    return digest_files(module_closure(modules, root), root)
+    return digest_files(module_closure(modules, root, exclude), root)
 
 
-def synth_digest() -> str:
-    """Digest of the material renderer (``mlvq synth``, :mod:`compressor.synth`) and the resampler."""
-    return package_digest("compressor.commands.synth", "compressor.synth", "compressor.resample")
+def synth_files(root: Path = ROOT) -> list[Path]:
+    """What a rendered and resampled material depends on: ``mlvq synth`` (:mod:`compressor.synth`), the
+    resampler and their imports, not the encoder (:data:`NOT_RUN_BY_READERS`)."""
+    return module_closure(["compressor.commands.synth", "compressor.synth", "compressor.resample"],
+                          root, NOT_RUN_BY_READERS)
+
+
+@functools.lru_cache(maxsize=None)
+def synth_digest(root: Path = ROOT) -> str:
+    """:func:`digest_files` of :func:`synth_files`."""
+    return digest_files(synth_files(root), root)
 
 
 # ----------------------------------------------------------------- identities and keys
