@@ -27,7 +27,11 @@ the SHA-256 of the Python modules that produce the result, found by
 following their imports inside the project (:func:`module_closure`), plus
 the data files they load (the OpenCL kernels, the scenes): an encoder
 changed between two sittings never reuses a stale ``.mlvq``, however its
-settings are spelled.
+settings are spelled.  The materials, the renders and the tensor errors do
+not follow the encoder (:data:`NOT_RUN_BY_READERS`): the file format imports
+:mod:`compressor.mip`, whose ``compress_mip`` calls the encoder, but nothing
+that reads a file or renders a material runs it, so a changed encoder
+recompresses and re-renders the compressed files only.
 """
 from __future__ import annotations
 
