@@ -54,7 +54,8 @@ m = compress(data, scheme=scheme, quality=q, backend="numpy", progress=False, hd
              checkpoint=ckpt, resume=bool(ckpt), checkpoint_every=120.0,
              audit=audit, chroma_mode=extra.get("chroma_mode", "bias"),
              thresholds={(int(k) if k.isdigit() else k): v for k, v in extra.get("thresholds", {}).items()} or None)
-dt = time.perf_counter() - t0
+# a run resumed from its checkpoint: the encoder's time_s adds the checkpointed sittings' time
+dt = max(time.perf_counter() - t0, float(m.metadata.get("time_s") or 0.0))
 rep = size_report(m)
 err = tensor_errors(data, m, hdr=btf.hdr)
 keep = {k: float(v) for k, v in err.items() if isinstance(v, (int, float))}
