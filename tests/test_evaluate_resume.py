@@ -197,7 +197,7 @@ def test02_encoder_digest_follows_the_encoder_source(tmp_path):
 
 
 def test02b_renders_and_materials_do_not_follow_the_encoder(tmp_path):
-    # the file format imports compressor.mip, whose compress_mip calls the encoder: an import the
+    # the file format imports compressor.mip, whose compress() calls the encoder: an import the
     # plugin and the material renderer never run, so an encoder change must not re-render a
     # material or a reference image of a Table 1 run that spans sittings
     root = _copy_tree(tmp_path)

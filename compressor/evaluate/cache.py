@@ -29,7 +29,7 @@ the data files they load (the OpenCL kernels, the scenes): an encoder
 changed between two sittings never reuses a stale ``.mlvq``, however its
 settings are spelled.  The materials, the renders and the tensor errors do
 not follow the encoder (:data:`NOT_RUN_BY_READERS`): the file format imports
-:mod:`compressor.mip`, whose ``compress_mip`` calls the encoder, but nothing
+:mod:`compressor.mip`, whose :func:`~compressor.mip.compress` calls the encoder, but nothing
 that reads a file or renders a material runs it, so a changed encoder
 recompresses and re-renders the compressed files only.
 """
@@ -161,7 +161,7 @@ def encoder_files(root: Path = ROOT) -> list[Path]:
     return files + sorted((root / "compressor" / "kernels").glob("*"))
 
 
-# The file format module imports :mod:`compressor.mip`, whose ``compress_mip``
+# The file format module imports :mod:`compressor.mip`, whose ``compress`` (mip levels)
 # calls the encoder; neither the plugin nor the material renderer ever runs it.
 # Without this cut every encoder change re-rendered every material and every
 # reference image of a Table 1 run that spans sittings.
