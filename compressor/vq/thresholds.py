@@ -66,8 +66,10 @@ NOISE_RMS = 1.5
 CHROMA_RMS_RATIO_LEVEL = {4: 2.0}
 #: Levels whose chroma-only book ``C_L`` may have an RMS tolerance of its own (``chroma_rms_L``).
 CHROMA_RMS_LEVELS = (3, 4)
-#: Keys of expert overrides besides the levels 1-4 (``chroma_rms_L``: the RMS tolerance of ``C_L`` alone).
-CHROMA_KEYS = ("chroma", "chroma_rms") + tuple(f"chroma_rms_{lv}" for lv in CHROMA_RMS_LEVELS)
+#: Overrides of the RMS tolerance, chroma mode "bias" only (``chroma_rms_L``: that of ``C_L`` alone).
+CHROMA_RMS_KEYS = ("chroma_rms",) + tuple(f"chroma_rms_{lv}" for lv in CHROMA_RMS_LEVELS)
+#: Keys of expert overrides besides the levels 1-4.
+CHROMA_KEYS = ("chroma",) + CHROMA_RMS_KEYS
 
 
 def thresholds_for(quality: float, overrides: dict | None = None, chroma_mode: str = DEFAULT_MODE,
@@ -114,7 +116,7 @@ def thresholds_for(quality: float, overrides: dict | None = None, chroma_mode: s
     for k in over:
         if k not in (1, 2, 3, 4) + CHROMA_KEYS:
             raise ConfigError(f"--threshold: unknown level {k!r}; use 1, 2, 3, 4, {', '.join(CHROMA_KEYS)}")
-    for k in CHROMA_KEYS[1:]:
+    for k in CHROMA_RMS_KEYS:
         if k in over and chroma_mode != "bias":
             raise ConfigError(f"--threshold {k} applies to --chroma-error bias only, not {chroma_mode}")
     from ..colour import default_model
