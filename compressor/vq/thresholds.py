@@ -46,7 +46,10 @@ CHROMA_PER_Q = 0.06
 CHROMA_PER_Q_OTHER = {"wrms": 0.15, "max": 0.5}
 CHROMA_MIN, CHROMA_MAX = 0.002, 0.05
 #: Default candidates proposed by the search index per node before exact scoring (0: exhaustive).
-DEFAULT_PRESELECT = 16
+#: 32, not 16: at 64 x 64 wool (2d, q 0.875) K 16 gave C.R.4 2.8 % below exhaustive search, K 32 0.5 %
+#: above it with errors at or below exhaustive's, for 0.79x the texels/s (docs/compressor.md,
+#: "Candidate search").
+DEFAULT_PRESELECT = 32
 #: Texels encoded together (breadth-first: each level of the batch is scored in one call).
 TEXEL_BATCH = 16
 #: In mode "bias", the RMS tolerance is at least this many times the input's own chroma noise per sample

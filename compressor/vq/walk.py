@@ -51,7 +51,7 @@ from .books import DIMS, NVEC, BookSet
 from .chroma import DEFAULT_MODE, RMS_RATIO, UNIT, ChromaCandidates
 from .score import LumCandidates, LumEntries
 from .sketch import joint_weight
-from .thresholds import CHROMA_RMS_LEVELS
+from .thresholds import CHROMA_RMS_LEVELS, DEFAULT_PRESELECT
 
 #: Neighbours looked at when a new node searches the entries earlier nodes of its batch created.
 INTRA_K = 8
@@ -119,7 +119,7 @@ class Walk:
         :data:`compressor.vq.chroma.MODES`.
     """
 
-    def __init__(self, scheme, hdr, model, thresholds, scorer, preselect=16, chroma_mode=DEFAULT_MODE, audit=0):
+    def __init__(self, scheme, hdr, model, thresholds, scorer, preselect=DEFAULT_PRESELECT, chroma_mode=DEFAULT_MODE, audit=0):
         self.k, self.hdr, self.model = int(scheme), bool(hdr), model
         self.t = thresholds
         self.tol = float(thresholds["chroma"]) * UNIT[model]
