@@ -269,6 +269,28 @@ def test03_stale_compressions_are_not_reused(tagged, monkeypatch):
     assert C.reusable(res_path, 2, 0.8, path) is None
 
 
+def test03b_the_default_quality_given_or_not_is_one_compression(tmp_path):
+    """A rate-quality sweep starting at the default (``--quality 0.875 0.7``) reuses the files of a run
+    without ``--quality``: same file name, and the file tagged with ``None`` is reusable for the number."""
+    from mitsuba_btf.batch import analytic_btf
+    from compressor.container import save_btf
+    from compressor.vq import DEFAULT_QUALITY
+
+    cfg_default = P.EvalConfig(quality=[None], schemes=[2])
+    cfg_sweep = P.EvalConfig(quality=[DEFAULT_QUALITY, 0.7], schemes=[2])
+    a = P._jobs(cfg_default, tmp_path, "m")
+    b = P._jobs(cfg_sweep, tmp_path, "m")
+    assert a[0][3] == b[0][3] == tmp_path / "m-2d.mlvq"
+    assert b[1][3] == tmp_path / "m-2d-q0.7.mlvq"
+    res_path = tmp_path / "a.resampled.btfc"
+    save_btf(res_path, analytic_btf(2, 2, seed=1, hdr=False))
+    path = tmp_path / "a-2d.mlvq"
+    P._compress_job((os.fspath(res_path), 2, None, os.fspath(path)))
+    assert C.reusable(res_path, 2, None, path) is not None
+    assert C.reusable(res_path, 2, DEFAULT_QUALITY, path) is not None
+    assert C.reusable(res_path, 2, 0.7, path) is None
+
+
 def test04_checkpoint_names_carry_the_whole_key(tagged, monkeypatch):
     res_path, path, _ = tagged
     a = C.checkpoint_path(path, res_path, 2, 0.8)

@@ -254,6 +254,26 @@ def key_hash(obj) -> str:
 
 
 # ----------------------------------------------------------------- compressions
+def resolved_quality(quality) -> float:
+    """``quality`` as the encoder runs it: ``None`` is the encoder's default."""
+    from .. import vq
+
+    return float(vq.DEFAULT_QUALITY if quality is None else quality)
+
+
+def name_quality(quality):
+    """The quality a compression's file name spells out: ``None`` for the encoder's default, given or not.
+
+    So ``--quality 0.875 0.7`` (a rate-quality sweep that starts at the
+    default) reuses the files of a run without ``--quality``, and the other
+    way round.
+    """
+    from .. import vq
+
+    q = resolved_quality(quality)
+    return None if q == float(vq.DEFAULT_QUALITY) else q
+
+
 def tag(m, res_path, scheme: int, quality, seconds: float) -> None:
     """Record in ``m.metadata`` what the compression was made from and with, so a rerun can reuse its file."""
     m.metadata = {**(m.metadata or {}), "evaluate": {"source": identity(res_path), "scheme": int(scheme),
@@ -274,7 +294,8 @@ def reusable(res_path, scheme: int, quality, path, read=None):
         return None
     ev = (m.metadata or {}).get("evaluate") or {}
     same = (ev.get("source") == identity(res_path) and ev.get("scheme") == int(scheme)
-            and ev.get("quality") == quality and ev.get("encoder") == encoder_key(scheme, quality))
+            and resolved_quality(ev.get("quality")) == resolved_quality(quality)
+            and ev.get("encoder") == encoder_key(scheme, quality))
     return (m, float(ev["time_s"])) if same else None
 
 

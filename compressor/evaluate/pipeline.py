@@ -522,9 +522,15 @@ def score(reference: dict, test: dict, masks: dict | None = None) -> dict:
 
 
 def _jobs(cfg: EvalConfig, files: Path, name: str) -> list:
-    """``(quality index, quality, scheme, .mlvq path)`` of every compression of one material."""
-    return [(qi, q, int(k), files / f"{name}-{k}d{'' if q is None else f'-q{q:g}'}.mlvq")
-            for qi, q in enumerate(cfg.quality) for k in cfg.schemes]
+    """``(quality index, quality, scheme, .mlvq path)`` of every compression of one material.
+
+    The encoder's default quality, given or not, names no quality (:func:`.cache.name_quality`).
+    """
+    def path(q, k):
+        nq = cache.name_quality(q)
+        return files / f"{name}-{k}d{'' if nq is None else f'-q{nq:g}'}.mlvq"
+
+    return [(qi, q, int(k), path(q, k)) for qi, q in enumerate(cfg.quality) for k in cfg.schemes]
 
 
 def evaluate_material(name: str, cfg: EvalConfig, out_dir: Path, stages: Stages | None = None,
