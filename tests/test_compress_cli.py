@@ -151,3 +151,19 @@ def test05_bands_on_several_processes(resampled, tmp_path, capsys):
         capsys.readouterr()
         assert main(["compress", str(src), "-o", str(tmp_path / "x.mlvq"), *bad]) == 2
         assert msg in capsys.readouterr().err
+
+
+def test20_a_default_compression_is_tagged_for_the_evaluation(resampled, tmp_path):
+    """`mlvq compress` at the evaluation's settings records the evaluation's key, so `mlvq evaluate` reuses
+    the file (cache.reusable) instead of compressing again; any other setting leaves it untagged."""
+    from compressor.evaluate import cache
+
+    src, _ = resampled
+    out = tmp_path / "d.mlvq"
+    assert main(["compress", str(src), "-o", str(out), "--scheme", "2d", "--quiet"]) == 0
+    got = cache.reusable(src, 2, None, out)
+    assert got is not None and got[1] > 0
+    assert cache.reusable(src, 4, None, out) is None  # another scheme
+    other = tmp_path / "p.mlvq"
+    assert main(["compress", str(src), "-o", str(other), "--scheme", "2d", "--quiet", "--preselect", "4"]) == 0
+    assert "evaluate" not in read_mlvq(other).metadata

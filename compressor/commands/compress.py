@@ -109,6 +109,14 @@ def run(args) -> int:
                         progress=not args.quiet, checkpoint=ckpt, resume=args.resume,
                         preselect=preselect, thresholds=overrides, checkpoint_every=args.checkpoint_every,
                         jobs=args.jobs, bands=args.bands, chroma_mode=args.chroma_error)
+        if not best and not args.mip and btf.kind == "resampled":
+            # called as the evaluation calls the encoder: recorded so `mlvq evaluate` can reuse the file
+            from ..evaluate import cache
+
+            cache.tag_if_as_evaluated(m, args.input, vq.parse_scheme(args.scheme), quality,
+                                      float(m.metadata.get("time_s") or 0.0), backend=args.backend,
+                                      preselect=preselect, thresholds=overrides or None, jobs=args.jobs, bands=args.bands,
+                                      chroma_mode=args.chroma_error)
     m.metadata["source"] = os.path.basename(os.fspath(args.input))
     sizes = write_mlvq(args.output, m, huffman=not args.no_huffman)
     from ..vq.bands import checkpoint_files

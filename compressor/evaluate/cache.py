@@ -281,6 +281,25 @@ def tag(m, res_path, scheme: int, quality, seconds: float) -> None:
                                                      "encoder": encoder_key(scheme, quality)}}
 
 
+def tag_if_as_evaluated(m, res_path, scheme: int, quality, seconds: float, **called) -> bool:
+    """Tag a compression made outside the evaluation (``mlvq compress``) as :func:`tag` would, but only
+    when the encoder was called exactly as the evaluation calls it: every setting in ``called`` at the
+    evaluation's value, one codebook set (``jobs`` 1, no ``bands``).
+
+    Such a file, copied to the evaluation's ``files/NAME-Kd.mlvq``, is reused by
+    ``mlvq evaluate --materials NAME=res_path`` (:func:`reusable` checks the key again), so a full-size
+    compression timed on its own is not run twice. Returns whether it was tagged.
+    """
+    if int(called.pop("jobs", 1) or 1) != 1 or called.pop("bands", None) is not None:
+        return False
+    want = encoder_settings(scheme, quality)
+    got = json.loads(json.dumps({k: v for k, v in called.items() if k not in NOT_SETTINGS}, default=repr))
+    if any(k not in want or want[k] != v for k, v in got.items()):
+        return False
+    tag(m, res_path, scheme, quality, seconds)
+    return True
+
+
 def reusable(res_path, scheme: int, quality, path, read=None):
     """``(codebooks, seconds)`` of an earlier run's file made from the same resampled file with the same
     scheme, quality, encoder settings and encoder source; ``None`` otherwise (also for unreadable files)."""
