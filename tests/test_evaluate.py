@@ -189,6 +189,29 @@ def test09_rate_distortion_figure(tmp_path):
         assert len(drawn[("mssim", "paper")]) == 10 and ("de", "paper") not in drawn
 
 
+def test09b_one_rate_distortion_figure_per_material(tmp_path):
+    # Several materials: the figure of all of them, and one per material holding only its own lines.
+    def result(mat, scale):
+        pts = [{"material": mat, "scheme": k, "quality": q, "cr4": r * k * scale, "mssim": m, "de_mean": d}
+               for k in (2, 4) for q, r, m, d in ((0.875, 40.0, 0.99, 0.9), (0.6, 900.0, 0.93, 3.0))]
+        return {"material": mat, "texels": "64x64", "noise_floor_mssim": 0.95, "noise_floor_de": 1.2,
+                "rate_quality": pts,
+                "baselines": [{"method": "pca", "budget": "cr4", "ratio": 30.0 * scale, "mssim": 0.9,
+                               "de_mean": 2.0, "fits": True}]}
+
+    results = [result("wool", 1.0), result("metal", 2.0)]
+    cfg = P.EvalConfig(materials=["wool", "metal"], quality=[None, 0.6])
+    drawn = P._rate_distortion_figures(cfg, tmp_path, results, [p for r in results for p in r["rate_quality"]])
+    assert set(drawn) == {None, "wool", "metal"}
+    for mat, scale in (("wool", 1.0), ("metal", 2.0)):
+        path, lines = drawn[mat]
+        assert path == tmp_path / f"rate_distortion_{mat}.png" and path.stat().st_size > 20_000
+        assert lines[("mssim", "MLVQ 4D")] == [(160.0 * scale, 0.99), (3600.0 * scale, 0.93)]
+        assert lines[("de", "PCA (same bytes)")] == [(30.0 * scale, 2.0)]
+        assert not any("wool" in lab or "metal" in lab for _, lab in lines if not lab.startswith("floor"))
+    assert ("mssim", "metal MLVQ 2D") in drawn[None][1] and ("mssim", "wool PCA") in drawn[None][1]
+
+
 def test_stage_names_are_stable_across_instances():
     """A callable stage object is named by its class and stage_key, never by its repr (an address)."""
     from compressor.evaluate import demo

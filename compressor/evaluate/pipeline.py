@@ -839,23 +839,40 @@ def _check_materials(names) -> None:
         raise ConfigError(f"evaluate: unknown material(s) {', '.join(unknown)}; known: {', '.join(MATERIALS)}")
 
 
+def _rate_distortion_figures(cfg: EvalConfig, out_dir: Path, results: list, points: list):
+    """``rate_distortion.png`` (every material) and, with several materials, one
+    ``rate_distortion_<material>.png`` each, where one material's schemes and
+    baselines are not lost among the others' lines.  Returns ``{None: (path, drawn), material: (path, drawn)}``
+    (``drawn``: :func:`.figures.rate_distortion`'s record of the lines)."""
+    base = [{"material": r["material"], "method": b["method"], "budget": b["budget"], "ratio": b["ratio"],
+             "mssim": b.get("mssim"), "de_mean": b.get("de_mean")}
+            for r in results for b in (r.get("baselines") or ()) if b.get("fits") and b.get("mssim") is not None]
+    from .table import read_paper_table
+
+    paper = [(k, v["best"], v["mssim"]) for k, v in read_paper_table().items() if not k.startswith("Avg")]
+    floors = {r["material"]: (r["noise_floor_mssim"], r.get("noise_floor_de")) for r in results}
+    view = f"{cfg.resolution}x{cfg.resolution} px, {cfg.spp} spp"
+    rq = out_dir / "rate_distortion.png"
+    out = {None: (rq, figures.rate_distortion(
+        rq, points, noise_floor=floors, baselines=base, paper=paper,
+        title=f"{', '.join(r['material'] for r in results)}, "
+              f"{', '.join(sorted({str(r.get('texels')) for r in results}))} texels, {view}"))}
+    if len(results) > 1:
+        for r in results:
+            mat = r["material"]
+            path = out_dir / f"rate_distortion_{mat}.png"
+            out[mat] = (path, figures.rate_distortion(
+                path, [p for p in points if p["material"] == mat], noise_floor={mat: floors[mat]},
+                baselines=[b for b in base if b["material"] == mat], paper=paper,
+                title=f"{mat}, {r.get('texels')} texels, {view}"))
+    return out
+
+
 def _write(cfg: EvalConfig, out_dir: Path, results: list, wall: float):
     points = [p for r in results for p in r["rate_quality"]]
     rq = None
     if len(cfg.quality) > 1:
-        rq = out_dir / "rate_distortion.png"
-        base = [{"material": r["material"], "method": b["method"], "budget": b["budget"], "ratio": b["ratio"],
-                 "mssim": b.get("mssim"), "de_mean": b.get("de_mean")}
-                for r in results for b in (r.get("baselines") or ()) if b.get("fits") and b.get("mssim") is not None]
-        from .table import read_paper_table
-
-        paper = [(k, v["best"], v["mssim"]) for k, v in read_paper_table().items() if not k.startswith("Avg")]
-        figures.rate_distortion(rq, points, noise_floor={r["material"]: (r["noise_floor_mssim"], r.get("noise_floor_de"))
-                                                          for r in results},
-                                baselines=base, paper=paper,
-                                title=f"{', '.join(split_material(m)[0] for m in cfg.materials)}, "
-                                      f"{', '.join(sorted({str(r.get('texels')) for r in results}))} texels, "
-                                      f"{cfg.resolution}x{cfg.resolution} px, {cfg.spp} spp")
+        rq = _rate_distortion_figures(cfg, out_dir, results, points)[None][0]
     sizes = sorted({str(r.get("texels")) for r in results}) or [f"{cfg.texels}x{cfg.texels}"]
     meta = {"materials": ", ".join(cfg.materials), "texels": ", ".join(sizes),
             "material spp": "default" if cfg.synth_spp is None else cfg.synth_spp, "render spp": cfg.spp, "resolution": f"{cfg.resolution}x{cfg.resolution}",
