@@ -3,7 +3,7 @@
 Compresses the top-left ``--crop`` x ``--crop`` texels of a resampled
 ``.btfc`` twice with the same encoder settings, once alone
 (:func:`compressor.vq.compress`) and once with all its mip levels
-(:func:`compressor.mip.compress`: the 2 x 2 box pyramid down to 1 x 1, all
+(:func:`compressor.vq.compress_mip`: the 2 x 2 box pyramid down to 1 x 1, all
 levels in one encoder run against one codebook set), writes both ``.mlvq``
 files and prints their bytes, the codebook sizes, the bytes of the mip
 section alone and the encoding times::
@@ -37,7 +37,7 @@ def main(argv=None) -> int:
 
     import numpy as np
 
-    from compressor import mip, mlvq_format, vq
+    from compressor import mlvq_format, vq
     from compressor.container import open_btf
 
     btf = open_btf(args.input)
@@ -47,7 +47,7 @@ def main(argv=None) -> int:
     out = Path(args.out or tempfile.mkdtemp(prefix="mip-size-"))
     out.mkdir(parents=True, exist_ok=True)
     rows = {}
-    for name, fn in (("without mip", vq.compress), ("with mip", mip.compress)):
+    for name, fn in (("without mip", vq.compress), ("with mip", vq.compress_mip)):
         t0 = time.perf_counter()
         m = fn(data, **kw)
         dt = time.perf_counter() - t0

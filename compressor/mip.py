@@ -14,8 +14,9 @@ Layout
   ``(2i + 1, 2j + 1)``, indices wrapping (the material tiles), so a dimension
   of odd size pairs its last texel with its first.  For power-of-two sizes
   this is exactly the mean of the 2 x 2 block.
-* All levels are encoded in **one** encoder run, through
-  :func:`compressor.vq.compress` only: their texels are handed over as
+* All levels are encoded in **one** encoder run
+  (:func:`compressor.vq.compress_mip`, on the encoder's side, so nothing that
+  reads or renders a file imports the encoder): their texels are handed over as
   one flat list, so the coarse texels share the codebooks of level 0 (a
   coarse texel adds only its texel-table entry where it matches existing
   entries) and the file needs one codebook set.  The encoder sees a coarse
@@ -32,8 +33,6 @@ footprint and blends the two nearest levels (trilinear filtering).
 """
 from __future__ import annotations
 
-import os
-import tempfile
 from dataclasses import dataclass
 
 import numpy as np
@@ -41,10 +40,6 @@ import numpy as np
 from . import parameterization as param
 from .errors import BTFFormatError, ConfigError
 
-#: Values per texel of the resampled tensor (16 x 7 x 11 x 11 x 3).
-TEXEL_VALUES = int(np.prod(param.GRID_SHAPE)) * 3
-#: Above this many bytes the stacked levels go to a temporary memory map instead of RAM.
-STACK_IN_MEMORY = 512 << 20
 
 
 @dataclass
@@ -184,7 +179,7 @@ def pyramid(data, levels: int | None = None) -> list:
     return [stacked[p].reshape(h, w, *param.GRID_SHAPE, 3) for (h, w), p in zip(sizes[1:], pos[1:])]
 
 
-# ------------------------------------------------------------------ encoding
+# ------------------------------------------------------------------ levels of an encoder run
 def split(m_all, sizes: list, pos: list, raw_scales=None):
     """Split the texel tables of an encoder run over :func:`stack`'s texels into level 0 and its mip levels.
 
@@ -230,50 +225,6 @@ def split(m_all, sizes: list, pos: list, raw_scales=None):
     H, W = sizes[0]
     return replace(m_all, height=H, width=W, texel_index=idx[pos[0]].copy(),
                    texel_scale=scales[0].astype(np.float32), metadata=meta, mip=levels)
-
-
-def compress(btf, levels: int | None = None, workdir=None, **kwargs):
-    """Compress a resampled BTF together with its mip pyramid, all levels against one codebook set.
-
-    Parameters
-    ----------
-    btf : compressor.container.BTF or ndarray (H, W, 16, 7, 11, 11, 3)
-    levels : int, optional
-        Coarser levels (default: down to 1 x 1).
-    workdir : str, optional
-        Folder for the temporary memory map of large inputs (default: the system's).
-    **kwargs
-        Passed to :func:`compressor.vq.compress` (scheme, quality, backend, ...).
-
-    Returns
-    -------
-    compressor.codebooks.MLVQ
-        With ``mip`` holding the coarser levels.
-    """
-    from . import vq
-
-    data = btf if isinstance(btf, np.ndarray) else btf.data
-    hdr = kwargs.pop("hdr", None)
-    if hdr is None:
-        hdr = bool(getattr(btf, "hdr", False))
-    H, W = data.shape[:2]
-    sizes = level_sizes(H, W, levels)
-    n = sum(h * w for h, w in sizes)
-    banded = (kwargs.get("jobs") or 1) > 1 or (kwargs.get("bands") or 1) > 1
-    with tempfile.TemporaryDirectory(prefix="mlvq-mip-", dir=workdir) as tmp:
-        out = None
-        if n * TEXEL_VALUES * 4 > STACK_IN_MEMORY:
-            out = np.lib.format.open_memmap(os.path.join(tmp, "levels.npy"), mode="w+", dtype=np.float32,
-                                            shape=(n, *param.GRID_SHAPE, 3))
-        stacked, sizes, pos = stack(data, levels, out)
-        # The encoder takes a flat list of texels; its (rows, columns) only label the result.  Row bands
-        # cut the list into contiguous runs, which row_order keeps local (a coarse row beside its fine rows).
-        shaped = stacked.reshape(*((n, 1) if banded else (1, n)), *param.GRID_SHAPE, 3)
-        m_all = vq.compress(shaped, hdr=hdr, keep_raw_scales=not banded, **kwargs)
-        raw = m_all.metadata.get("texel_scale_raw")
-        m = split(m_all, sizes, pos, raw_scales=raw)
-        del stacked, shaped, out
-    return m
 
 
 # ------------------------------------------------------------------ validation

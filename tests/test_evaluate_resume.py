@@ -197,9 +197,9 @@ def test02_encoder_digest_follows_the_encoder_source(tmp_path):
 
 
 def test02b_renders_and_materials_do_not_follow_the_encoder(tmp_path):
-    # the file format imports compressor.mip, whose compress() calls the encoder: an import the
-    # plugin and the material renderer never run, so an encoder change must not re-render a
-    # material or a reference image of a Table 1 run that spans sittings
+    # nothing the plugin or the material renderer imports reaches the encoder (the mip pyramid's
+    # encoding is compressor.vq.compress_mip), so an encoder change must not re-render a material or
+    # a reference image of a long Table 1 run; the walk has no exclusions, so this holds by the imports
     root = _copy_tree(tmp_path)
     render = {p.relative_to(root).as_posix() for p in C.render_files(root)}
     synth = {p.relative_to(root).as_posix() for p in C.synth_files(root)}
@@ -220,11 +220,15 @@ def test02b_renders_and_materials_do_not_follow_the_encoder(tmp_path):
         now = digests()
         assert (now[0] != base[0], now[1] != base[1]) == changed, rel
         p.write_text(text)
-    # but a module imported by the plugin outside the encoder still joins
+    # a module newly imported by the plugin joins
     (root / "compressor" / "newpart.py").write_text("X = 1\n")
     dec = root / "mitsuba_btf" / "decode.py"
     dec.write_text("from compressor.newpart import X\n" + dec.read_text())
     assert "compressor/newpart.py" in {p.relative_to(root).as_posix() for p in C.render_files(root)}
+    # and were the file format to import the encoder, the renders would follow it (no cut hides it)
+    fmt = root / "compressor" / "mlvq_format.py"
+    fmt.write_text("from .vq import walk as _walk\n" + fmt.read_text())
+    assert "compressor/vq/walk.py" in {p.relative_to(root).as_posix() for p in C.render_files(root)}
 
 
 @pytest.fixture()

@@ -100,11 +100,7 @@ def run(args) -> int:
             advice = memory_advice(btf.data.shape[0], btf.data.shape[1], args.jobs, args.bands, total)
             if advice:
                 print(f"mlvq compress: warning: {args.input}: {advice}", file=sys.stderr)
-        run_encoder = vq.compress
-        if args.mip:
-            from .. import mip
-
-            run_encoder = mip.compress
+        run_encoder = vq.compress_mip if args.mip else vq.compress
         m = run_encoder(btf, scheme=args.scheme, quality=quality, backend=args.backend,
                         progress=not args.quiet, checkpoint=ckpt, resume=args.resume,
                         preselect=preselect, thresholds=overrides, checkpoint_every=args.checkpoint_every,

@@ -27,11 +27,11 @@ the SHA-256 of the Python modules that produce the result, found by
 following their imports inside the project (:func:`module_closure`), plus
 the data files they load (the OpenCL kernels, the scenes): an encoder
 changed between two sittings never reuses a stale ``.mlvq``, however its
-settings are spelled.  The materials, the renders and the tensor errors do
-not follow the encoder (:data:`NOT_RUN_BY_READERS`): the file format imports
-:mod:`compressor.mip`, whose :func:`~compressor.mip.compress` calls the encoder, but nothing
-that reads a file or renders a material runs it, so a changed encoder
-recompresses and re-renders the compressed files only.
+settings are spelled.  Nothing that reads a file or renders a material
+imports the encoder (the mip pyramid's encoding is
+:func:`compressor.vq.compress_mip`, on the encoder's side of the package), so
+the material, render and tensor-error digests do not follow it and a changed
+encoder recompresses and re-renders the compressed files only.
 """
 from __future__ import annotations
 
@@ -95,7 +95,7 @@ def _imports(root: Path, path: Path) -> set[str]:
     return {m for m in out if m.split(".")[0] in PROJECT_PACKAGES}
 
 
-def module_closure(start, root: Path = ROOT, exclude=()) -> list[Path]:
+def module_closure(start, root: Path = ROOT) -> list[Path]:
     """The project's Python files reachable from ``start`` by imports, ``start`` included, sorted.
 
     Parameters
@@ -105,16 +105,8 @@ def module_closure(start, root: Path = ROOT, exclude=()) -> list[Path]:
         of its modules (``compressor/vq/*.py``).
     root : Path
         Folder holding the packages (a copy of the project in the tests).
-    exclude : iterable of str
-        Modules or packages (``"compressor.vq"`` and everything under it) the
-        walk does not enter: code that is imported but never runs on the path
-        being keyed.
     """
     root = Path(root)
-    exclude = tuple(exclude)
-
-    def _excluded(mod: str) -> bool:
-        return any(mod == e or mod.startswith(e + ".") for e in exclude)
 
     todo = []
     for s in start:
@@ -132,8 +124,6 @@ def module_closure(start, root: Path = ROOT, exclude=()) -> list[Path]:
             continue
         seen.add(p)
         for mod in _imports(root, p):
-            if _excluded(mod):
-                continue
             f = _module_file(root, mod)
             if f is not None:
                 todo.append(f)
@@ -161,18 +151,11 @@ def encoder_files(root: Path = ROOT) -> list[Path]:
     return files + sorted((root / "compressor" / "kernels").glob("*"))
 
 
-# The file format module imports :mod:`compressor.mip`, whose ``compress`` (mip levels)
-# calls the encoder; neither the plugin nor the material renderer ever runs it.
-# Without this cut every encoder change re-rendered every material and every
-# reference image of a Table 1 run that spans sittings.
-NOT_RUN_BY_READERS = ("compressor.vq",)
-
-
 def render_files(root: Path = ROOT) -> list[Path]:
-    """What a render depends on besides its BTF: the plugin (``mitsuba_btf/``, its imports but not the
-    encoder, :data:`NOT_RUN_BY_READERS`) and the scenes."""
+    """What a render depends on besides its BTF: the plugin (``mitsuba_btf/`` and its imports) and the
+    scenes."""
     root = Path(root)
-    return module_closure(["mitsuba_btf"], root, NOT_RUN_BY_READERS) + sorted(p for p in (root / "scenes").rglob("*") if p.is_file())
+    return module_closure(["mitsuba_btf"], root) + sorted(p for p in (root / "scenes").rglob("*") if p.is_file())
 
 
 @functools.lru_cache(maxsize=None)
@@ -188,16 +171,15 @@ def render_digest(root: Path = ROOT) -> str:
 
 
 @functools.lru_cache(maxsize=None)
-def package_digest(*modules: str, root: Path = ROOT, exclude=()) -> str:
+def package_digest(*modules: str, root: Path = ROOT) -> str:
     """:func:`digest_files` of the closure of ``modules`` (``"compressor.synth"``, ``"compressor.metrics"``...)."""
-    return digest_files(module_closure(modules, root, exclude), root)
+    return digest_files(module_closure(modules, root), root)
 
 
 def synth_files(root: Path = ROOT) -> list[Path]:
     """What a rendered and resampled material depends on: ``mlvq synth`` (:mod:`compressor.synth`), the
-    resampler and their imports, not the encoder (:data:`NOT_RUN_BY_READERS`)."""
-    return module_closure(["compressor.commands.synth", "compressor.synth", "compressor.resample"],
-                          root, NOT_RUN_BY_READERS)
+    resampler and their imports."""
+    return module_closure(["compressor.commands.synth", "compressor.synth", "compressor.resample"], root)
 
 
 @functools.lru_cache(maxsize=None)

@@ -389,8 +389,7 @@ def cached_tensor_errors(stages: Stages, cfg: EvalConfig, resampled, res_path: P
                          plan: Plan | None = None) -> dict:
     """The file's tensor errors (``stages.tensor``), cached under ``cache_dir/tensor`` by both files' identities."""
     key = {"file": cache.identity(path), "source": cache.identity(res_path), "stage": _stage_name(stages.tensor),
-           "metrics": cache.package_digest("compressor.metrics", "compressor.codebooks", "compressor.mlvq_format",
-                                            exclude=cache.NOT_RUN_BY_READERS)}
+           "metrics": cache.package_digest("compressor.metrics", "compressor.codebooks", "compressor.mlvq_format")}
     return _cached_record(cfg, "tensor", key, lambda: stages.tensor(resampled, path), plan=plan, kind="tensor",
                           units=int(resampled.n_texels), label=f"tensor errors of {Path(path).name}")
 
