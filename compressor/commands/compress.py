@@ -101,18 +101,18 @@ def run(args) -> int:
             if advice:
                 print(f"mlvq compress: warning: {args.input}: {advice}", file=sys.stderr)
         run_encoder = vq.compress_mip if args.mip else vq.compress
-        m = run_encoder(btf, scheme=args.scheme, quality=quality, backend=args.backend,
-                        progress=not args.quiet, checkpoint=ckpt, resume=args.resume,
-                        preselect=preselect, thresholds=overrides, checkpoint_every=args.checkpoint_every,
+        # The settings that shape the codebooks, spelled once: the encoder gets them, and so does the
+        # check of whether the evaluation would have called it the same way.
+        settings = dict(backend=args.backend, preselect=preselect, thresholds=overrides or None,
                         jobs=args.jobs, bands=args.bands, chroma_mode=args.chroma_error)
+        m = run_encoder(btf, scheme=args.scheme, quality=quality, progress=not args.quiet, checkpoint=ckpt,
+                        resume=args.resume, checkpoint_every=args.checkpoint_every, **settings)
         if not best and not args.mip and btf.kind == "resampled":
             # called as the evaluation calls the encoder: recorded so `mlvq evaluate` can reuse the file
             from ..evaluate import cache
 
             cache.tag_if_as_evaluated(m, args.input, vq.parse_scheme(args.scheme), quality,
-                                      float(m.metadata.get("time_s") or 0.0), backend=args.backend,
-                                      preselect=preselect, thresholds=overrides or None, jobs=args.jobs, bands=args.bands,
-                                      chroma_mode=args.chroma_error)
+                                      float(m.metadata.get("time_s") or 0.0), **settings)
     m.metadata["source"] = os.path.basename(os.fspath(args.input))
     sizes = write_mlvq(args.output, m, huffman=not args.no_huffman)
     from ..vq.bands import checkpoint_files
