@@ -219,7 +219,7 @@ def encoder_settings(scheme: int, quality) -> dict:
     kw = {k: p.default for k, p in sig.parameters.items()
           if p.default is not inspect.Parameter.empty and k not in NOT_SETTINGS}
     kw["scheme"] = int(scheme)
-    kw["quality"] = float(vq.DEFAULT_QUALITY if quality is None else quality)
+    kw["quality"] = resolved_quality(quality)
     kw["resolved_thresholds"] = {str(a): b for a, b in vq.thresholds_for(kw["quality"], kw.get("thresholds"), kw["chroma_mode"]).items()}
     return json.loads(json.dumps(kw, default=repr))  # JSON-comparable (tuples to lists, objects to text)
 
@@ -250,10 +250,8 @@ def name_quality(quality):
     default) reuses the files of a run without ``--quality``, and the other
     way round.
     """
-    from .. import vq
-
     q = resolved_quality(quality)
-    return None if q == float(vq.DEFAULT_QUALITY) else q
+    return None if q == resolved_quality(None) else q
 
 
 def tag(m, res_path, scheme: int, quality, seconds: float) -> None:
