@@ -273,6 +273,60 @@ def test03_stale_compressions_are_not_reused(tagged, monkeypatch):
     assert C.reusable(res_path, 2, 0.8, path) is None
 
 
+def test03c_a_file_not_reused_says_why(tagged, capsys):
+    """A resumed run that redoes a compression names the file and the reason (here: the file was made by
+    an older checkout's encoder, its tag rewritten on disk as that checkout wrote it), so resuming after a
+    code change does not look like a cache that was ignored."""
+    from compressor import mlvq_format
+    from compressor.container import open_btf
+
+    res_path, path, _ = tagged
+    assert C.reuse(res_path, 2, 0.8, path)[1] is None
+    assert C.reuse(res_path, 2, 0.8, path.with_name("absent.mlvq")) == (None, None)
+    assert "quality 0.8" in C.reuse(res_path, 2, 0.7, path)[1]
+    old = mlvq_format.read_mlvq(path)
+    old.metadata["evaluate"]["encoder"]["source"] = "ab" * 32
+    mlvq_format.write_mlvq(path, old)
+    found, why = C.reuse(res_path, 2, 0.8, path)
+    assert found is None
+    assert why == f"made by another encoder source ({'ab' * 6}; this checkout: {C.encoder_digest()[:12]})"
+    old.metadata["evaluate"]["encoder"]["source"] = C.encoder_digest()
+    old.metadata["evaluate"]["encoder"]["settings"]["preselect"] = 4
+    mlvq_format.write_mlvq(path, old)
+    want = C.encoder_settings(2, 0.8)["preselect"]
+    assert C.reuse(res_path, 2, 0.8, path)[1] == f"made with other encoder settings (preselect 4 -> {want!r})"
+    path.write_bytes(b"not an mlvq file")
+    assert C.reuse(res_path, 2, 0.8, path)[1].startswith("unreadable (")
+    # the pipeline says it, above the bar or on stderr, and compresses the file again
+    capsys.readouterr()
+    jobs = [(0, 0.8, 2, path)]
+    out = P._compress_all(P.Stages(), P.EvalConfig(jobs=1), open_btf(res_path), res_path, jobs, "a",
+                          Plan(enabled=False))
+    err = capsys.readouterr().err
+    assert f"{path} is there but not reused: unreadable (" in err and "compressing it again" in err
+    assert out[0] is not None and C.reuse(res_path, 2, 0.8, path)[1] is None
+
+
+def test03d_a_material_rendered_by_another_renderer_source_is_named(tmp_path, capsys):
+    """A cached material whose stem carries another renderer digest is named before the material is
+    rendered again; a stem of another key (here another spp) is not."""
+    cfg = P.EvalConfig(texels=2, cache_dir=tmp_path)
+    d = tmp_path / "materials"
+    d.mkdir()
+    base = P.cache_key("wool", 2, None, 0)
+    (d / f"{base}-0123456789.resampled.btfc").write_bytes(b"")
+    (d / f"{P.cache_key('wool', 2, 64, 0)}-0123456789.resampled.btfc").write_bytes(b"")  # another spp
+    stem = P.material_stem(P.Stages(), cfg, "wool")
+    assert stem == f"{base}-{C.synth_digest()[:10]}"
+
+    capsys.readouterr()
+    P._say_stale_materials(d, base, stem[len(base) + 1:], "wool", None)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"{d / (base + '-0123456789.resampled.btfc')} is there but not reused: made by another "
+                   f"material renderer or resampler source (0123456789; this checkout: {C.synth_digest()[:10]}); "
+                   "rendering wool again"]
+
+
 def test03b_the_default_quality_given_or_not_is_one_compression(tmp_path):
     """A rate-quality sweep starting at the default (``--quality 0.875 0.7``) reuses the files of a run
     without ``--quality``: same file name, and the file tagged with ``None`` is reusable for the number."""

@@ -283,19 +283,44 @@ def tag_if_as_evaluated(m, res_path, scheme: int, quality, seconds: float, **cal
 def reusable(res_path, scheme: int, quality, path, read=None):
     """``(codebooks, seconds)`` of an earlier run's file made from the same resampled file with the same
     scheme, quality, encoder settings and encoder source; ``None`` otherwise (also for unreadable files)."""
+    return reuse(res_path, scheme, quality, path, read)[0]
+
+
+def reuse(res_path, scheme: int, quality, path, read=None):
+    """:func:`reusable` and, where a file is there but not reused, why: ``(found, reason)``.
+
+    ``reason`` is ``None`` when the file is reused or absent, else one line a
+    person can act on, e.g. ``made by another encoder source (82a10c1f5280;
+    this checkout: d1895b33e723)``: a stopped run resumed after the code
+    changed says so instead of silently compressing everything again.
+    """
     if not Path(path).is_file():
-        return None
+        return None, None
     try:
         if read is None:
             from ..mlvq_format import read_mlvq as read
         m = read(path)
-    except Exception:  # an unreadable or foreign file is simply redone
-        return None
+    except Exception as e:  # an unreadable or foreign file is simply redone
+        return None, f"unreadable ({type(e).__name__}: {e})"
     ev = (m.metadata or {}).get("evaluate") or {}
-    same = (ev.get("source") == identity(res_path) and ev.get("scheme") == int(scheme)
-            and resolved_quality(ev.get("quality")) == resolved_quality(quality)
-            and ev.get("encoder") == encoder_key(scheme, quality))
-    return (m, float(ev["time_s"])) if same else None
+    if not ev:
+        return None, "not tagged by mlvq evaluate or by mlvq compress at the evaluation's settings"
+    if ev.get("source") != identity(res_path):
+        return None, "made from another resampled file (or this one rewritten since)"
+    if ev.get("scheme") != int(scheme) or resolved_quality(ev.get("quality")) != resolved_quality(quality):
+        return None, f"made at scheme {ev.get('scheme')}d, quality {resolved_quality(ev.get('quality')):g}"
+    have, want = ev.get("encoder") or {}, encoder_key(scheme, quality)
+    if have == want:
+        return (m, float(ev["time_s"])), None
+    if have.get("source") != want["source"]:
+        return None, (f"made by another encoder source ({str(have.get('source'))[:12]}; "
+                      f"this checkout: {want['source'][:12]})")
+    for part in ("settings", "versions"):
+        a, b = have.get(part) or {}, want[part]
+        diff = [f"{k} {a.get(k)!r} -> {b.get(k)!r}" for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)]
+        if diff:
+            return None, f"made with other encoder {part} ({', '.join(diff)})"
+    return None, "made under another encoder key"
 
 
 def checkpoint_path(mlvq_path, res_path, scheme: int, quality) -> Path:

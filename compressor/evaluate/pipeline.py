@@ -46,6 +46,7 @@ import inspect
 import json
 import math
 import os
+import sys
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -402,6 +403,24 @@ def material_stem(stages: Stages, cfg: EvalConfig, name: str) -> str:
     return stem
 
 
+def _say(plan: Plan | None, message: str) -> None:
+    if plan is not None:
+        plan.say(message)
+    else:
+        print(message, file=sys.stderr, flush=True)
+
+
+def _say_stale_materials(cache_dir: Path, base: str, digest: str, name: str, plan: Plan | None) -> None:
+    """Name the cached renders of the same material, size, spp and seed (``base``) made by another
+    renderer source than ``digest`` (their stems differ only in it), so a run resumed after a code change
+    says why it renders again rather than appearing to ignore its cache."""
+    for p in sorted(cache_dir.glob(f"{base}-*.resampled.btfc")):
+        other = p.name[len(base) + 1:-len(".resampled.btfc")]
+        if other != digest and "-" not in other:
+            _say(plan, f"{p} is there but not reused: made by another material renderer or resampler source ({other}; "
+                       f"this checkout: {digest}); rendering {name} again")
+
+
 def prepare_material(stages: Stages, cfg: EvalConfig, name: str, plan: Plan | None = None):
     """The material's resampled BTF and its path, rendered and resampled on a cache miss.
 
@@ -426,6 +445,9 @@ def prepare_material(stages: Stages, cfg: EvalConfig, name: str, plan: Plan | No
             plan.finish("synth", texels, cached=True)
             plan.finish("resample", texels, cached=True)
         return open_btf(res_path), res_path
+    base = cache_key(name, cfg.texels, cfg.synth_spp, cfg.seed)
+    if stem != base:  # the default renderer: the stem ends in its source digest
+        _say_stale_materials(cache_dir, base, stem[len(base) + 1:], name, plan)
     measured = None
     if raw_path.is_file():
         from ..readers import read_btf
@@ -652,7 +674,11 @@ def _compress_all(stages: Stages, cfg: EvalConfig, resampled, res_path, jobs, na
     """
     default = stages.compress is compress_btf and stages.write is write_mlvq
     units = int(resampled.n_texels)
-    out = [(cache.reusable(res_path, k, q, path) if default else None) for _, q, k, path in jobs]
+    checked = [(cache.reuse(res_path, k, q, path) if default else (None, None)) for _, q, k, path in jobs]
+    out = [found for found, _ in checked]
+    for (_, why), (_, _, _, path) in zip(checked, jobs):
+        if why is not None:
+            _say(plan, f"{path} is there but not reused: {why}; compressing it again")
     todo = [i for i, r in enumerate(out) if r is None]
     if plan is not None:
         for _ in range(len(jobs) - len(todo)):

@@ -13,6 +13,7 @@ left.
 from __future__ import annotations
 
 import math
+import sys
 import time
 from dataclasses import dataclass
 
@@ -127,6 +128,13 @@ class Plan:
         """Say what is running now (shown after the time left)."""
         if self.bar is not None:
             self._show(label)
+
+    def say(self, message: str) -> None:
+        """A line to read, not a status: above the bar, or on stderr when there is none (also disabled)."""
+        if self.bar is not None:
+            tqdm.write(message, file=sys.stderr)
+        else:
+            print(message, file=sys.stderr, flush=True)
 
     def rate(self, kind: str) -> float:
         """Seconds per unit of ``kind``: measured, else the prior scaled by the measured kinds' ratio to theirs."""
