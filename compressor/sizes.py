@@ -17,7 +17,7 @@ The rules follow mlvq-reference.md section 7 (the paper's Table 1):
 
 Each stream is rounded up to whole bytes on its own, as the ``.mlvq`` file
 stores it; the file's header and per-section mode bytes are not counted (they
-are a few hundred bytes; :func:`compressor.mlvq_format.describe` reports the
+are a few hundred bytes; :func:`compressor.mlvq_summary.describe` reports the
 actual file size beside these figures).
 """
 from __future__ import annotations

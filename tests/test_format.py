@@ -10,6 +10,7 @@ import pytest
 from compressor import codebooks as cbk
 from compressor import huffman
 from compressor import mlvq_format as mf
+from compressor import mlvq_summary as summary
 from compressor.container import GRID_NAME
 from compressor.errors import BTFFormatError
 from compressor.quantize import entry_quantizer
@@ -96,7 +97,7 @@ def test06_describe(tmp_path):
     m = random_mlvq(2, 4, True, max_entries=20)
     p = tmp_path / "m.mlvq"
     written = mf.write_mlvq(p, m)
-    d = mf.describe(p)
+    d = summary.describe(p)
     assert d["scheme"] == 4 and d["hdr"] is True and d["colour_model"] == "luv-ratio"
     assert d["texels"] == [3, 4] and d["quality"] == 0.9
     assert d["codebooks"] == {k: v for k, v in m.codebook_sizes().items() if k != "texels"}
@@ -106,7 +107,7 @@ def test06_describe(tmp_path):
     s = d["sizes"]
     assert s["raw_bytes"] == int(12 * 81 * 81 * 3 * 1.5)
     assert s["hc_bytes"] <= s["cr4_bytes"] < s["cr1_bytes"]
-    text = mf.format_description(d)
+    text = summary.format_description(d)
     assert str(p) in text and "C.R.4" in text and "HC" in text and "luv-ratio" in text
 
 
@@ -289,8 +290,8 @@ def test25_reader_needs_no_opencl(tmp_path, good):
     import subprocess
     import sys
 
-    code = ("import sys; from compressor import mlvq_format as mf; mf.read_mlvq(sys.argv[1]); "
-            "mf.describe(sys.argv[1]); print('pyopencl' in sys.modules)")
+    code = ("import sys; from compressor import mlvq_format as mf, mlvq_summary as summary; "
+            "mf.read_mlvq(sys.argv[1]); summary.describe(sys.argv[1]); print('pyopencl' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code, str(good[0])], capture_output=True, text=True,
                          cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))), check=True)
     assert out.stdout.strip().splitlines()[-1] == "False"

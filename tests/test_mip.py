@@ -20,6 +20,7 @@ import pytest
 from compressor import codebooks as cbk
 from compressor import mip
 from compressor import mlvq_format as mf
+from compressor import mlvq_summary as summary
 from compressor import parameterization as param
 from compressor.errors import BTFFormatError
 from mlvq_samples import assert_same_mlvq, join_file, split_file
@@ -105,9 +106,9 @@ def test05_round_trip_version_2_and_version_1_without_mip(tmp_path):
     # Quantized once is quantized for good (the encoder can build caches from what the file holds).
     for a, b in zip(mf.quantize_mlvq(q).mip, q.mip):
         np.testing.assert_array_equal(a.texel_scale, b.texel_scale)
-    d = mf.describe(p)
+    d = summary.describe(p)
     assert d["format_version"] == 2 and d["mip"] == [[2, 2], [1, 1]] and d["mip_bytes"] > 0
-    assert "mip levels: 2 (2 x 2, 1 x 1)" in mf.format_description(d)
+    assert "mip levels: 2 (2 x 2, 1 x 1)" in summary.format_description(d)
     # Without the mip levels: version 1, the same bytes as before the mip section existed.
     m.mip = []
     p1 = tmp_path / "plain.mlvq"
@@ -274,4 +275,4 @@ def test10_mlvq_compress_mip_end_to_end(tmp_path, capsys):
         s = np.array([vector_ssim(y0[i:i + 1], y1[i:i + 1])[0, 0] for i in range(n)])
         assert s.min() >= 0.9 - 1e-4, (want.shape, s.min())
         assert float(np.abs(got - want).mean() / np.abs(want).mean()) < 0.25
-    assert "mip levels: 2" in mf.format_description(mf.describe(out))
+    assert "mip levels: 2" in summary.format_description(summary.describe(out))

@@ -44,15 +44,10 @@ def run(args) -> int:
         raise ConfigError(f"{args.file}: --against compares a compressed .mlvq file with its resampled original; "
                           "this is not a .mlvq file")
     if detect(args.file) == "mlvq":
-        try:
-            from .. import mlvq_format
-        except ModuleNotFoundError as e:
-            if e.name != "compressor.mlvq_format":
-                raise
-            raise ConfigError(f"{args.file}: .mlvq files need compressor.mlvq_format, which is not installed "
-                              "in this checkout") from None
-        d = mlvq_format.describe(args.file)
-        text = mlvq_format.format_description(d)
+        from ..mlvq_summary import describe, format_description
+
+        d = describe(args.file)
+        text = format_description(d)
         if args.against:
             d["tensor_errors"] = against(args.file, args.against, progress=not args.no_progress)
             from ..metrics import format_tensor_errors
