@@ -2,12 +2,84 @@
 
 An interrupted write (Ctrl-C, SIGTERM, a crash) never leaves a half-written file
 under the target name; the temporary file is removed on any exception.
+
+A process killed outright (SIGKILL, the kernel's out-of-memory killer) runs no
+handler, so its temporary file stays: at 256 x 256 texels one is a 5 GB
+material.  The temporary name therefore carries the writer's host and process
+id (``.<target>.<host>-<pid>.<random>.part<ext>``), and :func:`sweep` removes
+those whose process is gone: every atomic write first sweeps what a killed
+writer of the same target left, and ``mlvq evaluate`` sweeps its cache and
+output folders when it starts.  A live writer's file is never touched, even
+one of another process writing into the same folder.
 """
 from __future__ import annotations
 
 import contextlib
+import glob
 import os
+import re
+import shutil
+import socket
 import tempfile
+from pathlib import Path
+
+#: A temporary name made by :func:`temp_prefix` and ``mkstemp``/``mkdtemp`` with a ``.part`` suffix.
+_PART = re.compile(r"^\.(?P<target>.+)\.(?P<host>[A-Za-z0-9_-]+)-(?P<pid>\d+)\.[A-Za-z0-9_]+\.part")
+
+
+def _host() -> str:
+    return re.sub(r"[^A-Za-z0-9_-]", "_", socket.gethostname().split(".")[0]) or "host"
+
+
+def temp_prefix(target) -> str:
+    """The prefix of a temporary name for ``target``: hidden, and naming the writer (host and pid)."""
+    return f".{os.path.basename(os.fspath(target))}.{_host()}-{os.getpid()}."
+
+
+def terminate_as_interrupt(signum, frame):
+    """SIGTERM handler: unwind like Ctrl-C, so ``finally`` blocks run and atomic writers delete their files."""
+    raise KeyboardInterrupt
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's live process
+        return True
+    return True
+
+
+def stale(folder, target=None) -> list[Path]:
+    """Temporary files and folders in ``folder`` left by writers on this host whose process is gone
+    (only those of ``target``, a file name, when given)."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        return []
+    pattern = "." + (glob.escape(os.path.basename(os.fspath(target))) + "." if target is not None else "") + "*.part*"
+    out = []
+    for p in folder.glob(pattern):
+        m = _PART.match(p.name)
+        if m and m["host"] == _host() and int(m["pid"]) != os.getpid() and not _alive(int(m["pid"])):
+            if target is None or m["target"] == os.path.basename(os.fspath(target)):
+                out.append(p)
+    return sorted(out)
+
+
+def sweep(folder, target=None) -> tuple[int, int]:
+    """Remove :func:`stale` entries of ``folder`` (of ``target`` only, when given); returns ``(count, bytes)``."""
+    n = size = 0
+    for p in stale(folder, target):
+        with contextlib.suppress(FileNotFoundError):
+            if p.is_dir() and not p.is_symlink():
+                size += sum(f.stat().st_size for f in p.rglob("*") if f.is_file())
+                shutil.rmtree(p)
+            else:
+                size += p.stat().st_size
+                p.unlink()
+            n += 1
+    return n, size
 
 
 def _umask() -> int:
@@ -46,7 +118,8 @@ def atomic_path(target, suffix: str | None = None):
     os.makedirs(folder, exist_ok=True)
     if suffix is None:
         suffix = os.path.splitext(target)[1]
-    fd, tmp = tempfile.mkstemp(prefix="." + os.path.basename(target) + ".", suffix=".part" + suffix, dir=folder)
+    sweep(folder, target)  # what a killed writer of this target left
+    fd, tmp = tempfile.mkstemp(prefix=temp_prefix(target), suffix=".part" + suffix, dir=folder)
     os.close(fd)
     # mkstemp creates 0600; give the output the mode a plain open() would (0666 minus the umask).
     os.chmod(tmp, 0o666 & ~_umask())

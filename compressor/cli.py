@@ -8,15 +8,20 @@ commands that do not need them.
 
 Bad input never produces a traceback: :class:`~compressor.errors.BTFFormatError`
 and :class:`~compressor.errors.ConfigError` print ``mlvq: error: <message>``
-and exit with status 2; Ctrl-C exits with 130 after the command's own cleanup.
+and exit with status 2; Ctrl-C exits with 130 after the command's own cleanup,
+and so does SIGTERM (``kill``, a batch system's stop), which every command
+turns into the same interrupt, so atomic writers delete their temporary files.
 """
 from __future__ import annotations
 
 import argparse
 import importlib
 import os
+import signal
 import sys
+import threading
 
+from .atomic import terminate_as_interrupt
 from .errors import BTFFormatError, ConfigError
 
 COMMANDS = ("synth", "resample", "info", "compress", "decode", "render", "evaluate", "demo")
@@ -42,6 +47,8 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    main_thread = threading.current_thread() is threading.main_thread()  # only it may set handlers
+    previous = signal.signal(signal.SIGTERM, terminate_as_interrupt) if main_thread else None
     try:
         rc = args.func(args)
     except (BTFFormatError, ConfigError, FileNotFoundError, IsADirectoryError, PermissionError) as e:
@@ -58,6 +65,9 @@ def main(argv=None) -> int:
         # stdout is pointed at /dev/null so that the interpreter's final flush cannot fail again
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 141
+    finally:
+        if main_thread:
+            signal.signal(signal.SIGTERM, previous)
     return int(rc or 0)
 
 

@@ -18,6 +18,13 @@ def _init_worker() -> None:
     from tqdm import tqdm
 
     tqdm.set_lock(threading.RLock())
+    # Pool.terminate() (the parent interrupted) sends SIGTERM: unwind like the parent does, so a
+    # worker's atomic writes delete their temporary files instead of leaving them behind.
+    import signal
+
+    from .atomic import terminate_as_interrupt
+
+    signal.signal(signal.SIGTERM, terminate_as_interrupt)
 
 
 def spawn_pool(processes: int, tasks_per_worker: int | None = None):

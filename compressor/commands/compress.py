@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import contextlib
 import os
-import signal
 import sys
 import tempfile
 
@@ -55,11 +54,6 @@ def register(subparsers) -> None:
     p.set_defaults(func=run)
 
 
-def _terminate_as_interrupt(signum, frame):
-    # SIGTERM unwinds like Ctrl-C, so atomic writers delete their temporary files
-    raise KeyboardInterrupt
-
-
 @contextlib.contextmanager
 def _resampled(path, progress):
     """The input as a resampled BTF (measured data resampled into a temporary .btfc)."""
@@ -79,7 +73,6 @@ def run(args) -> int:
     from .. import vq
     from ..mlvq_format import write_mlvq
 
-    signal.signal(signal.SIGTERM, _terminate_as_interrupt)
     quality = vq.DEFAULT_QUALITY if args.quality is None else args.quality
     overrides = dict(vq.parse_threshold(t) for t in args.threshold)
     vq.thresholds_for(quality, overrides, args.chroma_error)  # option errors before any work

@@ -837,6 +837,7 @@ def evaluate(cfg: EvalConfig, out_dir, stages: Stages | None = None, progress: b
         _check_materials([m for m in cfg.materials if split_material(m)[1] is None])
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
+    _sweep_killed_runs(cfg, out_dir)
     t0 = time.perf_counter()
     results = []
     plan = make_plan(cfg, stages, progress).start()
@@ -851,6 +852,23 @@ def evaluate(cfg: EvalConfig, out_dir, stages: Stages | None = None, progress: b
     paths, rq, points = _write(cfg, out_dir, results, wall)
     return {"table": {k: os.fspath(v) for k, v in paths.items()}, "figures": [r["figure"] for r in results],
             "rate_quality": None if rq is None else os.fspath(rq), "results": results, "wall_s": wall}
+
+
+def _sweep_killed_runs(cfg: EvalConfig, out_dir: Path) -> None:
+    """Remove the temporary files that killed runs left in the cache and output folders (their writer's
+    process gone: :func:`compressor.atomic.sweep`), and say how much: at 256 x 256 one is a 5 GB material."""
+    from ..atomic import sweep
+
+    cache_dir = Path(cfg.cache_dir)
+    folders = [cache_dir / d for d in ("materials", "renders", "masks", "tensor", "baselines")]
+    folders += [out_dir, out_dir / "files", out_dir / "files" / ".checkpoints", out_dir / "baselines"]
+    n = size = 0
+    for f in folders:
+        a, b = sweep(f)
+        n, size = n + a, size + b
+    if n:
+        _say(None, f"removed {n} temporary file(s) of killed runs ({size / 1e9:.2f} GB) from {cache_dir} and "
+                   f"{out_dir}")
 
 
 def _check_materials(names) -> None:

@@ -31,6 +31,7 @@ import tempfile
 import numpy as np
 
 from .. import parameterization as param
+from ..atomic import sweep, temp_prefix
 from ..colour import linear_to_srgb8
 from ..errors import ConfigError
 from .materials import get_material
@@ -177,7 +178,8 @@ def _into_folder(path, fill) -> str:
     path = os.path.abspath(os.fspath(path))
     parent = os.path.dirname(path)
     os.makedirs(parent, exist_ok=True)
-    tmp = tempfile.mkdtemp(prefix="." + os.path.basename(path) + ".", suffix=".part", dir=parent)
+    sweep(parent, path)  # what a killed writer of this folder left
+    tmp = tempfile.mkdtemp(prefix=temp_prefix(path), suffix=".part", dir=parent)
     try:
         fill(tmp)
         old = None
