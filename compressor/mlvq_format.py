@@ -610,7 +610,6 @@ def read_mlvq(path) -> MLVQ:
     return m
 
 
-# ------------------------------------------------------------------ description
 # ------------------------------------------------------------------ mip section (version 2)
 # One block, kept apart from the base format: a version-2 file is a version-1
 # file whose header adds "mip" = {"levels": [[h, w], ...], "quantizer": {...},

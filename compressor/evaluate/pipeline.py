@@ -417,8 +417,8 @@ def _say_stale_materials(cache_dir: Path, base: str, digest: str, name: str, pla
     for p in sorted(cache_dir.glob(f"{base}-*.resampled.btfc")):
         other = p.name[len(base) + 1:-len(".resampled.btfc")]
         if other != digest and "-" not in other:
-            _say(plan, f"{p} is there but not reused: made by another material renderer or resampler source ({other}; "
-                       f"this checkout: {digest}); rendering {name} again")
+            _say(plan, f"{p} is there but not reused: made by another material renderer or resampler "
+                       f"source ({other}; this checkout: {digest}); rendering {name} again")
 
 
 def prepare_material(stages: Stages, cfg: EvalConfig, name: str, plan: Plan | None = None):
