@@ -37,7 +37,7 @@ def main(argv=None) -> int:
 
     import numpy as np
 
-    from compressor import mlvq_format, vq
+    from compressor import mlvq_format, mlvq_summary, vq
     from compressor.container import open_btf
 
     btf = open_btf(args.input)
@@ -53,7 +53,7 @@ def main(argv=None) -> int:
         dt = time.perf_counter() - t0
         path = out / f"{Path(args.input).stem}-{n}-{'mip' if m.mip else 'plain'}.mlvq"
         mlvq_format.write_mlvq(path, m)
-        d = mlvq_format.describe(path)
+        d = mlvq_summary.describe(path)
         rows[name] = (os.path.getsize(path), d["mip_bytes"], sum(d["codebooks"].values()), dt, d["codebooks"],
                       len(m.mip), sum(L.n_texels for L in m.mip))
     print(f"{args.input}: {n} x {n} texels, scheme {args.scheme}, quality {args.quality}, {args.backend} backend; "

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from compressor import mlvq_format as mf
+from compressor import mlvq_summary as summary
 from compressor.codebooks import MLVQ, Level
 from compressor.sizes import raw_bytes, size_report
 from mlvq_samples import split_file
@@ -89,7 +90,7 @@ def test03_hc_matches_file_and_entropy(tmp_path):
     mf.write_mlvq(path, m)
     secs = {x["name"]: x for x in split_file(path.read_bytes())[1]["sections"]}
     assert secs["texels.index"]["mode"] == "huffman" and secs["texels.index"]["bytes"] == 1 + s["hc"]
-    assert mf.describe(path)["sizes"] == rep
+    assert summary.describe(path)["sizes"] == rep
 
 
 def test04_stored_takes_differences_where_smaller(tmp_path):
@@ -112,8 +113,8 @@ def test04_stored_takes_differences_where_smaller(tmp_path):
     secs = {x["name"]: x for x in split_file(path.read_bytes())[1]["sections"]}
     assert secs["texels.index"]["mode"] == "delta-huffman" and secs["texels.index"]["bytes"] == 1 + s["stored"]
     np.testing.assert_array_equal(mf.read_mlvq(path).texel_index, m.texel_index)
-    rep = mf.describe(path)["sizes"]
+    rep = summary.describe(path)["sizes"]
     assert rep["streams"]["texels.index"] == s and rep["stored_bytes"] < rep["hc_bytes"]
     # the paper's modes only: the file holds the HC stream
     mf.write_mlvq(path, m, delta=False)
-    assert mf.describe(path)["sizes"]["stored_bytes"] == rep["hc_bytes"]
+    assert summary.describe(path)["sizes"]["stored_bytes"] == rep["hc_bytes"]

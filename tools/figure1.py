@@ -46,7 +46,7 @@ def texels_of(path) -> int:
 
     p = os.fspath(path)
     if p.endswith(".mlvq"):
-        from compressor.mlvq_format import describe
+        from compressor.mlvq_summary import describe
 
         h, w = describe(p)["texels"]
     else:
