@@ -220,3 +220,30 @@ def test_stage_names_are_stable_across_instances():
     assert a == b and "0x" not in a and "32 texels" in a
     assert P._stage_name(demo.TiledRender(64)) != a
     assert P._stage_name(P.Stages().render).endswith("pipeline.render_image")
+
+
+def test10_tables_of_several_runs_merge_into_one(run, tmp_path):
+    """tools/merge_tables.py: two runs' table1.json (here the same run, the second renamed) give one table
+    whose rows are each run's own, best scheme, stored column and all (the JSON's string scheme keys
+    are read back as numbers, or the stored column would be lost)."""
+    import importlib.util
+
+    from pathlib import Path
+
+    _, _, _, tmp, _ = run
+    spec = importlib.util.spec_from_file_location("merge_tables", Path(P.__file__).parents[2] / "tools" / "merge_tables.py")
+    merge = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(merge)
+    doc = json.loads((tmp / "results" / "table1.json").read_text())
+    second = json.loads(json.dumps(doc))
+    second["results"][0]["material"] = "again"
+    (tmp_path / "b.json").write_text(json.dumps(second))
+    assert merge.main([str(tmp_path / "out"), str(tmp / "results" / "table1.json"), str(tmp_path / "b.json")]) == 0
+    rows = T.read_csv(tmp_path / "out" / "table1.csv")
+    assert [r["material"] for r in rows] == ["analytic", "again", "Avg"]
+    mine = T.read_csv(tmp / "results" / "table1.csv")[0]
+    assert mine.get("ours_stored") is not None  # the column a string-keyed read loses
+    for r in rows[:2]:
+        assert {k: v for k, v in r.items() if k != "material"} == {k: v for k, v in mine.items() if k != "material"}
+    with pytest.raises(SystemExit, match="not a table1.json"):
+        merge.main([str(tmp_path / "x"), str(tmp_path / "missing.json")])
