@@ -224,8 +224,8 @@ def test_stage_names_are_stable_across_instances():
 
 def test10_tables_of_several_runs_merge_into_one(run, tmp_path):
     """tools/merge_tables.py: two runs' table1.json (here the same run, the second renamed) give one table
-    whose rows are each run's own, best scheme, stored column and all (the JSON's string scheme keys
-    are read back as numbers, or the stored column would be lost)."""
+    whose rows are each run's own, best scheme, stored column and all (the JSON's scheme keys are
+    strings; the stored column once looked them up as numbers and was lost)."""
     import importlib.util
 
     from pathlib import Path

@@ -25,8 +25,6 @@ def main(argv=None) -> int:
     for p in a.tables:
         try:
             d = json.loads(p.read_text())
-            for r in d["results"]:  # JSON made the scheme numbers strings; the table's lookups use ints
-                r["schemes"] = {int(k): v for k, v in (r.get("schemes") or {}).items()}
             results += d["results"]
         except (OSError, ValueError, KeyError) as e:
             raise SystemExit(f"{p}: not a table1.json of mlvq evaluate ({type(e).__name__}: {e})")
