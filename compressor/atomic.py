@@ -36,6 +36,17 @@ def temp_prefix(target) -> str:
     return f".{os.path.basename(os.fspath(target))}.{_host()}-{os.getpid()}."
 
 
+def make_temp(folder, target, suffix: str = ".part", directory: bool = False) -> str:
+    """A new temporary file (or folder) in ``folder`` for writing ``target``, named by :func:`temp_prefix`;
+    first :func:`sweep` what a killed writer of the same target left there.  The caller removes it."""
+    sweep(folder, target)
+    if directory:
+        return tempfile.mkdtemp(prefix=temp_prefix(target), suffix=suffix, dir=folder)
+    fd, tmp = tempfile.mkstemp(prefix=temp_prefix(target), suffix=suffix, dir=folder)
+    os.close(fd)
+    return tmp
+
+
 def terminate_as_interrupt(signum, frame):
     """SIGTERM handler: unwind like Ctrl-C, so ``finally`` blocks run and atomic writers delete their files."""
     raise KeyboardInterrupt
@@ -57,12 +68,13 @@ def stale(folder, target=None) -> list[Path]:
     folder = Path(folder)
     if not folder.is_dir():
         return []
-    pattern = "." + (glob.escape(os.path.basename(os.fspath(target))) + "." if target is not None else "") + "*.part*"
+    name = None if target is None else os.path.basename(os.fspath(target))
+    pattern = "." + (glob.escape(name) + "." if name is not None else "") + "*.part*"
     out = []
     for p in folder.glob(pattern):
         m = _PART.match(p.name)
         if m and m["host"] == _host() and int(m["pid"]) != os.getpid() and not _alive(int(m["pid"])):
-            if target is None or m["target"] == os.path.basename(os.fspath(target)):
+            if name is None or m["target"] == name:
                 out.append(p)
     return sorted(out)
 
@@ -118,9 +130,7 @@ def atomic_path(target, suffix: str | None = None):
     os.makedirs(folder, exist_ok=True)
     if suffix is None:
         suffix = os.path.splitext(target)[1]
-    sweep(folder, target)  # what a killed writer of this target left
-    fd, tmp = tempfile.mkstemp(prefix=temp_prefix(target), suffix=".part" + suffix, dir=folder)
-    os.close(fd)
+    tmp = make_temp(folder, target, ".part" + suffix)
     # mkstemp creates 0600; give the output the mode a plain open() would (0666 minus the umask).
     os.chmod(tmp, 0o666 & ~_umask())
     try:

@@ -31,7 +31,7 @@ from scipy.spatial import Delaunay, QhullError
 from tqdm import tqdm
 
 from . import parameterization as param
-from .atomic import sweep, temp_prefix
+from .atomic import make_temp
 from .container import BTF, BTFWriter, release_pages, save_btf
 from .errors import BTFFormatError
 
@@ -295,7 +295,6 @@ def resample_file(src, out_path, *, dtype: str = "float16", progress: bool = Tru
     """
     import contextlib
     import os
-    import tempfile
 
     from .readers import detect, fmf, read_btf
 
@@ -319,10 +318,7 @@ def resample_file(src, out_path, *, dtype: str = "float16", progress: bool = Tru
         if tmp is None:
             folder = os.path.dirname(os.path.abspath(out_path))
             os.makedirs(folder, exist_ok=True)
-            measured_name = os.path.basename(os.fspath(out_path)) + ".measured"
-            sweep(folder, measured_name)  # what a killed run of this output left
-            fd, tmp = tempfile.mkstemp(prefix=temp_prefix(measured_name), suffix=".part.btfc", dir=folder)
-            os.close(fd)
+            tmp = make_temp(folder, os.path.basename(os.fspath(out_path)) + ".measured", ".part.btfc")
             stack.callback(lambda: os.path.exists(tmp) and os.unlink(tmp))
         # float32 keeps the decoded values exactly as read; the file is memory-mapped, not loaded.
         measured = read_btf(src, tmp, dtype="float32", progress=progress)

@@ -26,12 +26,11 @@ from __future__ import annotations
 
 import os
 import shutil
-import tempfile
 
 import numpy as np
 
 from .. import parameterization as param
-from ..atomic import sweep, temp_prefix
+from ..atomic import make_temp
 from ..colour import linear_to_srgb8
 from ..errors import ConfigError
 from .materials import get_material
@@ -178,8 +177,7 @@ def _into_folder(path, fill) -> str:
     path = os.path.abspath(os.fspath(path))
     parent = os.path.dirname(path)
     os.makedirs(parent, exist_ok=True)
-    sweep(parent, path)  # what a killed writer of this folder left
-    tmp = tempfile.mkdtemp(prefix=temp_prefix(path), suffix=".part", dir=parent)
+    tmp = make_temp(parent, path, directory=True)
     try:
         fill(tmp)
         old = None
