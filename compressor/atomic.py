@@ -11,10 +11,15 @@ those whose process is gone: every atomic write first sweeps what a killed
 writer of the same target left, and ``mlvq evaluate`` sweeps its cache and
 output folders when it starts.  A live writer's file is never touched, even
 one of another process writing into the same folder.
+
+A disk that fills during a write raises :class:`DiskFullError`, which names the
+target (numpy and PIL report ENOSPC without a file name); ``mlvq`` prints it as
+one line and exits with status 2.
 """
 from __future__ import annotations
 
 import contextlib
+import errno
 import glob
 import os
 import re
@@ -22,6 +27,19 @@ import shutil
 import socket
 import tempfile
 from pathlib import Path
+
+#: errno values that mean the disk (or the user's quota) is full.
+_FULL = (errno.ENOSPC, errno.EDQUOT)
+
+
+class DiskFullError(OSError):
+    """The disk filled while writing ``filename``; its temporary was removed and nothing was renamed."""
+
+    def __init__(self, target: str):
+        super().__init__(errno.ENOSPC, "no space left on device; nothing was written under this name "
+                         "(free some space and run the command again: an evaluation resumes from its cache)",
+                         target)
+
 
 #: A temporary name made by :func:`temp_prefix` and ``mkstemp``/``mkdtemp`` with a ``.part`` suffix.
 _PART = re.compile(r"^\.(?P<target>.+)\.(?P<host>[A-Za-z0-9_-]+)-(?P<pid>\d+)\.[A-Za-z0-9_]+\.part")
@@ -136,9 +154,12 @@ def atomic_path(target, suffix: str | None = None):
     try:
         yield tmp
         os.replace(tmp, target)
-    except BaseException:
+    except BaseException as e:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
+        if isinstance(e, OSError) and e.errno in _FULL and not isinstance(e, DiskFullError):
+            # numpy, PIL and Mitsuba report a full disk without the file's name: name the target
+            raise DiskFullError(target) from e
         raise
 
 

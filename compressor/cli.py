@@ -21,7 +21,7 @@ import signal
 import sys
 import threading
 
-from .atomic import terminate_as_interrupt
+from .atomic import DiskFullError, terminate_as_interrupt
 from .errors import BTFFormatError, ConfigError
 
 COMMANDS = ("synth", "resample", "info", "compress", "decode", "render", "evaluate", "demo")
@@ -51,7 +51,8 @@ def main(argv=None) -> int:
     previous = signal.signal(signal.SIGTERM, terminate_as_interrupt) if main_thread else None
     try:
         rc = args.func(args)
-    except (BTFFormatError, ConfigError, FileNotFoundError, IsADirectoryError, PermissionError) as e:
+    except (BTFFormatError, ConfigError, FileNotFoundError, IsADirectoryError, PermissionError,
+            DiskFullError) as e:
         msg = str(e)
         if isinstance(e, OSError) and e.filename is not None:
             msg = f"{e.filename}: {e.strerror}"

@@ -154,3 +154,42 @@ def test05_the_evaluation_sweeps_its_folders_and_says_so(tmp_path, capsys):
     P._sweep_killed_runs(P.EvalConfig(cache_dir=cache_dir), tmp_path / "out")
     assert not _parts(target.parent, "m.btfc")
     assert f"removed 1 temporary file(s) of killed runs (0.00 GB) from {cache_dir}" in capsys.readouterr().err
+
+
+def test06_a_full_disk_names_the_target_and_leaves_nothing(tmp_path, capsys, monkeypatch):
+    # /dev/full is the kernel's own full disk: every write to it fails with a real ENOSPC, as a full
+    # partition does; the write below goes there, as numpy's save of a cache entry did on a full disk
+    if not os.path.exists("/dev/full"):
+        import pytest
+        pytest.skip("no /dev/full on this system")
+    target = tmp_path / "render.npy"
+    try:
+        with atomic.atomic_path(target) as tmp:
+            Path(tmp).write_bytes(b"y" * 10)
+            with open("/dev/full", "wb", buffering=0) as f:
+                f.write(b"x" * 4096)
+    except atomic.DiskFullError as e:
+        assert e.filename == os.fspath(target)
+        assert "no space left" in str(e)
+        assert isinstance(e.__cause__, OSError) and e.__cause__.errno == 28
+    else:
+        raise AssertionError("a write to /dev/full did not fail")
+    assert list(tmp_path.iterdir()) == []  # neither the target nor the temporary
+
+    # the command line turns it into one line naming the file, exit status 2, no traceback: main runs
+    # a command whose atomic write meets the same real ENOSPC
+    from compressor import cli
+
+    def fills_the_disk(args):
+        with atomic.atomic_open(tmp_path / "table1.json") as f, open("/dev/full", "wb", buffering=0) as g:
+            f.write(b"{}")
+            g.write(b"x")
+
+    args = cli.build_parser().parse_args(["info", "x.mlvq"])
+    args.func = fills_the_disk
+    monkeypatch.setattr(cli, "build_parser", lambda: type("Parser", (), {"parse_args": lambda self, a: args})())
+    assert cli.main([]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"mlvq: error: {tmp_path / 'table1.json'}: no space left on device")
+    assert "Traceback" not in err
+    assert list(tmp_path.iterdir()) == []
