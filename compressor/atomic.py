@@ -33,12 +33,13 @@ _FULL = (errno.ENOSPC, errno.EDQUOT)
 
 
 class DiskFullError(OSError):
-    """The disk filled while writing ``filename``; its temporary was removed and nothing was renamed."""
+    """The disk (or the quota) filled while writing ``filename``; its temporary was removed and nothing
+    was renamed.  ``errno`` is the one the write met: ENOSPC or EDQUOT."""
 
-    def __init__(self, target: str):
-        super().__init__(errno.ENOSPC, "no space left on device; nothing was written under this name "
-                         "(free some space and run the command again: an evaluation resumes from its cache)",
-                         target)
+    def __init__(self, target: str, err: int = errno.ENOSPC):
+        what = "no space left on device" if err == errno.ENOSPC else "disk quota exceeded"
+        super().__init__(err, f"{what}; nothing was written under this name (free some space and run the "
+                         "command again: an evaluation resumes from its cache)", target)
 
 
 #: A temporary name made by :func:`temp_prefix` and ``mkstemp``/``mkdtemp`` with a ``.part`` suffix.
@@ -159,7 +160,7 @@ def atomic_path(target, suffix: str | None = None):
             os.unlink(tmp)
         if isinstance(e, OSError) and e.errno in _FULL and not isinstance(e, DiskFullError):
             # numpy, PIL and Mitsuba report a full disk without the file's name: name the target
-            raise DiskFullError(target) from e
+            raise DiskFullError(target, e.errno) from e
         raise
 
 

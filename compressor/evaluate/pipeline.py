@@ -771,8 +771,7 @@ def stored_columns(results: list[dict]) -> list:
     """The column group ``Ours``: the best scheme's file as stored, with the difference-coded streams (mode 2)."""
     vals = {}
     for res in results:
-        # int keys, as table.py reads them: a result read back from table1.json has them as strings
-        best = {int(k): v for k, v in (res.get("schemes") or {}).items()}.get(res.get("best_scheme"))
+        best = table.schemes_by_number(res).get(res.get("best_scheme"))
         if best and best.get("stored") is not None:
             vals[res["material"]] = {"stored": best["stored"]}
     return [table.ColumnGroup("Ours", [("stored", "stored", "ratio")], vals)] if vals else []

@@ -180,6 +180,12 @@ def read_paper_table(path=None) -> dict:
 
 
 # ----------------------------------------------------------------- our rows
+def schemes_by_number(result: dict) -> dict[int, dict]:
+    """A result's per-scheme records keyed by scheme number: ``int`` as the evaluation writes them,
+    strings once read back from ``table1.json``."""
+    return {int(k): v for k, v in (result.get("schemes") or {}).items()}
+
+
 def table_row(result: dict) -> dict:
     """One table row from one material's measurements.
 
@@ -197,7 +203,7 @@ def table_row(result: dict) -> dict:
         ``material``, ``best_scheme`` and every key of :data:`COLUMNS`
         (``None`` where a scheme was not run).
     """
-    sch = {int(k): v for k, v in result["schemes"].items()}
+    sch = schemes_by_number(result)
     row = {"material": result["material"]}
     times = [v["time_s"] for v in sch.values() if v.get("time_s") is not None]
     row["time_s"] = sum(times) / len(times) if times else None
@@ -344,7 +350,7 @@ def render_markdown(rows: list[dict], *, paper: dict | None = None, meta: dict |
                   "compress time per scheme [s] |",
                   "|---|" + "--:|" * (2 * len(SCHEMES) + 3)]
         for res in results:
-            sch = {int(k): v for k, v in res["schemes"].items()}
+            sch = schemes_by_number(res)
             ms = [f"{sch[k]['mssim']:.3f}" if k in sch and sch[k].get("mssim") is not None else "–"
                   for k in SCHEMES]
             de = [_de(sch[k].get("de_mean")) if k in sch else "–" for k in SCHEMES]
@@ -375,7 +381,7 @@ def render_markdown(rows: list[dict], *, paper: dict | None = None, meta: dict |
             parts += ["", "The first table shows the first quality; this one every file of the sweep (the points "
                       "of `rate_distortion.png`)."]
         tens = [(res["material"], k, v["tensor"]) for res in results
-                for k, v in sorted((int(k), v) for k, v in res["schemes"].items()) if v.get("tensor")]
+                for k, v in sorted(schemes_by_number(res).items()) if v.get("tensor")]
         if tens:
             parts += ["", "## Errors of the BTF tensor per scheme (no render)", "",
                       "| BTF | scheme | " + " | ".join(h for _, h in TENSOR_COLUMNS) + " |",
