@@ -3,7 +3,7 @@
 ``packaging/mitsuba_btf_llvm.pth`` goes into the environment's site-packages,
 where Python runs it at every interpreter start, before any user code: it
 points ``DRJIT_LIBLLVM_PATH`` at the ``karellen-llvm-core`` libLLVM
-(:mod:`compressor.llvm`) unless the variable is already set, so Dr.Jit never
+(:mod:`btfcore.llvm`) unless the variable is already set, so Dr.Jit never
 loads the system's LLVM 14/15, whatever the user imports first.
 
 It is a data file, installed under the environment's data prefix at the

@@ -12,7 +12,7 @@ sizes (:func:`compressor.baselines.run`), so all rows store about the same
 number of bytes.  Printed per row: bytes, ratio, encode and decode seconds, and
 those times as multiples of MLVQ's from this same run, with the BTF-level SSIM
 and relative RMSE.  MLVQ's decode is the numpy reference decoder of the whole
-tensor (:func:`compressor.codebooks.decode_texels`); the baselines' decode is
+tensor (:func:`btfcore.codebooks.decode_texels`); the baselines' decode is
 their streamed reconstruction into a ``.btfc``.  Without ``--input`` the
 material is the analytic tiles BTF (:mod:`compressor.baselines.analytic`).
 
@@ -32,17 +32,18 @@ import json
 
 import numpy as np
 
-import compressor  # noqa: F401  (Dr.Jit wiring, as every entry point)
+from btfcore.llvm import configure as _wire_llvm  # noqa: E402
+_wire_llvm()  # Dr.Jit's libLLVM before anything imports drjit
 from compressor.baselines import analytic, fmf, run
 from compressor.baselines.metrics import btf_errors, raw_bytes
-from compressor.container import BTF, open_btf
+from btfcore.container import BTF, open_btf
 
 
 def _mlvq(btf, scheme, quality, backend):
     try:
-        from compressor.codebooks import decode_texels
+        from btfcore.codebooks import decode_texels
         from compressor.vq import compress
-        from compressor.sizes import size_report
+        from btfcore.sizes import size_report
     except ImportError as e:
         print(f"MLVQ encoder not importable ({e}); baselines only")
         return None

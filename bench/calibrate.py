@@ -88,13 +88,14 @@ def main(argv=None) -> int:
     if not args.inputs:
         ap.error("--inputs or --from-json is required")
 
-    import compressor  # noqa: F401  (LLVM wiring before mitsuba)
+    from btfcore.llvm import configure as _wire_llvm  # noqa: E402
+    _wire_llvm()  # Dr.Jit's libLLVM before anything imports drjit
     from compressor import metrics
-    from compressor.container import open_btf
+    from btfcore.container import open_btf
     from compressor.evaluate import pipeline
     from compressor.evaluate.masks import stand_in_btf
-    from compressor.mlvq_format import read_mlvq, write_mlvq
-    from compressor.sizes import size_report
+    from btfcore.mlvq_format import read_mlvq, write_mlvq
+    from btfcore.sizes import size_report
     from compressor.vq import compress
 
     variants = [("default", {})]

@@ -24,8 +24,8 @@ import numpy as np
 
 
 def main(argv=None) -> int:
-    from compressor import colour
-    from compressor.container import open_btf
+    from btfcore import colour
+    from btfcore.container import open_btf
     from compressor.metrics import delta_e_map
     from compressor.vq.chroma import UNIT
 

@@ -34,7 +34,7 @@ import numpy as np
 
 from compressor.metrics import tensor_errors
 from compressor.vq import DEFAULT_QUALITY, compress
-from compressor.sizes import size_report
+from btfcore.sizes import size_report
 
 
 def load(args):
@@ -80,7 +80,7 @@ def run(data, hdr, **kw):
 
 def compare(data, files):
     """Sizes, errors and recorded encoder settings of ``.mlvq`` files compressed from ``data``."""
-    from compressor.mlvq_format import read_mlvq
+    from btfcore.mlvq_format import read_mlvq
 
     print("file                 C.R.4     HC       stored   SSIM mean  SSIM min  rel.RMS   preselect  encode s")
     for f in files:
@@ -173,7 +173,7 @@ def main(argv=None):
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
 
-        from compressor.atomic import atomic_path
+        from btfcore.atomic import atomic_path
 
         fig, ax = plt.subplots(figsize=(5, 3.4), dpi=100)
         for k, p in pts.items():

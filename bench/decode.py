@@ -19,7 +19,7 @@
 
 Run in ``llvm_ad_rgb`` and, where a CUDA device exists, ``cuda_ad_rgb``::
 
-    python bench/decode.py [--btf FILE.mlvq] [--n 1000000] [--spp 16] [--res 256] [--variants cuda_ad_rgb]
+    python bench/interpolate.py [--btf FILE.mlvq] [--n 1000000] [--spp 16] [--res 256] [--variants cuda_ad_rgb]
 
 Without ``--btf`` an in-memory MLVQ of a smooth analytic BTF (8 x 8 texels,
 exact codebooks, scheme 2, with its mip levels) is used.  A ``--btf`` file
@@ -36,7 +36,8 @@ import time
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
-import compressor  # noqa: E402,F401  (wires Dr.Jit's LLVM before drjit loads)
+from btfcore.llvm import configure as _wire_llvm  # noqa: E402
+_wire_llvm()  # Dr.Jit's libLLVM before anything imports drjit
 
 
 def _timed(fn, repeat):
@@ -58,23 +59,23 @@ def count_gathers(bsdf):
     import drjit as dr
     import mitsuba as mi
 
-    from mitsuba_btf import decode
+    from mitsuba_btf import interpolate
 
     calls = [0]
-    orig = decode.gather
+    orig = interpolate.gather
 
     def counting(table, index, active=True):
         calls[0] += 1
         return orig(table, index, active)
 
-    decode.gather = counting
+    interpolate.gather = counting
     try:
         si = dr.zeros(mi.SurfaceInteraction3f, 1)
         si.wi = mi.Vector3f(0, 0.5, 0.8)
         si.uv = mi.Point2f(0.3, 0.3)
         dr.eval(bsdf.eval(mi.BSDFContext(), si, mi.Vector3f(0.1, 0.2, 0.9)))
     finally:
-        decode.gather = orig
+        interpolate.gather = orig
     return calls[0]
 
 
@@ -203,9 +204,9 @@ def diffuse_scene_xml():
     """``scenes/bunny.xml`` with the btf material replaced by Mitsuba's diffuse."""
     import re
 
-    from mitsuba_btf import render
+    from mitsuba_btf import scene_render
 
-    text = open(os.path.join(render.SCENES, "bunny.xml"), encoding="utf-8").read()
+    text = open(os.path.join(scene_render.SCENES, "bunny.xml"), encoding="utf-8").read()
     return re.sub(r'<bsdf type="btf".*?</bsdf>', '<bsdf type="diffuse" id="material"/>', text, flags=re.S)
 
 
@@ -214,11 +215,11 @@ def bench_render(sources, spp, res, repeat):
     import drjit as dr
     import mitsuba as mi
 
-    from mitsuba_btf import render
+    from mitsuba_btf import scene_render
 
     params = dict(light="envmap", spp=str(spp), width=str(res), height=str(res))
-    mi.file_resolver().prepend(render.SCENES)
-    scenes = {name: render.load_scene("bunny", fn, light="envmap", spp=spp, resolution=(res, res),
+    mi.file_resolver().prepend(scene_render.SCENES)
+    scenes = {name: scene_render.load_scene("bunny", fn, light="envmap", spp=spp, resolution=(res, res),
                                       variant=mi.variant(), filter_type=ft)
               for name, (fn, ft) in sources.items()}
     scenes["diffuse"] = mi.load_string(diffuse_scene_xml(), **params)
@@ -233,8 +234,8 @@ def bench_render(sources, spp, res, repeat):
 
 def default_material():
     """The analytic 8 x 8 material as exact MLVQ codebooks with its mip levels (4 x 4, 2 x 2, 1 x 1)."""
-    from compressor import codebooks, mip
-    from compressor import parameterization as param
+    from btfcore import codebooks, mip
+    from btfcore import parameterization as param
     from mitsuba_btf import batch
 
     rgb = batch.analytic_rgb(8, 8, seed=0, exponent=12.0).reshape(8, 8, *param.GRID_SHAPE, 3)
@@ -252,11 +253,11 @@ def sources(btf):
     if btf is None:
         m, what = default_material()
     elif btf.endswith(".mlvq"):
-        from compressor import mlvq_format
+        from btfcore import mlvq_format
 
         m, what = mlvq_format.read_mlvq(btf), btf
     else:
-        from compressor import container
+        from btfcore import container
 
         b = container.open_btf(btf)
         return mitsuba_btf.memory_source(b), mitsuba_btf.memory_source(b, mipmap=True), btf + " (pyramid built at load)"
@@ -276,10 +277,10 @@ def main(argv=None):
 
     import mitsuba as mi
 
-    from mitsuba_btf import render
+    from mitsuba_btf import scene_render
 
     variants = args.variants.split(",") if args.variants else ["llvm_ad_rgb"]
-    if not args.variants and render.default_variant() == "cuda_ad_rgb":
+    if not args.variants and scene_render.default_variant() == "cuda_ad_rgb":
         variants.append("cuda_ad_rgb")
     print(f"threads: {os.cpu_count()} cores visible; n = {args.n:,} evaluations; render {args.res}x{args.res}, "
           f"{args.spp} spp")
@@ -321,8 +322,8 @@ def main(argv=None):
         print(f"  ratio nearest eval time / coherent-gather time : {t_eval['nearest'] / t_coh:6.2f}")
         print(f"  (eval times include tracing the Python BSDF: {t_trace * 1e3:.1f} ms for a 1-lane call)")
         dif = t_render["diffuse"]
-        print("  bunny render     : " + ", ".join(f"{k} {t:.2f} s" for k, t in t_render.items()))
-        print("  ratio to diffuse : " + ", ".join(f"{k} {t / dif:.2f}" for k, t in t_render.items() if k != "diffuse")
+        print("  bunny render     : " + ", ".join(f"{k} {t:.2f} s" for k, t in t_scene_render.items()))
+        print("  ratio to diffuse : " + ", ".join(f"{k} {t / dif:.2f}" for k, t in t_scene_render.items() if k != "diffuse")
               + f"; bilinear / nearest {t_render['bilinear'] / t_render['nearest']:.2f}"
               + (f", mip / nearest {t_render['mip'] / t_render['nearest']:.2f}" if "mip" in t_render else ""))
         for t, p, rb, rc in eff:

@@ -40,10 +40,15 @@ import sys, time, json
 tree, path, scheme, crop, quality, marks_file = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4]), float(sys.argv[5]), sys.argv[6]
 sys.path.insert(0, tree)
 import numpy as np
+import os
 import compressor
 assert compressor.__file__.startswith(tree), compressor.__file__
-from compressor.container import open_btf
-import os
+if os.path.isdir(os.path.join(tree, "btfcore")):
+    from btfcore.container import open_btf
+    from btfcore.sizes import size_report
+else:  # a tree from before the format core moved out of compressor
+    from compressor.container import open_btf
+    from compressor.sizes import size_report
 if os.path.isdir(os.path.join(tree, "compressor", "vq")):
     from compressor.vq import compress
 else:  # before the engine moved into compressor/vq
@@ -51,7 +56,6 @@ else:  # before the engine moved into compressor/vq
 assert compress.__module__.startswith("compressor"), compress.__module__
 import inspect
 assert inspect.getsourcefile(compress).startswith(tree), inspect.getsourcefile(compress)
-from compressor.sizes import size_report
 btf = open_btf(path)
 data = btf.data
 if crop:

@@ -5,7 +5,7 @@ Gathered as ``Float16`` arrays, every lookup becomes one branchy load per
 lane in LLVM (no vector gather of 16-bit lanes), and the first render of a
 scene took about 110 s to compile; :class:`mitsuba_btf.tables.HalfTable`
 gathers the 32-bit word that holds the half and widens it with integer
-arithmetic (:func:`mitsuba_btf.decode.half_to_float`).
+arithmetic (:func:`mitsuba_btf.interpolate.half_to_float`).
 
 Part 1 builds one kernel of ``--gathers`` random gathers (192: the 48 values
 of one bilinear lookup, four taps) from a 1 M-entry half table both ways and
@@ -37,11 +37,12 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 MICRO = r"""
 import sys, time
 import numpy as np
-import compressor  # wires Dr.Jit's LLVM
+from btfcore.llvm import configure as _wire_llvm  # noqa: E402
+_wire_llvm()  # Dr.Jit's libLLVM before anything imports drjit
 import drjit as dr
 import mitsuba as mi
 mi.set_variant("llvm_ad_rgb")
-from mitsuba_btf import decode, tables
+from mitsuba_btf import interpolate, tables
 mode, n = sys.argv[1], int(sys.argv[2])
 N = 1 << 20
 h = (np.random.default_rng(0).random(N, dtype=np.float32)).astype(np.float16)
@@ -52,15 +53,16 @@ t = time.perf_counter()
 acc = mi.Float(0.0)
 for k in range(n):
     i = (idx * (2 * k + 3) + k) % N
-    acc += decode.gather(tab, i, (i & 1) == 0) if mode == "words" else mi.Float(dr.gather(type(tab), tab, i, (i & 1) == 0))
+    acc += interpolate.gather(tab, i, (i & 1) == 0) if mode == "words" else mi.Float(dr.gather(type(tab), tab, i, (i & 1) == 0))
 dr.eval(acc)
 print(time.perf_counter() - t)
 """
 
 RENDER = r"""
 import sys, time
-import compressor
-from mitsuba_btf.render import render
+from btfcore.llvm import configure as _wire_llvm  # noqa: E402
+_wire_llvm()  # Dr.Jit's libLLVM before anything imports drjit
+from mitsuba_btf.scene_render import render
 for _ in range(2):
     t = time.perf_counter()
     render("bunny", sys.argv[1], light="envmap", spp=16, resolution=(384, 384), seed=0)
@@ -82,7 +84,7 @@ def _fresh(code, *args) -> list:
 
 def _analytic_btfc(folder) -> str:
     sys.path.insert(0, ROOT)
-    from compressor import container
+    from btfcore import container
     from mitsuba_btf import batch
 
     btf = batch.analytic_btf(8, 8, seed=3)

@@ -37,8 +37,9 @@ def main(argv=None) -> int:
 
     import numpy as np
 
-    from compressor import mlvq_format, mlvq_summary, vq
-    from compressor.container import open_btf
+    from btfcore import mlvq_format
+    from compressor import mlvq_summary, vq
+    from btfcore.container import open_btf
 
     btf = open_btf(args.input)
     n = args.crop

@@ -37,9 +37,9 @@ CACHE = os.path.join(ROOT, ".cache", "bench", "scaling")
 CHILD = r"""
 import sys, time, json, resource
 import numpy as np
-from compressor.container import open_btf
+from btfcore.container import open_btf
 from compressor.vq import compress
-from compressor.sizes import size_report
+from btfcore.sizes import size_report
 path, n, q, scheme = sys.argv[1], int(sys.argv[2]), float(sys.argv[3]), int(sys.argv[4])
 extra = json.loads(sys.argv[5])
 btf = open_btf(path)
@@ -58,8 +58,8 @@ print(json.dumps({"texels": n * n, "seconds": dt, "cr4": rep["cr4"], "hc": rep["
 def from_file(path: str, n: int) -> dict:
     """A row of the table from a finished ``.mlvq`` of ``n x n`` texels (its sizes and its metadata)."""
     sys.path.insert(0, ROOT)
-    from compressor.mlvq_format import read_mlvq
-    from compressor.sizes import size_report
+    from btfcore.mlvq_format import read_mlvq
+    from btfcore.sizes import size_report
 
     m = read_mlvq(path)
     if m.height != n or m.width != n:

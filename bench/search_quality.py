@@ -37,9 +37,9 @@ CACHE = os.path.join(ROOT, ".cache", "bench", "search_quality")
 CHILD = r"""
 import sys, time, json
 import numpy as np
-from compressor.container import open_btf
+from btfcore.container import open_btf
 from compressor.vq import compress
-from compressor.sizes import size_report
+from btfcore.sizes import size_report
 from compressor.metrics import tensor_errors
 path, n, q, scheme, preselect, audit = sys.argv[1], int(sys.argv[2]), float(sys.argv[3]), int(sys.argv[4]), int(sys.argv[5]), int(sys.argv[6])
 extra = json.loads(sys.argv[7])

@@ -39,12 +39,13 @@ import time
 
 import numpy as np
 
-import compressor  # noqa: F401  (wires Dr.Jit's libLLVM)
-from compressor.container import open_btf
-from compressor.parameterization import direction_set, spherical_to_local, ubo_to_local
+from btfcore.llvm import configure as _wire_llvm  # noqa: E402
+_wire_llvm()  # Dr.Jit's libLLVM before anything imports drjit
+from btfcore.container import open_btf
+from btfcore.parameterization import direction_set, spherical_to_local, ubo_to_local
 from compressor.synth.contact import SHEET_LIGHTS, SHEET_VIEWS, contact_sheet
 from compressor.synth.materials import MATERIALS
-from compressor.synth.render import VISIBILITY, render_to_file
+from compressor.synth.capture import VISIBILITY, render_to_file
 
 
 def sheet_directions(angles) -> np.ndarray:
@@ -67,7 +68,12 @@ sys.path.insert(0, tree)
 import numpy as np
 import compressor
 assert compressor.__file__.startswith(tree), (compressor.__file__, tree)  # not the installed checkout
-from compressor.synth.render import render_to_file
+if os.path.isdir(os.path.join(tree, "btfcore")):
+    from btfcore.llvm import configure
+    configure()
+    from compressor.synth.capture import render_to_file
+else:  # a tree from before the format core moved out (importing compressor wired Dr.Jit's libLLVM)
+    from compressor.synth.render import render_to_file
 a = json.loads(sys.argv[1])
 d = None if a["dirs"] is None else np.array(a["dirs"])
 kw = dict(views=d, lights=d, progress=False, bounces=a["bounces"])
@@ -116,7 +122,7 @@ def folder_vs(folder, btfc) -> str:
     """
     import subprocess
 
-    from compressor.colour import linear_to_srgb8
+    from btfcore.colour import linear_to_srgb8
     from compressor.readers.ubo2003 import read_folder
 
     ref = open_btf(btfc)

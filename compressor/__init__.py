@@ -1,10 +1,8 @@
 """mitsuba-btf compressor: measured BTF -> resampled tensor -> MLVQ codebooks -> .mlvq.
 
-Importing the package wires Dr.Jit's LLVM backend (see :mod:`compressor.llvm`);
-nothing here imports OpenCL or Mitsuba, so the file readers stay light.
+The offline side of the project.  What it shares with the plugin (the
+parameterization, the colour model, the codebook structure, the file formats)
+lives in :mod:`btfcore`; importing this package imports nothing else, and
+nothing here imports OpenCL or Mitsuba until a stage that needs it runs.
 """
-from . import llvm as _llvm
-
-_llvm.configure()
-
 __version__ = "0.1.0"

@@ -6,8 +6,8 @@ Each subcommand lives in its own module under :mod:`compressor.commands`
 imported when present, so heavy imports (OpenCL, Mitsuba) stay out of the
 commands that do not need them.
 
-Bad input never produces a traceback: :class:`~compressor.errors.BTFFormatError`
-and :class:`~compressor.errors.ConfigError` print ``mlvq: error: <message>``
+Bad input never produces a traceback: :class:`~btfcore.errors.BTFFormatError`
+and :class:`~btfcore.errors.ConfigError` print ``mlvq: error: <message>``
 and exit with status 2; Ctrl-C exits with 130 after the command's own cleanup,
 and so does SIGTERM (``kill``, a batch system's stop), which every command
 turns into the same interrupt, so atomic writers delete their temporary files.
@@ -21,8 +21,8 @@ import signal
 import sys
 import threading
 
-from .atomic import DiskFullError, terminate_as_interrupt
-from .errors import BTFFormatError, ConfigError
+from btfcore.atomic import DiskFullError, terminate_as_interrupt
+from btfcore.errors import BTFFormatError, ConfigError
 
 COMMANDS = ("synth", "resample", "info", "compress", "decode", "render", "evaluate", "demo")
 

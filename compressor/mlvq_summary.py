@@ -1,16 +1,16 @@
 """What ``mlvq info FILE.mlvq`` reports: the file's codebooks, sections and size accounting.
 
-Kept apart from :mod:`compressor.mlvq_format` (which reads and writes the
+Kept apart from :mod:`btfcore.mlvq_format` (which reads and writes the
 file) because it joins the format with the size accounting of
-:mod:`compressor.sizes`, which itself reads the format's stream table: here
+:mod:`btfcore.sizes`, which itself reads the format's stream table: here
 both are imported one way, and the format imports neither.
 """
 from __future__ import annotations
 
 import os
 
-from .mlvq_format import INDEX, MIP_VERSION, VERSION, codebook_names, read_header, read_mlvq
-from .sizes import size_report
+from btfcore.mlvq_format import INDEX, MIP_VERSION, VERSION, codebook_names, read_header, read_mlvq
+from btfcore.sizes import size_report
 
 
 def describe(path) -> dict:
@@ -22,7 +22,7 @@ def describe(path) -> dict:
         ``file``, ``file_bytes``, ``scheme``, ``hdr``, ``colour_model``,
         ``texels`` (``[H, W]``), ``quality`` (from the metadata, or ``None``),
         ``codebooks`` (entries per codebook), ``sections`` (bytes per section,
-        with each index stream's mode), ``sizes`` (:func:`compressor.sizes.size_report`
+        with each index stream's mode), ``sizes`` (:func:`btfcore.sizes.size_report`
         with the file's actual index-stream bytes as "stored"), ``ratio_file``
         (raw size over file size) and ``metadata``.
     """

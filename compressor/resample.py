@@ -10,7 +10,7 @@ Method (docs/data.md has the derivation and the measured error):
   interpolation in ``sin theta`` (the orthographic disk): 1.4 % against 3.2 %
   relative RMS on ``cos theta_l`` alone (docs/data.md).
 * A grid sample's view and light directions
-  (:func:`compressor.parameterization.grid_directions`) get barycentric
+  (:func:`btfcore.parameterization.grid_directions`) get barycentric
   weights in their triangles: 3 views x 3 lights = 9 measured values per grid
   value, weight ``w_view * w_light``.  A function linear in the disk
   coordinates of view and light (a bilinear function of the two) is
@@ -21,7 +21,7 @@ Method (docs/data.md has the derivation and the measured error):
   interpolated linearly along that edge.
 * The weights form one sparse matrix ``13552 x (n_views * n_lights)``,
   computed once; it is applied per block of texels, streaming into a
-  :class:`~compressor.container.BTFWriter` with a tqdm bar.
+  :class:`~btfcore.container.BTFWriter` with a tqdm bar.
 """
 from __future__ import annotations
 
@@ -30,10 +30,10 @@ import scipy.sparse as sp
 from scipy.spatial import Delaunay, QhullError
 from tqdm import tqdm
 
-from . import parameterization as param
-from .atomic import make_temp
-from .container import BTF, BTFWriter, release_pages, save_btf
-from .errors import BTFFormatError
+from btfcore import parameterization as param
+from btfcore.atomic import make_temp
+from btfcore.container import BTF, BTFWriter, release_pages, save_btf
+from btfcore.errors import BTFFormatError
 
 METHOD = "barycentric-equidistant-disk-3x3"
 #: Barycentric coordinates below this are treated as on the triangle (float round-off).

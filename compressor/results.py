@@ -101,7 +101,7 @@ def record(name: str, figures: dict, *, command=None, folder=None, started: dict
     """
     import re
 
-    from .atomic import atomic_path
+    from btfcore.atomic import atomic_path
 
     if not re.fullmatch(r"[A-Za-z0-9_.-]+", name):
         raise ValueError(f"result name {name!r}: use letters, digits, '-', '_' and '.'")

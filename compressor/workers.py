@@ -22,7 +22,7 @@ def _init_worker() -> None:
     # worker's atomic writes delete their temporary files instead of leaving them behind.
     import signal
 
-    from .atomic import terminate_as_interrupt
+    from btfcore.atomic import terminate_as_interrupt
 
     signal.signal(signal.SIGTERM, terminate_as_interrupt)
 

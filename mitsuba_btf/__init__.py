@@ -3,18 +3,21 @@
 ``import mitsuba_btf`` registers the plugin ``btf`` for the current Mitsuba
 variant and, through a variant callback, for every variant set later
 (Mitsuba's plugin registry is per variant).  See :mod:`mitsuba_btf.bsdf` for
-the parameters, and :mod:`mitsuba_btf.render` to render the bundled scenes.
+the parameters, and :mod:`mitsuba_btf.scene_render` to render the bundled scenes.
 :func:`prepare` hands a scene's pixel footprint to its ``btf`` BSDFs (needed
 for mip levels only).
 """
 from __future__ import annotations
 
-import compressor  # noqa: F401  (wires Dr.Jit's LLVM backend before drjit is imported)
+from btfcore import llvm as _llvm
 
-import mitsuba as mi
+_llvm.configure()  # Dr.Jit's libLLVM, before mitsuba imports drjit (a no-op after the .pth hook)
 
-from . import bsdf as _bsdf
-from .bsdf import bsdf_class, memory_source, prepare, register
+
+import mitsuba as mi  # noqa: E402
+
+from . import bsdf as _bsdf  # noqa: E402
+from .bsdf import bsdf_class, memory_source, prepare, register  # noqa: E402
 
 __all__ = ["register", "bsdf_class", "memory_source", "prepare"]
 

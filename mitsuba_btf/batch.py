@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from compressor import container
-from compressor import parameterization as param
+from btfcore import container
+from btfcore import parameterization as param
 
 
 def _is_scalar():
@@ -117,6 +117,6 @@ def analytic_rgb(height, width, seed=0, exponent=6.0):
 
 
 def analytic_btf(height, width, seed=0, exponent=6.0, hdr=False) -> container.BTF:
-    """:func:`analytic_rgb` as a resampled :class:`compressor.container.BTF`."""
+    """:func:`analytic_rgb` as a resampled :class:`btfcore.container.BTF`."""
     rgb = analytic_rgb(height, width, seed, exponent).reshape(height, width, *param.GRID_SHAPE, 3)
     return container.BTF(data=rgb, kind="resampled", hdr=hdr, metadata={"material": "analytic-phong"})

@@ -9,7 +9,7 @@ BTF (:monosp:`btf`)
 
  * - filename
    - |string|
-   - A ``.mlvq`` file (MLVQ codebooks, read by :func:`compressor.mlvq_format.read_mlvq`)
+   - A ``.mlvq`` file (MLVQ codebooks, read by :func:`btfcore.mlvq_format.read_mlvq`)
      or a resampled ``.btfc`` container (uncompressed tensor, for reference
      renders; decoded by the same interpolation code).  Required.
  * - to_uv
@@ -36,7 +36,7 @@ BTF (:monosp:`btf`)
      levels when it has them (``mlvq compress --mip``).  ``true`` on a
      resampled ``.btfc`` builds a pyramid at load (the compressor's box
      filter); ``false`` reads level 0 only.  The footprint needs the sensor:
-     :func:`mitsuba_btf.prepare` (called by :mod:`mitsuba_btf.render`).
+     :func:`mitsuba_btf.prepare` (called by :mod:`mitsuba_btf.scene_render`).
 
 The BSDF decodes the BTF ``B(x, view, light)`` of its file at the surface
 point.  ``view`` is ``si.wi`` and ``light`` is ``wo``, both in the local
@@ -50,7 +50,7 @@ shading frame (``z`` = normal, ``x`` = the texture's ``u`` direction).
   same on the two levels around ``log2`` of the footprint, blended.
 * Directions: linear interpolation over the 16 x 7 x 11 x 11
   ``(phi_v, theta_v, alpha, sin beta)`` grid of
-  :mod:`compressor.parameterization`: ``phi_v`` periodic, ``theta_v`` clamped
+  :mod:`btfcore.parameterization`: ``phi_v`` periodic, ``theta_v`` clamped
   to ``[0, 90]`` deg, ``alpha`` and ``sin beta`` clamped to their grids.
   Each of the 16 corners is decoded to RGB first (luminance and chroma
   recombined in the file's colour model), so the result is the multilinear
@@ -95,14 +95,14 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 
-from compressor.errors import BTFFormatError, ConfigError
+from btfcore.errors import BTFFormatError, ConfigError
 
-from . import decode, filtering, sampling, tables
+from . import interpolate, filtering, sampling, tables
 
 _DOC = __doc__
 
 #: In-memory sources (``filename = "memory:<key>"``), for tests and tools that
-#: hold an :class:`~compressor.codebooks.MLVQ` or a resampled BTF without a file.
+#: hold an :class:`~btfcore.codebooks.MLVQ` or a resampled BTF without a file.
 _MEMORY: dict = {}
 _KEYS = itertools.count()
 
@@ -148,11 +148,11 @@ def _define(base):
             host = _load_tables(filename, mipmap)
             uv = [[float(x) for x in row] for row in _uv_matrix(props)]  # Python floats: plain arithmetic
             scale = float(props.get("scale", 1.0))
-            t = decode.device_tables(host)
+            t = interpolate.device_tables(host)
             base.__init__(self, props)
             self.filename, self.host, self.kind, self.t = filename, host, host.kind, t
-            self.fetchers = decode.FETCHERS[self.kind]
-            if not decode.is_scalar() and not filename.startswith("memory:"):
+            self.fetchers = interpolate.FETCHERS[self.kind]
+            if not interpolate.is_scalar() and not filename.startswith("memory:"):
                 # The device arrays are copies: a 256 x 256 reference container is gigabytes.
                 self.host.release()
             self.uv, self.scale = uv, scale
@@ -193,7 +193,7 @@ def _define(base):
         def _eval(self, taps, axes, active):
             r = g = b = 0.0
             for texel, w in taps:
-                cr, cg, cb = decode.interpolate(self.fetchers[0], self.t, texel, axes, active & (w > 0.0))
+                cr, cg, cb = interpolate.interpolate(self.fetchers[0], self.t, texel, axes, active & (w > 0.0))
                 r, g, b = r + w * cr, g + w * cg, b + w * cb
             return mi.Color3f(r, g, b) * self.scale
 
@@ -208,7 +208,7 @@ def _define(base):
             wi = si.wi
             active = active & (wi.z > 0.0) & (wo.z > 0.0)
             taps = self._taps(si, active)
-            value = self._eval(taps, decode.grid_axes(wi, wo), active)
+            value = self._eval(taps, interpolate.grid_axes(wi, wo), active)
             return dr.select(active, value, mi.Color3f(0.0))
 
         def pdf(self, ctx, si, wo, active=True):
@@ -217,7 +217,7 @@ def _define(base):
             wi = si.wi
             active = active & (wi.z > 0.0) & (wo.z > 0.0)
             taps = self._taps(si, active)
-            axes = decode.grid_axes(wi, wo)
+            axes = interpolate.grid_axes(wi, wo)
             return sampling.pdf(self.fetchers, self.t, taps, wi, wo, axes, active)
 
         def eval_pdf(self, ctx, si, wo, active=True):
@@ -226,7 +226,7 @@ def _define(base):
             wi = si.wi
             active = active & (wi.z > 0.0) & (wo.z > 0.0)
             taps = self._taps(si, active)
-            axes = decode.grid_axes(wi, wo)
+            axes = interpolate.grid_axes(wi, wo)
             value = dr.select(active, self._eval(taps, axes, active), mi.Color3f(0.0))
             return value, sampling.pdf(self.fetchers, self.t, taps, wi, wo, axes, active)
 
@@ -238,11 +238,11 @@ def _define(base):
             active = active & (wi.z > 0.0)
             taps = self._taps(si, active)
             # The view corners depend on wi only; any light gives the same view axes.
-            view_axes = decode.grid_axes(wi, wi)
+            view_axes = interpolate.grid_axes(wi, wi)
             x, y, z = sampling.sample(self.fetchers, self.t, taps, wi, view_axes, sample1, sample2, active)
             wo = mi.Vector3f(x, y, z)
             active = active & (wo.z > 0.0)
-            axes = decode.grid_axes(wi, wo)
+            axes = interpolate.grid_axes(wi, wo)
             value = self._eval(taps, axes, active)
             pdf = sampling.pdf(self.fetchers, self.t, taps, wi, wo, axes, active)
             bs.wo = wo
@@ -294,7 +294,7 @@ def _construct(cls, props):
         return cls(props)
     except (BTFFormatError, ConfigError, OSError) as e:
         global LAST_ERROR
-        LAST_ERROR = e.with_traceback(None)  # re-raised unwrapped by mitsuba_btf.render; keeps no frames alive
+        LAST_ERROR = e.with_traceback(None)  # re-raised unwrapped by mitsuba_btf.scene_render; keeps no frames alive
         msg = f"{e.filename}: {e.strerror}" if isinstance(e, OSError) and e.filename else str(e)
         raise RuntimeError(f"btf: {msg}") from None
 
@@ -310,7 +310,7 @@ def memory_source(obj, mipmap=False) -> str:
 
     Parameters
     ----------
-    obj : compressor.codebooks.MLVQ or compressor.container.BTF
+    obj : btfcore.codebooks.MLVQ or btfcore.container.BTF
         MLVQ codebooks (with their ``mip`` levels, if any) or a resampled
         BTF; validated exactly like a file.
     mipmap : bool
@@ -326,7 +326,7 @@ def memory_source(obj, mipmap=False) -> str:
     >>> m = codebooks.build_exact(rgb, 4, 4, scheme=2)          # doctest: +SKIP
     >>> mi.load_dict({"type": "btf", "filename": memory_source(m)})  # doctest: +SKIP
     """
-    from compressor import codebooks, container
+    from btfcore import codebooks, container
 
     key = str(next(_KEYS))
     if isinstance(obj, codebooks.MLVQ):
@@ -346,7 +346,7 @@ def prepare(scene, sensor=0) -> int:
     sensor's pixel size: the differential rays of the sensor's central pixel
     give the angle between neighbouring pixels' rays (perspective, thin lens)
     and the offset of their origins (orthographic).  Only needed for files
-    with mip levels; :func:`mitsuba_btf.render.load_scene` calls it.
+    with mip levels; :func:`mitsuba_btf.scene_render.load_scene` calls it.
 
     Parameters
     ----------

@@ -14,7 +14,7 @@ Filters (Mitsuba's ``filter_type`` names, as for the ``bitmap`` texture)
   edge like ``nearest``: at a texel centre it equals ``nearest``, at a texel
   corner it is the mean of the four texels.
 
-Mip levels (:mod:`compressor.mip`)
+Mip levels (:mod:`btfcore.mip`)
 ----------------------------------
 With a pyramid, a continuous level of detail ``lod = log2(F)`` from the
 pixel's footprint ``F`` (in level-0 texels, one pixel step along the
@@ -22,7 +22,7 @@ footprint's longer axis) is clamped to
 ``[0, n - 1]`` and the two levels around it are filtered and blended
 linearly (trilinear filtering with ``bilinear``): up to 8 taps.  Taps of
 zero weight are masked, so a magnified lookup (``lod = 0``) reads level 0
-only.  Level ``k`` has its own size (:func:`compressor.mip.level_sizes`), so
+only.  Level ``k`` has its own size (:func:`btfcore.mip.level_sizes`), so
 the same ``(u, v)`` lands on the corresponding coarse texel.
 
 The footprint (:func:`footprint`): Mitsuba 3's integrators do not compute
@@ -41,14 +41,14 @@ from __future__ import annotations
 import drjit as dr
 import mitsuba as mi
 
-from . import decode
+from . import interpolate
 
 FILTERS = ("bilinear", "nearest")
 
 
 def _pick(lv, values, integer):
     """Per lane, ``values[lv]`` for an integer-valued level ``lv`` (a chain of selects; levels are few)."""
-    cast = (lambda x: x) if decode.is_scalar() else (mi.UInt32 if integer else mi.Float)
+    cast = (lambda x: x) if interpolate.is_scalar() else (mi.UInt32 if integer else mi.Float)
     out = cast(values[0])
     for k in range(1, len(values)):
         out = dr.select(lv >= k, cast(values[k]), out)
@@ -57,7 +57,7 @@ def _pick(lv, values, integer):
 
 def _index(offset, y, x, width):
     """Flat texel index ``offset + y * width + x`` (``x``, ``y``, ``width`` float, non-negative)."""
-    return offset + decode.to_uint(y) * decode.to_uint(width) + decode.to_uint(x)
+    return offset + interpolate.to_uint(y) * interpolate.to_uint(width) + interpolate.to_uint(x)
 
 
 def _level_taps(fu, fv, level, filter_type, weight, active):

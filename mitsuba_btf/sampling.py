@@ -16,7 +16,7 @@ with the view fixed the sampler needs no tables beyond the codebooks:
    luminance row interpolated linearly in ``alpha`` between the two neighbouring
    alpha samples (the level-1 vectors);
 4. map ``(alpha, u)`` to a direction with
-   :func:`compressor.parameterization.angles_to_view_light` (using the actual
+   :func:`btfcore.parameterization.angles_to_view_light` (using the actual
    view azimuth).
 
 The ``(alpha, u)`` map is equal-area, so the density over ``(alpha, u)`` is the
@@ -32,9 +32,9 @@ import math
 
 import drjit as dr
 
-from compressor import parameterization as param
+from btfcore import parameterization as param
 
-from . import decode
+from . import interpolate
 
 _ALPHA0 = -0.5 * math.pi
 
@@ -129,7 +129,7 @@ def _corner_density(fetchers, t, handle, alpha, u, active):
     """Density over ``(alpha, u)`` of one view corner."""
     _, _, alpha_masses, beta_row = fetchers
     g = pl_pdf(alpha_masses(t, handle, active), _ALPHA0, param.D_ALPHA, alpha)
-    a0, a1, fa = decode._clamped_axis((alpha - _ALPHA0) * (1.0 / param.D_ALPHA), param.N_ALPHA)
+    a0, a1, fa = interpolate._clamped_axis((alpha - _ALPHA0) * (1.0 / param.D_ALPHA), param.N_ALPHA)
     r0 = beta_row(t, handle, a0, active)
     r1 = beta_row(t, handle, a1, active)
     row = [x0 + fa * (x1 - x0) for x0, x1 in zip(r0, r1)]
@@ -170,7 +170,7 @@ def sample(fetchers, t, taps, wi, axes, sample1, sample2, active=True):
         acc = acc + q
     handle = (idx, s)
     alpha = pl_sample(alpha_masses(t, handle, active), _ALPHA0, param.D_ALPHA, sample2[0])
-    a0, a1, fa = decode._clamped_axis((alpha - _ALPHA0) * (1.0 / param.D_ALPHA), param.N_ALPHA)
+    a0, a1, fa = interpolate._clamped_axis((alpha - _ALPHA0) * (1.0 / param.D_ALPHA), param.N_ALPHA)
     r0 = beta_row(t, handle, a0, active)
     r1 = beta_row(t, handle, a1, active)
     row = [x0 + fa * (x1 - x0) for x0, x1 in zip(r0, r1)]

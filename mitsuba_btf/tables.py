@@ -1,19 +1,19 @@
 """Load a BTF file for the plugin and flatten it into one-dimensional lookup tables.
 
-Two sources, one interface (see :mod:`mitsuba_btf.decode`):
+Two sources, one interface (see :mod:`mitsuba_btf.interpolate`):
 
 * :class:`MLVQTables`: the codebooks of a ``.mlvq`` file (or an in-memory
-  :class:`compressor.codebooks.MLVQ`), one flat array per codebook field;
+  :class:`btfcore.codebooks.MLVQ`), one flat array per codebook field;
 * :class:`DenseTables`: an uncompressed resampled ``.btfc`` tensor, for
   reference renders through the same interpolation code.
 
 Both also carry the luminance sums the sampler needs (:mod:`mitsuba_btf.sampling`).
 Every field is validated here, once, at load time, so that no gather in the
-decoder can go out of bounds (:meth:`compressor.codebooks.MLVQ.validate`).
+decoder can go out of bounds (:meth:`btfcore.codebooks.MLVQ.validate`).
 
 Host tables are numpy arrays; :meth:`to_variant` turns them into ``mi.Float`` /
 ``mi.UInt32`` arrays of the current Mitsuba variant (JIT variants) or keeps the
-numpy arrays (scalar variants, where :func:`mitsuba_btf.decode.gather` indexes
+numpy arrays (scalar variants, where :func:`mitsuba_btf.interpolate.gather` indexes
 them one sample at a time).
 """
 from __future__ import annotations
@@ -22,9 +22,9 @@ import os
 
 import numpy as np
 
-from compressor import codebooks, colour, container, mip, mlvq_format
-from compressor import parameterization as param
-from compressor.errors import BTFFormatError
+from btfcore import codebooks, colour, container, mip, mlvq_format
+from btfcore import parameterization as param
+from btfcore.errors import BTFFormatError
 
 #: Grid name this plugin understands (files record it; anything else is refused).
 GRID_NAME = container.GRID_NAME
@@ -85,7 +85,7 @@ class HalfTable:
     kernel with the reference decoder's hundreds of gathers took about
     110 s to compile on these machines (the same kernel gathering 32-bit
     words: seconds; ``bench/kernel_compile.py``).
-    :func:`mitsuba_btf.decode.gather` reads the word and widens the half with
+    :func:`mitsuba_btf.interpolate.gather` reads the word and widens the half with
     integer arithmetic, exactly (finite values; the loaders refuse others).
     """
 
@@ -99,7 +99,7 @@ class HalfTable:
 
 
 class MLVQTables(_Tables):
-    """Flat tables of an :class:`~compressor.codebooks.MLVQ`.
+    """Flat tables of an :class:`~btfcore.codebooks.MLVQ`.
 
     Keys: ``tex_idx``, ``tex_scale``, ``U{lv}_idx``/``U{lv}_scale`` (levels above
     the scheme), ``M_lum``, ``M_chr``, ``P{lv}_idx``/``P{lv}_scale`` (luminance
@@ -179,7 +179,7 @@ class DenseTables(_Tables):
             if not np.all(np.isfinite(np.asarray(btf.data[y], dtype=np.float32))):
                 raise BTFFormatError(path, "data", "finite values", f"NaN or Inf in texel row {y}")
         # Level 0 row by row (no float32 copy of a float16 file), then the pyramid's levels if asked for
-        # (compressor.mip: the same box filter the compressor's mip levels come from).
+        # (btfcore.mip: the same box filter the compressor's mip levels come from).
         sources = [(H, W, btf.data)]
         if mipmap:
             for level in mip.pyramid(btf.data):
@@ -234,7 +234,7 @@ def load(filename, mipmap=None) -> _Tables:
     if not os.path.exists(path):
         raise FileNotFoundError(2, "No such file or directory", path)
     if ext == ".mlvq":
-        from compressor import mlvq_format  # the format engineer's reader (no OpenCL)
+        from btfcore import mlvq_format# the format engineer's reader (no OpenCL)
 
         return MLVQTables(mlvq_format.read_mlvq(path), path, mipmap=mipmap is not False)
     if ext == ".btfc":

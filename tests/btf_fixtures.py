@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from compressor import parameterization as param
+from btfcore import parameterization as param
 
 
 def lobes():

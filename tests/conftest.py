@@ -1,7 +1,7 @@
 """Shared fixtures: every OpenCL test runs on every device, every plugin test on every variant.
 
 * ``cl_ctx`` (PyOpenCL's habit): one ``(context, queue)`` per available OpenCL
-  device; ``MLVQ_OPENCL_DEVICE`` narrows the set (see :mod:`compressor.opencl`).
+  device; ``MLVQ_OPENCL_DEVICE`` narrows the set (see :mod:`compressor.opencl_device`).
 * ``variant``: ``scalar_rgb`` and ``llvm_ad_rgb``, plus ``cuda_ad_rgb`` where a
   CUDA device exists; ``MLVQ_TEST_VARIANTS`` (comma-separated) narrows it.
   Dr.Jit's state is flushed between tests.
@@ -12,14 +12,15 @@ import os
 
 import pytest
 
-import compressor  # noqa: F401  (wires Dr.Jit's LLVM backend before drjit is imported)
+from btfcore.llvm import configure as _wire_llvm  # noqa: E402
+_wire_llvm()  # Dr.Jit's libLLVM before anything imports drjit
 
 
 def _cl_devices():
-    from compressor import opencl
+    from compressor import opencl_device
 
     try:
-        return opencl.select_devices() if os.environ.get(opencl.ENV_VAR) else [d for _, d in opencl.list_devices()]
+        return opencl_device.select_devices() if os.environ.get(opencl_device.ENV_VAR) else [d for _, d in opencl_device.list_devices()]
     except Exception:
         return []
 

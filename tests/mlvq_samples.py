@@ -13,8 +13,8 @@ import zlib
 
 import numpy as np
 
-from compressor import colour
-from compressor.codebooks import DIMS, MLVQ, Level
+from btfcore import colour
+from btfcore.codebooks import DIMS, MLVQ, Level
 
 
 def _rows(rng, n, dim, zeros=0.1):
@@ -75,14 +75,14 @@ def random_mlvq(seed: int, scheme: int, hdr: bool, height: int = 3, width: int =
 
 
 def extreme_mlvq(scheme: int, hdr: bool, height: int = 2, width: int = 2) -> MLVQ:
-    """Codebooks at the edge of every value bound (:func:`compressor.mlvq_format.check_bounds`).
+    """Codebooks at the edge of every value bound (:func:`btfcore.mlvq_format.check_bounds`).
 
     Texel scales 2**40, every entry scale and level-1 value 1, chroma points at
     the four corners of the colour model's box; texel ``t`` uses corner ``t % 4``
     and every chain has one entry per corner, so each texel decodes to one
     colour, ``y = 2**40``, at every grid sample.
     """
-    from compressor.mlvq_format import TEXEL_SCALE_MAX
+    from btfcore.mlvq_format import TEXEL_SCALE_MAX
 
     model = colour.default_model(hdr)
     (a0, a1), (b0, b1) = colour.chroma_range(model)

@@ -14,14 +14,14 @@ import textwrap
 import time
 from pathlib import Path
 
-from compressor import atomic
+from btfcore import atomic
 
 ROOT = Path(__file__).resolve().parents[1]
 
 # A writer that opens an atomic write of argv[1], says so on stdout, and waits to be killed.
 WRITER = textwrap.dedent('''
     import sys, time
-    from compressor.atomic import atomic_open
+    from btfcore.atomic import atomic_open
     with atomic_open(sys.argv[1]) as f:
         f.write(b"x" * 1000)
         f.flush()
@@ -116,7 +116,7 @@ def test03_sigterm_stops_a_command_without_leaving_its_temporary(tmp_path):
 
 def _write_and_wait(args):
     target, ready = args
-    from compressor.atomic import atomic_open
+    from btfcore.atomic import atomic_open
 
     with atomic_open(target) as f:
         f.write(b"x")

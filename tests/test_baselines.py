@@ -17,8 +17,8 @@ import os
 import numpy as np
 import pytest
 
-from compressor.container import BTF, container_shape, open_btf
-from compressor.errors import BTFFormatError, ConfigError
+from btfcore.container import BTF, container_shape, open_btf
+from btfcore.errors import BTFFormatError, ConfigError
 from compressor import baselines
 from compressor.baselines import fmf, lowrank, payload, pca
 
@@ -342,7 +342,7 @@ def test18_rate_quality_refuses_measured(tmp_path):
 
 def test19_rate_quality_command(tmp_path, capsys):
     from compressor.baselines import rate_quality as rq
-    from compressor.container import save_btf
+    from btfcore.container import save_btf
 
     src = save_btf(tmp_path / "s.btfc", _low_rank_btf(h=2, w=4, rank=2))
     png, js = tmp_path / "rq.png", tmp_path / "rq.json"
@@ -370,7 +370,7 @@ def test20_btf_plugin_renders_decoded_baseline(variant, tmp_path, method):
 
     import mitsuba_btf  # noqa: F401  (registers btf)
     from mitsuba_btf import batch
-    from compressor import parameterization as param
+    from btfcore import parameterization as param
 
     src = _noisy_btf(h=2, w=3)
     mod = fmf if method == "fmf" else pca

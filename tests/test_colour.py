@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from compressor import colour
+from btfcore import colour
 
 
 def _rgb(n=4000, seed=0, hdr=False):
@@ -27,7 +27,7 @@ def test01_round_trip(model, hdr):
 
 @pytest.mark.parametrize("model,hdr", [("ycbcr-ratio", False), ("luv-ratio", True)])
 def test02_opencl_kernel_equals_numpy(cl_ctx, model, hdr):
-    from compressor.vq.opencl import OpenCLScorer
+    from compressor.vq.opencl_scorer import OpenCLScorer
 
     core = OpenCLScorer(cl_ctx, min_work=0)
     rgb = _rgb(seed=1, hdr=hdr).reshape(40, 100, 3)

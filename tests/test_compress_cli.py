@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 
 from btf_fixtures import synthetic_btf
-from compressor import parameterization as param
+from btfcore import parameterization as param
 from compressor.cli import main
-from compressor.container import BTF, save_btf
+from btfcore.container import BTF, save_btf
 from compressor.vq import compress
-from compressor.mlvq_format import quantize_mlvq, read_mlvq
+from btfcore.mlvq_format import quantize_mlvq, read_mlvq
 
 
 def _same(a, b):

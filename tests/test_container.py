@@ -9,9 +9,9 @@ import zlib
 import numpy as np
 import pytest
 
-from compressor import parameterization as param
-from compressor.container import BTF, BTFWriter, GRID_NAME, open_btf, save_btf
-from compressor.errors import BTFFormatError
+from btfcore import parameterization as param
+from btfcore.container import BTF, BTFWriter, GRID_NAME, open_btf, save_btf
+from btfcore.errors import BTFFormatError
 
 
 def _measured(dtype=np.float32, seed=0):

@@ -4,11 +4,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from compressor import codebooks as cbk
-from compressor import mlvq_format as mf
-from compressor import parameterization as param
+from btfcore import codebooks as cbk
+from btfcore import mlvq_format as mf
+from btfcore import parameterization as param
 from compressor.cli import main
-from compressor.container import GRID_NAME, open_btf
+from btfcore.container import GRID_NAME, open_btf
 from mlvq_samples import random_mlvq
 
 

@@ -11,7 +11,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import compressor  # noqa: F401  (wires Dr.Jit's libLLVM)
+from btfcore.llvm import configure as _wire_llvm  # noqa: E402
+_wire_llvm()  # Dr.Jit's libLLVM before anything imports drjit
 from compressor.evaluate.demo import RESOLUTION, TEXELS, tiling
 
 
@@ -20,7 +21,7 @@ def test01_a_texel_covers_about_a_pixel(tmp_path, scene_name, pixel):
     import mitsuba as mi
 
     from compressor.evaluate.masks import stand_in_btf
-    from mitsuba_btf.render import load_scene
+    from mitsuba_btf.scene_render import load_scene
 
     res = RESOLUTION
     params = tiling(scene_name, TEXELS, res)

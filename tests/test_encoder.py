@@ -5,12 +5,12 @@ import numpy as np
 import pytest
 
 from btf_fixtures import synthetic_btf
-from compressor import colour
-from compressor import parameterization as param
-from compressor.codebooks import decode_at, decode_texels
+from btfcore import colour
+from btfcore import parameterization as param
+from btfcore.codebooks import decode_at, decode_texels
 from compressor.vq import compress, parse_scheme, parse_threshold, thresholds_for
-from compressor.errors import ConfigError
-from compressor.mlvq_format import quantize_mlvq
+from btfcore.errors import ConfigError
+from btfcore.mlvq_format import quantize_mlvq
 from compressor.ssim import vector_ssim
 from compressor.vq.chroma import node_error
 
@@ -77,7 +77,7 @@ def test01_every_scheme_decodes_within_thresholds(small, scheme):
 @pytest.mark.parametrize("scheme", [1, 2, 4])
 def test02_opencl_builds_the_same_codebooks(small, scheme, cl_ctx):
     """Identical indices; floats within 1e-6 relative (in practice bit-identical)."""
-    from compressor.vq.opencl import OpenCLScorer
+    from compressor.vq.opencl_scorer import OpenCLScorer
 
     a = compress(small, scheme=scheme, quality=0.9, backend="numpy", progress=False, preselect=4)
     b = compress(small, scheme=scheme, quality=0.9, backend=OpenCLScorer(cl_ctx, min_work=0), progress=False,
@@ -170,7 +170,7 @@ def test06_options():
             bad()
     with pytest.raises(ConfigError, match="resampled BTF"):
         compress(np.zeros((2, 2, 3)), backend="numpy", progress=False)
-    from compressor.errors import BTFFormatError
+    from btfcore.errors import BTFFormatError
 
     huge = synthetic_btf(1, 2, seed=3) * np.float32(1e9)        # luminance sums of about 1e12 > 2**40
     with pytest.raises(BTFFormatError, match=r"data: expected texels whose luminance sums to at most 2\*\*40"):
@@ -178,7 +178,7 @@ def test06_options():
 
 
 def test07_best_keeps_the_smallest(small):
-    from compressor.sizes import size_report
+    from btfcore.sizes import size_report
 
     best = compress(small[:2], scheme="best", quality=0.9, backend="numpy", progress=False)
     sizes = best.metadata["schemes"]
@@ -198,7 +198,7 @@ def test08_hdr_uses_its_colour_model_and_keeps_the_promise():
 
 def test09_backends_agree_with_large_codebooks(cl_ctx):
     """Noisy data and strict low-level thresholds: thousands of P1 entries, preselection active."""
-    from compressor.vq.opencl import OpenCLScorer
+    from compressor.vq.opencl_scorer import OpenCLScorer
 
     data = synthetic_btf(1, 2, seed=9, repeats=0, noise=0.15)
     kw = dict(scheme=2, progress=False, preselect=4, thresholds={1: 0.998, 2: 0.99, "chroma": 0.1})
@@ -209,16 +209,16 @@ def test09_backends_agree_with_large_codebooks(cl_ctx):
 
 
 def test10_auto_backend_picks_opencl_only_with_a_gpu(monkeypatch):
-    from compressor import opencl
+    from compressor import opencl_device
     from compressor.vq import auto_backend, make_scorer
 
-    monkeypatch.delenv(opencl.ENV_VAR, raising=False)
+    monkeypatch.delenv(opencl_device.ENV_VAR, raising=False)
     import pyopencl as cl
 
-    has_gpu = any(d.type & cl.device_type.GPU for _, d in opencl.list_devices())
+    has_gpu = any(d.type & cl.device_type.GPU for _, d in opencl_device.list_devices())
     assert auto_backend() == ("opencl" if has_gpu else "numpy")
     assert make_scorer("auto").name == auto_backend()
-    monkeypatch.setenv(opencl.ENV_VAR, "cpu")
+    monkeypatch.setenv(opencl_device.ENV_VAR, "cpu")
     assert auto_backend() == "opencl"
 
 
@@ -272,7 +272,7 @@ def test13_finished_bands_are_kept_for_resume(small, tmp_path):
 
 def test14_damaged_band_or_checkpoint_is_a_clear_error(small, tmp_path):
     """A truncated saved band or checkpoint is refused naming the file, not a zipfile traceback."""
-    from compressor.errors import BTFFormatError
+    from btfcore.errors import BTFFormatError
 
     ck = str(tmp_path / "o.mlvq.ckpt")
     kw = dict(scheme=2, backend="numpy", progress=False, jobs=1, bands=2, checkpoint=ck)

@@ -3,9 +3,9 @@
 The stages that are slow at any size (material synthesis, the threshold
 encoder) are replaced by real, fast implementations with known outcomes:
 an analytic glossy BTF (``mitsuba_btf.batch.analytic_btf``) and the lossless
-no-sharing oracle ``compressor.codebooks.build_exact``.  Everything else is
+no-sharing oracle ``btfcore.codebooks.build_exact``.  Everything else is
 the production path: resampling copy, the ``.mlvq`` writer, the size
-accounting, ``mitsuba_btf.render`` of the sphere scene, the MSSIM and the
+accounting, ``mitsuba_btf.scene_render`` of the sphere scene, the MSSIM and the
 table and figure writers.
 """
 from __future__ import annotations
@@ -15,8 +15,8 @@ import json
 import numpy as np
 import pytest
 
-from compressor import codebooks, sizes
-from compressor.errors import ConfigError
+from btfcore import codebooks, sizes
+from btfcore.errors import ConfigError
 from compressor.evaluate import pipeline as P
 from compressor.evaluate import table as T
 
@@ -71,7 +71,7 @@ def test02_ratios_are_the_size_reports(run):
     res = out["results"][0]
     assert set(res["schemes"]) == {2, 4}
     for k, e in res["schemes"].items():
-        from compressor import mlvq_format
+        from btfcore import mlvq_format
 
         rep = sizes.size_report(mlvq_format.read_mlvq(e["file"]))
         raw = sizes.raw_bytes(TEXELS * TEXELS, True)

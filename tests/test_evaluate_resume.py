@@ -176,13 +176,13 @@ def test02_encoder_digest_follows_the_encoder_source(tmp_path):
     root = _copy_tree(tmp_path)
     files = {p.relative_to(root).as_posix() for p in C.encoder_files(root)}
     # the engine, what it imports (colour model, codebooks, quantizers, SSIM), the kernels, the writer
-    assert {"compressor/vq/walk.py", "compressor/vq/thresholds.py", "compressor/colour.py",
-            "compressor/codebooks.py", "compressor/quantize.py", "compressor/ssim.py",
-            "compressor/kernels/pairs.cl", "compressor/mlvq_format.py"} <= files
+    assert {"compressor/vq/walk.py", "compressor/vq/thresholds.py", "btfcore/colour.py",
+            "btfcore/codebooks.py", "btfcore/quantize.py", "compressor/ssim.py",
+            "compressor/kernels/pairs.cl", "btfcore/mlvq_format.py"} <= files
     assert not any(f.startswith("compressor/evaluate/") or f.startswith("mitsuba_btf/") for f in files)
     base = C.digest_files(C.encoder_files(root), root)
     assert base == C.encoder_digest()  # a copy of the same sources has the same digest
-    for rel, changed in (("compressor/vq/walk.py", True), ("compressor/colour.py", True),
+    for rel, changed in (("compressor/vq/walk.py", True), ("btfcore/colour.py", True),
                          ("compressor/kernels/pairs.cl", True), ("compressor/evaluate/table.py", False)):
         p = root / rel
         text = p.read_text()
@@ -203,17 +203,17 @@ def test02b_renders_and_materials_do_not_follow_the_encoder(tmp_path):
     root = _copy_tree(tmp_path)
     render = {p.relative_to(root).as_posix() for p in C.render_files(root)}
     synth = {p.relative_to(root).as_posix() for p in C.synth_files(root)}
-    assert {"mitsuba_btf/bsdf.py", "compressor/mlvq_format.py", "compressor/mip.py",
-            "compressor/colour.py", "compressor/parameterization.py"} <= render
-    assert {"compressor/synth/render.py", "compressor/resample.py", "compressor/container.py",
-            "compressor/parameterization.py"} <= synth
+    assert {"mitsuba_btf/bsdf.py", "btfcore/mlvq_format.py", "btfcore/mip.py",
+            "btfcore/colour.py", "btfcore/parameterization.py"} <= render
+    assert {"compressor/synth/capture.py", "compressor/resample.py", "btfcore/container.py",
+            "btfcore/parameterization.py"} <= synth
     assert not any(f.startswith("compressor/vq/") for f in render | synth)
     digests = lambda: (C.digest_files(C.render_files(root), root), C.digest_files(C.synth_files(root), root))
     base = digests()
     assert base == (C.render_digest(), C.synth_digest())  # a copy of the same sources
-    for rel, changed in (("compressor/vq/walk.py", (False, False)), ("mitsuba_btf/decode.py", (True, False)),
+    for rel, changed in (("compressor/vq/walk.py", (False, False)), ("mitsuba_btf/interpolate.py", (True, False)),
                          ("compressor/synth/materials.py", (False, True)),
-                         ("compressor/parameterization.py", (True, True))):
+                         ("btfcore/parameterization.py", (True, True))):
         p = root / rel
         text = p.read_text()
         p.write_text(text + "\n# a changed line\n")
@@ -235,7 +235,7 @@ def test02b_renders_and_materials_do_not_follow_the_encoder(tmp_path):
 def tagged(tmp_path):
     """A real compression of a tiny resampled file, written and tagged as the evaluation does."""
     from mitsuba_btf.batch import analytic_btf
-    from compressor.container import save_btf
+    from btfcore.container import save_btf
 
     res_path = tmp_path / "a.resampled.btfc"
     save_btf(res_path, analytic_btf(2, 2, seed=1, hdr=False))
@@ -246,7 +246,7 @@ def tagged(tmp_path):
 
 
 def test03_stale_compressions_are_not_reused(tagged, monkeypatch):
-    from compressor import mlvq_format
+    from btfcore import mlvq_format
     from compressor.vq import thresholds
 
     res_path, path, m = tagged
@@ -277,8 +277,8 @@ def test03c_a_file_not_reused_says_why(tagged, capsys):
     """A resumed run that redoes a compression names the file and the reason (here: the file was made by
     an older checkout's encoder, its tag rewritten on disk as that checkout wrote it), so resuming after a
     code change does not look like a cache that was ignored."""
-    from compressor import mlvq_format
-    from compressor.container import open_btf
+    from btfcore import mlvq_format
+    from btfcore.container import open_btf
 
     res_path, path, _ = tagged
     assert C.reuse(res_path, 2, 0.8, path)[1] is None
@@ -331,7 +331,7 @@ def test03b_the_default_quality_given_or_not_is_one_compression(tmp_path):
     """A rate-quality sweep starting at the default (``--quality 0.875 0.7``) reuses the files of a run
     without ``--quality``: same file name, and the file tagged with ``None`` is reusable for the number."""
     from mitsuba_btf.batch import analytic_btf
-    from compressor.container import save_btf
+    from btfcore.container import save_btf
     from compressor.vq import DEFAULT_QUALITY
 
     cfg_default = P.EvalConfig(quality=[None], schemes=[2])
@@ -395,8 +395,8 @@ def test06_plan_of_an_evaluation_counts_every_step():
 def test07_material_given_as_a_file(tmp_path):
     # NAME=PATH: a resampled .btfc is evaluated in place (no synth), under NAME.
     from mitsuba_btf.batch import analytic_btf
-    from compressor.container import save_btf
-    from compressor.errors import ConfigError
+    from btfcore.container import save_btf
+    from btfcore.errors import ConfigError
 
     src = tmp_path / "given.btfc"
     save_btf(src, analytic_btf(2, 3, seed=2, hdr=False))
@@ -423,7 +423,7 @@ def test08_compression_stopped_inside_resumes_from_its_checkpoint(tmp_path):
     # evaluation's job, with the codebooks of an uninterrupted compression.
     from mitsuba_btf.batch import analytic_btf
     from compressor import vq
-    from compressor.container import open_btf, save_btf
+    from btfcore.container import open_btf, save_btf
 
     res_path = tmp_path / "b.resampled.btfc"
     save_btf(res_path, analytic_btf(5, 5, seed=4, hdr=False))

@@ -16,7 +16,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
-import compressor  # noqa: F401  (wires Dr.Jit's libLLVM)
+from btfcore.llvm import configure as _wire_llvm  # noqa: E402
+_wire_llvm()  # Dr.Jit's libLLVM before anything imports drjit
 from compressor.cli import main as mlvq
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -7,13 +7,13 @@ import struct
 import numpy as np
 import pytest
 
-from compressor import codebooks as cbk
-from compressor import huffman
-from compressor import mlvq_format as mf
+from btfcore import codebooks as cbk
+from btfcore import huffman
+from btfcore import mlvq_format as mf
 from compressor import mlvq_summary as summary
-from compressor.container import GRID_NAME
-from compressor.errors import BTFFormatError
-from compressor.quantize import entry_quantizer
+from btfcore.container import GRID_NAME
+from btfcore.errors import BTFFormatError
+from btfcore.quantize import entry_quantizer
 from mlvq_samples import assert_same_mlvq, join_file, patch_section, random_mlvq, section_bytes, split_file
 
 SCHEMES = (1, 2, 3, 4)

@@ -1,7 +1,7 @@
 """Value bounds of the ``.mlvq`` format (issue 18): no file that loads decodes to Inf or NaN.
 
 The reader refuses every file from which a decoder could compute a value
-beyond float32 (:func:`compressor.mlvq_format.check_bounds`; the argument is
+beyond float32 (:func:`btfcore.mlvq_format.check_bounds`; the argument is
 in docs/format.md, "Value bounds").  Here:
 
 * the case the header fuzzer found (texel quantizer ``hi = 1e308``, finite in
@@ -20,10 +20,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from compressor import codebooks as cbk
-from compressor import colour
-from compressor import mlvq_format as mf
-from compressor.errors import BTFFormatError
+from btfcore import codebooks as cbk
+from btfcore import colour
+from btfcore import mlvq_format as mf
+from btfcore.errors import BTFFormatError
 from mlvq_samples import extreme_mlvq, join_file, patch_section, random_mlvq, section_bytes, split_file
 
 T_MAX = mf.TEXEL_SCALE_MAX
@@ -146,7 +146,7 @@ def test06_plugin_evaluates_samples_and_renders_the_extreme_file_finite(variant,
     import mitsuba as mi
 
     import mitsuba_btf  # noqa: F401  (registers btf)
-    from mitsuba_btf import batch, render
+    from mitsuba_btf import batch, scene_render
 
     p = extreme_files[2, hdr]
     m = mf.read_mlvq(p)
@@ -185,5 +185,5 @@ def test06_plugin_evaluates_samples_and_renders_the_extreme_file_finite(variant,
         assert np.all(np.isfinite(np.array(bs.pdf)))
     assert np.all(np.isfinite(weights)) and weights.max() > 0
 
-    img = render.render("sphere", p, light="point", spp=2, resolution=(8, 8), variant=variant, progress=False)
+    img = scene_scene_render.render("sphere", p, light="point", spp=2, resolution=(8, 8), variant=variant, progress=False)
     assert np.all(np.isfinite(img)) and img.max() > 0

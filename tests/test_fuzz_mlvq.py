@@ -19,8 +19,8 @@ import tracemalloc
 import pytest
 
 import fuzzing
-from compressor import mlvq_format as mf
-from compressor.errors import BTFFormatError
+from btfcore import mlvq_format as mf
+from btfcore.errors import BTFFormatError
 from fuzzing import runner
 from mlvq_samples import split_file
 

@@ -2,7 +2,7 @@
 
 * ``btfc``: header fields of every type behind a re-signed CRC, shapes
   claiming up to 2**40 texels, hostile data values (the container has no
-  data checksum: :func:`compressor.container.check_data` reads them), padding,
+  data checksum: :func:`btfcore.container.check_data` reads them), padding,
   prefix fields, raw bytes;
 * ``ubo2003``: UBO2003, UTIA and ATRIUM folders (JPEG, PNG, EXR, RGBE):
   images dropped, duplicated under equivalent names, renamed to hostile

@@ -23,9 +23,9 @@ import numpy as np
 import pytest
 
 import fuzzing
-from compressor import container
-from compressor.errors import BTFFormatError
-from compressor.prefix import PREFIX
+from btfcore import container
+from btfcore.errors import BTFFormatError
+from btfcore.prefix import PREFIX
 from fuzzing import btfc as fz_btfc
 from fuzzing import images as fz_images
 from fuzzing import mlvq as fz_mlvq

@@ -8,9 +8,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from compressor import huffman as hc
-from compressor.errors import BTFFormatError
-from compressor.quantize import index_bits
+from btfcore import huffman as hc
+from btfcore.errors import BTFFormatError
+from btfcore.quantize import index_bits
 
 FAST = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 

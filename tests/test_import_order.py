@@ -74,7 +74,7 @@ def test02_the_variable_is_set_at_interpreter_start_and_a_users_setting_wins(tmp
                        text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     path, drjit_loaded = r.stdout.split()
-    from compressor import llvm
+    from btfcore import llvm
 
     assert path == llvm.find_libllvm() and os.path.isfile(path), (path, llvm.find_libllvm())
     assert "libLLVM" in path and drjit_loaded == "False"  # set before anything imports Dr.Jit
@@ -90,9 +90,10 @@ def test02_the_variable_is_set_at_interpreter_start_and_a_users_setting_wins(tmp
 
 
 def test03_without_the_hook_the_wiring_is_still_done_on_import(tmp_path):
-    """``python -S`` skips site-packages' .pth files: a checkout on PYTHONPATH still wires on ``import compressor``."""
+    """``python -S`` skips site-packages' .pth files: a checkout on PYTHONPATH still wires on ``import mitsuba_btf``
+    (the plugin calls :func:`btfcore.llvm.configure` itself before it imports Mitsuba)."""
     probe = ("import sys; sys.path[:0] = %r\nimport os; assert 'DRJIT_LIBLLVM_PATH' not in os.environ\n"
-             "import compressor; print(os.environ['DRJIT_LIBLLVM_PATH'])" % ([str(ROOT)] + _site_dirs(),))
+             "import mitsuba_btf; print(os.environ['DRJIT_LIBLLVM_PATH'])" % ([str(ROOT)] + _site_dirs(),))
     r = subprocess.run([sys.executable, "-S", "-c", probe], cwd=tmp_path, env=_clean_env(), capture_output=True,
                        text=True, timeout=120)
     assert r.returncode == 0, r.stderr[-2000:]

@@ -13,8 +13,9 @@ import tracemalloc
 import numpy as np
 import pytest
 
-from compressor import codebooks, colour, metrics
-from compressor.container import BTF, open_btf, save_btf
+from btfcore import codebooks, colour
+from compressor import metrics
+from btfcore.container import BTF, open_btf, save_btf
 
 # Sharma, Wu and Dalal, "The CIEDE2000 color-difference formula: implementation
 # notes, supplementary test data, and mathematical observations", Color Res.
@@ -69,7 +70,7 @@ def test01_ciede2000_reproduces_the_34_published_pairs():
 
 
 def _srgb_decode(v):
-    # IEC 61966-2-1, written out independently of compressor.colour.
+    # IEC 61966-2-1, written out independently of btfcore.colour.
     v = np.asarray(v, dtype=np.float64)
     return np.where(v <= 0.04045, v / 12.92, ((v + 0.055) / 1.055) ** 2.4)
 
@@ -230,7 +231,8 @@ def test10_mlvq_info_against_prints_the_tensor_errors(tmp_path, capsys):
     # copy with blue halved (a chroma error; luminance SSIM barely moves).
     import json
 
-    from compressor import cli, mlvq_format
+    from compressor import cli
+    from btfcore import mlvq_format
 
     f = "tests/data/regression_wool.mlvq"
     m = mlvq_format.read_mlvq(f)

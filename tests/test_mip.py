@@ -1,4 +1,4 @@
-"""Mip levels: the pyramid (compressor.mip), its encoding against level 0's codebooks, and the file's mip section.
+"""Mip levels: the pyramid (btfcore.mip), its encoding against level 0's codebooks, and the file's mip section.
 
 * The pyramid equals an independent numpy box filter (``reshape`` + ``mean``)
   for power-of-two sizes, and the wrapping rule written out for odd sizes.
@@ -17,12 +17,12 @@ import struct
 import numpy as np
 import pytest
 
-from compressor import codebooks as cbk
-from compressor import mip
-from compressor import mlvq_format as mf
+from btfcore import codebooks as cbk
+from btfcore import mip
+from btfcore import mlvq_format as mf
 from compressor import mlvq_summary as summary
-from compressor import parameterization as param
-from compressor.errors import BTFFormatError
+from btfcore import parameterization as param
+from btfcore.errors import BTFFormatError
 from mlvq_samples import assert_same_mlvq, join_file, split_file
 from test_format import _refused  # the same refusal check as the base format's tests
 
@@ -172,7 +172,7 @@ def test07_malformed_mip_sections_are_refused_naming_file_and_field(tmp_path):
 def test08_out_of_range_mip_index_behind_a_valid_checksum_is_refused(tmp_path):
     import zlib
 
-    from compressor import huffman as hc
+    from btfcore import huffman as hc
 
     m = exact_with_mip(_tensor(4, 4, seed=6))
     p = tmp_path / "m.mlvq"
@@ -246,7 +246,7 @@ def test10_mlvq_compress_mip_end_to_end(tmp_path, capsys):
     the box-filtered tensor, and the file states its mip levels."""
     from btf_fixtures import synthetic_btf
     from compressor.cli import main
-    from compressor.container import BTF, save_btf
+    from btfcore.container import BTF, save_btf
 
     data = synthetic_btf(4, 4, seed=3)
     src = tmp_path / "s.btfc"
@@ -260,7 +260,7 @@ def test10_mlvq_compress_mip_end_to_end(tmp_path, capsys):
     # Sharing one codebook set keeps the encoder's promise at every level: each texel of each level
     # decodes with vector SSIM >= q against its box-filtered tensor (the same bound a level compressed
     # alone has; a mean absolute error is not what the encoder bounds, so it is only checked loosely).
-    from compressor import colour
+    from btfcore import colour
     from compressor.ssim import vector_ssim
 
     ref = np.asarray(data, np.float32)

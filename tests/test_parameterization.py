@@ -11,7 +11,7 @@ import math
 import numpy as np
 import pytest
 
-from compressor import parameterization as param
+from btfcore import parameterization as param
 
 
 def _hemisphere(n, seed=0, upper=True):

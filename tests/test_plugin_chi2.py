@@ -10,8 +10,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from compressor import codebooks, container
-from compressor import parameterization as param
+from btfcore import codebooks, container
+from btfcore import parameterization as param
 from plugin_variants import JIT_VARIANT
 
 #: View directions (theta_v, phi_v) in degrees: normal, between grid samples, grazing.
@@ -150,7 +150,7 @@ def test03_chi2_on_a_rendered_material_file(view):
 def _filtered_source(kind, seed=4):
     """A 4 x 4 analytic material with mip levels: exact MLVQ codebooks, or the tensor with its pyramid."""
     import mitsuba_btf
-    from compressor import mip
+    from btfcore import mip
     from mitsuba_btf import batch
 
     btf = batch.analytic_btf(4, 4, seed=seed, exponent=12.0)

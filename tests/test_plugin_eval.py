@@ -1,7 +1,7 @@
 """The ``btf`` plugin's ``eval`` against independent decoders, in every variant.
 
 * MLVQ path: at grid points ``eval`` equals the numpy decoder
-  :func:`compressor.codebooks.decode_at` (+ :func:`compressor.colour.lum_chroma_to_rgb`)
+  :func:`btfcore.codebooks.decode_at` (+ :func:`btfcore.colour.lum_chroma_to_rgb`)
   of the same codebooks, for all four schemes and with shared entries.
   Tolerance: 2e-5 relative + 1e-6 absolute (float32 interpolation weights
   at grid points are within ~5e-7 of 0 or 1, and the chain is a product of
@@ -18,8 +18,8 @@ import os
 import numpy as np
 import pytest
 
-from compressor import codebooks, colour, container
-from compressor import parameterization as param
+from btfcore import codebooks, colour, container
+from btfcore import parameterization as param
 from plugin_variants import JIT_VARIANT
 
 N_POINTS = 48  # per test: the scalar variant runs Python per sample
@@ -139,17 +139,17 @@ def test03b_half_tables_widen_every_finite_half_exactly():
     import mitsuba as mi
 
     mi.set_variant(JIT_VARIANT)
-    from mitsuba_btf import decode, tables
+    from mitsuba_btf import interpolate, tables
 
     bits = np.arange(2 ** 16, dtype=np.uint16)
     h = bits.view(np.float16)
     h = h[np.isfinite(h)][:-1]                      # odd length
     t = tables.HalfTable(h)
     idx = np.random.default_rng(1).permutation(len(h)).astype(np.uint32)
-    got = np.asarray(decode.gather(t, mi.UInt32(idx), True))
+    got = np.asarray(interpolate.gather(t, mi.UInt32(idx), True))
     np.testing.assert_array_equal(got, h[idx].astype(np.float32))
     # inactive lanes read 0, as dr.gather does
-    off = np.asarray(decode.gather(t, mi.UInt32(idx[:8]), mi.Bool(False)))
+    off = np.asarray(interpolate.gather(t, mi.UInt32(idx[:8]), mi.Bool(False)))
     np.testing.assert_array_equal(off, np.zeros(8, np.float32))
     dr.flush_malloc_cache()
 
@@ -244,7 +244,7 @@ def test06_bad_files_are_refused_with_a_clear_message(tmp_path):
 
 
 def _write_mlvq(tmp_path, scheme=2, name="analytic.mlvq"):
-    from compressor import mlvq_format
+    from btfcore import mlvq_format
     from mitsuba_btf import batch
 
     h, w = 2, 2
@@ -311,7 +311,7 @@ def test09_codebooks_that_could_gather_out_of_bounds_are_refused(defect):
 
     mi.set_variant(JIT_VARIANT)
     import mitsuba_btf
-    from compressor.errors import BTFFormatError
+    from btfcore.errors import BTFFormatError
     from mitsuba_btf import batch
 
     m = codebooks.build_exact(batch.analytic_rgb(1, 2), 1, 2, scheme=2)

@@ -17,8 +17,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from compressor import codebooks, mip
-from compressor import parameterization as param
+from btfcore import codebooks, mip
+from btfcore import parameterization as param
 from plugin_variants import JIT_VARIANT
 
 N_POINTS = 24
@@ -264,7 +264,7 @@ def test07_prepare_takes_the_pixel_angle_from_the_sensor():
 # ------------------------------------------------------------------ aliasing of a minified checkerboard
 def checkerboard_btf(n=8, bright=0.9, dark=0.1):
     """A Lambertian checkerboard BTF of ``n x n`` texels: ``rho / pi * cos(theta_l)``, zero below the horizon."""
-    from compressor import container
+    from btfcore import container
 
     _, wo = param.grid_directions()
     cos_l = np.clip(wo[..., 2], 0.0, None) / np.pi

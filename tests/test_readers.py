@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from compressor import parameterization as param
-from compressor.container import open_btf, save_btf, BTF
-from compressor.errors import BTFFormatError
+from btfcore import parameterization as param
+from btfcore.container import open_btf, save_btf, BTF
+from btfcore.errors import BTFFormatError
 from compressor.readers import detect, read_btf
 from compressor.readers import fmf as fmf_reader
 from compressor.readers.rgbe import read_rgbe, write_rgbe
@@ -30,7 +30,7 @@ H, W = 3, 5
 
 
 def _srgb_decode(c8):
-    """IEC 61966-2-1 decoding, written out here in float64 (independent of compressor.colour)."""
+    """IEC 61966-2-1 decoding, written out here in float64 (independent of btfcore.colour)."""
     v = np.asarray(c8, dtype=np.float64) / 255.0
     return np.where(v <= 0.04045, v / 12.92, ((v + 0.055) / 1.055) ** 2.4)
 
@@ -407,7 +407,7 @@ def test19_cli_info_bad_and_mlvq_files(tmp_path, capsys):
     junk.write_bytes(b"MLVQ" + b"\0" * 60)
     assert main(["info", str(junk)]) == 2                    # handed to mlvq_format, which rejects it
     assert str(junk) in capsys.readouterr().err
-    # A real .mlvq (the committed regression file): text and JSON from compressor.mlvq_format.
+    # A real .mlvq (the committed regression file): text and JSON from btfcore.mlvq_format.
     import json
 
     real = os.path.join(os.path.dirname(__file__), "data", "regression_wool.mlvq")

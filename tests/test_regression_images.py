@@ -90,7 +90,7 @@ def failures(d: dict) -> list[str]:
 
 
 def test01_checked_in_data_is_small_and_valid():
-    from compressor import mlvq_format
+    from btfcore import mlvq_format
 
     assert REG.MLVQ_FILE.is_file(), "run tools/make_regression_data.py"
     assert REG.MLVQ_FILE.stat().st_size < 200_000

@@ -17,8 +17,8 @@ import os
 import numpy as np
 import pytest
 
-from compressor import codebooks, container
-from compressor import parameterization as param
+from btfcore import codebooks, container
+from btfcore import parameterization as param
 from plugin_variants import JIT_VARIANT
 
 RES = (24, 24)
@@ -44,11 +44,11 @@ def analytic_btfc(tmp_path_factory):
 @pytest.mark.parametrize("scene", ["sphere", "bunny"])
 def test01_bundled_scenes_render_deterministically(scene, analytic_btfc):
     _llvm()
-    from mitsuba_btf import render
+    from mitsuba_btf import scene_render
 
-    a = render.render(scene, analytic_btfc, light="point", spp=4, resolution=RES, seed=3, progress=False)
-    b = render.render(scene, analytic_btfc, light="point", spp=4, resolution=RES, seed=3, progress=False)
-    e = render.render(scene, analytic_btfc, light="envmap", spp=4, resolution=RES, seed=3, progress=False)
+    a = scene_render.render(scene, analytic_btfc, light="point", spp=4, resolution=RES, seed=3, progress=False)
+    b = scene_render.render(scene, analytic_btfc, light="point", spp=4, resolution=RES, seed=3, progress=False)
+    e = scene_render.render(scene, analytic_btfc, light="envmap", spp=4, resolution=RES, seed=3, progress=False)
     assert a.shape == (RES[1], RES[0], 3) and a.dtype == np.float32
     assert np.all(np.isfinite(a)) and np.all(a >= 0)
     np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)  # same seed; film accumulation order may vary
@@ -58,12 +58,12 @@ def test01_bundled_scenes_render_deterministically(scene, analytic_btfc):
 def test02_uncompressed_and_exact_mlvq_render_the_same_image(analytic_btfc):
     _llvm()
     import mitsuba_btf
-    from mitsuba_btf import render
+    from mitsuba_btf import scene_render
 
     btf = container.open_btf(analytic_btfc)
     m = codebooks.build_exact(np.asarray(btf.data).reshape(-1, *param.GRID_SHAPE, 3), 4, 4, scheme=3)
-    a = render.render("sphere", analytic_btfc, light="point", spp=8, resolution=RES, progress=False)
-    b = render.render("sphere", mitsuba_btf.memory_source(m), light="point", spp=8, resolution=RES,
+    a = scene_render.render("sphere", analytic_btfc, light="point", spp=8, resolution=RES, progress=False)
+    b = scene_render.render("sphere", mitsuba_btf.memory_source(m), light="point", spp=8, resolution=RES,
                       progress=False)
     np.testing.assert_allclose(b, a, rtol=1e-3, atol=1e-4)
 
@@ -105,7 +105,7 @@ def test03_lambertian_btf_renders_like_mitsuba_diffuse():
 
 def test04_cli_writes_png_and_exr_and_reports_bad_files(analytic_btfc, tmp_path, capsys):
     from compressor import cli
-    from mitsuba_btf import render
+    from mitsuba_btf import scene_render
 
     png, exr = tmp_path / "s.png", tmp_path / "s.exr"
     assert cli.main(["render", "sphere", "--btf", str(analytic_btfc), "-o", str(png), "--res", "16x12",
@@ -114,7 +114,7 @@ def test04_cli_writes_png_and_exr_and_reports_bad_files(analytic_btfc, tmp_path,
 
     assert Image.open(png).size == (16, 12)
     img = np.random.default_rng(0).random((5, 7, 3)).astype(np.float32) * 4
-    render.save_image(exr, img)
+    scene_render.save_image(exr, img)
     import mitsuba as mi
 
     back = np.array(mi.Bitmap(str(exr)), dtype=np.float32)[..., :3]
@@ -132,11 +132,11 @@ def test04_cli_writes_png_and_exr_and_reports_bad_files(analytic_btfc, tmp_path,
 
 def test05_scene_assets_are_small_and_the_bunny_has_uvs():
     mi = _llvm()
-    from mitsuba_btf import render
+    from mitsuba_btf import scene_render
 
-    sizes = sum(os.path.getsize(os.path.join(dp, f)) for dp, _, fs in os.walk(render.SCENES) for f in fs)
+    sizes = sum(os.path.getsize(os.path.join(dp, f)) for dp, _, fs in os.walk(scene_render.SCENES) for f in fs)
     assert sizes < 2 * 1024 * 1024
-    mesh = mi.load_dict({"type": "ply", "filename": os.path.join(render.SCENES, "bunny.ply")})
+    mesh = mi.load_dict({"type": "ply", "filename": os.path.join(scene_render.SCENES, "bunny.ply")})
     assert mesh.has_vertex_texcoords() and mesh.has_vertex_normals()
     uv = np.array(mesh.vertex_texcoords_buffer()).reshape(-1, 2)
     # Cylindrical projection: u spans one turn (plus the seam copies), v is non-negative.
@@ -146,11 +146,11 @@ def test05_scene_assets_are_small_and_the_bunny_has_uvs():
 def test06_scalar_variant_renders_like_llvm(analytic_btfc):
     """The scalar variant (Python per sample) renders the same picture; direct light only, so the
     two variants' different random streams only move pixel positions within the filter (5 %)."""
-    from mitsuba_btf import render
+    from mitsuba_btf import scene_render
 
     kw = dict(light="point", spp=64, resolution=(8, 8), progress=False, max_depth=2)
-    s = render.render("sphere", analytic_btfc, variant="scalar_rgb", **kw)
-    v = render.render("sphere", analytic_btfc, variant=JIT_VARIANT, **kw)
+    s = scene_render.render("sphere", analytic_btfc, variant="scalar_rgb", **kw)
+    v = scene_render.render("sphere", analytic_btfc, variant=JIT_VARIANT, **kw)
     assert np.all(np.isfinite(s)) and s.mean() > 0
     np.testing.assert_allclose(s.mean(axis=(0, 1)), v.mean(axis=(0, 1)), rtol=0.05)
 

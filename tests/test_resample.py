@@ -19,9 +19,9 @@ import tracemalloc
 import numpy as np
 import pytest
 
-from compressor import parameterization as param
-from compressor.container import BTF, open_btf, save_btf
-from compressor.errors import BTFFormatError
+from btfcore import parameterization as param
+from btfcore.container import BTF, open_btf, save_btf
+from btfcore.errors import BTFFormatError
 from compressor.resample import DiskInterpolator, resample, resampling_matrix
 
 RING = 75.0 / 90.0                           # radius of the outer measured ring in the equidistant disk
@@ -271,7 +271,7 @@ def figure(path):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from compressor.atomic import atomic_path
+    from btfcore.atomic import atomic_path
     from compressor.resample import disk
 
     d = param.direction_set("ubo2003")

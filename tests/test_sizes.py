@@ -4,10 +4,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from compressor import mlvq_format as mf
+from btfcore import mlvq_format as mf
 from compressor import mlvq_summary as summary
-from compressor.codebooks import MLVQ, Level
-from compressor.sizes import raw_bytes, size_report
+from btfcore.codebooks import MLVQ, Level
+from btfcore.sizes import raw_bytes, size_report
 from mlvq_samples import split_file
 
 

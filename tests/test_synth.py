@@ -11,13 +11,14 @@ import math
 import numpy as np
 import pytest
 
-import compressor  # noqa: F401  (wires Dr.Jit's libLLVM)
-from compressor import parameterization as param
+from btfcore.llvm import configure as _wire_llvm  # noqa: E402
+_wire_llvm()  # Dr.Jit's libLLVM before anything imports drjit
+from btfcore import parameterization as param
 from compressor.cli import main as mlvq
-from compressor.container import open_btf
+from btfcore.container import open_btf
 from compressor.synth.geometry import Window, grid, normals, periodic_noise
 from compressor.synth.materials import MATERIALS, flat, get_material, periodic
-from compressor.synth.render import render, render_to_file
+from compressor.synth.capture import render, render_to_file
 
 D = param.direction_set("ubo2003")
 TH, PH = param.UBO2003_THETA_DEG, param.UBO2003_PHI_DEG
@@ -238,7 +239,7 @@ def test14_ubo2003_jpeg_reads_back(tmp_path):
     independent Pillow round trip), and within JPEG error of the float container."""
     from PIL import Image
 
-    from compressor.colour import linear_to_srgb8, srgb_to_linear
+    from btfcore.colour import linear_to_srgb8, srgb_to_linear
     from compressor.readers.ubo2003 import read_folder, scan
     from compressor.synth.layout import encode_jpeg, jpeg_quality, render_to_folder
 
@@ -346,7 +347,7 @@ def test20_from_container_writes_its_values(tmp_path, capsys):
     """`--from` writes an already rendered container as a UBO2003 folder: PNG reads back as
     exactly the container's 8-bit sRGB codes; JPEG of the HDR metal needs --jpeg-exposure E
     and then reads back as an LDR material close to clip(E x value, 0, 1), highlights saturated."""
-    from compressor.colour import linear_to_srgb8, srgb_to_linear
+    from btfcore.colour import linear_to_srgb8, srgb_to_linear
     from compressor.readers.ubo2003 import read_folder
 
     base = ["synth", "--texels", "4", "--spp", "1", "--directions", "5", "--no-progress"]
@@ -384,7 +385,7 @@ def test21_chunked_and_threaded_sums_match_one_chunk_in_order():
     """The light loop in many chunks (opaque offsets, one host thread summing each chunk while
     Dr.Jit runs the next) gives the values of one chunk per view summed in order: same seed,
     identical up to float32 rounding of the per-texel block sums."""
-    from compressor.synth import render as R
+    from compressor.synth import capture as R
 
     kw = dict(texels=8, spp=4, views=VIEWS, lights=LIGHTS, progress=False, seed=5)
     chunked = render("wool", lane_budget=600, **kw)  # 256 first hits and ~100 bounce paths: 1-2 lights a chunk

@@ -8,7 +8,7 @@ from compressor.vq.score import LumCandidates, LumEntries, NumpyScorer
 
 @pytest.fixture
 def scorers(cl_ctx):
-    from compressor.vq.opencl import OpenCLScorer
+    from compressor.vq.opencl_scorer import OpenCLScorer
 
     return NumpyScorer(), OpenCLScorer(cl_ctx, min_work=0)
 

@@ -3,8 +3,8 @@ import numpy as np
 import pytest
 
 from btf_fixtures import synthetic_btf
-from compressor import parameterization as param
-from compressor.codebooks import decode_texels
+from btfcore import parameterization as param
+from btfcore.codebooks import decode_texels
 from compressor.vq import compress
 from compressor.vq.chroma import ChromaCandidates, node_error, pairs
 from compressor.vq.compact import compact
@@ -139,7 +139,7 @@ def test05_compaction_keeps_the_decode_and_drops_only_unreferenced_entries():
     # an entry nobody references is dropped and indices are renumbered
     import dataclasses
 
-    from compressor.codebooks import Level
+    from btfcore.codebooks import Level
     extra = dataclasses.replace(m, lum_values=np.concatenate([np.full((1, 11), 1 / 11, np.float32), m.lum_values]),
                                 lum={**m.lum, 2: Level(m.lum[2].index + 1, m.lum[2].scale)})
     c = compact(extra)
@@ -171,7 +171,7 @@ def test07_every_known_pair_is_an_entry_of_exactly_that_pair(seed, quality):
     parent's scales and promise; if the key pointed at an entry of another pair (one a node reused
     through the in-batch dedup), the encoder's reconstruction would differ from the decoder's.
     """
-    from compressor import colour
+    from btfcore import colour
     from compressor.vq.encode import make_scorer
     from compressor.vq.thresholds import thresholds_for
     from compressor.vq.walk import Walk

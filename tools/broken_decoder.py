@@ -4,9 +4,9 @@ Renders the regression sphere (tests/test_regression_images.py) with the
 intact decoder and with a deliberately broken one, and prints MSSIM, relative
 max error and CIEDE2000 (mean and 95th percentile over the sphere's pixels)
 against the stored references, and whether the tests' tolerances fail it.
-The breaks, each a context manager over ``mitsuba_btf.decode``:
+The breaks, each a context manager over ``mitsuba_btf.interpolate``:
 
-* ``swap alpha<->beta`` and ``mirror beta``: ``decode.grid_axes`` reads the
+* ``swap alpha<->beta`` and ``mirror beta``: ``interpolate.grid_axes`` reads the
   grid wrongly (a geometric error: luma sees it);
 * ``chroma to its mean``: every decoded chroma point replaced by the mean
   chroma of the file's tensor (the material loses its colour variation, its
@@ -33,14 +33,15 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(ROOT / "tests"), str(ROOT / "tools")]
 
-import compressor  # noqa: E402,F401  (LLVM wiring before mitsuba)
+from btfcore.llvm import configure as _wire_llvm  # noqa: E402
+_wire_llvm()  # Dr.Jit's libLLVM before anything imports drjit
 import numpy as np  # noqa: E402
 
-from compressor import colour  # noqa: E402
-from mitsuba_btf import decode  # noqa: E402
+from btfcore import colour# noqa: E402
+from mitsuba_btf import interpolate  # noqa: E402
 
-ORIGINAL_AXES = decode.grid_axes
-ORIGINAL_COLOUR = decode.colour
+ORIGINAL_AXES = interpolate.grid_axes
+ORIGINAL_COLOUR = interpolate.colour
 
 
 def _swap_alpha_beta(wi, wo):
@@ -56,19 +57,19 @@ def _mirror_beta(wi, wo):
 
 @contextlib.contextmanager
 def _axes(fn):
-    decode.grid_axes = fn
+    interpolate.grid_axes = fn
     try:
         yield
     finally:
-        decode.grid_axes = ORIGINAL_AXES
+        interpolate.grid_axes = ORIGINAL_AXES
 
 
 @lru_cache(maxsize=None)
 def mean_chroma(mlvq_file) -> tuple:
     """The mean of the decoded chroma over every grid sample of every texel of ``mlvq_file``."""
-    from compressor import parameterization as param
-    from compressor.codebooks import decode_at
-    from compressor.mlvq_format import read_mlvq
+    from btfcore import parameterization as param
+    from btfcore.codebooks import decode_at
+    from btfcore.mlvq_format import read_mlvq
 
     m = read_mlvq(mlvq_file)
     g = np.meshgrid(*[np.arange(n) for n in param.GRID_SHAPE], indexing="ij")
@@ -85,11 +86,11 @@ def _chroma(transform):
             return ORIGINAL_COLOUR.lum_chroma_to_rgb(y, np.stack(np.broadcast_arrays(*c), axis=-1), model)
         return ORIGINAL_COLOUR.lum_chroma_to_rgb(y, transform(chroma), model, xp=xp)
 
-    decode.colour = types.SimpleNamespace(lum_chroma_to_rgb=lum_chroma_to_rgb)
+    interpolate.colour = types.SimpleNamespace(lum_chroma_to_rgb=lum_chroma_to_rgb)
     try:
         yield
     finally:
-        decode.colour = ORIGINAL_COLOUR
+        interpolate.colour = ORIGINAL_COLOUR
 
 
 def broken(name: str, mlvq_file):

@@ -37,12 +37,13 @@ from pathlib import Path
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
-import compressor  # noqa: E402,F401  (wires Dr.Jit's LLVM before drjit loads)
+from btfcore.llvm import configure as _wire_llvm  # noqa: E402
+_wire_llvm()  # Dr.Jit's libLLVM before anything imports drjit
 
 
 def texels_of(path) -> int:
     """Texels per side of a resampled ``.btfc`` or a ``.mlvq`` (square materials only)."""
-    from compressor.errors import ConfigError
+    from btfcore.errors import ConfigError
 
     p = os.fspath(path)
     if p.endswith(".mlvq"):
@@ -50,7 +51,7 @@ def texels_of(path) -> int:
 
         h, w = describe(p)["texels"]
     else:
-        from compressor.container import open_btf
+        from btfcore.container import open_btf
 
         b = open_btf(p)
         if b.kind != "resampled":
@@ -66,7 +67,7 @@ def save_png(path, img, exposure: float) -> None:
     """Linear RGB as 8-bit sRGB at ``exposure`` stops (the evaluation's tone mapping), atomically."""
     from PIL import Image
 
-    from compressor.atomic import atomic_path
+    from btfcore.atomic import atomic_path
     from compressor.metrics import tonemap_rgb8
 
     with atomic_path(path, suffix=".png") as tmp:
@@ -85,7 +86,7 @@ def main(argv=None) -> int:
     ap.add_argument("--variant", default=None, help="Mitsuba variant (default: the renderer's)")
     args = ap.parse_args(argv)
 
-    from compressor.errors import BTFFormatError, ConfigError
+    from btfcore.errors import BTFFormatError, ConfigError
     from compressor.evaluate import demo, pipeline
     from compressor.evaluate.masks import stand_in_btf
     from compressor.evaluate.progress import Plan

@@ -27,7 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
-import compressor  # noqa: F401  (wires Dr.Jit's LLVM backend before mitsuba imports drjit)
+from btfcore.llvm import configure as _wire_llvm  # noqa: E402
+_wire_llvm()  # Dr.Jit's libLLVM before anything imports drjit
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "tests" / "data"
@@ -105,7 +106,8 @@ def render_sphere(btf_file, light: str, variant: str, *, seed: int = SEED, **kw)
 
 def make_mlvq(out: Path) -> dict:
     """Synthesize, resample and compress the regression material into ``out``; returns its size report."""
-    from compressor import cli, mlvq_format, resample, sizes, vq
+    from compressor import cli, resample, vq
+    from btfcore import mlvq_format, sizes
     from compressor.readers import read_btf
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -133,7 +135,7 @@ def main(argv=None) -> int:
         print(f"wrote {mlvq_file} ({mlvq_file.stat().st_size} bytes, C.R.4 1:{rep['cr4']:.1f})")
     import mitsuba as mi
 
-    from compressor.atomic import atomic_path
+    from btfcore.atomic import atomic_path
 
     for variant in VARIANTS:
         if variant not in mi.variants():

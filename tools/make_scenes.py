@@ -45,7 +45,7 @@ import numpy as np
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
-from compressor.atomic import atomic_path  # noqa: E402
+from btfcore.atomic import atomic_path# noqa: E402
 
 
 # ------------------------------------------------------------------ the bunny

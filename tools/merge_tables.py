@@ -11,7 +11,7 @@ import argparse
 import json
 from pathlib import Path
 
-from compressor.errors import ConfigError
+from btfcore.errors import ConfigError
 from compressor.evaluate import table
 from compressor.evaluate.pipeline import baseline_columns, stored_columns
 

@@ -29,7 +29,8 @@ from dataclasses import replace
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
-import compressor  # noqa: E402,F401  (wires Dr.Jit's LLVM backend)
+from btfcore.llvm import configure as _wire_llvm  # noqa: E402
+_wire_llvm()  # Dr.Jit's libLLVM before anything imports drjit
 import numpy as np  # noqa: E402
 
 
@@ -50,8 +51,8 @@ def main(argv=None) -> int:
 
     mi.set_variant("llvm_ad_rgb")
     import mitsuba_btf
-    from compressor import mlvq_format
-    from mitsuba_btf import render
+    from btfcore import mlvq_format
+    from mitsuba_btf import scene_render
 
     def configs(path):
         m = mlvq_format.read_mlvq(path)
@@ -69,11 +70,11 @@ def main(argv=None) -> int:
             runs["reference"] = runs["nearest"]
         for name, (src, ft) in runs.items():
             spp = args.ref_spp if name == "reference" else args.spp
-            img = render.render("bunny", src, light="envmap", spp=spp, resolution=(args.res, args.res),
+            img = scene_render.render("bunny", src, light="envmap", spp=spp, resolution=(args.res, args.res),
                                 seed=args.seed, tile=tile, filter_type=ft, progress=False)
             images[view, name] = img
             path = os.path.join(args.out, f"bunny-{view}-{name}.png")
-            render.save_image(path, img)
+            scene_render.save_image(path, img)
             print(f"wrote {path} ({spp} spp, tile {tile:g})")
     # Minified: how far each 16-spp render is from the reference, and how much of that is noise (the
     # same render with another seed: RMS of the difference / sqrt 2) rather than a bias such as blur.
@@ -82,7 +83,7 @@ def main(argv=None) -> int:
     for name in ("nearest", "bilinear", "mip"):
         img = images["minified", name]
         src, ft = runs[name]
-        again = render.render("bunny", src, light="envmap", spp=args.spp, resolution=(args.res, args.res),
+        again = scene_render.render("bunny", src, light="envmap", spp=args.spp, resolution=(args.res, args.res),
                               seed=args.seed + 1, tile=args.tile_min, filter_type=ft, progress=False)
         err = np.sqrt(np.mean((img - ref) ** 2)) / ref.mean()
         noise = np.sqrt(np.mean((img - again) ** 2) / 2.0) / ref.mean()
@@ -96,7 +97,7 @@ def sheet(images, args, path):
     """One PNG: the views as rows, the filters as columns, with labels."""
     from PIL import Image, ImageDraw
 
-    from compressor.colour import linear_to_srgb8
+    from btfcore.colour import linear_to_srgb8
 
     res = args.res
     cols = ["nearest", "bilinear", "mip", "reference"]
@@ -123,7 +124,7 @@ def sheet(images, args, path):
                 x0, y0 = int(res * 0.30), int(res * 0.12)
                 pic = pic.crop((x0, y0, x0 + crop, y0 + crop)).resize((res, res), Image.NEAREST)
             out.paste(pic, (x, y + label_h))
-    from compressor.atomic import atomic_path
+    from btfcore.atomic import atomic_path
 
     with atomic_path(path, suffix=".png") as tmp:
         out.save(tmp, format="PNG")

@@ -17,7 +17,8 @@ import sys
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
-import compressor  # noqa: E402,F401  (wires Dr.Jit's LLVM before drjit loads)
+from btfcore.llvm import configure as _wire_llvm  # noqa: E402
+_wire_llvm()  # Dr.Jit's libLLVM before anything imports drjit
 
 
 def main(argv=None):
@@ -31,7 +32,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
 
     from compressor.metrics import max_abs_error, mssim
-    from mitsuba_btf.render import render, save_image
+    from mitsuba_btf.scene_render import render, save_image
 
     print("| scene | light | MSSIM | max abs error |\n|---|---|---|---|")
     for scene in ("sphere", "bunny"):

@@ -34,7 +34,7 @@ def compress(tree: Path, btf: Path, scheme: str, out: Path) -> None:
 
 def body(path: Path) -> tuple[dict, bytes]:
     """The header without its metadata, and the payload after the header."""
-    from compressor.mlvq_format import read_header
+    from btfcore.mlvq_format import read_header
 
     header, start, _ = read_header(path)
     return {k: v for k, v in header.items() if k != "metadata"}, path.read_bytes()[start:]

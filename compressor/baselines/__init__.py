@@ -8,7 +8,7 @@ byte budget) with sizes, ratio, times and BTF-level errors.
 
 Examples
 --------
->>> from compressor.container import open_btf                     # doctest: +SKIP
+>>> from btfcore.container import open_btf                     # doctest: +SKIP
 >>> rows = run(open_btf("wool.resampled.btfc"), {"cr4": 61_000, "hc": 52_000}, "out/")
 >>> rows[0]["method"], rows[0]["ratio"], rows[0]["btfc"]
 ('fmf', 330.4, 'out/fmf-cr4.btfc')
@@ -18,8 +18,8 @@ from __future__ import annotations
 import os
 import time
 
-from ..container import open_btf
-from ..errors import ConfigError
+from btfcore.container import open_btf
+from btfcore.errors import ConfigError
 from . import fmf, lowrank, pca
 from .metrics import btf_errors, raw_bytes
 
@@ -47,7 +47,7 @@ def run(resampled, budgets, out_dir, *, methods=METHODS, drr: bool = False, scal
 
     Parameters
     ----------
-    resampled : compressor.container.BTF or path
+    resampled : btfcore.container.BTF or path
         Kind ``"resampled"``.
     budgets : dict[str, int] or sequence of int
         Byte budgets, e.g. ``{"cr4": size_report(m)["cr4_bytes"], "hc": ...["hc_bytes"]}``.

@@ -3,7 +3,7 @@
 "Glossy tiles with grout": per texel an albedo (two tile colours, darker
 grout lines), a bump-mapped normal (periodic sine bumps, grout recessed),
 Lambert plus a normalized Blinn-Phong lobe, evaluated at every grid
-direction of :func:`compressor.parameterization.grid_directions`.  The value
+direction of :func:`btfcore.parameterization.grid_directions`.  The value
 contains the light's cosine like every BTF here (reflected radiance per unit
 beam irradiance).  Optional multiplicative Gaussian noise stands in for the
 camera or Monte Carlo noise of real data (mlvq-reference.md section 1).
@@ -15,8 +15,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import parameterization as param
-from ..container import BTF
+from btfcore import parameterization as param
+from btfcore.container import BTF
 
 
 def tiles(n: int = 8, *, noise: float = 0.01, seed: int = 0, exponent: float = 40.0) -> BTF:

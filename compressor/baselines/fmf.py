@@ -24,8 +24,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from tqdm import tqdm
 
-from ..container import BTFWriter
-from ..errors import ConfigError
+from btfcore.container import BTFWriter
+from btfcore.errors import ConfigError
 from . import lowrank, payload
 
 MAGIC = b"FMFG"
@@ -71,7 +71,7 @@ def encode(resampled, byte_budget: int | None = None, *, path, n_components: int
 
     Parameters
     ----------
-    resampled : compressor.container.BTF
+    resampled : btfcore.container.BTF
         Kind ``"resampled"``.
     byte_budget : int, optional
         Take the largest component count that fits (see :func:`components_for_budget`).
@@ -138,7 +138,7 @@ def read(path):
     """``(header, s, U, SV)`` of an FMF payload (memory-mapped), validated."""
     hd, (s, u, sv) = payload.read(path, MAGIC, _sizes)
     if hd.rows != lowrank.ROWS:
-        from ..errors import BTFFormatError
+        from btfcore.errors import BTFFormatError
 
         raise BTFFormatError(path, "rows", str(lowrank.ROWS), str(hd.rows))
     return hd, s, u, sv
@@ -151,7 +151,7 @@ def decode(path, out_path, *, block: int = 256, progress: bool = True, metadata:
 
     Returns
     -------
-    compressor.container.BTF
+    btfcore.container.BTF
         The written file, opened read-only.
     """
     hd, _, u, sv = read(path)

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 from tqdm import tqdm
 
-from .. import parameterization as param
+from btfcore import parameterization as param
 
 #: Values per texel: 13,552 grid samples x 3 channels.
 ROWS = param.N_GRID * 3
@@ -51,7 +51,7 @@ class TexelMatrix:
 
     Parameters
     ----------
-    btf : compressor.container.BTF
+    btf : btfcore.container.BTF
         Kind ``"resampled"``; may be a memory map.
     drr : bool
         Apply :func:`forward_drr` to every value as it is read.

@@ -18,7 +18,7 @@ RAW_BYTES_PER_TEXEL = 81 * 81 * 3
 def raw_bytes(n_texels: int, hdr: bool) -> int:
     """Raw size the compression ratios refer to: 81 x 81 x 3 bytes per texel, x 1.5 for HDR."""
     try:  # one source of truth once the format engineer's module provides it
-        from ..sizes import raw_bytes as shared  # type: ignore[attr-defined]
+        from btfcore.sizes import raw_bytes as shared# type: ignore[attr-defined]
 
         return int(shared(n_texels, hdr))
     except (ImportError, AttributeError, TypeError):
@@ -30,7 +30,7 @@ def btf_errors(reference, test, *, block: int = 64, ssim: bool = True, progress:
 
     Parameters
     ----------
-    reference, test : compressor.container.BTF
+    reference, test : btfcore.container.BTF
     block : int
         Texels per chunk of the streamed pass.
     ssim : bool

@@ -28,8 +28,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..atomic import atomic_open
-from ..errors import BTFFormatError, ConfigError
+from btfcore.atomic import atomic_open
+from btfcore.errors import BTFFormatError, ConfigError
 
 HEADER = struct.Struct("<4sHBBIIIIIf")
 assert HEADER.size == 32
@@ -162,8 +162,8 @@ def unpack_labels(raw: bytes, n: int, bits: int) -> np.ndarray:
 
 
 def template_btf(height: int, width: int, hdr: bool, out_float32: bool, metadata: dict):
-    """A zero-memory resampled :class:`~compressor.container.BTF` to hand to ``BTFWriter`` as template."""
-    from ..container import BTF, container_shape
+    """A zero-memory resampled :class:`~btfcore.container.BTF` to hand to ``BTFWriter`` as template."""
+    from btfcore.container import BTF, container_shape
 
     dtype = np.float32 if out_float32 else np.float16
     data = np.broadcast_to(np.zeros((), dtype), container_shape("resampled", height, width))

@@ -35,9 +35,9 @@ import numpy as np
 from scipy.cluster.vq import kmeans2
 from tqdm import tqdm
 
-from ..container import BTFWriter
-from ..errors import BTFFormatError, ConfigError
-from ..quantize import index_bits
+from btfcore.container import BTFWriter
+from btfcore.errors import BTFFormatError, ConfigError
+from btfcore.quantize import index_bits
 from . import lowrank, payload
 
 MAGIC = b"LPCA"
@@ -168,7 +168,7 @@ def encode(resampled, byte_budget: int | None = None, *, path, k: int | None = N
 
     Parameters
     ----------
-    resampled : compressor.container.BTF
+    resampled : btfcore.container.BTF
     byte_budget : int, optional
         Choose ``(k, c)``: for each ``k`` in ``k_candidates`` its largest
         fitting ``c``, keeping the lowest fitting error.  With ``k`` given,

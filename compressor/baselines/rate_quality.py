@@ -12,9 +12,9 @@ One material, one figure (``docs/img/baselines/rate_quality_<material>.png``):
 
 Every point is measured the same way (:func:`compressor.baselines.metrics.btf_errors`
 against the resampled original): the compressor's vector SSIM, scale-invariant,
-and RMSE.  Ratios are raw UBO2003 bytes (:func:`compressor.sizes.raw_bytes`)
+and RMSE.  Ratios are raw UBO2003 bytes (:func:`btfcore.sizes.raw_bytes`)
 over the stored bytes: a baseline's whole payload file, MLVQ's C.R.4 or HC
-accounting (:func:`compressor.sizes.size_report`).
+accounting (:func:`btfcore.sizes.size_report`).
 """
 from __future__ import annotations
 
@@ -25,9 +25,9 @@ import time
 import numpy as np
 from tqdm import tqdm
 
-from ..atomic import atomic_path
-from ..container import BTF
-from ..errors import ConfigError
+from btfcore.atomic import atomic_path
+from btfcore.container import BTF
+from btfcore.errors import ConfigError
 from . import fmf
 from .metrics import btf_errors
 
@@ -58,7 +58,7 @@ def baseline_points(resampled, *, components=None, methods=("fmf", "pca"), out_d
 
     Parameters
     ----------
-    resampled : compressor.container.BTF
+    resampled : btfcore.container.BTF
     components : sequence of int, optional
         FMF component counts (default :func:`default_components`).
     methods : sequence of {"fmf", "pca"}
@@ -89,7 +89,7 @@ def mlvq_points(resampled, *, qualities=DEFAULT_QUALITIES, schemes=DEFAULT_SCHEM
                 progress: bool = True) -> list[dict]:
     """MLVQ per scheme and quality: C.R.4 points, and per quality the best HC point.
 
-    Returns an empty list when :mod:`compressor.vq` or :mod:`compressor.sizes`
+    Returns an empty list when :mod:`compressor.vq` or :mod:`btfcore.sizes`
     is not importable (the baselines work without the encoder).
 
     Returns
@@ -100,9 +100,9 @@ def mlvq_points(resampled, *, qualities=DEFAULT_QUALITIES, schemes=DEFAULT_SCHEM
         ``encode_s``, ``decode_s``.
     """
     try:
-        from ..codebooks import decode_texels
+        from btfcore.codebooks import decode_texels
         from ..vq import compress
-        from ..sizes import size_report
+        from btfcore.sizes import size_report
     except ImportError:
         return []
     shape = resampled.data.shape
@@ -176,7 +176,7 @@ def rate_quality(resampled, out_png, *, material: str, components=None, qualitie
 
     Parameters
     ----------
-    resampled : compressor.container.BTF
+    resampled : btfcore.container.BTF
         Kind ``"resampled"``.
     out_png : str or os.PathLike
         The figure, e.g. ``docs/img/baselines/rate_quality_<material>.png``.
@@ -216,8 +216,8 @@ def main(argv=None) -> int:
     import json
     import sys
 
-    from ..container import open_btf
-    from ..errors import BTFFormatError
+    from btfcore.container import open_btf
+    from btfcore.errors import BTFFormatError
     from . import analytic
 
     ap = argparse.ArgumentParser(prog="python -m compressor.baselines.rate_quality",

@@ -71,14 +71,14 @@ def _resampled(path, progress):
 
 def run(args) -> int:
     from .. import vq
-    from ..mlvq_format import write_mlvq
+    from btfcore.mlvq_format import write_mlvq
 
     quality = vq.DEFAULT_QUALITY if args.quality is None else args.quality
     overrides = dict(vq.parse_threshold(t) for t in args.threshold)
     vq.thresholds_for(quality, overrides, args.chroma_error)  # option errors before any work
     preselect = vq.DEFAULT_PRESELECT if args.preselect is None else args.preselect
     if preselect < 0 or args.jobs < 1 or (args.bands is not None and args.bands < 1):
-        from ..errors import ConfigError
+        from btfcore.errors import ConfigError
 
         raise ConfigError("--preselect must be >= 0, --jobs and --bands >= 1")
     ckpt = args.output + ".ckpt"
@@ -114,7 +114,7 @@ def run(args) -> int:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(f)
     if not args.quiet:
-        from ..sizes import size_report
+        from btfcore.sizes import size_report
 
         rep = size_report(m)
         mip_note = f", {len(m.mip)} mip levels" if m.mip else ""

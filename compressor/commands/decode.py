@@ -4,11 +4,11 @@ from __future__ import annotations
 import numpy as np
 from tqdm import tqdm
 
-from .. import parameterization as param
-from ..codebooks import MLVQ, decode_texels
-from ..container import BTF, BTFWriter, container_shape
-from ..errors import ConfigError
-from ..mlvq_format import read_mlvq
+from btfcore import parameterization as param
+from btfcore.codebooks import MLVQ, decode_texels
+from btfcore.container import BTF, BTFWriter, container_shape
+from btfcore.errors import ConfigError
+from btfcore.mlvq_format import read_mlvq
 
 #: Texels decoded per step: 64 texels are about 10 MB of float32 output plus the decoder's index arrays.
 CHUNK_TEXELS = 64
@@ -22,7 +22,7 @@ def decode_to_btfc(m: MLVQ, out_path, *, dtype: str = "float32", chunk: int = CH
     ----------
     m : MLVQ
     out_path : str or os.PathLike
-        Written atomically (:class:`compressor.container.BTFWriter`): an
+        Written atomically (:class:`btfcore.container.BTFWriter`): an
         interrupted decode leaves nothing under this name.
     dtype : {"float32", "float16"}
     chunk : int

@@ -9,7 +9,7 @@ from . import evaluate as _evaluate
 
 
 def run(args) -> int:
-    from ..errors import ConfigError
+    from btfcore.errors import ConfigError
     from ..evaluate import demo
     from ..vq.thresholds import DEFAULT_QUALITY
 

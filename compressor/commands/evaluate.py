@@ -32,7 +32,7 @@ def add_options(p: argparse.ArgumentParser, *, texels: int, spp: int, synth_spp:
 
 def config_from_args(args):
     """An :class:`~compressor.evaluate.pipeline.EvalConfig` from parsed options (validated)."""
-    from ..errors import ConfigError
+    from btfcore.errors import ConfigError
     from ..evaluate import pipeline
 
     schemes = []

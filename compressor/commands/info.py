@@ -37,7 +37,7 @@ def _jsonable(o):
 
 def run(args) -> int:
     """Print the description; returns the exit status."""
-    from ..errors import ConfigError
+    from btfcore.errors import ConfigError
     from ..readers import detect
 
     if args.against and detect(args.file) != "mlvq":
@@ -65,12 +65,12 @@ def run(args) -> int:
 def against(mlvq_path, resampled_path, progress: bool = True) -> dict:
     """:func:`compressor.metrics.tensor_errors` of a ``.mlvq`` file against a resampled ``.btfc``.
 
-    Raises :class:`~compressor.errors.ConfigError` naming the files when the
+    Raises :class:`~btfcore.errors.ConfigError` naming the files when the
     second is not a resampled BTF of the same texel count.
     """
-    from ..errors import ConfigError
+    from btfcore.errors import ConfigError
     from ..metrics import tensor_errors
-    from ..mlvq_format import read_mlvq
+    from btfcore.mlvq_format import read_mlvq
     from ..readers import read_btf
 
     m = read_mlvq(mlvq_path)

@@ -4,6 +4,10 @@ from __future__ import annotations
 import re
 import time
 
+from btfcore import llvm
+
+llvm.configure()  # Dr.Jit's libLLVM before the functions below import Mitsuba
+
 
 def register(subparsers) -> None:
     """Add the ``render`` subcommand."""
@@ -27,7 +31,7 @@ def register(subparsers) -> None:
 
 def parse_resolution(text):
     """``"WxH"`` -> ``(W, H)``; raises ConfigError on anything else."""
-    from ..errors import ConfigError
+    from btfcore.errors import ConfigError
 
     m = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", text)
     if not m or int(m.group(1)) == 0 or int(m.group(2)) == 0:
@@ -39,19 +43,19 @@ def run(args) -> int:
     """Render and write the image; returns the exit status."""
     import os
 
-    from ..errors import ConfigError
+    from btfcore.errors import ConfigError
 
     res = parse_resolution(args.res)
     if os.path.splitext(args.output)[1].lower() not in (".png", ".exr"):
         raise ConfigError(f"{args.output}: output must end in .png or .exr")
     if args.spp <= 0:
         raise ConfigError(f"--spp must be positive, not {args.spp}")
-    from mitsuba_btf import render
+    from mitsuba_btf import scene_render
 
     t0 = time.perf_counter()
-    img = render.render(args.scene, args.btf, light=args.light, spp=args.spp, resolution=res,
+    img = scene_render.render(args.scene, args.btf, light=args.light, spp=args.spp, resolution=res,
                         variant=args.variant, seed=args.seed, progress=not args.no_progress)
-    render.save_image(args.output, img)
+    scene_render.save_image(args.output, img)
     import mitsuba as mi
 
     print(f"{args.output}: {res[0]}x{res[1]}, {args.spp} spp, {args.light}, {mi.variant()}, "

@@ -29,7 +29,7 @@ def register(subparsers) -> None:
 
 def run(args) -> int:
     """Read, resample and write atomically; returns the exit status."""
-    from ..errors import ConfigError
+    from btfcore.errors import ConfigError
     from ..resample import resample_file
 
     if args.block < 1:

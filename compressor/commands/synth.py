@@ -1,7 +1,7 @@
 """``mlvq synth``: render one of the project's materials into a BTF."""
 from __future__ import annotations
 
-from ..errors import ConfigError
+from btfcore.errors import ConfigError
 
 
 def register(subparsers) -> None:
@@ -55,8 +55,8 @@ def run(args) -> int:
     """Render and write the BTF; returns the exit status."""
     import numpy as np
 
-    from ..parameterization import direction_set
-    from ..synth.render import render_to_file
+    from btfcore.parameterization import direction_set
+    from ..synth.capture import render_to_file
 
     if args.texels < 1 or args.texels > 4096:
         raise ConfigError(f"--texels must be between 1 and 4096, got {args.texels}")

@@ -2,7 +2,7 @@
 
 A long evaluation (``mlvq evaluate --texels 256``: hours) spans several
 sittings, so every piece of finished work is kept on disk the moment it
-finishes, written atomically (:mod:`compressor.atomic`), and found again by
+finishes, written atomically (:mod:`btfcore.atomic`), and found again by
 a key that names everything its result depends on:
 
 ========================  =====================================================  ==============================
@@ -46,7 +46,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..atomic import atomic_open, atomic_path
+from btfcore.atomic import atomic_open, atomic_path
 
 #: The project's root (the folder holding ``compressor/`` and ``mitsuba_btf/``).
 ROOT = Path(__file__).resolve().parents[2]
@@ -147,7 +147,7 @@ def encoder_files(root: Path = ROOT) -> list[Path]:
     (``compressor/vq/``), everything it imports (colour model, codebooks,
     quantizers, SSIM, ...), the OpenCL kernels and the file writer."""
     root = Path(root)
-    files = module_closure(["compressor.vq", "compressor.mlvq_format"], root)
+    files = module_closure(["compressor.vq", "btfcore.mlvq_format"], root)
     return files + sorted((root / "compressor" / "kernels").glob("*"))
 
 
@@ -298,7 +298,7 @@ def reuse(res_path, scheme: int, quality, path, read=None):
         return None, None
     try:
         if read is None:
-            from ..mlvq_format import read_mlvq as read
+            from btfcore.mlvq_format import read_mlvq as read
         m = read(path)
     except Exception as e:  # an unreadable or foreign file is simply redone
         return None, f"unreadable ({type(e).__name__}: {e})"

@@ -77,7 +77,7 @@ class TiledRender:
         self.stage_key = f"{self.texels} texels, 1 px per texel"
 
     def __call__(self, scene, btf_file, *, light, spp, resolution, seed, variant=None):
-        from mitsuba_btf.render import render
+        from mitsuba_btf.scene_render import render
 
         kw = dict(light=light, spp=spp, resolution=(resolution, resolution), seed=seed, progress=False,
                   **tiling(scene, self.texels, resolution))
@@ -93,7 +93,7 @@ def side_by_side(path, rows: list) -> None:
     from PIL import Image, ImageDraw
 
     from .. import metrics
-    from ..atomic import atomic_path
+    from btfcore.atomic import atomic_path
 
     h, w = rows[0][1].shape[:2]
     gap, head = 8, 18

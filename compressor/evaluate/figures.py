@@ -12,8 +12,8 @@ import numpy as np
 
 from .. import metrics as _m
 from ..metrics import auto_exposure
-from .. import parameterization as param
-from ..atomic import atomic_path
+from btfcore import parameterization as param
+from btfcore.atomic import atomic_path
 
 #: The difference heat map saturates at this many 8-bit luma levels (an
 #: amplification of 255 / DIFF_VMAX over a full-scale map).

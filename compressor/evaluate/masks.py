@@ -18,6 +18,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from btfcore import llvm
+
+llvm.configure()  # Dr.Jit's libLLVM before the functions below import Mitsuba
+
 #: Rays per pixel side.
 SUPERSAMPLE = 4
 #: Fraction of a pixel's rays that must hit the object.
@@ -32,7 +36,7 @@ def stand_in_btf(folder):
     """
     from pathlib import Path
 
-    from ..container import BTF, container_shape, save_btf
+    from btfcore.container import BTF, container_shape, save_btf
 
     path = Path(folder) / "mask-stand-in.resampled.btfc"
     if not path.is_file():
@@ -47,7 +51,7 @@ def _jit_variant(variant):
 
     v = variant or mi.variant()
     if v is None or v.startswith("scalar"):
-        from mitsuba_btf.render import default_variant
+        from mitsuba_btf.scene_render import default_variant
 
         v = default_variant()
     return v
@@ -95,7 +99,7 @@ def object_mask(scene, btf_file, *, light: str = "envmap", resolution: int = 96,
     ----------
     scene : str
         A bundled scene (``"sphere"``, ``"bunny"``) or a scene XML, loaded by
-        :func:`mitsuba_btf.render.load_scene` exactly as the renders are.
+        :func:`mitsuba_btf.scene_render.load_scene` exactly as the renders are.
     btf_file : str or os.PathLike
         Any BTF file the scene can load (the mask does not depend on it; see
         :func:`stand_in_btf`).
@@ -109,7 +113,7 @@ def object_mask(scene, btf_file, *, light: str = "envmap", resolution: int = 96,
     -------
     ndarray (H, W) bool
     """
-    from mitsuba_btf.render import load_scene
+    from mitsuba_btf.scene_render import load_scene
 
     sc = load_scene(scene, btf_file, light=light, spp=1, resolution=(resolution, resolution),
                     variant=_jit_variant(variant), **params)

@@ -7,11 +7,11 @@ data flow, each through the module that owns it:
    under ``.cache/`` by name, texels, spp, seed and the renderer's source;
 2. resample it onto the MLVQ grid (:func:`compressor.resample.resample`), cached;
 3. compress it in every requested scheme (:func:`compressor.vq.compress`),
-   write the ``.mlvq`` (:func:`compressor.mlvq_format.write_mlvq`) and account
-   its sizes (:func:`compressor.sizes.size_report`);
+   write the ``.mlvq`` (:func:`btfcore.mlvq_format.write_mlvq`) and account
+   its sizes (:func:`btfcore.sizes.size_report`);
 4. render every scene (sphere, bunny) under every light (environment map,
    point light) from the uncompressed resampled container and from each
-   ``.mlvq`` with the same sampler seed (:func:`mitsuba_btf.render.render`);
+   ``.mlvq`` with the same sampler seed (:func:`mitsuba_btf.scene_render.render`);
    the reference is rendered once more with another seed, which gives the
    Monte Carlo noise floor of the MSSIM and the ΔE;
 5. score each compressed render with :func:`compressor.metrics.mssim` and
@@ -34,8 +34,8 @@ code), so a stopped run resumes where it was; one progress bar
 
 The stages are plain callables in a :class:`Stages` record, bound by default
 to the modules above and imported only when used, so a missing stage fails
-with a :class:`~compressor.errors.ConfigError` naming the module, and a
-caller can substitute a stage (e.g. :func:`compressor.codebooks.build_exact`
+with a :class:`~btfcore.errors.ConfigError` naming the module, and a
+caller can substitute a stage (e.g. :func:`btfcore.codebooks.build_exact`
 as a lossless encoder).
 """
 from __future__ import annotations
@@ -55,7 +55,7 @@ from typing import Callable
 import numpy as np
 
 from .. import metrics
-from ..errors import ConfigError
+from btfcore.errors import ConfigError
 from . import cache, figures, table
 from .masks import stand_in_btf
 from .progress import Plan, Timer
@@ -210,13 +210,13 @@ def compress_btf(resampled, *, scheme: int, quality, **options):
 
 
 def write_mlvq(m, path: Path):
-    """Write a ``.mlvq`` file (:func:`compressor.mlvq_format.write_mlvq`)."""
-    return _need("compressor.mlvq_format", "write_mlvq")(path, m)
+    """Write a ``.mlvq`` file (:func:`btfcore.mlvq_format.write_mlvq`)."""
+    return _need("btfcore.mlvq_format", "write_mlvq")(path, m)
 
 
 def size_report(m) -> dict:
-    """Byte accounting of ``m`` (:func:`compressor.sizes.size_report`)."""
-    return _need("compressor.sizes", "size_report")(m)
+    """Byte accounting of ``m`` (:func:`btfcore.sizes.size_report`)."""
+    return _need("btfcore.sizes", "size_report")(m)
 
 
 def render_mask(scene: str, btf_file: Path, *, light: str, resolution: int, variant=None) -> np.ndarray:
@@ -228,14 +228,14 @@ def render_mask(scene: str, btf_file: Path, *, light: str, resolution: int, vari
 
 def file_errors(resampled, path: Path) -> dict:
     """:func:`compressor.metrics.tensor_errors` of the ``.mlvq`` file as written (what the plugin renders)."""
-    m = _need("compressor.mlvq_format", "read_mlvq")(path)
+    m = _need("btfcore.mlvq_format", "read_mlvq")(path)
     return metrics.tensor_errors(resampled, m)
 
 
 def render_image(scene: str, btf_file: Path, *, light: str, spp: int, resolution: int, seed: int,
                  variant=None) -> np.ndarray:
-    """Render ``scenes/<scene>.xml`` with ``btf_file`` (:func:`mitsuba_btf.render.render`) as linear RGB."""
-    fn = _need("mitsuba_btf.render", "render")
+    """Render ``scenes/<scene>.xml`` with ``btf_file`` (:func:`mitsuba_btf.scene_render.render`) as linear RGB."""
+    fn = _need("mitsuba_btf.scene_render", "render")
     kw = dict(light=light, spp=spp, resolution=(resolution, resolution), seed=seed)
     if variant:
         kw["variant"] = variant
@@ -390,7 +390,7 @@ def cached_tensor_errors(stages: Stages, cfg: EvalConfig, resampled, res_path: P
                          plan: Plan | None = None) -> dict:
     """The file's tensor errors (``stages.tensor``), cached under ``cache_dir/tensor`` by both files' identities."""
     key = {"file": cache.identity(path), "source": cache.identity(res_path), "stage": _stage_name(stages.tensor),
-           "metrics": cache.package_digest("compressor.metrics", "compressor.codebooks", "compressor.mlvq_format")}
+           "metrics": cache.package_digest("compressor.metrics", "btfcore.codebooks", "btfcore.mlvq_format")}
     return _cached_record(cfg, "tensor", key, lambda: stages.tensor(resampled, path), plan=plan, kind="tensor",
                           units=int(resampled.n_texels), label=f"tensor errors of {Path(path).name}")
 
@@ -430,7 +430,7 @@ def prepare_material(stages: Stages, cfg: EvalConfig, name: str, plan: Plan | No
     resampled ``.btfc`` is used in place, any other BTF is resampled into the
     cache, keyed on the file's identity.
     """
-    from ..container import open_btf
+    from btfcore.container import open_btf
 
     cache_dir = Path(cfg.cache_dir) / "materials"
     cache_dir.mkdir(parents=True, exist_ok=True)
@@ -476,7 +476,7 @@ def prepare_material(stages: Stages, cfg: EvalConfig, name: str, plan: Plan | No
 
 
 def _given_material(stages: Stages, cfg: EvalConfig, name: str, src: Path, cache_dir: Path, plan):
-    from ..container import open_btf
+    from btfcore.container import open_btf
     from ..readers import detect, read_btf
 
     stem = f"{name}-{cache.key_hash(cache.identity(src))}"
@@ -648,7 +648,7 @@ def _compress_job(job):
     the file is written.
     """
     res_path, k, q, path = job
-    from ..container import open_btf
+    from btfcore.container import open_btf
 
     ckpt = cache.checkpoint_path(path, res_path, k, q)
     ckpt.parent.mkdir(parents=True, exist_ok=True)
@@ -856,8 +856,8 @@ def evaluate(cfg: EvalConfig, out_dir, stages: Stages | None = None, progress: b
 
 def _sweep_killed_runs(cfg: EvalConfig, out_dir: Path) -> None:
     """Remove the temporary files that killed runs left in the cache and output folders (their writer's
-    process gone: :func:`compressor.atomic.sweep`), and say how much: at 256 x 256 one is a 5 GB material."""
-    from ..atomic import sweep
+    process gone: :func:`btfcore.atomic.sweep`), and say how much: at 256 x 256 one is a 5 GB material."""
+    from btfcore.atomic import sweep
 
     cache_dir = Path(cfg.cache_dir)
     folders = [cache_dir / d for d in ("materials", "renders", "masks", "tensor", "baselines")]

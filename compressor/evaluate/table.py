@@ -8,7 +8,7 @@ Columns follow the paper's own ("our") columns, in its order::
   for our rows and hours for the paper's.
 * ``C.R.1`` / ``C.R.4`` per scheme, ``best`` = the largest C.R.4,
   ``HC`` = the Huffman-coded size of the best scheme
-  (see :mod:`compressor.sizes` for the byte accounting).
+  (see :mod:`btfcore.sizes` for the byte accounting).
 * ``best/2D`` = best / C.R.4(2D) - 1 and ``HC/2D`` = HC / C.R.4(2D) - 1 (the
   gain over HFM10's 2D separation).
 * ``MSSIM`` of the best scheme's renders against the uncompressed renders
@@ -41,7 +41,7 @@ import math
 import os
 from pathlib import Path
 
-from ..atomic import atomic_open
+from btfcore.atomic import atomic_open
 
 SCHEMES = (1, 2, 3, 4)
 #: Tensor errors (keys of :func:`compressor.metrics.tensor_errors`) the table carries, with their headers.

@@ -1,4 +1,4 @@
-// Colour conversion: linear RGB -> luminance + chroma (compressor/colour.py, the reference).
+// Colour conversion: linear RGB -> luminance + chroma (btfcore/colour.py, the reference).
 // Operation order mirrors the numpy code exactly and contraction is off, so both give the
 // same float32 bits (tests/test_colour.py).
 #pragma OPENCL FP_CONTRACT OFF

@@ -92,7 +92,7 @@ def mssim(img_a, img_b, *, exposure: float = 0.0) -> float:
     ----------
     img_a, img_b : array_like (H, W, 3) or (H, W)
         Linear RGB (or grey) images of the same shape, e.g. the output of
-        :func:`mitsuba_btf.render.render`.
+        :func:`mitsuba_btf.scene_render.render`.
     exposure : float
         Stops applied to both images before the tone map.
 

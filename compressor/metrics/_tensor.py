@@ -10,7 +10,7 @@ One pass over texel chunks (bounded memory: a 256 x 256 resampled tensor is
     Per texel, the compressor's vector SSIM (:func:`compressor.ssim.vector_ssim`,
     the one SSIM definition: windows of 11 along beta, scale factored out) of
     the luminance vector (13,552 samples, the luminance of the colour model
-    that the file uses, :func:`compressor.colour.rgb_to_lum_chroma`), original
+    that the file uses, :func:`btfcore.colour.rgb_to_lum_chroma`), original
     as the candidate; its mean over the texels, its minimum and the flat index
     (``y * width + x``) of the texel that has it.
 ``chroma_de_mean``, ``chroma_de_p95``
@@ -48,8 +48,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import colour
-from ..container import release_pages
+from btfcore import colour
+from btfcore.container import release_pages
 from ..ssim import vector_ssim
 from ._delta_e import delta_e_lab, to_lab
 from ._tonemap import LUMA_709, auto_exposure
@@ -84,7 +84,7 @@ def _texel_rows(x, what: str):
 
 def _decoder(decoded, n_texels: int):
     """A function ``(t0, t1) -> (t1 - t0, SAMPLES, 3)`` float64 over the decoded tensor, and its colour model."""
-    from ..codebooks import MLVQ, decode_texels
+    from btfcore.codebooks import MLVQ, decode_texels
 
     if isinstance(decoded, MLVQ):
         if decoded.n_texels != n_texels:
@@ -128,22 +128,22 @@ def tensor_errors(reference, decoded, *, hdr: bool | None = None, colour_model: 
 
     Parameters
     ----------
-    reference : compressor.container.BTF or array_like
+    reference : btfcore.container.BTF or array_like
         The resampled original, ``(H, W, 16, 7, 11, 11, 3)`` (or any shape
         whose leading axes are texels and whose trailing ones are the 13,552
         grid samples times RGB); a memory-mapped ``.btfc`` is read one chunk
         at a time and its pages released after each.
-    decoded : compressor.codebooks.MLVQ, compressor.container.BTF or array_like
+    decoded : btfcore.codebooks.MLVQ, btfcore.container.BTF or array_like
         The reconstruction: an MLVQ is decoded chunk by chunk
-        (:func:`compressor.codebooks.decode_texels`, the decoder the plugin
+        (:func:`btfcore.codebooks.decode_texels`, the decoder the plugin
         mirrors), a BTF or array is read like ``reference``.
     hdr : bool, optional
         Chooses the colour model whose luminance the SSIM compares
-        (:func:`compressor.colour.default_model`); taken from ``reference`` or
+        (:func:`btfcore.colour.default_model`); taken from ``reference`` or
         ``decoded`` when they carry it.  Ignored when ``decoded`` is an MLVQ
         or ``colour_model`` is given.
     colour_model : str, optional
-        One of :data:`compressor.colour.MODELS`; default: the MLVQ's, else
+        One of :data:`btfcore.colour.MODELS`; default: the MLVQ's, else
         the default of ``hdr``.
     exposure : float, optional
         Stops for the CIEDE2000 tone map; default
@@ -174,8 +174,8 @@ def tensor_errors(reference, decoded, *, hdr: bool | None = None, colour_model: 
     The yellowed wool of issue 13 (32 x 32 texels, 2D, quality 0.6) against
     the faithful quality 0.9 file (3.5 s each on this machine)::
 
-        >>> from compressor.container import open_btf
-        >>> from compressor.mlvq_format import read_mlvq
+        >>> from btfcore.container import open_btf
+        >>> from btfcore.mlvq_format import read_mlvq
         >>> ref = open_btf(".cache/materials/wool-t32-sppdefault-s0.resampled.btfc")
         >>> e = tensor_errors(ref, read_mlvq("wool-2d-q0.6.mlvq"))
         >>> round(e["rel_rmse"], 3), round(e["ssim_mean"], 3), round(e["chroma_de_mean"], 2)

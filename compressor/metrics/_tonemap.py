@@ -2,7 +2,7 @@
 
 Linear RGB is multiplied by ``2 ** exposure``, clamped to ``[0, 1]`` and
 encoded with the sRGB transfer curve (IEC 61966-2-1,
-:func:`compressor.colour.linear_to_srgb`).  Both images (or tensors) of a
+:func:`btfcore.colour.linear_to_srgb`).  Both images (or tensors) of a
 comparison go through the same call with the same exposure, chosen from the
 reference by :func:`auto_exposure`.
 """
@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from ..colour import linear_to_srgb, linear_to_srgb8
+from btfcore.colour import linear_to_srgb, linear_to_srgb8
 
 #: BT.709 luma weights, applied to sRGB-encoded values (MSSIM) and, by
 #: :func:`auto_exposure`, to linear values (a luminance for the exposure only).

@@ -1,9 +1,9 @@
-"""Read any supported BTF into a :class:`compressor.container.BTF`.
+"""Read any supported BTF into a :class:`btfcore.container.BTF`.
 
 =====================  =====================================================
 input                  reader
 =====================  =====================================================
-``*.btfc``             :func:`compressor.container.open_btf` (memory map)
+``*.btfc``             :func:`btfcore.container.open_btf` (memory map)
 ``*.btf`` (FMF)        :mod:`compressor.readers.fmf` (UBO2014)
 a folder of images     :mod:`compressor.readers.ubo2003` (UBO2003, UTIA, ATRIUM)
 =====================  =====================================================
@@ -17,10 +17,10 @@ from __future__ import annotations
 
 import os
 
-from ..container import MAGIC as BTFC_MAGIC
-from ..container import BTF, open_btf, save_btf
-from ..errors import BTFFormatError
-from ..mlvq_format import MAGIC as MLVQ_MAGIC
+from btfcore.container import MAGIC as BTFC_MAGIC
+from btfcore.container import BTF, open_btf, save_btf
+from btfcore.errors import BTFFormatError
+from btfcore.mlvq_format import MAGIC as MLVQ_MAGIC
 from . import fmf, ubo2003
 
 
@@ -87,7 +87,7 @@ def read_btf(path, out=None, *, dtype: str = "float32", progress: bool = True) -
         return fmf.read_fmf(path, out, dtype=dtype, progress=progress)
     if kind == "images":
         return ubo2003.read_folder(path, out, dtype=dtype, progress=progress)
-    raise BTFFormatError(path, "kind", "a BTF (use compressor.mlvq_format for .mlvq files)", "an .mlvq file")
+    raise BTFFormatError(path, "kind", "a BTF (use btfcore.mlvq_format for .mlvq files)", "an .mlvq file")
 
 
 __all__ = ["read_btf", "detect", "fmf", "ubo2003"]

@@ -40,8 +40,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from tqdm import tqdm
 
-from ..container import BTF, BTFWriter, release_pages
-from ..errors import BTFFormatError
+from btfcore.container import BTF, BTFWriter, release_pages
+from btfcore.errors import BTFFormatError
 
 SIGNATURE = b"!FMF12FCE"
 DRR_EPS = 1e-5
@@ -261,7 +261,7 @@ def factors(h: FMFHeader) -> tuple[np.memmap, np.memmap]:
 
 def read_fmf(path, out=None, *, dtype: str = "float32", progress: bool = True,
              block_texels: int = 256) -> BTF:
-    """Reconstruct a UBO2014 FMF file into a measured :class:`~compressor.container.BTF`.
+    """Reconstruct a UBO2014 FMF file into a measured :class:`~btfcore.container.BTF`.
 
     Parameters
     ----------

@@ -14,7 +14,7 @@ import os
 
 import numpy as np
 
-from ..errors import BTFFormatError
+from btfcore.errors import BTFFormatError
 
 _MAGICS = (b"#?RADIANCE", b"#?RGBE")
 #: Largest image side we accept; a corrupt resolution line must not allocate gigabytes.
@@ -107,7 +107,7 @@ def write_rgbe(path, rgb: np.ndarray, *, rle: bool = True) -> None:
     ``rle`` selects new-style run-length scanlines (what Radiance writes for
     widths 8..32767); otherwise the rows are flat.  Written atomically.
     """
-    from ..atomic import atomic_open
+    from btfcore.atomic import atomic_open
 
     rgb = np.asarray(rgb, dtype=np.float64)
     height, width = rgb.shape[:2]

@@ -6,7 +6,7 @@ import os
 import numpy as np
 from tqdm import tqdm
 
-from ..container import open_btf
+from btfcore.container import open_btf
 from . import detect, fmf, ubo2003
 
 
@@ -76,7 +76,7 @@ def describe_btf(path, *, value_range: bool = True, progress: bool = True, block
             dirs = {"views": len(btf.views), "lights": len(btf.lights),
                     "view_theta_deg": _rings(btf.views[:, 0]), "light_theta_deg": _rings(btf.lights[:, 0])}
         else:
-            from ..container import GRID_NAME
+            from btfcore.container import GRID_NAME
 
             dirs = {"grid": GRID_NAME, "samples_per_texel": int(np.prod(btf.data.shape[2:6]))}
         d = {"kind": btf.kind, "shape": list(btf.data.shape), "hdr": btf.hdr, "dtype": btf.data.dtype.name,

@@ -8,13 +8,13 @@ All three name each image after its directions (mlvq-reference.md section 1)::
 
 Angles are integer (or decimal) degrees, ``l`` = light, ``v`` = view, UBO
 azimuths clockwise (converted with
-:func:`compressor.parameterization.ubo_to_local`).  Every view must hold the
+:func:`btfcore.parameterization.ubo_to_local`).  Every view must hold the
 same light set.  8-bit JPEG/PNG are sRGB-encoded and decoded to linear
-(:func:`compressor.colour.srgb_to_linear`); EXR and HDR are linear radiance
+(:func:`btfcore.colour.srgb_to_linear`); EXR and HDR are linear radiance
 (``hdr=True``) and must be finite and non-negative.
 
 The reader loads one view (all its light images) at a time and writes it into
-the output, a :class:`~compressor.container.BTFWriter` memory map or an
+the output, a :class:`~btfcore.container.BTFWriter` memory map or an
 in-memory array, so a 256 x 256 UBO2003 folder (81 x 81 images) never needs
 more than its output plus one view's float32 buffer (~64 MB).
 """
@@ -26,10 +26,10 @@ import re
 import numpy as np
 from tqdm import tqdm
 
-from .. import parameterization as param
-from ..colour import srgb_to_linear
-from ..container import BTF, BTFWriter, release_pages
-from ..errors import BTFFormatError
+from btfcore import parameterization as param
+from btfcore.colour import srgb_to_linear
+from btfcore.container import BTF, BTFWriter, release_pages
+from btfcore.errors import BTFFormatError
 
 #: Image extensions and whether they hold linear HDR radiance.
 EXTENSIONS = {".jpg": False, ".jpeg": False, ".png": False, ".exr": True, ".hdr": True}
@@ -270,7 +270,7 @@ def _check_radiance(path, rgb: np.ndarray) -> None:
 
 
 def read_folder(folder, out=None, *, dtype: str = "float32", progress: bool = True) -> BTF:
-    """Read an image-folder BTF into a measured :class:`~compressor.container.BTF`.
+    """Read an image-folder BTF into a measured :class:`~btfcore.container.BTF`.
 
     Parameters
     ----------

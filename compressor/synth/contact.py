@@ -3,9 +3,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import parameterization as param
-from ..atomic import atomic_path
-from ..colour import linear_to_srgb8
+from btfcore import parameterization as param
+from btfcore.atomic import atomic_path
+from btfcore.colour import linear_to_srgb8
 
 #: Rows: views (UBO degrees theta, phi); columns: lights.  Light azimuth 180 deg
 #: from the view's puts the mirror direction in reach (highlights); the last
@@ -40,7 +40,7 @@ def contact_sheet(btf, path, *, views=SHEET_VIEWS, lights=SHEET_LIGHTS, cell: in
 
     Parameters
     ----------
-    btf : compressor.container.BTF
+    btf : btfcore.container.BTF
         Kind ``measured``.
     path : str
         Output PNG, written atomically.

@@ -4,7 +4,7 @@ One folder per view, one image per light::
 
     tv030_pv030/00008 tl000 pl000 tv030 pv030.png
 
-(UBO degrees, clockwise azimuth, see :func:`compressor.parameterization.local_to_ubo`).
+(UBO degrees, clockwise azimuth, see :func:`btfcore.parameterization.local_to_ubo`).
 LDR materials are written as 8-bit sRGB PNG (lossless) or, like the Bonn
 UBO2003 files, 8-bit sRGB JPEG (``image_format="jpg"``, quality
 :data:`JPEG_QUALITY`, 4:2:0 chroma subsampling); HDR materials as float32
@@ -29,12 +29,12 @@ import shutil
 
 import numpy as np
 
-from .. import parameterization as param
-from ..atomic import make_temp
-from ..colour import linear_to_srgb8
-from ..errors import ConfigError
+from btfcore import parameterization as param
+from btfcore.atomic import make_temp
+from btfcore.colour import linear_to_srgb8
+from btfcore.errors import ConfigError
 from .materials import get_material
-from .render import dtype_for, render
+from .capture import dtype_for, render
 
 #: Image formats per dynamic range (the first is the default; JPEG of HDR data needs an exposure).
 FORMATS = {False: ("png", "jpg"), True: ("exr", "jpg")}
@@ -105,7 +105,7 @@ _STD_LUMINANCE = np.array([
 
 
 class _FolderSink:
-    """Array-like target for :func:`~compressor.synth.render.render`: each view written as images."""
+    """Array-like target for :func:`~compressor.synth.capture.render`: each view written as images."""
 
     def __init__(self, root, shape, views, lights, image_format, quality, exposure=None, store=np.float32):
         self.root, self.shape = root, shape
@@ -231,7 +231,7 @@ def render_to_folder(path, material="wool", texels: int = 32, spp: int | None = 
 
 def write_folder(btf, path, *, image_format: str | None = None, jpeg_quality: int = JPEG_QUALITY,
                  jpeg_exposure: float | None = None, progress: bool = True) -> str:
-    """Write the images of a measured container ``btf`` (:class:`~compressor.container.BTF`) as a UBO2003 folder.
+    """Write the images of a measured container ``btf`` (:class:`~btfcore.container.BTF`) as a UBO2003 folder.
 
     The same values as the container (rounded to the image format), the same
     views and lights; ``image_format`` and the JPEG options as in

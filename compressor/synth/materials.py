@@ -30,7 +30,7 @@ from .geometry import Surface, Window, lattice_worley, smoothstep, wrap
 #: exposed so that it reads 0.7 (a well exposed white target), then clamped to [0, 1].
 LDR_EXPOSURE = 0.7 * math.pi
 
-#: Placeholder for "this surface's colour" in a BSDF dict; :func:`compressor.synth.render.build_scene`
+#: Placeholder for "this surface's colour" in a BSDF dict; :func:`compressor.synth.capture.build_scene`
 #: replaces it with a bitmap texture (Mitsuba's ``mesh_attribute`` cannot serve BSDFs that need
 #: the texture's mean, such as ``roughplastic``).
 COLOUR = {"type": "tile_colour"}
@@ -58,9 +58,9 @@ class Material:
         Factor applied to radiance per unit irradiance before storing.
     spp : int
         Default samples (first hits) per texel: a fixed quadrature of the
-        texel's footprint (see :func:`compressor.synth.render.sample_points`).
+        texel's footprint (see :func:`compressor.synth.capture.sample_points`).
     bounces : int
-        Default indirect paths per sample (see :func:`compressor.synth.render.render_view`).
+        Default indirect paths per sample (see :func:`compressor.synth.capture.render_view`).
     period : int
         Repeat of the pattern in texels (a whole number of periods per world).
     texel_mm : float

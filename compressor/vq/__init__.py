@@ -11,21 +11,25 @@ helpers below).  Modules, in the order data flows through them:
 :mod:`~compressor.vq.books`    codebooks: entries, decoding on demand, their indexes
 :mod:`~compressor.vq.score`    exact scores of pairs: vector SSIM (numpy)
 :mod:`~compressor.vq.chroma`   the chroma error
-:mod:`~compressor.vq.opencl`   the same scores in OpenCL kernels
+:mod:`~compressor.vq.opencl_scorer`   the same scores in OpenCL kernels
 :mod:`~compressor.vq.walk`     the walk: pruning top-down, insertion bottom-up, per batch
 :mod:`~compressor.vq.compact`  dropping entries nothing references
 :mod:`~compressor.vq.encode`   one codebook set for a whole input: batches, progress, checkpoints
 :mod:`~compressor.vq.bands`    optional row bands in parallel processes, merged
 :mod:`~compressor.vq.driver`   :func:`compress`: one set, bands, or ``--scheme best``
-:mod:`~compressor.vq.mip`      :func:`compress_mip`: a BTF and its mip pyramid against one set
+:mod:`~compressor.vq.pyramid`      :func:`compress_mip`: a BTF and its mip pyramid against one set
 ============================  ==========================================================
 """
 from .driver import compress, compress_best, cr4_bytes
 from .encode import auto_backend, make_scorer
-from .mip import compress_mip
+from .pyramid import compress_mip
 from .source import run_key
-from .thresholds import (DEFAULT_PRESELECT, DEFAULT_QUALITY, TEXEL_BATCH, parse_scheme, parse_threshold,
-                         thresholds_for)
+from .thresholds import (DEFAULT_PRESELECT,
+    DEFAULT_QUALITY,
+    TEXEL_BATCH,
+    parse_scheme,
+    parse_threshold,
+    thresholds_for)
 
 __all__ = ["compress", "compress_best", "compress_mip", "cr4_bytes", "auto_backend", "make_scorer", "run_key",
            "DEFAULT_PRESELECT", "DEFAULT_QUALITY", "TEXEL_BATCH", "parse_scheme", "parse_threshold",

@@ -24,8 +24,8 @@ import time
 
 import numpy as np
 
-from .. import codebooks as cbk
-from ..quantize import texel_quantizer
+from btfcore import codebooks as cbk
+from btfcore.quantize import texel_quantizer
 
 
 def bands(height: int, parts: int) -> list:
@@ -40,7 +40,7 @@ def _offset(level: cbk.Level, by: int) -> cbk.Level:
 
 
 def merge(parts: list, raw_scales: list, metadata: dict | None = None) -> cbk.MLVQ:
-    """One :class:`compressor.codebooks.MLVQ` from the codebooks of row bands, in row order.
+    """One :class:`btfcore.codebooks.MLVQ` from the codebooks of row bands, in row order.
 
     Parameters
     ----------
@@ -110,7 +110,7 @@ def _band_key(data, r0, r1, hdr, kw) -> str:
 
 def save_band(path, key: str, m: cbk.MLVQ, raw) -> None:
     """Write a finished band (codebooks and unquantized texel scales) atomically to ``path`` (npz)."""
-    from ..atomic import atomic_path
+    from btfcore.atomic import atomic_path
 
     arrays = {"key": np.array(key), "raw": np.asarray(raw, np.float64),
               "head": np.array(json.dumps({"scheme": m.scheme, "hdr": bool(m.hdr), "colour_model": m.colour_model,
@@ -128,7 +128,7 @@ def save_band(path, key: str, m: cbk.MLVQ, raw) -> None:
 
 def load_band(path, key: str):
     """``(MLVQ, raw scales)`` of a band saved by :func:`save_band`; a clear error if it is another run's."""
-    from ..errors import NPZ_READ_ERRORS, BTFFormatError, ConfigError
+    from btfcore.errors import NPZ_READ_ERRORS, BTFFormatError, ConfigError
 
     try:
         with np.load(path, allow_pickle=False) as z:

@@ -12,7 +12,7 @@ level-4 reconstruction.
 Reconstructions are relative: a luminance reconstruction sums to about one
 (scales are conditional probabilities), chroma is stored without scales.
 
-Kinds of book (scheme ``k``, see :mod:`compressor.codebooks`):
+Kinds of book (scheme ``k``, see :mod:`btfcore.codebooks`):
 
 ========  ===========  ===================================================
 kind      books        entry
@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import parameterization as param
+from btfcore import parameterization as param
 from .index import SearchIndex
 from .sketch import chroma_sketch, lum_sketch, sketch_dim
 

@@ -1,6 +1,6 @@
 """The chroma error that decides whether a node's chroma may reuse an entry.
 
-Chroma is stored without scales (:mod:`compressor.colour`: ratios to the
+Chroma is stored without scales (:mod:`btfcore.colour`: ratios to the
 luminance, or u'v'), so the same chroma difference weighs very differently
 in a bright and in a dark sample: in a dark sample it changes the RGB (and
 what a viewer sees) by almost nothing, and there chroma as a ratio is also
@@ -151,9 +151,9 @@ def input_noise(data: np.ndarray, model: str, max_texels: int = 256) -> float:
     data : ndarray
         ``(N, 16, 7, 11, 11, 3)`` resampled RGB texels.
     model : str
-        Colour model (:data:`compressor.colour.MODELS`).
+        Colour model (:data:`btfcore.colour.MODELS`).
     """
-    from .. import colour
+    from btfcore import colour
 
     n = len(data)
     if n == 0:

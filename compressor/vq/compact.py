@@ -4,14 +4,14 @@ The breadth-first walk (:mod:`compressor.vq.walk`) may leave entries that no
 texel reaches: the children of a node that, once built, reused an earlier
 node of its batch, and the entries a fallback replaced.  :func:`compact`
 keeps the entries reachable from the texels, in their order (so the
-difference coding of index streams, :mod:`compressor.huffman`, still sees
+difference coding of index streams, :mod:`btfcore.huffman`, still sees
 consecutive indices), and renumbers every index.  Decoding is unchanged.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from ..codebooks import MLVQ, Level
+from btfcore.codebooks import MLVQ, Level
 
 
 def _keep(n: int, used: np.ndarray):

@@ -6,8 +6,8 @@ import time
 
 import numpy as np
 
-from .. import codebooks as cbk
-from ..errors import ConfigError
+from btfcore import codebooks as cbk
+from btfcore.errors import ConfigError
 from .encode import compress_one
 from .source import open_worker_source, texels, worker_source
 from .chroma import DEFAULT_MODE
@@ -23,7 +23,7 @@ def compress(btf, scheme=2, quality=DEFAULT_QUALITY, backend="auto", progress=Tr
 
     Parameters
     ----------
-    btf : compressor.container.BTF or ndarray
+    btf : btfcore.container.BTF or ndarray
         Resampled data ``(H, W, 16, 7, 11, 11, 3)``.  The texels are encoded in
         raster order as one flat list; ``H`` and ``W`` only label the result.
     scheme : int or str
@@ -73,13 +73,13 @@ def compress(btf, scheme=2, quality=DEFAULT_QUALITY, backend="auto", progress=Tr
 
     Returns
     -------
-    compressor.codebooks.MLVQ
+    btfcore.codebooks.MLVQ
         With ``metadata`` holding quality, thresholds, time_s, backend, device.
     """
     banded = (jobs and int(jobs) > 1) or (bands and int(bands) > 1)
     # The input's chroma noise sets the default RMS tolerance (thresholds_for): measured once on texels
     # spread over the whole input, so that bands and schemes use one value.
-    from .. import colour
+    from btfcore import colour
     from .chroma import input_noise
 
     h = bool(getattr(btf, "hdr", False) if hdr is None else hdr)
@@ -106,8 +106,8 @@ def compress(btf, scheme=2, quality=DEFAULT_QUALITY, backend="auto", progress=Tr
 
 
 def cr4_bytes(m: cbk.MLVQ) -> float:
-    """Size in bytes with C.R.4 accounting (:func:`compressor.sizes.size_report`)."""
-    from ..sizes import size_report
+    """Size in bytes with C.R.4 accounting (:func:`btfcore.sizes.size_report`)."""
+    from btfcore.sizes import size_report
 
     return float(size_report(m)["cr4_bytes"])
 

@@ -12,10 +12,10 @@ import time
 
 import numpy as np
 
-from .. import codebooks as cbk
-from .. import colour
-from ..errors import ConfigError
-from ..quantize import texel_quantizer
+from btfcore import codebooks as cbk
+from btfcore import colour
+from btfcore.errors import ConfigError
+from btfcore.quantize import texel_quantizer
 from .compact import compact
 from .source import run_key, texels
 from .chroma import DEFAULT_MODE, input_noise
@@ -57,14 +57,14 @@ def single_thread_blas():
 
 def auto_backend() -> str:
     """``"opencl"`` where a GPU OpenCL device exists or ``MLVQ_OPENCL_DEVICE`` names one, else ``"numpy"``."""
-    from .. import opencl
+    from .. import opencl_device
 
-    if os.environ.get(opencl.ENV_VAR, "").strip():
+    if os.environ.get(opencl_device.ENV_VAR, "").strip():
         return "opencl"
     try:
         import pyopencl as cl
 
-        if any(d.type & cl.device_type.GPU for _, d in opencl.list_devices()):
+        if any(d.type & cl.device_type.GPU for _, d in opencl_device.list_devices()):
             return "opencl"
     except Exception:  # no OpenCL at all: the reference backend still works
         pass
@@ -80,7 +80,7 @@ def make_scorer(backend):
 
         return NumpyScorer()
     if backend in ("opencl", "opencl-all"):
-        from .opencl import OpenCLScorer
+        from .opencl_scorer import OpenCLScorer
 
         return OpenCLScorer(min_work=0) if backend == "opencl-all" else OpenCLScorer()
     if hasattr(backend, "ssim_pairs"):
@@ -157,7 +157,7 @@ def compress_one(btf, scheme=2, quality=DEFAULT_QUALITY, backend="auto", progres
                 b1 = min(N, b0 + batch)
                 rgb = np.asarray(data[b0:b1], dtype=np.float32).reshape(b1 - b0, -1, 3)
                 if not np.isfinite(rgb).all():
-                    from ..errors import BTFFormatError
+                    from btfcore.errors import BTFFormatError
 
                     bad = b0 + int(np.nonzero(~np.isfinite(rgb).all(axis=(1, 2)))[0][0])
                     raise BTFFormatError(getattr(btf, "path", None), "data", "finite radiance values",
@@ -197,11 +197,11 @@ def compress_one(btf, scheme=2, quality=DEFAULT_QUALITY, backend="auto", progres
 
 def _check_scale(btf, y, b0, W) -> None:
     """Refuse texels whose luminance sum exceeds the format's bound (docs/format.md, 'Value bounds') before encoding."""
-    from ..mlvq_format import TEXEL_SCALE_MAX
+    from btfcore.mlvq_format import TEXEL_SCALE_MAX
 
     S = y.sum(axis=1, dtype=np.float64)
     if (S > TEXEL_SCALE_MAX).any():
-        from ..errors import BTFFormatError
+        from btfcore.errors import BTFFormatError
 
         i = int(np.argmax(S > TEXEL_SCALE_MAX))
         bad = b0 + i
@@ -217,7 +217,7 @@ def _book_summary(walk) -> str:
 
 
 def _save_checkpoint(path, key, walk, tex_idx, tex_scale, done, elapsed):
-    from ..atomic import atomic_path
+    from btfcore.atomic import atomic_path
 
     st = walk.state()
     st.update({"key": np.array(key), "tex_idx": tex_idx[:done], "tex_scale": tex_scale[:done],
@@ -227,7 +227,7 @@ def _save_checkpoint(path, key, walk, tex_idx, tex_scale, done, elapsed):
 
 
 def _load_checkpoint(path, key, walk, tex_idx, tex_scale):
-    from ..errors import NPZ_READ_ERRORS, BTFFormatError
+    from btfcore.errors import NPZ_READ_ERRORS, BTFFormatError
 
     try:
         with np.load(path, allow_pickle=False) as z:

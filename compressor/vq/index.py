@@ -47,7 +47,7 @@ def _faiss():
     try:
         import faiss
     except ImportError as e:  # pragma: no cover - faiss-cpu is a dependency
-        from ..errors import ConfigError
+        from btfcore.errors import ConfigError
 
         raise ConfigError(f"the encoder needs faiss-cpu ({e}); run `make venv`") from None
     return faiss

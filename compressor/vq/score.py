@@ -92,8 +92,8 @@ class NumpyScorer:
     device = "host numpy"
 
     def colour(self, rgb, model):
-        """Luminance and chroma of RGB samples (:func:`compressor.colour.rgb_to_lum_chroma`)."""
-        from ..colour import rgb_to_lum_chroma
+        """Luminance and chroma of RGB samples (:func:`btfcore.colour.rgb_to_lum_chroma`)."""
+        from btfcore.colour import rgb_to_lum_chroma
 
         return rgb_to_lum_chroma(rgb, model)
 

@@ -29,7 +29,7 @@ import functools
 
 import numpy as np
 
-from .. import parameterization as param
+from btfcore import parameterization as param
 
 #: Axis lengths below a node of each level (outermost first).
 SHAPES = {1: (param.N_BETA,), 2: (param.N_ALPHA, param.N_BETA),

@@ -12,8 +12,8 @@ import json
 
 import numpy as np
 
-from .. import parameterization as param
-from ..errors import ConfigError
+from btfcore import parameterization as param
+from btfcore.errors import ConfigError
 
 
 def texels(btf) -> np.ndarray:
@@ -56,7 +56,7 @@ def worker_source(btf):
 def open_worker_source(source):
     """A :func:`worker_source` opened in the worker: the memory-mapped BTF (its path names the file in errors) or the array."""
     if isinstance(source, str):
-        from ..container import open_btf
+        from btfcore.container import open_btf
 
         return open_btf(source)
     return source

@@ -30,7 +30,7 @@ at the level of the material's own chroma noise (about 0.013 per sample).
 """
 from __future__ import annotations
 
-from ..errors import ConfigError
+from btfcore.errors import ConfigError
 from .chroma import DEFAULT_MODE, MODES, RMS_RATIO
 
 #: Default user quality (the largest ratio whose renders stayed faithful on three materials).
@@ -122,7 +122,7 @@ def thresholds_for(quality: float, overrides: dict | None = None, chroma_mode: s
     for k in CHROMA_RMS_KEYS:
         if k in over and chroma_mode != "bias":
             raise ConfigError(f"--threshold {k} applies to --chroma-error bias only, not {chroma_mode}")
-    from ..colour import default_model
+    from btfcore.colour import default_model
 
     unit = SSIM_UNIT[default_model(hdr)]
     t = {lv: float(1.0 - unit * (1.0 - quality)) for lv in (1, 2, 3, 4)}

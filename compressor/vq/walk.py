@@ -46,7 +46,7 @@ import contextlib
 
 import numpy as np
 
-from ..quantize import entry_quantizer
+from btfcore.quantize import entry_quantizer
 from .books import DIMS, NVEC, BookSet
 from .chroma import DEFAULT_MODE, RMS_RATIO, UNIT, ChromaCandidates
 from .score import LumCandidates, LumEntries
@@ -109,7 +109,7 @@ class Walk:
         1..4, the level of codebook ``M``.
     hdr : bool
     model : str
-        Colour model (:data:`compressor.colour.MODELS`).
+        Colour model (:data:`btfcore.colour.MODELS`).
     thresholds : dict
         From :func:`compressor.vq.thresholds.thresholds_for`.
     scorer : NumpyScorer or OpenCLScorer

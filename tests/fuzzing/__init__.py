@@ -13,7 +13,7 @@ the outcome:
 
 * ``loaded``: the reader returned, and every value it (and, for ``.mlvq``,
   the numpy decoder) produced is finite and within the stated bound;
-* ``refused``: :class:`compressor.errors.BTFFormatError` naming the case's
+* ``refused``: :class:`btfcore.errors.BTFFormatError` naming the case's
   file (or a file inside the case's folder) and a field;
 
 or raises :class:`Failure` for anything else: another exception, a warning
@@ -31,7 +31,7 @@ import warnings
 
 import numpy as np
 
-from compressor.errors import BTFFormatError
+from btfcore.errors import BTFFormatError
 
 from . import btfc, fmf, folders, images, mlvq, selftest
 
@@ -48,8 +48,8 @@ FORMATS = {
 READERS = tuple(FORMATS)
 FORMATS["selftest"] = selftest   # the harness's own test (tests/test_fuzz_runner.py), not a reader
 #: What each reader is called as, for reports.
-READER_NAMES = {"mlvq": "compressor.mlvq_format.read_mlvq + codebooks.decode_texels",
-                "btfc": "compressor.container.open_btf + check_data",
+READER_NAMES = {"mlvq": "btfcore.mlvq_format.read_mlvq + codebooks.decode_texels",
+                "btfc": "btfcore.container.open_btf + check_data",
                 "fmf": "compressor.readers.read_btf (UBO2014 FMF)",
                 "ubo2003": "compressor.readers.read_btf (image folder)",
                 "rgbe": "compressor.readers.rgbe.read_rgbe",

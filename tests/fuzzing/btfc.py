@@ -13,7 +13,7 @@ import zlib
 
 import numpy as np
 
-from compressor import container
+from btfcore import container
 
 from . import common, values
 
@@ -132,7 +132,7 @@ def mutate(rnd, base: str, files: dict) -> tuple[dict, str]:
 
 
 def load(path) -> dict:
-    """Open the container and read every value through :func:`compressor.container.check_data`."""
+    """Open the container and read every value through :func:`btfcore.container.check_data`."""
     btf = container.open_btf(path)
     container.check_data(btf)
     return {"data": (np.asarray(btf.data), None)}

@@ -15,7 +15,7 @@ import zlib
 
 import numpy as np
 
-from compressor import mlvq_format as mf
+from btfcore import mlvq_format as mf
 from mlvq_samples import extreme_mlvq, join_file, random_mlvq, split_file
 
 from . import common, values
@@ -49,7 +49,7 @@ def bases() -> list:
 
 def _with_mip(m):
     """``m`` with every mip level of its size, texels drawn from its own top codebook (a valid version-2 file)."""
-    from compressor import mip
+    from btfcore import mip
 
     rng = np.random.default_rng(m.n_texels)
     top = mip.top_codebook_size(m)
@@ -218,8 +218,8 @@ def load(path) -> dict:
     Every texel of a small file is decoded (four of a larger one); the bound is
     the one docs/format.md states for every decoded RGB value.
     """
-    from compressor import codebooks as cbk
-    from compressor import colour
+    from btfcore import codebooks as cbk
+    from btfcore import colour
 
     m = mf.read_mlvq(path)
     n = m.n_texels

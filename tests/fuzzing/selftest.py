@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 
-from compressor.errors import BTFFormatError
+from btfcore.errors import BTFFormatError
 
 ACTIONS = ("ok", "refuse", "hang", "huge", "rss", "crash", "nan", "keyerror", "otherfile", "warning")
 

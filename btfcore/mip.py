@@ -185,7 +185,7 @@ def split(m_all, sizes: list, pos: list, raw_scales=None):
 
     Parameters
     ----------
-    m_all : compressor.codebooks.MLVQ
+    m_all : btfcore.codebooks.MLVQ
         The codebooks of all levels' texels (its height and width only label the flat list).
     sizes, pos : list
         From :func:`stack`.
@@ -196,7 +196,7 @@ def split(m_all, sizes: list, pos: list, raw_scales=None):
 
     Returns
     -------
-    compressor.codebooks.MLVQ
+    btfcore.codebooks.MLVQ
         Level 0 as ``texel_index``/``texel_scale`` (``height x width`` of
         level 0) and the coarser levels in ``mip``.
     """
@@ -252,7 +252,7 @@ def validate(m, path=None) -> None:
     for k, (L, (h, w)) in enumerate(zip(levels, want), start=1):
         f = f"mip level {k}"
         if not isinstance(L, MipLevel):
-            raise BTFFormatError(path, f, "a compressor.mip.MipLevel", type(L).__name__)
+            raise BTFFormatError(path, f, "a btfcore.mip.MipLevel", type(L).__name__)
         if (L.height, L.width) != (h, w):
             raise BTFFormatError(path, f"{f}.size", f"{h} x {w} (half of the level above, rounded up)",
                                  f"{L.height} x {L.width}")

@@ -1,7 +1,7 @@
 """The 16-byte prefix that opens both of the project's file formats.
 
-``.btfc`` (:mod:`compressor.container`) and ``.mlvq``
-(:mod:`compressor.mlvq_format`) start the same way, little-endian::
+``.btfc`` (:mod:`btfcore.container`) and ``.mlvq``
+(:mod:`btfcore.mlvq_format`) start the same way, little-endian::
 
     offset 0   char[4]  magic
            4   u16      version

@@ -16,7 +16,7 @@ Two kinds share the format:
 ``measured``
     shape ``(H, W, n_views, n_lights, 3)``; the header lists the view and
     light directions as ``[theta, phi]`` pairs in radians, local frame
-    (see :mod:`compressor.parameterization`).
+    (see :mod:`btfcore.parameterization`).
 ``resampled``
     shape ``(H, W, 16, 7, 11, 11, 3)`` on the MLVQ grid.
 

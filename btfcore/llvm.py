@@ -3,14 +3,15 @@
 Dr.Jit loads libLLVM lazily, the first time an LLVM variant is used, from the
 path in ``DRJIT_LIBLLVM_PATH``.  The system LLVM on Debian (14/15) makes Dr.Jit
 1.5 abort ("Cannot select fminimum").  :func:`configure` sets the variable to
-the pip-installed library, and it runs
+the pip-installed library.  Importing this module does nothing; it is called
 
-* at interpreter start: the installed ``mitsuba_btf_llvm.pth``
+* at interpreter start by the installed ``mitsuba_btf_llvm.pth``
   (``packaging/``, put into site-packages by ``setup.py`` for wheel and
-  editable installs alike) imports this module, so any import order works,
+  editable installs alike), so any import order works,
   ``import mitsuba; mi.set_variant("llvm_ad_rgb")`` first included;
-* again on ``import compressor`` (a no-op then), for a checkout used without
-  installing it (``PYTHONPATH``).
+* again by every module of the project that imports Mitsuba
+  (:mod:`mitsuba_btf`, :mod:`compressor.synth.capture`, the scripts), a no-op
+  after the hook, for a checkout used without installing it (``PYTHONPATH``).
 
 A path the user has already set wins (the ``.pth`` does nothing then).
 """

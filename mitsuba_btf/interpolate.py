@@ -9,7 +9,7 @@ Conventions (mlvq-reference.md section 6)
   (clamped to ``[0, 90] deg``), ``alpha`` and ``u = sin beta`` (both clamped to
   their grid): ``2 x 2 x 2 x 2 = 16`` corners.  Every corner is decoded to RGB
   (luminance and chroma recombined in the file's colour model by
-  :func:`compressor.colour.lum_chroma_to_rgb`) before it is weighted, which is
+  :func:`btfcore.colour.lum_chroma_to_rgb`) before it is weighted, which is
   exactly a multilinear interpolation of the RGB tensor.
 
 A *fetcher* decodes the 16 corners of one lookup, ``fetch(tables, texel,
@@ -32,8 +32,8 @@ import itertools
 import drjit as dr
 import mitsuba as mi
 
-from compressor import colour
-from compressor import parameterization as param
+from btfcore import colour
+from btfcore import parameterization as param
 
 DIMS = param.LEVEL_DIMS
 _N_SAMPLES = param.N_GRID

@@ -13,9 +13,9 @@ import os
 
 import numpy as np
 
-from .. import colour as colour_model
-from ..errors import ConfigError
-from ..opencl import describe, get_context
+from btfcore import colour as colour_model
+from btfcore.errors import ConfigError
+from ..opencl_device import describe, get_context
 from .chroma import MODES
 from .score import SCORE_DECIMALS, NumpyScorer
 
@@ -45,7 +45,7 @@ class OpenCLScorer:
     Parameters
     ----------
     ctx_queue : tuple, optional
-        ``(context, queue)``; default :func:`compressor.opencl.get_context`.
+        ``(context, queue)``; default :func:`compressor.opencl_device.get_context`.
     min_work : int
         Calls with fewer (pairs x samples) run in numpy (tests set 0: every call on the device).
     """

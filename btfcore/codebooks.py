@@ -1,6 +1,6 @@
 """The MLVQ codebook structure in memory, the PDF decomposition, and the numpy decoder.
 
-This is the contract between the encoder (:mod:`compressor.vq`), the file format (:mod:`compressor.mlvq_format`)
+This is the contract between the encoder (:mod:`compressor.vq`), the file format (:mod:`btfcore.mlvq_format`)
 and the plugin (:mod:`mitsuba_btf`).
 
 Levels (mlvq-reference.md section 3)
@@ -64,7 +64,7 @@ class MLVQ:
         Level (1-4) of codebook ``M``.
     hdr : bool
     colour_model : str
-        One of :data:`compressor.colour.MODELS`.
+        One of :data:`btfcore.colour.MODELS`.
     height, width : int
         Texels.
     texel_index : ndarray (H*W,) uint32
@@ -84,9 +84,9 @@ class MLVQ:
         Levels ``scheme+1..4`` with scales; level ``scheme+1`` indexes ``M``.
     metadata : dict
         Quality, thresholds, provenance.
-    mip : list of compressor.mip.MipLevel
+    mip : list of btfcore.mip.MipLevel
         Coarser levels of a mip pyramid (texel tables into the same codebooks,
-        see :mod:`compressor.mip`); empty when the material has none.
+        see :mod:`btfcore.mip`); empty when the material has none.
     """
 
     scheme: int
@@ -124,7 +124,7 @@ class MLVQ:
     def validate(self, path=None) -> None:
         """Check shapes and that every index is in range of its child codebook.
 
-        Raises :class:`compressor.errors.BTFFormatError` naming the codebook.
+        Raises :class:`btfcore.errors.BTFFormatError` naming the codebook.
         """
         from .errors import BTFFormatError
 

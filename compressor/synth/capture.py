@@ -3,7 +3,7 @@
 How one value is measured
 -------------------------
 For view ``wi`` and light ``wo`` (unit vectors in the local frame of
-:mod:`compressor.parameterization`, which here is also the world frame: the
+:mod:`btfcore.parameterization`, which here is also the world frame: the
 surface's base plane is ``z = 0``, world ``x`` = texture ``u``, units texels),
 texel ``(y, x)`` of an ``N x N`` BTF is the base-plane square
 ``[x, x+1) x [y, y+1)``.  Each sample picks a point ``b`` in that square and
@@ -23,7 +23,7 @@ micro-surface), ``V`` the visibility of the light, and ``x2_j`` the hits of
 ``clamp`` (1 per unit irradiance) cuts the rare glossy second hits that would
 otherwise dominate the noise.  The light is a directional beam of unit
 irradiance (perpendicular to the beam), so the value is reflected radiance per
-unit irradiance: the project's convention (:mod:`compressor.container`).
+unit irradiance: the project's convention (:mod:`btfcore.container`).
 A flat Lambertian plane of albedo ``a`` gives ``a cos(theta_l) / pi``.
 
 The geometry around the crop
@@ -91,10 +91,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .. import parameterization as param
-from ..errors import ConfigError
+from btfcore import llvm
+from btfcore import parameterization as param
+from btfcore.errors import ConfigError
 from .geometry import Surface, Window, colour_bitmap, mesh_arrays
 from .materials import COLOUR, Material, get_material
+
+llvm.configure()  # Dr.Jit's libLLVM before this module's functions import Mitsuba
 
 #: Preferred Mitsuba variants, fastest first.
 VARIANTS = ("llvm_ad_rgb", "scalar_rgb")
@@ -113,7 +116,7 @@ def select_variant(variant: str | None = None) -> str:
 
     ``llvm_ad_rgb`` when available, else ``scalar_rgb`` (much slower: one Python
     call per sample).  Importing :mod:`compressor` first has pointed Dr.Jit at
-    a working libLLVM (:mod:`compressor.llvm`).
+    a working libLLVM (:mod:`btfcore.llvm`).
     """
     import mitsuba as mi
 
@@ -695,7 +698,7 @@ def render(material="wool", texels: int = 32, spp: int | None = None, seed: int 
         Tests pass a subset to stay fast.
     out : array-like, optional
         Destination of shape ``(texels, texels, n_views, n_lights, 3)``, e.g. a
-        :class:`~compressor.container.BTFWriter` memmap; written one view at a time.
+        :class:`~btfcore.container.BTFWriter` memmap; written one view at a time.
     progress : bool
         Show a tqdm bar over the views.
     variant : str, optional
@@ -719,7 +722,7 @@ def render(material="wool", texels: int = 32, spp: int | None = None, seed: int 
 
     Examples
     --------
-    >>> from compressor.parameterization import direction_set    # doctest: +SKIP
+    >>> from btfcore.parameterization import direction_set    # doctest: +SKIP
     >>> d = direction_set("ubo2003")[:3]
     >>> v = render("wool", texels=4, spp=1, views=d, lights=d)
     >>> v.shape
@@ -794,9 +797,9 @@ def render_to_file(path, material="wool", texels: int = 32, spp: int | None = No
     """Render straight into a ``.btfc`` container (kind ``measured``), streamed view by view.
 
     The file appears atomically when the render finishes (Ctrl-C leaves nothing).
-    Returns the written :class:`~compressor.container.BTF`, opened read-only.
+    Returns the written :class:`~btfcore.container.BTF`, opened read-only.
     """
-    from ..container import BTF, BTFWriter
+    from btfcore.container import BTF, BTFWriter
 
     mat = get_material(material)
     views = param.direction_set("ubo2003") if views is None else np.asarray(views, float).reshape(-1, 3)

@@ -1,7 +1,7 @@
 """Index stream coding: fixed-width bit packing, canonical Huffman codes of the indices, or of their differences.
 
 Every codebook's index stream (mlvq-reference.md section 7, "HC") is stored
-either fixed-width, at :func:`compressor.quantize.index_bits` of its child
+either fixed-width, at :func:`btfcore.quantize.index_bits` of its child
 codebook, or Huffman coded with a canonical code whose tree is serialized as
 code lengths: of the indices themselves (the paper's HC), or of the
 differences between consecutive indices, modulo the codebook size.  The

@@ -1,7 +1,7 @@
 """Encoding a BTF together with its mip pyramid: all levels against one codebook set.
 
 The pyramid's layout (level sizes, the row order, how a run's texel tables
-split into levels) is :mod:`compressor.mip`, which readers, the plugin and
+split into levels) is :mod:`btfcore.mip`, which readers, the plugin and
 the file format use; only this encoding step runs the encoder, so it lives
 on the encoder's side and nothing that reads or renders a file imports it.
 """
@@ -12,8 +12,8 @@ import tempfile
 
 import numpy as np
 
-from .. import mip
-from .. import parameterization as param
+from btfcore import mip
+from btfcore import parameterization as param
 
 #: Values per texel of the resampled tensor (16 x 7 x 11 x 11 x 3).
 TEXEL_VALUES = int(np.prod(param.GRID_SHAPE)) * 3
@@ -26,7 +26,7 @@ def compress_mip(btf, levels: int | None = None, workdir=None, **kwargs):
 
     Parameters
     ----------
-    btf : compressor.container.BTF or ndarray (H, W, 16, 7, 11, 11, 3)
+    btf : btfcore.container.BTF or ndarray (H, W, 16, 7, 11, 11, 3)
     levels : int, optional
         Coarser levels (default: down to 1 x 1).
     workdir : str, optional
@@ -36,8 +36,8 @@ def compress_mip(btf, levels: int | None = None, workdir=None, **kwargs):
 
     Returns
     -------
-    compressor.codebooks.MLVQ
-        With ``mip`` holding the coarser levels (:func:`compressor.mip.split`).
+    btfcore.codebooks.MLVQ
+        With ``mip`` holding the coarser levels (:func:`btfcore.mip.split`).
     """
     from .driver import compress
 

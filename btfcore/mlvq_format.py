@@ -19,11 +19,11 @@ What is stored how (the lossy parts are applied by :func:`quantize_mlvq`, so
 an encoder that calls it sees exactly what a reader will see):
 
 * index streams: fixed width at ``index_bits(child codebook)`` or canonical
-  Huffman, whichever is smaller (:mod:`compressor.huffman`);
+  Huffman, whichever is smaller (:mod:`btfcore.huffman`);
 * scales of levels 2-4 and of the upper levels, and the level-1 luminance
   values (also conditional probabilities in [0, 1]): log-quantized codes of
-  :func:`compressor.quantize.entry_quantizer` (8 bits LDR, 16 bits HDR);
-* texel scales: codes of :func:`compressor.quantize.texel_quantizer`;
+  :func:`btfcore.quantize.entry_quantizer` (8 bits LDR, 16 bits HDR);
+* texel scales: codes of :func:`btfcore.quantize.texel_quantizer`;
 * chroma points: IEEE float16 (the chroma of both colour models is bounded,
   and float16 keeps about three significant digits).
 """
@@ -234,9 +234,9 @@ def check_bounds(m: MLVQ, path=None) -> None:
 
     Texel scales in ``[0, TEXEL_SCALE_MAX]``, entry scales and level-1
     values in ``[0, ENTRY_MAX]``, chroma points finite and inside
-    :func:`compressor.colour.chroma_range` of the file's colour model.  Then
+    :func:`btfcore.colour.chroma_range` of the file's colour model.  Then
     every decoded luminance is at most ``TEXEL_SCALE_MAX * ENTRY_MAX**4`` and
-    every RGB value at most :func:`compressor.colour.rgb_gain_bound` times that.
+    every RGB value at most :func:`btfcore.colour.rgb_gain_bound` times that.
 
     Raises
     ------

@@ -80,7 +80,7 @@ def lum_chroma_to_rgb(y, chroma, model: str, xp=None):
     """Inverse of :func:`rgb_to_lum_chroma`; negative RGB is clamped to zero.
 
     ``xp`` may be ``None`` (numpy, arrays ``(...)`` and ``(..., 2)``) or the
-    Dr.Jit namespace of :func:`compressor.parameterization.drjit_ops`, in
+    Dr.Jit namespace of :func:`btfcore.parameterization.drjit_ops`, in
     which case ``chroma`` is a pair ``(c1, c2)`` of Dr.Jit arrays and a tuple
     ``(r, g, b)`` is returned: the plugin decodes with this same function.
     """

@@ -6,14 +6,14 @@ The rules follow mlvq-reference.md section 7 (the paper's Table 1):
   for HDR (12 bits per value);
 * C.R.1: every scale, every index and every stored value 4 bytes;
 * C.R.4: scales (and the level-1 luminance values, which are conditional
-  probabilities quantized like scales) at :func:`compressor.quantize.scale_bits`,
+  probabilities quantized like scales) at :func:`btfcore.quantize.scale_bits`,
   every index at ``index_bits(child codebook size)``, chroma points as two
   float16 values;
 * HC: C.R.4 with each index stream replaced by the smaller of its canonical
   Huffman coding (tree and sync table included) and its fixed-width stream;
 * stored (ours, beyond the paper): what the ``.mlvq`` file holds, HC with a
   third choice per index stream, the Huffman code of the differences of
-  consecutive indices (:mod:`compressor.huffman`, mode 2).
+  consecutive indices (:mod:`btfcore.huffman`, mode 2).
 
 Each stream is rounded up to whole bytes on its own, as the ``.mlvq`` file
 stores it; the file's header and per-section mode bytes are not counted (they
@@ -47,7 +47,7 @@ def size_report(m: MLVQ, stored_bytes: dict | None = None) -> dict:
     stored_bytes : dict, optional
         Bytes of each index stream as a file actually stores it (by section
         name, e.g. ``"U4.index"``, the mode byte excluded); computed with
-        :func:`compressor.huffman.plan` when omitted.
+        :func:`btfcore.huffman.plan` when omitted.
 
     Returns
     -------

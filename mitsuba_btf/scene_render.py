@@ -10,8 +10,8 @@ import os
 
 import numpy as np
 
-from compressor.atomic import atomic_path
-from compressor.errors import ConfigError
+from btfcore.atomic import atomic_path
+from btfcore.errors import ConfigError
 
 #: The folder holding the bundled scenes.
 SCENES = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "scenes")
@@ -155,7 +155,7 @@ def save_image(path, img) -> None:
     img : ndarray (H, W, 3)
         Linear RGB.
     """
-    from compressor.colour import linear_to_srgb8
+    from btfcore.colour import linear_to_srgb8
 
     path = os.fspath(path)
     ext = os.path.splitext(path)[1].lower()

@@ -10,7 +10,7 @@ from __future__ import annotations
 import functools
 import os
 
-from .errors import ConfigError
+from btfcore.errors import ConfigError
 
 ENV_VAR = "MLVQ_OPENCL_DEVICE"
 
