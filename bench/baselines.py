@@ -42,13 +42,13 @@ from btfcore.container import BTF, open_btf
 def _mlvq(btf, scheme, quality, backend):
     try:
         from btfcore.codebooks import decode_texels
-        from compressor.vq import compress
+        from compressor.vq import EncoderSettings, compress
         from btfcore.sizes import size_report
     except ImportError as e:
         print(f"MLVQ encoder not importable ({e}); baselines only")
         return None
     t0 = time.perf_counter()
-    m = compress(btf, scheme=scheme, quality=quality, backend=backend, progress=True)
+    m = compress(btf, EncoderSettings(scheme=scheme, quality=quality), backend=backend, progress=True)
     enc = time.perf_counter() - t0
     rep = size_report(m)
     t1 = time.perf_counter()

@@ -96,7 +96,7 @@ def main(argv=None) -> int:
     from compressor.evaluate.masks import stand_in_btf
     from btfcore.mlvq_format import read_mlvq, write_mlvq
     from btfcore.sizes import size_report
-    from compressor.vq import compress
+    from compressor.vq import EncoderSettings, compress
 
     variants = [("default", {})]
     if args.variant:
@@ -139,7 +139,7 @@ def main(argv=None) -> int:
                         m = read_mlvq(path)
                     else:
                         t0 = time.perf_counter()
-                        m = compress(res, scheme=k, quality=q, progress=False, **kwq)
+                        m = compress(res, EncoderSettings(scheme=k, quality=q, **kwq), progress=False)
                         m.metadata["calibrate_time_s"] = time.perf_counter() - t0
                         write_mlvq(path, m)
                     rendered = {kk: pipeline.cached_render(stages, cfg, path, *kk, seed=cfg.seed) for kk in imgs}

@@ -33,7 +33,7 @@ import time
 import numpy as np
 
 from compressor.metrics import tensor_errors
-from compressor.vq import DEFAULT_QUALITY, compress
+from compressor.vq import DEFAULT_QUALITY, EncoderSettings, compress
 from btfcore.sizes import size_report
 
 
@@ -72,9 +72,15 @@ def errors(data, m):
     return e["ssim_mean"], e["ssim_min"], e["rel_rmse"]
 
 
+#: The keywords of :func:`run` that are encoder settings (the rest say how the encoder runs).
+SETTINGS = ("scheme", "quality", "preselect", "bands", "thresholds", "chroma_mode")
+
+
 def run(data, hdr, **kw):
+    """Compress ``data`` with ``kw`` (settings and run keywords together); ``(codebooks, seconds)``."""
+    settings = EncoderSettings(**{k: v for k, v in kw.items() if k in SETTINGS})
     t = time.perf_counter()
-    m = compress(data, hdr=hdr, progress=False, **kw)
+    m = compress(data, settings, hdr=hdr, progress=False, **{k: v for k, v in kw.items() if k not in SETTINGS})
     return m, time.perf_counter() - t
 
 

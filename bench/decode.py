@@ -322,8 +322,8 @@ def main(argv=None):
         print(f"  ratio nearest eval time / coherent-gather time : {t_eval['nearest'] / t_coh:6.2f}")
         print(f"  (eval times include tracing the Python BSDF: {t_trace * 1e3:.1f} ms for a 1-lane call)")
         dif = t_render["diffuse"]
-        print("  bunny render     : " + ", ".join(f"{k} {t:.2f} s" for k, t in t_scene_render.items()))
-        print("  ratio to diffuse : " + ", ".join(f"{k} {t / dif:.2f}" for k, t in t_scene_render.items() if k != "diffuse")
+        print("  bunny render     : " + ", ".join(f"{k} {t:.2f} s" for k, t in t_render.items()))
+        print("  ratio to diffuse : " + ", ".join(f"{k} {t / dif:.2f}" for k, t in t_render.items() if k != "diffuse")
               + f"; bilinear / nearest {t_render['bilinear'] / t_render['nearest']:.2f}"
               + (f", mip / nearest {t_render['mip'] / t_render['nearest']:.2f}" if "mip" in t_render else ""))
         for t, p, rb, rc in eff:

@@ -67,8 +67,14 @@ def mark(done):
     marks.append((done, time.perf_counter() - t0))
     mf.write(f"{done} {marks[-1][1]}\n"); mf.flush()  # kept if the run is stopped at --old-limit
 t0 = time.perf_counter()
-m = compress(data, scheme=scheme, quality=quality, backend="numpy", progress=False, hdr=btf.hdr,
-             on_progress=mark)
+try:  # a tree with the settings record, or one from before it
+    from compressor.vq import EncoderSettings
+except ImportError:
+    m = compress(data, scheme=scheme, quality=quality, backend="numpy", progress=False, hdr=btf.hdr,
+                 on_progress=mark)
+else:
+    m = compress(data, EncoderSettings(scheme=scheme, quality=quality), backend="numpy", progress=False,
+                 hdr=btf.hdr, on_progress=mark)
 dt = time.perf_counter() - t0
 rep = size_report(m)
 print(json.dumps({"seconds": dt, "texels": N, "marks": marks, "cr4": rep["cr4"], "hc": rep["hc"],

@@ -44,13 +44,14 @@ def main(argv=None) -> int:
     btf = open_btf(args.input)
     n = args.crop
     data = np.ascontiguousarray(btf.data[:n, :n], np.float32)
-    kw = dict(scheme=args.scheme, quality=args.quality, backend=args.backend, progress=False, hdr=btf.hdr)
+    settings = vq.EncoderSettings(scheme=args.scheme, quality=args.quality)
+    kw = dict(backend=args.backend, progress=False, hdr=btf.hdr)
     out = Path(args.out or tempfile.mkdtemp(prefix="mip-size-"))
     out.mkdir(parents=True, exist_ok=True)
     rows = {}
     for name, fn in (("without mip", vq.compress), ("with mip", vq.compress_mip)):
         t0 = time.perf_counter()
-        m = fn(data, **kw)
+        m = fn(data, settings, **kw)
         dt = time.perf_counter() - t0
         path = out / f"{Path(args.input).stem}-{n}-{'mip' if m.mip else 'plain'}.mlvq"
         mlvq_format.write_mlvq(path, m)

@@ -38,14 +38,14 @@ CHILD = r"""
 import sys, time, json, resource
 import numpy as np
 from btfcore.container import open_btf
-from compressor.vq import compress
+from compressor.vq import EncoderSettings, compress
 from btfcore.sizes import size_report
 path, n, q, scheme = sys.argv[1], int(sys.argv[2]), float(sys.argv[3]), int(sys.argv[4])
 extra = json.loads(sys.argv[5])
 btf = open_btf(path)
 data = btf.data[:n, :n]
 t0 = time.perf_counter()
-m = compress(data, scheme=scheme, quality=q, backend="numpy", progress=False, hdr=btf.hdr, **extra)
+m = compress(data, EncoderSettings(scheme=scheme, quality=q, **extra), backend="numpy", progress=False, hdr=btf.hdr)
 dt = time.perf_counter() - t0
 rep = size_report(m)
 print(json.dumps({"texels": n * n, "seconds": dt, "cr4": rep["cr4"], "hc": rep["hc"], "stored": rep["stored"],
@@ -77,7 +77,7 @@ def main(argv=None) -> int:
     ap.add_argument("--sizes", type=int, nargs="+", default=[16, 32, 64, 128, 256])
     ap.add_argument("--quality", type=float, nargs="+", default=[0.9])
     ap.add_argument("--scheme", type=int, default=2)
-    ap.add_argument("--extra", default="{}", help="JSON of further compress() arguments")
+    ap.add_argument("--extra", default="{}", help="JSON of further EncoderSettings fields")
     ap.add_argument("--png", default=None, help="write C.R.4 against texels here")
     ap.add_argument("--point", action="append", default=[], metavar="N=FILE.mlvq",
                     help="add the N x N point from a file compressed elsewhere (at the quality it was made with)")

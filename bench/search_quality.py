@@ -38,7 +38,7 @@ CHILD = r"""
 import sys, time, json
 import numpy as np
 from btfcore.container import open_btf
-from compressor.vq import compress
+from compressor.vq import EncoderSettings, compress
 from btfcore.sizes import size_report
 from compressor.metrics import tensor_errors
 path, n, q, scheme, preselect, audit = sys.argv[1], int(sys.argv[2]), float(sys.argv[3]), int(sys.argv[4]), int(sys.argv[5]), int(sys.argv[6])
@@ -50,10 +50,10 @@ btf = open_btf(path)
 data = np.asarray(btf.data[:n, :n], np.float32)
 t0 = time.perf_counter()
 ckpt = extra.get("checkpoint")
-m = compress(data, scheme=scheme, quality=q, backend="numpy", progress=False, hdr=btf.hdr, preselect=preselect,
-             checkpoint=ckpt, resume=bool(ckpt), checkpoint_every=120.0,
-             audit=audit, chroma_mode=extra.get("chroma_mode", "bias"),
-             thresholds={(int(k) if k.isdigit() else k): v for k, v in extra.get("thresholds", {}).items()} or None)
+settings = EncoderSettings(scheme=scheme, quality=q, preselect=preselect, chroma_mode=extra.get("chroma_mode", "bias"),
+                           thresholds={(int(k) if k.isdigit() else k): v for k, v in extra.get("thresholds", {}).items()})
+m = compress(data, settings, backend="numpy", progress=False, hdr=btf.hdr, checkpoint=ckpt, resume=bool(ckpt),
+             checkpoint_every=120.0, audit=audit)
 # a run resumed from its checkpoint: the encoder's time_s adds the checkpointed sittings' time
 dt = max(time.perf_counter() - t0, float(m.metadata.get("time_s") or 0.0))
 rep = size_report(m)

@@ -253,13 +253,17 @@ class BTFWriter:
         return open_btf(self.path)
 
     def abort(self, exc=None) -> None:
-        """Drop the temporary file."""
+        """Drop the temporary file (``exc``: the exception that stopped the write, re-raised by the caller)."""
         if hasattr(self, "data"):
             del self.data
+        # The atomic write removes its temporary and re-raises what it is handed (a full disk as the
+        # DiskFullError it causes); only that is expected back here, anything else propagates.
+        exc = exc if isinstance(exc, BaseException) else KeyboardInterrupt()
         try:
-            self._ctx.__exit__(type(exc) if exc else KeyboardInterrupt, exc, None)
-        except BaseException:
-            pass
+            self._ctx.__exit__(type(exc), exc, None)
+        except BaseException as raised:
+            if raised is not exc and raised.__cause__ is not exc:
+                raise
 
     def __enter__(self):
         return self

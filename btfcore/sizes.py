@@ -59,8 +59,15 @@ def size_report(m: MLVQ, stored_bytes: dict | None = None) -> dict:
 
     Examples
     --------
-    >>> rep = size_report(m)                  # doctest: +SKIP
-    >>> print(f"C.R.4 1:{rep['cr4']:.0f}, HC 1:{rep['hc']:.0f}")
+    Codebooks with no sharing at all (:func:`~btfcore.codebooks.build_exact`) are larger than the raw
+    data they hold:
+
+    >>> import numpy as np
+    >>> from btfcore.codebooks import build_exact
+    >>> rgb = np.random.default_rng(0).random((4, 16, 7, 11, 11, 3), dtype=np.float32)
+    >>> rep = size_report(build_exact(rgb, 2, 2, scheme=2))
+    >>> round(rep["cr4"], 3), rep["raw_bytes"] == 4 * 81 * 81 * 3
+    (0.196, True)
     """
     from .mlvq_format import CODES, FLOAT16, INDEX, _section_specs, _streams, check_shapes
 

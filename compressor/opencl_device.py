@@ -9,14 +9,24 @@ from __future__ import annotations
 
 import functools
 import os
+import warnings
 
 from btfcore.errors import ConfigError
 
 ENV_VAR = "MLVQ_OPENCL_DEVICE"
 
 
+class OpenCLWarning(UserWarning):
+    """OpenCL could not be queried (no ICD loader, a broken platform): said once, with the driver's error."""
+
+
 def list_devices():
-    """All OpenCL devices as ``(platform, device)`` pairs; empty if none or no ICD loader."""
+    """All OpenCL devices as ``(platform, device)`` pairs.
+
+    A platform list or a platform's devices that OpenCL cannot give (no ICD
+    loader, a broken driver) leave those devices out, with an
+    :class:`OpenCLWarning` naming the driver's error.
+    """
     try:
         import pyopencl as cl
     except ImportError as e:  # pragma: no cover - pyopencl is a hard dependency
@@ -24,13 +34,15 @@ def list_devices():
     out = []
     try:
         platforms = cl.get_platforms()
-    except cl.Error:
+    except cl.Error as e:
+        warnings.warn(f"OpenCL lists no platform ({e}); no OpenCL device is used", OpenCLWarning, stacklevel=2)
         return out
     for p in platforms:
         try:
             out.extend((p, d) for d in p.get_devices())
-        except cl.Error:
-            continue
+        except cl.Error as e:
+            warnings.warn(f"OpenCL platform {p.name.strip()!r} lists no device ({e}); it is skipped",
+                          OpenCLWarning, stacklevel=2)
     return out
 
 

@@ -16,8 +16,22 @@ from btfcore.errors import ConfigError
 #: The folder holding the bundled scenes.
 SCENES = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "scenes")
 LIGHTS = ("envmap", "point")
-#: Samples per pixel rendered per pass; passes are averaged (a progress bar counts them).
+#: Samples per pixel rendered per pass at most; passes are averaged (a progress bar counts them).
 PASS_SPP = 16
+#: Paths traced per pass at most (a 256 x 256 image at 16 spp).  A Dr.Jit kernel cannot be stopped once
+#: launched: Ctrl-C and SIGTERM take effect between passes, so a pass is kept to about a second here.
+PASS_SAMPLES = 1 << 20
+
+
+def pass_sizes(spp: int, pixels: int) -> list:
+    """Samples per pixel of each pass: :data:`PASS_SPP` at most, and at most :data:`PASS_SAMPLES` paths.
+
+    >>> pass_sizes(40, 128 * 128), pass_sizes(16, 512 * 512)
+    ([16, 16, 8], [4, 4, 4, 4])
+    """
+    n = max(1, min(PASS_SPP, PASS_SAMPLES // max(1, int(pixels))))
+    spp = int(spp)
+    return [n] * (spp // n) + ([spp % n] if spp % n else [])
 
 
 def scene_path(scene) -> str:
@@ -109,9 +123,11 @@ def render(scene, btf_file, *, light="envmap", spp=16, resolution=(256, 256), va
            progress=True, **params) -> np.ndarray:
     """Render a scene with a BTF: linear RGB ``(H, W, 3)`` float32.
 
-    ``spp`` is rendered in passes of at most :data:`PASS_SPP` samples (seeds
-    ``seed * 1000 + k``), averaged; a tqdm bar counts the passes.  The same
-    arguments give the same image.
+    ``spp`` is rendered in passes (:func:`pass_sizes`: at most :data:`PASS_SPP`
+    samples per pixel and :data:`PASS_SAMPLES` paths; seeds ``seed * 1000 +
+    k``), averaged; a tqdm bar counts the passes.  The same arguments give the
+    same image.  Ctrl-C (or SIGTERM, which ``mlvq`` turns into it) stops the
+    render at the end of the running pass, so within about a second here.
 
     Parameters
     ----------
@@ -136,14 +152,31 @@ def render(scene, btf_file, *, light="envmap", spp=16, resolution=(256, 256), va
 
     sc = load_scene(scene, btf_file, light=light, spp=spp, resolution=resolution, variant=variant, **params)
     spp = int(spp)
-    passes = [PASS_SPP] * (spp // PASS_SPP) + ([spp % PASS_SPP] if spp % PASS_SPP else [])
+    passes = pass_sizes(spp, int(resolution[0]) * int(resolution[1]))
     acc = None
     name = os.path.splitext(os.path.basename(os.fspath(scene)))[0]
     for k, n in enumerate(tqdm(passes, desc=f"render {name} ({light})", unit="pass", leave=False,
                                disable=not progress or len(passes) < 2)):
-        img = np.array(mi.render(sc, spp=n, seed=int(seed) * 1000 + k), dtype=np.float64)[..., :3]
+        try:
+            img = np.array(mi.render(sc, spp=n, seed=int(seed) * 1000 + k), dtype=np.float64)[..., :3]
+        except RuntimeError as e:
+            if _interrupted(e):  # Ctrl-C while Dr.Jit traced the plugin: it arrives wrapped
+                raise KeyboardInterrupt from None
+            raise
         acc = img * n if acc is None else acc + img * n
     return (acc / spp).astype(np.float32)
+
+
+def _interrupted(e: BaseException) -> bool:
+    """Whether ``e`` was caused by a :class:`KeyboardInterrupt` (Dr.Jit re-raises errors of Python callbacks
+    traced into a kernel as a ``RuntimeError`` whose cause is the original)."""
+    seen = set()
+    while e is not None and id(e) not in seen:
+        if isinstance(e, KeyboardInterrupt):
+            return True
+        seen.add(id(e))
+        e = e.__cause__ or e.__context__
+    return False
 
 
 def save_image(path, img) -> None:

@@ -12,7 +12,7 @@ from btf_fixtures import synthetic_btf
 from btfcore import parameterization as param
 from compressor.cli import main
 from btfcore.container import BTF, save_btf
-from compressor.vq import compress
+from compressor.vq import EncoderSettings, compress
 from btfcore.mlvq_format import quantize_mlvq, read_mlvq
 
 
@@ -48,8 +48,8 @@ def test01_compress_writes_what_the_encoder_built(resampled, tmp_path, capsys):
     # the RMS tolerance: 4x the shift, or 1.5x the input's chroma noise where that is larger
     noise = got.metadata["chroma_noise"]
     assert got.metadata["thresholds"]["chroma_rms"] == pytest.approx(max(4 * 0.03, 1.5 * noise), rel=1e-6)
-    ref = quantize_mlvq(compress(data, scheme=3, quality=0.85, backend="numpy", progress=False,
-                                 thresholds={"chroma": 0.03}))
+    ref = quantize_mlvq(compress(data, EncoderSettings(scheme=3, quality=0.85, thresholds={"chroma": 0.03}),
+                                 backend="numpy", progress=False))
     _same(got, ref)
     assert got.metadata["quality"] == 0.85 and got.metadata["thresholds"]["chroma"] == 0.03
     assert not os.path.exists(str(out) + ".ckpt")
@@ -130,7 +130,7 @@ def test04_signal_leaves_no_partial_file_and_resume_matches(tmp_path, sig):
     if sig == signal.SIGINT:                # resuming once is enough
         assert main(["compress", str(src), "-o", str(out), "--backend", "numpy", "--checkpoint-every", "0",
                      "--scheme", "2d", "--resume", "--quiet"]) == 0
-        ref = quantize_mlvq(compress(data, scheme=2, backend="numpy", progress=False))
+        ref = quantize_mlvq(compress(data, EncoderSettings(scheme=2), backend="numpy", progress=False))
         _same(read_mlvq(out), ref)
         assert not os.path.exists(ckpt)
 
@@ -142,7 +142,8 @@ def test05_bands_on_several_processes(resampled, tmp_path, capsys):
     assert main(["compress", str(src), "-o", str(out), "--backend", "numpy", "--jobs", "2", "--bands", "3",
                  "--quiet"]) == 0
     got = read_mlvq(out)
-    _same(got, quantize_mlvq(compress(data, scheme=2, backend="numpy", progress=False, jobs=1, bands=3)))
+    _same(got, quantize_mlvq(compress(data, EncoderSettings(scheme=2, bands=3),
+                                      backend="numpy", progress=False, jobs=1)))
     assert got.metadata["bands"] == 3 and got.metadata["jobs"] == 2
     assert not [p for p in os.listdir(tmp_path) if ".ckpt" in p]
     for bad, msg in ((["--jobs", "0"], "--jobs and --bands >= 1"), (["--bands", "0"], "--jobs and --bands >= 1"),

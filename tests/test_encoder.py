@@ -8,7 +8,7 @@ from btf_fixtures import synthetic_btf
 from btfcore import colour
 from btfcore import parameterization as param
 from btfcore.codebooks import decode_at, decode_texels
-from compressor.vq import compress, parse_scheme, parse_threshold, thresholds_for
+from compressor.vq import EncoderSettings, compress, parse_scheme, parse_threshold, thresholds_for
 from btfcore.errors import ConfigError
 from btfcore.mlvq_format import quantize_mlvq
 from compressor.ssim import vector_ssim
@@ -59,7 +59,7 @@ def _assert_same_codebooks(a, b, tol):
 @pytest.mark.parametrize("scheme", [1, 2, 3, 4])
 def test01_every_scheme_decodes_within_thresholds(small, scheme):
     q = 0.9
-    m = compress(small, scheme=scheme, quality=q, backend="numpy", progress=False)
+    m = compress(small, EncoderSettings(scheme=scheme, quality=q), backend="numpy", progress=False)
     m.validate()
     t = thresholds_for(q)
     s, cerr, serr = _texel_ssim(small, m)
@@ -79,16 +79,16 @@ def test02_opencl_builds_the_same_codebooks(small, scheme, cl_ctx):
     """Identical indices; floats within 1e-6 relative (in practice bit-identical)."""
     from compressor.vq.opencl_scorer import OpenCLScorer
 
-    a = compress(small, scheme=scheme, quality=0.9, backend="numpy", progress=False, preselect=4)
-    b = compress(small, scheme=scheme, quality=0.9, backend=OpenCLScorer(cl_ctx, min_work=0), progress=False,
-                 preselect=4)
+    a = compress(small, EncoderSettings(scheme=scheme, quality=0.9, preselect=4), backend="numpy", progress=False)
+    b = compress(small, EncoderSettings(scheme=scheme, quality=0.9, preselect=4),
+                 backend=OpenCLScorer(cl_ctx, min_work=0), progress=False)
     assert a.metadata["backend"] == "numpy" and b.metadata["backend"] == "opencl"
     _assert_same_codebooks(a, b, 1e-6)
 
 
 def test03_quality_trades_size(small):
-    lo = compress(small, scheme=2, quality=0.7, backend="numpy", progress=False)
-    hi = compress(small, scheme=2, quality=0.99, backend="numpy", progress=False)
+    lo = compress(small, EncoderSettings(scheme=2, quality=0.7), backend="numpy", progress=False)
+    hi = compress(small, EncoderSettings(scheme=2, quality=0.99), backend="numpy", progress=False)
     n_lo = sum(v for k, v in lo.codebook_sizes().items() if k != "texels")
     n_hi = sum(v for k, v in hi.codebook_sizes().items() if k != "texels")
     assert n_lo < n_hi
@@ -113,31 +113,34 @@ def test03b_texel_chroma_of_4d_shares_within_its_own_rms(small):
     c_b = c + 3.0 * t["chroma"] / np.sqrt(2.0) * sign
     data = np.concatenate([small[:1, :1], colour.lum_chroma_to_rgb(y * ramp, c_b, model).astype(np.float32)], axis=1)
     for over, c4 in (({}, 2), ({"chroma_rms_4": t["chroma_rms"]}, 1)):
-        m = compress(data, scheme=4, quality=0.9, backend="numpy", progress=False, thresholds=over or None)
+        m = compress(data, EncoderSettings(scheme=4, quality=0.9, thresholds=over or None),
+                     backend="numpy", progress=False)
         sizes = m.codebook_sizes()
         assert sizes["M"] == 2 and sizes["C4"] == c4 and sizes["C3"] < 2 * 8, (over, sizes)
 
 
 def test04_exhaustive_and_preselected_keep_the_promise(small):
-    ex = compress(small, scheme=2, quality=0.95, backend="numpy", progress=False, preselect=0)
-    pre = compress(small, scheme=2, quality=0.95, backend="numpy", progress=False, preselect=2)
+    ex = compress(small, EncoderSettings(scheme=2, quality=0.95, preselect=0), backend="numpy", progress=False)
+    pre = compress(small, EncoderSettings(scheme=2, quality=0.95, preselect=2), backend="numpy", progress=False)
     for m in (ex, pre):
         assert _texel_ssim(small, m)[0].min() >= 0.95 - 1e-6
 
 
 def test05_resume_equals_uninterrupted(small, tmp_path):
     data = np.concatenate([small, synthetic_btf(4, 4, seed=2)], axis=0)   # 32 texels = 2 batches
-    full = compress(data, scheme=2, backend="numpy", progress=False)
+    full = compress(data, EncoderSettings(scheme=2), backend="numpy", progress=False)
     ck = tmp_path / "x.ckpt"
     with pytest.raises(KeyboardInterrupt):
-        compress(data, scheme=2, backend="numpy", progress=False, checkpoint=str(ck), stop_after=16)
+        compress(data, EncoderSettings(scheme=2), backend="numpy", progress=False, checkpoint=str(ck), stop_after=16)
     assert ck.exists()
-    res = compress(data, scheme=2, backend="numpy", progress=False, checkpoint=str(ck), resume=True)
+    res = compress(data, EncoderSettings(scheme=2), backend="numpy", progress=False, checkpoint=str(ck), resume=True)
     _assert_same_codebooks(full, res, 0)
     with pytest.raises(ConfigError, match="another input or other settings"):
-        compress(data, scheme=2, quality=0.8, backend="numpy", progress=False, checkpoint=str(ck), resume=True)
+        compress(data, EncoderSettings(scheme=2, quality=0.8),
+                 backend="numpy", progress=False, checkpoint=str(ck), resume=True)
     with pytest.raises(ConfigError, match="another input or other settings"):   # same shape, other data
-        compress(data * 0.5, scheme=2, backend="numpy", progress=False, checkpoint=str(ck), resume=True)
+        compress(data * 0.5, EncoderSettings(scheme=2),
+                 backend="numpy", progress=False, checkpoint=str(ck), resume=True)
 
 
 def test06_options():
@@ -169,18 +172,18 @@ def test06_options():
         with pytest.raises(ConfigError):
             bad()
     with pytest.raises(ConfigError, match="resampled BTF"):
-        compress(np.zeros((2, 2, 3)), backend="numpy", progress=False)
+        compress(np.zeros((2, 2, 3)), EncoderSettings(), backend="numpy", progress=False)
     from btfcore.errors import BTFFormatError
 
     huge = synthetic_btf(1, 2, seed=3) * np.float32(1e9)        # luminance sums of about 1e12 > 2**40
     with pytest.raises(BTFFormatError, match=r"data: expected texels whose luminance sums to at most 2\*\*40"):
-        compress(huge, backend="numpy", progress=False)
+        compress(huge, EncoderSettings(), backend="numpy", progress=False)
 
 
 def test07_best_keeps_the_smallest(small):
     from btfcore.sizes import size_report
 
-    best = compress(small[:2], scheme="best", quality=0.9, backend="numpy", progress=False)
+    best = compress(small[:2], EncoderSettings(scheme="best", quality=0.9), backend="numpy", progress=False)
     sizes = best.metadata["schemes"]
     assert set(sizes) == {"1d", "2d", "3d", "4d"}
     assert size_report(best)["cr4_bytes"] == min(sizes.values())
@@ -188,7 +191,7 @@ def test07_best_keeps_the_smallest(small):
 
 def test08_hdr_uses_its_colour_model_and_keeps_the_promise():
     data = synthetic_btf(2, 4, seed=6, hdr=True)
-    m = compress(data, scheme=2, quality=0.9, backend="numpy", progress=False, hdr=True)
+    m = compress(data, EncoderSettings(scheme=2, quality=0.9), backend="numpy", progress=False, hdr=True)
     assert m.hdr and m.colour_model == "luv-ratio"
     s, cerr, serr = _texel_ssim(data, m)
     assert s.min() >= 0.9 - 1e-6 and cerr <= thresholds_for(0.9)["chroma"] + 1e-3
@@ -201,9 +204,9 @@ def test09_backends_agree_with_large_codebooks(cl_ctx):
     from compressor.vq.opencl_scorer import OpenCLScorer
 
     data = synthetic_btf(1, 2, seed=9, repeats=0, noise=0.15)
-    kw = dict(scheme=2, progress=False, preselect=4, thresholds={1: 0.998, 2: 0.99, "chroma": 0.1})
-    a = compress(data, backend="numpy", **kw)
-    b = compress(data, backend=OpenCLScorer(cl_ctx, min_work=0), **kw)
+    s = EncoderSettings(scheme=2, preselect=4, thresholds={1: 0.998, 2: 0.99, "chroma": 0.1})
+    a = compress(data, s, backend="numpy", progress=False)
+    b = compress(data, s, backend=OpenCLScorer(cl_ctx, min_work=0), progress=False)
     assert 200 < a.codebook_sizes()["P1"] < 2464          # some sharing, far from none or all
     _assert_same_codebooks(a, b, 1e-6)
 
@@ -227,17 +230,17 @@ def test12_bands_merge_into_one_file(small):
     from compressor.vq.bands import bands
 
     assert bands(5, 2) == [(0, 2), (2, 5)] and bands(1, 4) == [(0, 1)]
-    m = compress(small, scheme=3, backend="numpy", progress=False, jobs=2)
+    m = compress(small, EncoderSettings(scheme=3, bands=2), backend="numpy", progress=False, jobs=2)
     m.validate()
     # the bands share the chroma noise measured on the whole input (it sets the RMS tolerance)
     noise = m.metadata["chroma_noise"]
-    top = compress(small[:2], scheme=3, backend="numpy", progress=False, chroma_noise=noise)
-    bottom = compress(small[2:], scheme=3, backend="numpy", progress=False, chroma_noise=noise)
+    top = compress(small[:2], EncoderSettings(scheme=3), backend="numpy", progress=False, chroma_noise=noise)
+    bottom = compress(small[2:], EncoderSettings(scheme=3), backend="numpy", progress=False, chroma_noise=noise)
     sizes = {k: v for k, v in m.codebook_sizes().items() if k != "texels"}
     assert sizes == {k: top.codebook_sizes()[k] + bottom.codebook_sizes()[k] for k in sizes}
     assert m.metadata["jobs"] == 2 and m.metadata["bands"] == 2 and len(m.metadata["band_time_s"]) == 2
     # more bands than processes: each band in a fresh process, the same merged file as one process per band
-    m3 = compress(small, scheme=3, backend="numpy", progress=False, jobs=1, bands=2)
+    m3 = compress(small, EncoderSettings(scheme=3, bands=2), backend="numpy", progress=False, jobs=1)
     _assert_same_codebooks(m, m3, 0)
 
     def shapes(x):  # decoded texels scaled to sum 1: the merged file requantizes texel scales jointly
@@ -251,23 +254,24 @@ def test12_bands_merge_into_one_file(small):
 def test13_finished_bands_are_kept_for_resume(small, tmp_path):
     """A finished band is saved in place of its checkpoint; --resume loads it instead of encoding it again."""
     ck = str(tmp_path / "o.mlvq.ckpt")
-    kw = dict(scheme=2, backend="numpy", progress=False, jobs=1, bands=2, checkpoint=ck, checkpoint_every=0)
-    first = compress(small, **kw)
+    s = EncoderSettings(scheme=2, bands=2)
+    kw = dict(backend="numpy", progress=False, jobs=1, checkpoint=ck, checkpoint_every=0)
+    first = compress(small, s, **kw)
     left = sorted(os.listdir(tmp_path))
     assert left == ["o.mlvq.ckpt.part0.done", "o.mlvq.ckpt.part1.done"]  # the checkpoints with caches are gone
-    again = compress(small, resume=True, **kw)
+    again = compress(small, s, resume=True, **kw)
     _assert_same_codebooks(first, again, 0)
     # loaded, not encoded again: the bands' own timings come back unchanged
     assert again.metadata["band_time_s"] == first.metadata["band_time_s"]
     os.unlink(tmp_path / "o.mlvq.ckpt.part1.done")
-    redone = compress(small, resume=True, **kw)
+    redone = compress(small, s, resume=True, **kw)
     _assert_same_codebooks(first, redone, 0)
     assert redone.metadata["band_time_s"][0] == first.metadata["band_time_s"][0]
     assert redone.metadata["band_time_s"][1] != first.metadata["band_time_s"][1]
     with pytest.raises(ConfigError, match="part0.done: this finished band was written for another input"):
-        compress(small, resume=True, **dict(kw, quality=0.8))
+        compress(small, s.replace(quality=0.8), resume=True, **kw)
     with pytest.raises(ConfigError, match="part0.done: this finished band was written for another input"):
-        compress(small * 0.5, resume=True, **kw)   # same shape and settings, other data
+        compress(small * 0.5, s, resume=True, **kw)   # same shape and settings, other data
 
 
 def test14_damaged_band_or_checkpoint_is_a_clear_error(small, tmp_path):
@@ -275,16 +279,18 @@ def test14_damaged_band_or_checkpoint_is_a_clear_error(small, tmp_path):
     from btfcore.errors import BTFFormatError
 
     ck = str(tmp_path / "o.mlvq.ckpt")
-    kw = dict(scheme=2, backend="numpy", progress=False, jobs=1, bands=2, checkpoint=ck)
-    compress(small, **kw)
+    s = EncoderSettings(scheme=2, bands=2)
+    kw = dict(backend="numpy", progress=False, jobs=1, checkpoint=ck)
+    compress(small, s, **kw)
     done = tmp_path / "o.mlvq.ckpt.part1.done"
     done.write_bytes(done.read_bytes()[:100])
     with pytest.raises(BTFFormatError, match="part1.done"):
-        compress(small, resume=True, **kw)
+        compress(small, s, resume=True, **kw)
     bad = tmp_path / "one.ckpt"
     bad.write_bytes(b"PK\x03\x04 not a whole zip file")
     with pytest.raises(BTFFormatError, match="one.ckpt"):
-        compress(small[:1], scheme=2, backend="numpy", progress=False, checkpoint=str(bad), resume=True)
+        compress(small[:1], EncoderSettings(scheme=2),
+                 backend="numpy", progress=False, checkpoint=str(bad), resume=True)
 
 
 def test15_memory_advice_closed_form():

@@ -45,9 +45,9 @@ SCRIPT = textwrap.dedent('''
     real = vq.compress
 
     @functools.wraps(real)
-    def counted(btf, **kw):
-        note("compress", kw["scheme"], kw["quality"])
-        return real(btf, **kw)
+    def counted(btf, settings, **kw):
+        note("compress", settings.scheme, settings.quality)
+        return real(btf, settings, **kw)
 
     vq.compress = counted  # what compress_btf finds; the stage itself stays the default one
 
@@ -167,7 +167,7 @@ def test01_killed_run_resumes_without_redoing_work(tmp_path):
 
 # ----------------------------------------------------------------- the encoder's key
 def _copy_tree(dst: Path) -> Path:
-    for pkg in ("compressor", "mitsuba_btf", "scenes"):
+    for pkg in ("btfcore", "compressor", "mitsuba_btf", "scenes"):
         shutil.copytree(ROOT / pkg, dst / pkg, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
     return dst
 
@@ -436,6 +436,6 @@ def test08_compression_stopped_inside_resumes_from_its_checkpoint(tmp_path):
     assert ckpt.is_file()
     m, _ = P._compress_job((os.fspath(res_path), 2, 0.9, os.fspath(path)))
     assert not ckpt.exists() and C.reusable(res_path, 2, 0.9, path) is not None
-    whole = vq.compress(open_btf(res_path), scheme=2, quality=0.9, progress=False)
+    whole = vq.compress(open_btf(res_path), vq.EncoderSettings(scheme=2, quality=0.9), progress=False)
     assert np.array_equal(m.texel_index, whole.texel_index)
     assert m.codebook_sizes() == whole.codebook_sizes()

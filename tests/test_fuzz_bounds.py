@@ -185,5 +185,5 @@ def test06_plugin_evaluates_samples_and_renders_the_extreme_file_finite(variant,
         assert np.all(np.isfinite(np.array(bs.pdf)))
     assert np.all(np.isfinite(weights)) and weights.max() > 0
 
-    img = scene_scene_render.render("sphere", p, light="point", spp=2, resolution=(8, 8), variant=variant, progress=False)
+    img = scene_render.render("sphere", p, light="point", spp=2, resolution=(8, 8), variant=variant, progress=False)
     assert np.all(np.isfinite(img)) and img.max() > 0

@@ -172,3 +172,44 @@ def test07_a_refused_file_leaves_no_half_built_bsdf_behind(tmp_path, analytic_bt
         "shape": {"type": "sphere", "bsdf": {"type": "diffuse"}}})
     img = np.array(mi.render(scene, spp=2))
     assert np.all(np.isfinite(img)) and img.mean() > 0
+
+
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
+def test08_interrupted_render_stops_within_seconds_and_writes_nothing(tmp_path, sig):
+    """Ctrl-C (or SIGTERM) during ``mlvq render`` ends it at the end of the running pass, not of the render.
+
+    The render is 256 passes of 1M paths (about 2 s each here): signalled once its second pass has
+    begun, the process must be gone in a few passes' time (a bound far below the minutes the whole
+    render takes), with exit status 130 and no image, nor a temporary of one, in the output folder.
+    """
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from mitsuba_btf.scene_render import pass_sizes
+
+    res, spp = 256, 4096
+    assert len(pass_sizes(spp, res * res)) == 256
+    out = tmp_path / "o"
+    out.mkdir()
+    wool = os.path.join(os.path.dirname(__file__), "data", "regression_wool.mlvq")
+    cmd = [sys.executable, "-m", "compressor.cli", "render", "bunny", "--btf", wool, "-o", str(out / "b.png"),
+           "--spp", str(spp), "--res", f"{res}x{res}"]
+    p = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True, bufsize=1)
+    seen = ""
+    while p.poll() is None and " 1/256" not in seen:  # tqdm counts finished passes: the second one runs
+        seen += p.stderr.read(1)
+    assert p.poll() is None, seen[-2000:]
+    t0 = time.monotonic()
+    p.send_signal(getattr(signal, sig))
+    try:
+        _, err = p.communicate(timeout=60)
+    except subprocess.TimeoutExpired:
+        p.kill()
+        raise AssertionError("the render did not stop within 60 s of the signal")
+    took = time.monotonic() - t0
+    assert p.returncode == 130, (p.returncode, err[-2000:])
+    assert "mlvq: interrupted" in err and "Traceback" not in err
+    assert took < 20.0, f"stopped {took:.1f} s after the signal"
+    assert list(out.iterdir()) == []

@@ -5,7 +5,7 @@ import pytest
 from btf_fixtures import synthetic_btf
 from btfcore import parameterization as param
 from btfcore.codebooks import decode_texels
-from compressor.vq import compress
+from compressor.vq import EncoderSettings, compress
 from compressor.vq.chroma import ChromaCandidates, node_error, pairs
 from compressor.vq.compact import compact
 from compressor.vq.index import FLAT_LIMIT, SearchIndex
@@ -132,7 +132,7 @@ def test04b_chroma_bias_error_separates_a_shift_from_noise():
 
 def test05_compaction_keeps_the_decode_and_drops_only_unreferenced_entries():
     data = synthetic_btf(2, 4, seed=5, repeats=0, noise=0.05)
-    m = compress(data, scheme=3, quality=0.8, backend="numpy", progress=False)
+    m = compress(data, EncoderSettings(scheme=3, quality=0.8), backend="numpy", progress=False)
     again = compact(m)
     assert again.codebook_sizes() == m.codebook_sizes()          # already compact: nothing to drop
     np.testing.assert_array_equal(decode_texels(again), decode_texels(m))
@@ -149,7 +149,7 @@ def test05_compaction_keeps_the_decode_and_drops_only_unreferenced_entries():
 
 def test06_every_entry_is_referenced_and_nodes_were_searched():
     data = synthetic_btf(2, 4, seed=6, repeats=2, noise=0.05)
-    m = compress(data, scheme=2, quality=0.85, backend="numpy", progress=False)
+    m = compress(data, EncoderSettings(scheme=2, quality=0.85), backend="numpy", progress=False)
     # the compacted file references each entry of each book at least once
     for lv in (3, 4):
         child = m.M if lv == 3 else m.upper[3].index
@@ -181,7 +181,7 @@ def test07_every_known_pair_is_an_entry_of_exactly_that_pair(seed, quality):
     data = synthetic_btf(2, 8, seed=seed, repeats=0, noise=0.02).reshape(16, -1, 3)
     model = colour.default_model(False)
     scorer = make_scorer("numpy")
-    walk = Walk(2, False, model, thresholds_for(quality), scorer)
+    walk = Walk(EncoderSettings(scheme=2, quality=quality), False, model, thresholds_for(quality), scorer)
     for b0 in range(0, 16, 8):
         y, c = scorer.colour(np.asarray(data[b0:b0 + 8], np.float32), model)
         walk.encode(y, c)

@@ -116,7 +116,7 @@ def make_mlvq(out: Path) -> dict:
                      "--seed", "0", "--no-progress"]):
             raise SystemExit("mlvq synth failed")
         res = resample.resample(read_btf(measured_path), Path(tmp) / "wool.resampled.btfc", progress=False)
-        m = vq.compress(res, scheme=2, quality=0.9, progress=False)
+        m = vq.compress(res, vq.EncoderSettings(scheme=2, quality=0.9), progress=False)
     mlvq_format.write_mlvq(out, m)
     return sizes.size_report(m)
 

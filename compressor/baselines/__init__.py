@@ -8,10 +8,14 @@ byte budget) with sizes, ratio, times and BTF-level errors.
 
 Examples
 --------
->>> from btfcore.container import open_btf                     # doctest: +SKIP
->>> rows = run(open_btf("wool.resampled.btfc"), {"cr4": 61_000, "hc": 52_000}, "out/")
->>> rows[0]["method"], rows[0]["ratio"], rows[0]["btfc"]
-('fmf', 330.4, 'out/fmf-cr4.btfc')
+Both baselines of a small analytic material (:func:`.analytic.tiles`) in 150,000 bytes:
+
+>>> import os, tempfile
+>>> from compressor.baselines.analytic import tiles
+>>> out = tempfile.mkdtemp()
+>>> rows = run(tiles(8), {"cr4": 150_000}, out, progress=False)
+>>> [(r["method"], r["fits"], r["bytes"] <= 150_000, os.path.basename(r["btfc"])) for r in rows]
+[('fmf', True, True, 'fmf-cr4.btfc'), ('pca', True, True, 'pca-cr4.btfc')]
 """
 from __future__ import annotations
 

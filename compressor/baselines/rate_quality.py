@@ -101,7 +101,7 @@ def mlvq_points(resampled, *, qualities=DEFAULT_QUALITIES, schemes=DEFAULT_SCHEM
     """
     try:
         from btfcore.codebooks import decode_texels
-        from ..vq import compress
+        from ..vq import EncoderSettings, compress
         from btfcore.sizes import size_report
     except ImportError:
         return []
@@ -110,7 +110,7 @@ def mlvq_points(resampled, *, qualities=DEFAULT_QUALITIES, schemes=DEFAULT_SCHEM
     jobs = [(q, k) for q in qualities for k in schemes]
     for q, k in tqdm(jobs, desc="MLVQ sweep", unit="run", disable=not progress):
         t0 = time.perf_counter()
-        m = compress(resampled, scheme=k, quality=q, backend=backend, progress=progress)
+        m = compress(resampled, EncoderSettings(scheme=k, quality=q), backend=backend, progress=progress)
         enc_s = time.perf_counter() - t0
         rep = size_report(m)
         t1 = time.perf_counter()

@@ -35,8 +35,11 @@ def register(subparsers) -> None:
     p.add_argument("--backend", choices=("auto", "opencl", "numpy"), default="auto",
                    help="scoring backend; auto = opencl where a GPU exists (or MLVQ_OPENCL_DEVICE is set), "
                         "else numpy [auto]")
+    from ..vq.thresholds import DEFAULT_PRESELECT
+
     p.add_argument("--preselect", type=int, default=None,
-                   help="candidates the search index proposes per node before exact scoring; 0 = exhaustive [16]")
+                   help="candidates the search index proposes per node before exact scoring; 0 = exhaustive "
+                        f"[{DEFAULT_PRESELECT}]")
     p.add_argument("--jobs", type=int, default=1, metavar="N",
                    help="encode N row bands in parallel processes, each with its own codebooks, "
                         "and merge them into one file [1: one codebook set for the whole input]")
@@ -73,18 +76,19 @@ def run(args) -> int:
     from .. import vq
     from btfcore.mlvq_format import write_mlvq
 
-    quality = vq.DEFAULT_QUALITY if args.quality is None else args.quality
-    overrides = dict(vq.parse_threshold(t) for t in args.threshold)
-    vq.thresholds_for(quality, overrides, args.chroma_error)  # option errors before any work
-    preselect = vq.DEFAULT_PRESELECT if args.preselect is None else args.preselect
-    if preselect < 0 or args.jobs < 1 or (args.bands is not None and args.bands < 1):
+    if args.jobs < 1 or (args.bands is not None and args.bands < 1):
         from btfcore.errors import ConfigError
 
         raise ConfigError("--preselect must be >= 0, --jobs and --bands >= 1")
+    # Everything that shapes the codebooks, in one record (option errors here, before any work): the
+    # encoder runs it, and the evaluation's cache compares it with its own.  --jobs alone cuts the input
+    # into as many row bands as processes.
+    settings = vq.EncoderSettings(
+        scheme=args.scheme, quality=args.quality, thresholds=dict(vq.parse_threshold(t) for t in args.threshold),
+        chroma_mode=args.chroma_error, preselect=args.preselect,
+        bands=args.bands if args.bands is not None else args.jobs)
     ckpt = args.output + ".ckpt"
-    best = str(args.scheme).lower() == "best"
-    if not best:
-        vq.parse_scheme(args.scheme)
+    best = settings.scheme == "best"
     with _resampled(args.input, not args.quiet) as btf:
         if not best:
             from ..vq.bands import memory_advice
@@ -94,23 +98,18 @@ def run(args) -> int:
             if advice:
                 print(f"mlvq compress: warning: {args.input}: {advice}", file=sys.stderr)
         run_encoder = vq.compress_mip if args.mip else vq.compress
-        # The settings that shape the codebooks, spelled once: the encoder gets them, and so does the
-        # check of whether the evaluation would have called it the same way.
-        settings = dict(backend=args.backend, preselect=preselect, thresholds=overrides or None,
-                        jobs=args.jobs, bands=args.bands, chroma_mode=args.chroma_error)
-        m = run_encoder(btf, scheme=args.scheme, quality=quality, progress=not args.quiet, checkpoint=ckpt,
-                        resume=args.resume, checkpoint_every=args.checkpoint_every, **settings)
+        m = run_encoder(btf, settings, backend=args.backend, jobs=args.jobs, progress=not args.quiet,
+                        checkpoint=ckpt, resume=args.resume, checkpoint_every=args.checkpoint_every)
         if not best and not args.mip and btf.kind == "resampled":
-            # called as the evaluation calls the encoder: recorded so `mlvq evaluate` can reuse the file
+            # made as the evaluation makes its files: recorded so `mlvq evaluate` can reuse the file
             from ..evaluate import cache
 
-            cache.tag_if_as_evaluated(m, args.input, vq.parse_scheme(args.scheme), quality,
-                                      float(m.metadata.get("time_s") or 0.0), **settings)
+            cache.tag_if_as_evaluated(m, args.input, settings, float(m.metadata.get("time_s") or 0.0))
     m.metadata["source"] = os.path.basename(os.fspath(args.input))
     sizes = write_mlvq(args.output, m, huffman=not args.no_huffman)
     from ..vq.bands import checkpoint_files
 
-    for f in checkpoint_files(ckpt, max(args.jobs, args.bands or 1)):
+    for f in checkpoint_files(ckpt, max(args.jobs, settings.bands)):
         with contextlib.suppress(FileNotFoundError):
             os.unlink(f)
     if not args.quiet:

@@ -4,10 +4,6 @@ from __future__ import annotations
 import re
 import time
 
-from btfcore import llvm
-
-llvm.configure()  # Dr.Jit's libLLVM before the functions below import Mitsuba
-
 
 def register(subparsers) -> None:
     """Add the ``render`` subcommand."""
@@ -54,7 +50,7 @@ def run(args) -> int:
 
     t0 = time.perf_counter()
     img = scene_render.render(args.scene, args.btf, light=args.light, spp=args.spp, resolution=res,
-                        variant=args.variant, seed=args.seed, progress=not args.no_progress)
+                              variant=args.variant, seed=args.seed, progress=not args.no_progress)
     scene_render.save_image(args.output, img)
     import mitsuba as mi
 

@@ -38,7 +38,6 @@ from __future__ import annotations
 import ast
 import functools
 import hashlib
-import inspect
 import json
 import os
 from importlib import metadata
@@ -48,15 +47,12 @@ import numpy as np
 
 from btfcore.atomic import atomic_open, atomic_path
 
-#: The project's root (the folder holding ``compressor/`` and ``mitsuba_btf/``).
+#: The project's root (the folder holding ``btfcore/``, ``compressor/`` and ``mitsuba_btf/``).
 ROOT = Path(__file__).resolve().parents[2]
 #: Packages whose imports are followed by :func:`module_closure`.
-PROJECT_PACKAGES = ("compressor", "mitsuba_btf")
+PROJECT_PACKAGES = ("btfcore", "compressor", "mitsuba_btf")
 #: Third-party packages whose versions the encoder's output depends on (search, arithmetic).
 ENCODER_PACKAGES = ("numpy", "faiss-cpu", "pyopencl")
-#: Arguments of :func:`compressor.vq.compress` that do not change its result.
-NOT_SETTINGS = ("btf", "progress", "checkpoint", "resume", "checkpoint_every", "stop_after", "on_progress",
-                "jobs", "bands")
 
 
 # ----------------------------------------------------------------- source digests
@@ -206,22 +202,17 @@ def _versions(names) -> dict:
 
 
 def encoder_settings(scheme: int, quality) -> dict:
-    """Every argument :func:`compressor.vq.compress` is called with by the evaluation, defaults resolved.
+    """The :meth:`~compressor.vq.EncoderSettings.key` of the evaluation's compressions: the encoder's
+    defaults but for ``scheme`` and ``quality`` (``None``: the encoder's default).
 
-    ``quality`` None stands for the encoder's default; the thresholds it sets
-    are spelled out (:func:`compressor.vq.thresholds_for`), so a changed
-    default or threshold rule misses even where the source digest would not
-    (e.g. a constant moved to a module outside the closure).
+    The key spells out the thresholds the quality sets
+    (:func:`compressor.vq.thresholds_for`), so a changed default or threshold
+    rule misses even where the source digest would not (e.g. a constant moved
+    to a module outside the closure).
     """
-    from .. import vq
+    from ..vq import EncoderSettings
 
-    sig = inspect.signature(vq.compress)
-    kw = {k: p.default for k, p in sig.parameters.items()
-          if p.default is not inspect.Parameter.empty and k not in NOT_SETTINGS}
-    kw["scheme"] = int(scheme)
-    kw["quality"] = resolved_quality(quality)
-    kw["resolved_thresholds"] = {str(a): b for a, b in vq.thresholds_for(kw["quality"], kw.get("thresholds"), kw["chroma_mode"]).items()}
-    return json.loads(json.dumps(kw, default=repr))  # JSON-comparable (tuples to lists, objects to text)
+    return EncoderSettings(scheme=int(scheme), quality=resolved_quality(quality)).key()
 
 
 def encoder_key(scheme: int, quality) -> dict:
@@ -261,22 +252,18 @@ def tag(m, res_path, scheme: int, quality, seconds: float) -> None:
                                                      "encoder": encoder_key(scheme, quality)}}
 
 
-def tag_if_as_evaluated(m, res_path, scheme: int, quality, seconds: float, **called) -> bool:
+def tag_if_as_evaluated(m, res_path, settings, seconds: float) -> bool:
     """Tag a compression made outside the evaluation (``mlvq compress``) as :func:`tag` would, but only
-    when the encoder was called exactly as the evaluation calls it: every setting in ``called`` at the
-    evaluation's value, one codebook set (``jobs`` 1, no ``bands``).
+    when its :class:`~compressor.vq.EncoderSettings` are the evaluation's: the encoder's defaults but for
+    scheme and quality (one codebook set, no row bands).
 
     Such a file, copied to the evaluation's ``files/NAME-Kd.mlvq``, is reused by
     ``mlvq evaluate --materials NAME=res_path`` (:func:`reusable` checks the key again), so a full-size
     compression timed on its own is not run twice. Returns whether it was tagged.
     """
-    if int(called.pop("jobs", 1) or 1) != 1 or called.pop("bands", None) is not None:
+    if settings.scheme == "best" or settings.key() != encoder_settings(settings.scheme, settings.quality):
         return False
-    want = encoder_settings(scheme, quality)
-    got = json.loads(json.dumps({k: v for k, v in called.items() if k not in NOT_SETTINGS}, default=repr))
-    if any(k not in want or want[k] != v for k, v in got.items()):
-        return False
-    tag(m, res_path, scheme, quality, seconds)
+    tag(m, res_path, settings.scheme, settings.quality, seconds)
     return True
 
 
@@ -296,11 +283,13 @@ def reuse(res_path, scheme: int, quality, path, read=None):
     """
     if not Path(path).is_file():
         return None, None
+    from btfcore.errors import BTFFormatError
+
     try:
         if read is None:
             from btfcore.mlvq_format import read_mlvq as read
         m = read(path)
-    except Exception as e:  # an unreadable or foreign file is simply redone
+    except (BTFFormatError, OSError) as e:  # an unreadable or foreign file is simply redone
         return None, f"unreadable ({type(e).__name__}: {e})"
     ev = (m.metadata or {}).get("evaluate") or {}
     if not ev:

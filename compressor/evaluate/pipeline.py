@@ -3,7 +3,7 @@
 For every material the pipeline runs the project's stages in the order of the
 data flow, each through the module that owns it:
 
-1. render the material's BTF (``mlvq synth``, :mod:`compressor.synth`), cached
+1. render the material's BTF (:mod:`compressor.synth`, as ``mlvq synth`` does), cached
    under ``.cache/`` by name, texels, spp, seed and the renderer's source;
 2. resample it onto the MLVQ grid (:func:`compressor.resample.resample`), cached;
 3. compress it in every requested scheme (:func:`compressor.vq.compress`),
@@ -23,7 +23,7 @@ data flow, each through the module that owns it:
    luminance SSIM, chroma CIEDE2000);
 7. optionally the baselines at the best file's byte sizes, and with several
    qualities at each quality's best C.R.4 size too
-   (:func:`compressor.baselines.run`, when that package is importable);
+   (:func:`compressor.baselines.run`);
 8. write Table 1 (:mod:`.table`), one comparison figure per material and, with
    several qualities, the rate-distortion figure (:mod:`.figures`).
 
@@ -33,16 +33,13 @@ code), so a stopped run resumes where it was; one progress bar
 (:mod:`.progress`) covers the whole plan with the time left.
 
 The stages are plain callables in a :class:`Stages` record, bound by default
-to the modules above and imported only when used, so a missing stage fails
-with a :class:`~btfcore.errors.ConfigError` naming the module, and a
-caller can substitute a stage (e.g. :func:`btfcore.codebooks.build_exact`
+to the functions below, each a direct call of the module that owns the step;
+a caller can substitute a stage (e.g. :func:`btfcore.codebooks.build_exact`
 as a lossless encoder).
 """
 from __future__ import annotations
 
 import contextlib
-import importlib
-import inspect
 import json
 import math
 import os
@@ -54,8 +51,12 @@ from typing import Callable
 
 import numpy as np
 
-from .. import metrics
-from btfcore.errors import ConfigError
+from btfcore import mlvq_format, sizes
+from btfcore.errors import BTFFormatError, ConfigError
+
+from .. import metrics, vq
+from ..resample import resample
+from ..synth.capture import render_to_file
 from . import cache, figures, table
 from .masks import stand_in_btf
 from .progress import Plan, Timer
@@ -156,67 +157,31 @@ def split_material(spec: str) -> tuple[str, Path | None]:
 
 
 # ----------------------------------------------------------------- stages
-def _need(module: str, attr: str):
-    """``module.attr``, or a ConfigError saying which stage is missing."""
-    try:
-        mod = importlib.import_module(module)
-    except ModuleNotFoundError as e:
-        raise ConfigError(f"evaluate needs {module}.{attr}, but {e.name} is not installed or not written yet") \
-            from None
-    try:
-        return getattr(mod, attr)
-    except AttributeError:
-        raise ConfigError(f"evaluate needs {module}.{attr}, which {module} does not define") from None
-
-
-def _call(fn: Callable, *args, **kwargs):
-    """Call ``fn`` with the keyword arguments its signature accepts (stages differ in options)."""
-    try:
-        params = inspect.signature(fn).parameters
-    except (TypeError, ValueError):
-        return fn(*args, **kwargs)
-    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values()):
-        return fn(*args, **kwargs)
-    return fn(*args, **{k: v for k, v in kwargs.items() if k in params})
-
-
 def synth_material(name: str, out_path: Path, *, texels: int, spp: int, seed: int):
-    """Render material ``name`` through ``mlvq synth`` (its documented interface) and open it."""
-    from .. import cli
-    from ..readers import read_btf
-
-    _need("compressor.commands.synth", "register")  # the synth engineer's command
-    argv = ["synth", name, "-o", os.fspath(out_path), "--texels", str(texels), "--seed", str(seed)]
-    if spp is not None:
-        argv += ["--spp", str(spp)]
-    rc = cli.main(argv)
-    if rc:
-        raise ConfigError(f"mlvq synth {name} failed with exit status {rc}")
-    return read_btf(out_path)
+    """Render material ``name`` into ``out_path`` (:func:`compressor.synth.capture.render_to_file`)."""
+    return render_to_file(out_path, name, texels, spp, seed, progress=True)
 
 
 def resample_btf(measured, out_path: Path):
     """Resample onto the MLVQ grid into ``out_path`` (:func:`compressor.resample.resample`)."""
-    return _call(_need("compressor.resample", "resample"), measured, out_path, progress=True)
+    return resample(measured, out_path, progress=True)
 
 
-def compress_btf(resampled, *, scheme: int, quality, **options):
-    """Build the MLVQ codebooks of one scheme (:func:`compressor.vq.compress`; ``options`` such as
-    ``checkpoint``, ``resume`` are passed on where it accepts them)."""
-    kw = {"scheme": scheme, "progress": True, **options}
-    if quality is not None:
-        kw["quality"] = quality
-    return _call(_need("compressor.vq", "compress"), resampled, **kw)
+def compress_btf(resampled, *, scheme: int, quality, checkpoint=None, resume=False):
+    """Build the MLVQ codebooks of one scheme at ``quality`` (``None``: the encoder's default), every other
+    setting the encoder's default (:func:`compressor.vq.compress`)."""
+    return vq.compress(resampled, vq.EncoderSettings(scheme=scheme, quality=quality), progress=True,
+                       checkpoint=checkpoint, resume=resume)
 
 
 def write_mlvq(m, path: Path):
     """Write a ``.mlvq`` file (:func:`btfcore.mlvq_format.write_mlvq`)."""
-    return _need("btfcore.mlvq_format", "write_mlvq")(path, m)
+    return mlvq_format.write_mlvq(path, m)
 
 
 def size_report(m) -> dict:
     """Byte accounting of ``m`` (:func:`btfcore.sizes.size_report`)."""
-    return _need("btfcore.sizes", "size_report")(m)
+    return sizes.size_report(m)
 
 
 def render_mask(scene: str, btf_file: Path, *, light: str, resolution: int, variant=None) -> np.ndarray:
@@ -228,18 +193,16 @@ def render_mask(scene: str, btf_file: Path, *, light: str, resolution: int, vari
 
 def file_errors(resampled, path: Path) -> dict:
     """:func:`compressor.metrics.tensor_errors` of the ``.mlvq`` file as written (what the plugin renders)."""
-    m = _need("btfcore.mlvq_format", "read_mlvq")(path)
-    return metrics.tensor_errors(resampled, m)
+    return metrics.tensor_errors(resampled, mlvq_format.read_mlvq(path))
 
 
 def render_image(scene: str, btf_file: Path, *, light: str, spp: int, resolution: int, seed: int,
                  variant=None) -> np.ndarray:
     """Render ``scenes/<scene>.xml`` with ``btf_file`` (:func:`mitsuba_btf.scene_render.render`) as linear RGB."""
-    fn = _need("mitsuba_btf.scene_render", "render")
-    kw = dict(light=light, spp=spp, resolution=(resolution, resolution), seed=seed)
-    if variant:
-        kw["variant"] = variant
-    img = _call(fn, scene, os.fspath(btf_file), **kw)
+    from mitsuba_btf.scene_render import render  # Mitsuba loads only when a render is asked for
+
+    img = render(scene, os.fspath(btf_file), light=light, spp=spp, resolution=(resolution, resolution), seed=seed,
+                 variant=variant)
     a = np.asarray(img, dtype=np.float32)
     if a.ndim == 3 and a.shape[-1] > 3:
         a = a[..., :3]
@@ -247,12 +210,10 @@ def render_image(scene: str, btf_file: Path, *, light: str, spp: int, resolution
 
 
 def run_baselines(resampled, budgets: dict, out_dir: Path, prefix: str):
-    """The baselines at the given byte budgets, or ``None`` when the package is absent."""
-    try:
-        bl = importlib.import_module("compressor.baselines")
-    except ImportError:
-        return None
-    return bl.run(resampled, budgets, out_dir, prefix=prefix, progress=True)
+    """The baselines (:func:`compressor.baselines.run`) at the given byte budgets."""
+    from .. import baselines
+
+    return baselines.run(resampled, budgets, out_dir, prefix=prefix, progress=True)
 
 
 @dataclass
@@ -454,7 +415,7 @@ def prepare_material(stages: Stages, cfg: EvalConfig, name: str, plan: Plan | No
 
         try:
             measured = read_btf(raw_path)
-        except Exception:  # unreadable: rendered again
+        except (BTFFormatError, OSError):  # unreadable (a damaged cache entry): rendered again
             measured = None
     if measured is not None:
         if plan is not None:

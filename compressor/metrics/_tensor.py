@@ -171,18 +171,14 @@ def tensor_errors(reference, decoded, *, hdr: bool | None = None, colour_model: 
 
     Examples
     --------
-    The yellowed wool of issue 13 (32 x 32 texels, 2D, quality 0.6) against
-    the faithful quality 0.9 file (3.5 s each on this machine)::
+    Codebooks with no sharing (:func:`btfcore.codebooks.build_exact`) reproduce a tensor up to float32:
 
-        >>> from btfcore.container import open_btf
-        >>> from btfcore.mlvq_format import read_mlvq
-        >>> ref = open_btf(".cache/materials/wool-t32-sppdefault-s0.resampled.btfc")
-        >>> e = tensor_errors(ref, read_mlvq("wool-2d-q0.6.mlvq"))
-        >>> round(e["rel_rmse"], 3), round(e["ssim_mean"], 3), round(e["chroma_de_mean"], 2)
-        (0.297, 0.83, 5.56)
-        >>> e = tensor_errors(ref, read_mlvq("wool-2d-q0.9.mlvq"))
-        >>> round(e["rel_rmse"], 3), round(e["ssim_mean"], 3), round(e["chroma_de_mean"], 2)
-        (0.111, 0.968, 0.49)
+    >>> import numpy as np
+    >>> from btfcore.codebooks import build_exact
+    >>> rgb = np.random.default_rng(0).random((4, 16, 7, 11, 11, 3), dtype=np.float32)
+    >>> e = tensor_errors(rgb.reshape(2, 2, 16, 7, 11, 11, 3), build_exact(rgb, 2, 2, scheme=2), progress=False)
+    >>> e["rel_rmse"] < 1e-6, round(e["ssim_min"], 6), e["n_texels"]
+    (True, 1.0, 4)
     """
     from tqdm.auto import tqdm
 

@@ -145,31 +145,39 @@ def read_image(path, ext: str | None = None) -> np.ndarray:
     if ext == ".exr":
         import OpenEXR
 
+        # What OpenEXR raises on a corrupt or unreadable file (RuntimeError from the C++ core, ValueError
+        # and UnicodeDecodeError from the binding's parsing, OSError from the file system); anything else
+        # is a bug of ours and propagates as one.
+        library_errors = (RuntimeError, ValueError, OSError)
         try:
             with OpenEXR.File(path, header_only=True) as f:   # the sizes first, before any pixel buffer
                 header = dict(f.header())      # (the file's own dict is emptied when it closes)
                 tiles = header.get("tiles")
                 tiles = None if tiles is None else (int(tiles.xSize), int(tiles.ySize))
                 sampling = [(c.name, int(c.xSampling), int(c.ySampling)) for c in header.get("channels", [])]
-            lo, hi = (np.asarray(v, dtype=np.int64) for v in header.get("dataWindow"))
-            shape = tuple(int(v) for v in np.maximum(hi - lo + 1, 0)[::-1])
-            _check_image_size(path, "EXR", shape[::-1])
-            if tiles is not None:  # OpenEXR allocates a whole tile at a time
-                _check_image_size(path, "EXR", tiles, "tile size")
-            for name, xs, ys in sampling:
-                if name in ("R", "G", "B", "Y") and (xs, ys) != (1, 1):
-                    raise BTFFormatError(path, "channels", f"{name} sampled at every pixel (sampling 1 x 1)",
-                                         f"sampling {xs} x {ys}")
+        except library_errors as e:
+            raise BTFFormatError(path, "image", "a readable OpenEXR file", str(e) or type(e).__name__) from None
+        window = header.get("dataWindow")
+        if window is None or len(window) != 2:
+            raise BTFFormatError(path, "dataWindow", "a data window (min and max corners)", repr(window))
+        lo, hi = (np.asarray(v, dtype=np.int64) for v in window)
+        shape = tuple(int(v) for v in np.maximum(hi - lo + 1, 0)[::-1])
+        _check_image_size(path, "EXR", shape[::-1])
+        if tiles is not None:  # OpenEXR allocates a whole tile at a time
+            _check_image_size(path, "EXR", tiles, "tile size")
+        for name, xs, ys in sampling:
+            if name in ("R", "G", "B", "Y") and (xs, ys) != (1, 1):
+                raise BTFFormatError(path, "channels", f"{name} sampled at every pixel (sampling 1 x 1)",
+                                     f"sampling {xs} x {ys}")
+        try:
             with OpenEXR.File(path, separate_channels=True) as f:
                 ch = {k: v.pixels for k, v in f.channels().items()}
-            bad = [k for k in ("R", "G", "B", "Y") if k in ch and np.shape(ch[k]) != shape]
-            if bad:
-                raise BTFFormatError(path, f"channel {bad[0]}", f"{shape[1]} x {shape[0]} pixels (the data window)",
-                                     f"shape {np.shape(ch[bad[0]])}")
-        except BTFFormatError:
-            raise
-        except Exception as e:  # OpenEXR raises plain RuntimeError/OSError on corrupt input
+        except library_errors as e:
             raise BTFFormatError(path, "image", "a readable OpenEXR file", str(e) or type(e).__name__) from None
+        bad = [k for k in ("R", "G", "B", "Y") if k in ch and np.shape(ch[k]) != shape]
+        if bad:
+            raise BTFFormatError(path, f"channel {bad[0]}", f"{shape[1]} x {shape[0]} pixels (the data window)",
+                                 f"shape {np.shape(ch[bad[0]])}")
         if all(c in ch for c in "RGB"):
             rgb = np.stack([ch["R"], ch["G"], ch["B"]], axis=-1)
         elif "Y" in ch:

@@ -722,9 +722,9 @@ def render(material="wool", texels: int = 32, spp: int | None = None, seed: int 
 
     Examples
     --------
-    >>> from btfcore.parameterization import direction_set    # doctest: +SKIP
+    >>> from btfcore.parameterization import direction_set
     >>> d = direction_set("ubo2003")[:3]
-    >>> v = render("wool", texels=4, spp=1, views=d, lights=d)
+    >>> v = render("wool", texels=4, spp=1, views=d, lights=d, progress=False)
     >>> v.shape
     (4, 4, 3, 3, 3)
     """

@@ -97,15 +97,13 @@ def merge(parts: list, raw_scales: list, metadata: dict | None = None) -> cbk.ML
 
 
 # ---------------------------------------------------------------------- finished bands
-_SETTINGS_NOT_IN_KEY = ("checkpoint", "resume", "checkpoint_every")
-
-
-def _band_key(data, r0, r1, hdr, kw) -> str:
-    """What a finished band's result depends on: its rows and the settings (:func:`~compressor.vq.source.run_key`)."""
+def _band_key(data, r0, r1, hdr, settings, chroma_noise) -> str:
+    """What a finished band's result depends on: its rows, the settings and the input's chroma noise
+    (:func:`~compressor.vq.source.run_key`)."""
     from .source import run_key
 
-    settings = {k: repr(v) for k, v in kw.items() if k not in _SETTINGS_NOT_IN_KEY}
-    return run_key(data, {"rows": [int(r0), int(r1)], "hdr": bool(hdr), "settings": settings})
+    return run_key(data, {"rows": [int(r0), int(r1)], "hdr": bool(hdr), "settings": settings.key(),
+                          "chroma_noise": repr(chroma_noise)})
 
 
 def save_band(path, key: str, m: cbk.MLVQ, raw) -> None:
@@ -162,7 +160,7 @@ def _band(args):
     and its running checkpoint removed; with ``resume`` a saved band is loaded
     instead of encoded again.
     """
-    source, r0, r1, hdr, kw, status, p = args
+    source, r0, r1, hdr, settings, kw, status, p = args
     from .encode import compress_one
     from .source import open_worker_source
 
@@ -171,7 +169,7 @@ def _band(args):
     ckpt = kw.get("checkpoint")
     done_file = key = None
     if ckpt:
-        done_file, key = f"{ckpt}.done", _band_key(data, r0, r1, hdr, kw)
+        done_file, key = f"{ckpt}.done", _band_key(data, r0, r1, hdr, settings, kw.get("chroma_noise"))
         if kw.get("resume") and os.path.exists(done_file):
             m, raw = load_band(done_file, key)
             status[p] = m.n_texels
@@ -180,7 +178,8 @@ def _band(args):
     def report(done):
         status[p] = done
 
-    m = compress_one(data, hdr=hdr, progress=False, on_progress=report, keep_raw_scales=True, **kw)
+    m = compress_one(data, settings.replace(bands=1), hdr=hdr, progress=False, on_progress=report,
+                     keep_raw_scales=True, **kw)
     raw = m.metadata.pop("texel_scale_raw")
     if done_file:
         save_band(done_file, key, m, raw)
@@ -189,21 +188,21 @@ def _band(args):
     return m, raw
 
 
-def compress_parts(btf, jobs: int, *, bands_: int | None = None, progress=True, checkpoint=None, resume=False,
+def compress_parts(btf, settings, *, jobs: int = 1, progress=True, checkpoint=None, resume=False,
                    hdr=None, **kw) -> cbk.MLVQ:
-    """:func:`compressor.vq.encode.compress_one` on row bands in ``jobs`` parallel processes, merged by :func:`merge`.
+    """:func:`compressor.vq.encode.compress_one` on ``settings.bands`` row bands in ``jobs`` parallel
+    processes, merged by :func:`merge`.
 
     Parameters
     ----------
+    settings : EncoderSettings
+        Of one scheme; ``settings.bands`` row bands, each with codebooks of its own.
     jobs : int
-        Processes encoding bands side by side.
-    bands_ : int, optional
-        Number of row bands (default ``jobs``).  More bands than processes
+        Processes encoding bands side by side.  More bands than processes
         bound the memory: a process holds one band's codebooks at a time
         (each band is encoded in a fresh process).
     kw
-        :func:`compressor.vq.compress`'s settings (scheme, quality,
-        backend, preselect, thresholds, checkpoint_every, batch).
+        The run keywords of :func:`compressor.vq.compress` (backend, checkpoint_every, chroma_noise).
     """
     import multiprocessing as mp
 
@@ -214,7 +213,7 @@ def compress_parts(btf, jobs: int, *, bands_: int | None = None, progress=True, 
     H, W = data.shape[:2]
     hdr = bool(getattr(btf, "hdr", False) if hdr is None else hdr)
     source = worker_source(btf)
-    rows = bands(H, bands_ or jobs)
+    rows = bands(H, settings.bands)
     t0 = time.perf_counter()
     with mp.get_context("spawn").Manager() as manager:
         status = manager.list([0] * len(rows))
@@ -223,7 +222,7 @@ def compress_parts(btf, jobs: int, *, bands_: int | None = None, progress=True, 
             pkw = dict(kw, checkpoint=f"{checkpoint}.part{p}" if checkpoint else None, resume=resume)
             # an array is sent band by band (each task pickles only its rows); a file is memory-mapped
             band_source = source[r0:r1] if isinstance(source, np.ndarray) else source
-            jobs_args.append((band_source, r0, r1, hdr, pkw, status, p))
+            jobs_args.append((band_source, r0, r1, hdr, settings, pkw, status, p))
         bar = None
         if progress:
             from tqdm import tqdm

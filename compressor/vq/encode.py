@@ -18,8 +18,8 @@ from btfcore.errors import ConfigError
 from btfcore.quantize import texel_quantizer
 from .compact import compact
 from .source import run_key, texels
-from .chroma import DEFAULT_MODE, input_noise
-from .thresholds import DEFAULT_PRESELECT, DEFAULT_QUALITY, TEXEL_BATCH, thresholds_for
+from .chroma import input_noise
+from .settings import EncoderSettings
 from .walk import Walk
 
 
@@ -56,18 +56,19 @@ def single_thread_blas():
 
 
 def auto_backend() -> str:
-    """``"opencl"`` where a GPU OpenCL device exists or ``MLVQ_OPENCL_DEVICE`` names one, else ``"numpy"``."""
+    """``"opencl"`` where a GPU OpenCL device exists or ``MLVQ_OPENCL_DEVICE`` names one, else ``"numpy"``.
+
+    Where OpenCL cannot be queried at all, :func:`compressor.opencl_device.list_devices` warns with
+    the driver's error, and the numpy backend (which builds the same codebooks) is used.
+    """
+    import pyopencl as cl
+
     from .. import opencl_device
 
     if os.environ.get(opencl_device.ENV_VAR, "").strip():
         return "opencl"
-    try:
-        import pyopencl as cl
-
-        if any(d.type & cl.device_type.GPU for _, d in opencl_device.list_devices()):
-            return "opencl"
-    except Exception:  # no OpenCL at all: the reference backend still works
-        pass
+    if any(d.type & cl.device_type.GPU for _, d in opencl_device.list_devices()):
+        return "opencl"
     return "numpy"
 
 
@@ -113,17 +114,15 @@ def to_mlvq(walk: Walk, height, width, texel_index, texel_scale_raw, metadata) -
     return m
 
 
-def compress_one(btf, scheme=2, quality=DEFAULT_QUALITY, backend="auto", progress=True, checkpoint=None,
-                 resume=False, preselect=DEFAULT_PRESELECT, thresholds=None, checkpoint_every=60.0, hdr=None,
-                 batch=TEXEL_BATCH, stop_after=None, on_progress=None, keep_raw_scales=False,
-                 chroma_mode=DEFAULT_MODE, audit=0, chroma_noise=None, **_ignored) -> cbk.MLVQ:
-    """Compress a resampled BTF into one set of MLVQ codebooks (one process).
+def compress_one(btf, settings: EncoderSettings, *, backend="auto", progress=True, checkpoint=None, resume=False,
+                 checkpoint_every=60.0, hdr=None, stop_after=None, on_progress=None, keep_raw_scales=False,
+                 audit=0, chroma_noise=None) -> cbk.MLVQ:
+    """Compress a resampled BTF into one set of MLVQ codebooks (one process) with ``settings`` of one scheme.
 
-    See :func:`compressor.vq.compress` for the parameters.
+    See :func:`compressor.vq.compress` for the keywords.
     """
-    from .thresholds import parse_scheme
-
-    k = parse_scheme(scheme)
+    s = settings
+    k = s.scheme
     hdr = bool(getattr(btf, "hdr", False) if hdr is None else hdr)
     data = texels(btf)
     H, W = (btf if isinstance(btf, np.ndarray) else btf.data).shape[:2]
@@ -131,11 +130,11 @@ def compress_one(btf, scheme=2, quality=DEFAULT_QUALITY, backend="auto", progres
     model = colour.default_model(hdr)
     if chroma_noise is None:  # the driver measures it once on the whole input (bands share it)
         chroma_noise = input_noise(data, model)
-    t = thresholds_for(quality, thresholds, chroma_mode, hdr, noise=chroma_noise)
+    t = s.resolved(hdr, noise=chroma_noise)
     scorer = make_scorer(backend)
-    walk = Walk(k, hdr, model, t, scorer, preselect, chroma_mode, audit)
-    cfg = {"scheme": k, "quality": quality, "thresholds": {str(a): b for a, b in t.items()},
-           "preselect": int(preselect), "hdr": hdr, "batch": int(batch), "chroma_mode": chroma_mode,
+    walk = Walk(s, hdr, model, t, scorer, audit)
+    cfg = {"scheme": k, "quality": s.quality, "thresholds": {str(a): b for a, b in t.items()},
+           "preselect": s.preselect, "hdr": hdr, "batch": s.batch, "chroma_mode": s.chroma_mode,
            "chroma_noise": round(float(chroma_noise), 6), "engine": "vq-bfs-1"}
     key = run_key(data, cfg)
     tex_idx = np.zeros(N, np.int64)
@@ -153,8 +152,8 @@ def compress_one(btf, scheme=2, quality=DEFAULT_QUALITY, backend="auto", progres
         bar = tqdm(total=N, initial=done, unit="texel", desc=f"mlvq {k}d", smoothing=0.1)
     try:
         with single_thread_blas():
-            for b0 in range(done, N, batch):
-                b1 = min(N, b0 + batch)
+            for b0 in range(done, N, s.batch):
+                b1 = min(N, b0 + s.batch)
                 rgb = np.asarray(data[b0:b1], dtype=np.float32).reshape(b1 - b0, -1, 3)
                 if not np.isfinite(rgb).all():
                     from btfcore.errors import BTFFormatError
@@ -184,10 +183,10 @@ def compress_one(btf, scheme=2, quality=DEFAULT_QUALITY, backend="auto", progres
     finally:
         if bar is not None:
             bar.close()
-    meta = {"encoder": "mlvq-online-vq", "engine": cfg["engine"], "quality": float(quality),
-            "thresholds": cfg["thresholds"], "chroma_mode": chroma_mode, "chroma_noise": cfg["chroma_noise"],
+    meta = {"encoder": "mlvq-online-vq", "engine": cfg["engine"], "quality": s.quality,
+            "thresholds": cfg["thresholds"], "chroma_mode": s.chroma_mode, "chroma_noise": cfg["chroma_noise"],
             "time_s": elapsed0 + time.perf_counter() - t0, "backend": scorer.name,
-            "device": getattr(scorer, "device", "host numpy"), "preselect": int(preselect), "batch": int(batch),
+            "device": getattr(scorer, "device", "host numpy"), "preselect": s.preselect, "batch": s.batch,
             "fallbacks": walk.fallbacks, "exact_fallbacks": walk.exact_fallbacks, "memory_bytes": walk.books.nbytes(), "match_stats": walk.stats}
     m = compact(to_mlvq(walk, H, W, tex_idx, tex_scale, meta))
     if keep_raw_scales:

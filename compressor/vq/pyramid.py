@@ -21,18 +21,20 @@ TEXEL_VALUES = int(np.prod(param.GRID_SHAPE)) * 3
 STACK_IN_MEMORY = 512 << 20
 
 
-def compress_mip(btf, levels: int | None = None, workdir=None, **kwargs):
+def compress_mip(btf, settings=None, levels: int | None = None, workdir=None, **kwargs):
     """Compress a resampled BTF together with its mip pyramid, all levels against one codebook set.
 
     Parameters
     ----------
     btf : btfcore.container.BTF or ndarray (H, W, 16, 7, 11, 11, 3)
+    settings : EncoderSettings, optional
+        As for :func:`compressor.vq.compress` (default: the encoder's defaults).
     levels : int, optional
         Coarser levels (default: down to 1 x 1).
     workdir : str, optional
         Folder for the temporary memory map of large inputs (default: the system's).
     **kwargs
-        Passed to :func:`compressor.vq.compress` (scheme, quality, backend, ...).
+        The run keywords of :func:`compressor.vq.compress` (backend, jobs, checkpoint, ...).
 
     Returns
     -------
@@ -40,6 +42,9 @@ def compress_mip(btf, levels: int | None = None, workdir=None, **kwargs):
         With ``mip`` holding the coarser levels (:func:`btfcore.mip.split`).
     """
     from .driver import compress
+    from .settings import EncoderSettings
+
+    settings = EncoderSettings() if settings is None else settings
 
     data = btf if isinstance(btf, np.ndarray) else btf.data
     hdr = kwargs.pop("hdr", None)
@@ -48,7 +53,7 @@ def compress_mip(btf, levels: int | None = None, workdir=None, **kwargs):
     H, W = data.shape[:2]
     sizes = mip.level_sizes(H, W, levels)
     n = sum(h * w for h, w in sizes)
-    banded = (kwargs.get("jobs") or 1) > 1 or (kwargs.get("bands") or 1) > 1
+    banded = settings.bands > 1
     with tempfile.TemporaryDirectory(prefix="mlvq-mip-", dir=workdir) as tmp:
         out = None
         if n * TEXEL_VALUES * 4 > STACK_IN_MEMORY:
@@ -58,7 +63,7 @@ def compress_mip(btf, levels: int | None = None, workdir=None, **kwargs):
         # The encoder takes a flat list of texels; its (rows, columns) only label the result.  Row bands
         # cut the list into contiguous runs, which row_order keeps local (a coarse row beside its fine rows).
         shaped = stacked.reshape(*((n, 1) if banded else (1, n)), *param.GRID_SHAPE, 3)
-        m_all = compress(shaped, hdr=hdr, keep_raw_scales=not banded, **kwargs)
+        m_all = compress(shaped, settings, hdr=hdr, keep_raw_scales=not banded, **kwargs)
         raw = m_all.metadata.get("texel_scale_raw")
         m = mip.split(m_all, sizes, pos, raw_scales=raw)
         del stacked, shaped, out

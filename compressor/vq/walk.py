@@ -48,10 +48,10 @@ import numpy as np
 
 from btfcore.quantize import entry_quantizer
 from .books import DIMS, NVEC, BookSet
-from .chroma import DEFAULT_MODE, RMS_RATIO, UNIT, ChromaCandidates
+from .chroma import RMS_RATIO, UNIT, ChromaCandidates
 from .score import LumCandidates, LumEntries
 from .sketch import joint_weight
-from .thresholds import CHROMA_RMS_LEVELS, DEFAULT_PRESELECT
+from .thresholds import CHROMA_RMS_LEVELS
 
 #: Neighbours looked at when a new node searches the entries earlier nodes of its batch created.
 INTRA_K = 8
@@ -105,26 +105,27 @@ class Walk:
 
     Parameters
     ----------
-    scheme : int
-        1..4, the level of codebook ``M``.
+    settings : EncoderSettings
+        Of one scheme: ``scheme`` (1..4, the level of codebook ``M``), ``preselect`` (candidates per
+        node proposed by the search index; 0: exhaustive, every entry scored) and ``chroma_mode``
+        (:data:`compressor.vq.chroma.MODES`) are read here.
     hdr : bool
     model : str
         Colour model (:data:`btfcore.colour.MODELS`).
     thresholds : dict
-        From :func:`compressor.vq.thresholds.thresholds_for`.
+        What ``settings`` resolve to for this input (:meth:`EncoderSettings.resolved`).
     scorer : NumpyScorer or OpenCLScorer
-    preselect : int
-        Candidates per node proposed by the search index; 0: exhaustive (every entry scored).
-    chroma_mode : str
-        :data:`compressor.vq.chroma.MODES`.
+    audit : int
+        Every ``audit``-th node searched is also searched exhaustively (0: never).
     """
 
-    def __init__(self, scheme, hdr, model, thresholds, scorer, preselect=DEFAULT_PRESELECT, chroma_mode=DEFAULT_MODE, audit=0):
-        self.k, self.hdr, self.model = int(scheme), bool(hdr), model
+    def __init__(self, settings, hdr, model, thresholds, scorer, audit=0):
+        chroma_mode = settings.chroma_mode
+        self.k, self.hdr, self.model = int(settings.scheme), bool(hdr), model
         self.t = thresholds
         self.tol = float(thresholds["chroma"]) * UNIT[model]
         self.scorer = scorer
-        self.preselect = int(preselect or 0)
+        self.preselect = int(settings.preselect or 0)
         self.exhaustive = self.preselect == 0
         #: Every ``audit``-th node searched is also searched exhaustively (recall of the index; 0: never).
         self.audit = int(audit or 0)
