@@ -167,11 +167,12 @@ def resample_btf(measured, out_path: Path):
     return resample(measured, out_path, progress=True)
 
 
-def compress_btf(resampled, *, scheme: int, quality, checkpoint=None, resume=False):
+def compress_btf(resampled, *, scheme: int, quality, checkpoint=None, resume=False, stop_after=None):
     """Build the MLVQ codebooks of one scheme at ``quality`` (``None``: the encoder's default), every other
-    setting the encoder's default (:func:`compressor.vq.compress`)."""
+    setting the encoder's default (:func:`compressor.vq.compress`; ``stop_after``: stop as Ctrl-C would after
+    that many texels, for tests of the resume)."""
     return vq.compress(resampled, vq.EncoderSettings(scheme=scheme, quality=quality), progress=True,
-                       checkpoint=checkpoint, resume=resume)
+                       checkpoint=checkpoint, resume=resume, stop_after=stop_after)
 
 
 def write_mlvq(m, path: Path):
