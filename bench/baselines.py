@@ -23,6 +23,7 @@ point there and a markdown head-to-head table is printed (docs/baselines.md).
 from __future__ import annotations
 
 import argparse
+import os
 import shlex
 import sys
 import tempfile
@@ -37,6 +38,8 @@ _wire_llvm()  # Dr.Jit's libLLVM before anything imports drjit
 from compressor.baselines import analytic, fmf, run
 from compressor.baselines.metrics import btf_errors, raw_bytes
 from btfcore.container import BTF, open_btf
+
+import _record  # noqa: E402  bench/_record.py: the figures kept as docs/results/NAME.json
 
 
 def _mlvq(btf, scheme, quality, backend):
@@ -59,7 +62,12 @@ def _mlvq(btf, scheme, quality, backend):
             "hc_bytes": rep["hc_bytes"], "hc": rep["hc"], "encode_s": enc, "decode_s": dec, **err}
 
 
-def head_to_head(btf, points_json) -> int:
+def _plain_rows(rows):
+    """Rows without the paths of their temporary files (no path of this machine goes into docs/results)."""
+    return [{k: v for k, v in r.items() if k not in ("payload", "btfc")} for r in rows]
+
+
+def head_to_head(btf, points_json, record_as="", started=None) -> int:
     """Baselines at exactly the bytes of every MLVQ point of a rate-quality JSON; a markdown table."""
     with open(points_json) as f:
         pts = [p for p in json.load(f) if p["series"].startswith("MLVQ")]
@@ -75,12 +83,20 @@ def head_to_head(btf, points_json) -> int:
         what = f"nc={cfg['n_components']}" if r["method"] == "fmf" else f"k={cfg['k']}, c={cfg['c']}"
         return f"{r['ssim']:.4f} / {r['rel_rmse']:.3f} ({what})"
 
-    print("| MLVQ | quality | bytes | ratio | MLVQ SSIM / rel. RMSE | FMF SSIM / rel. RMSE | PCA SSIM / rel. RMSE |")
+    cols = ["MLVQ", "quality", "bytes", "ratio", "MLVQ SSIM / rel. RMSE", "FMF SSIM / rel. RMSE",
+            "PCA SSIM / rel. RMSE"]
+    print("| " + " | ".join(cols) + " |")
     print("|---|---|---|---|---|---|---|")
+    table = []
     for i, p in enumerate(pts):
         name = p["series"] + (f" ({p['scheme']}D)" if p["series"] == "MLVQ+HC" else "")
-        print(f"| {name} | {p['quality']} | {budgets[f'p{i}']} | {p['ratio']:.1f} | {p['ssim']:.4f} / "
-              f"{p['rel_rmse']:.3f} | {cell(by[('fmf', f'p{i}')])} | {cell(by[('pca', f'p{i}')])} |")
+        table.append((name, p["quality"], budgets[f"p{i}"], round(p["ratio"], 1),
+                      f"{p['ssim']:.4f} / {p['rel_rmse']:.3f}", cell(by[("fmf", f"p{i}")]),
+                      cell(by[("pca", f"p{i}")])))
+        print("| " + " | ".join(map(str, table[-1])) + " |")
+    _record.save(record_as, {"points": os.path.basename(points_json), "rows": _plain_rows(rows)},
+                 {"equal_bytes": _record.table(cols, table, "Each baseline at exactly the bytes of each MLVQ file; "
+                                                            "SSIM: the texel vector SSIM of luminance.")}, started)
     return 0
 
 
@@ -95,14 +111,16 @@ def main(argv=None) -> int:
     ap.add_argument("--crop", type=int, help="use only the top-left N x N texels")
     ap.add_argument("--points", help="MLVQ points (JSON of python -m compressor.baselines.rate_quality): "
                                      "print the baselines at each point's bytes as a markdown table instead")
+    _record.add_option(ap, "baselines")
     a = ap.parse_args(argv)
+    started = _record.start()
     print("command:", shlex.join([sys.executable, *sys.argv]))
     btf = open_btf(a.input) if a.input else analytic.tiles(a.texels)
     if a.crop:
         btf = BTF(data=np.array(btf.data[:a.crop, :a.crop]), kind=btf.kind, hdr=btf.hdr,
                   metadata={**btf.metadata, "crop": a.crop})
     if a.points:
-        return head_to_head(btf, a.points)
+        return head_to_head(btf, a.points, a.record, started)
     name = btf.metadata.get("material", "?")
     print(f"material: {name}, {btf.height} x {btf.width} texels, raw {raw_bytes(btf.n_texels, btf.hdr)} bytes")
     ml = None if a.no_mlvq else _mlvq(btf, a.scheme, a.quality, a.backend)
@@ -126,6 +144,13 @@ def main(argv=None) -> int:
               f"{r['decode_s']:8.3f} {er} {dr} {r['ssim']:7.4f} {r['rel_rmse']:8.4f}")
     if ml:
         print(f"MLVQ+HC: {int(ml['hc_bytes'])} bytes, ratio {ml['hc']:.1f}")
+    done = [r for r in ([ml] if ml else []) + rows if r.get("fits", True)]
+    _record.save(a.record, {"material": name, "texels": btf.n_texels, "rows": _plain_rows(([ml] if ml else []) + rows)},
+                 {"speed": _record.table(
+                     ["method", "budget", "bytes", "ratio", "encode s", "decode s", "SSIM", "rel. RMSE"],
+                     [(r["method"], r["budget"], int(r["bytes"]), round(r["ratio"], 1), round(r["encode_s"], 3),
+                       round(r["decode_s"], 3), round(r["ssim"], 4), round(r["rel_rmse"], 4)) for r in done],
+                     "MLVQ and the baselines on the same input in one run.")}, started)
     return 0
 
 

@@ -32,6 +32,8 @@ from pathlib import Path
 
 import numpy as np
 
+import _record  # bench/_record.py: the figures kept as docs/results/NAME.json
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -79,7 +81,9 @@ def main(argv=None) -> int:
     ap.add_argument("--cache", default=str(ROOT / ".cache" / "calibrate"))
     ap.add_argument("--png", default=None)
     ap.add_argument("--json", default=None, help="write every row here")
+    _record.add_option(ap, "calibrate")
     args = ap.parse_args(argv)
+    started = _record.start()
     if args.from_json:
         rows = [r for f in args.from_json for r in json.load(open(f))]
         if args.png:
@@ -161,6 +165,20 @@ def main(argv=None) -> int:
     if args.json:
         with open(args.json, "w") as f:
             json.dump(rows, f, indent=1, default=float)
+    _record.save(args.record, {"spp": args.spp, "resolution": args.resolution, "max_de": args.max_de,
+                               "min_mssim": args.min_mssim, "rows": rows},
+                 {"calibrate": _record.table(
+                     ["material", "variant", "scheme", "q", "C.R.4", "HC", "MSSIM", "ΔE00 mean", "ΔE00 p95",
+                      "tensor rel. RMS", "texel SSIM", "tensor chroma ΔE", "faithful"],
+                     [(r["material"], r["variant"], f"{r['scheme']}d" if r["scheme"] else None, r["quality"],
+                       _record.ratio(r.get("cr4")), _record.ratio(r.get("hc")), round(r["mssim"], 4),
+                       round(r["de_mean"], 2), round(r["de_p95"], 2),
+                       *((round(r["tensor"]["rel_rmse"], 3), round(r["tensor"]["ssim_mean"], 3),
+                          round(r["tensor"]["chroma_de_mean"], 2)) if "tensor" in r else (None,) * 3),
+                       ("yes" if r["faithful"] else "no") if "faithful" in r else None) for r in rows],
+                     f"Renders {args.resolution} x {args.resolution} px, {args.spp} spp, sphere and bunny under "
+                     f"the environment map and the point light; faithful: mean ΔE00 <= {args.max_de:g} and "
+                     f"MSSIM >= {args.min_mssim:g}.")}, started)
     if args.png:
         _plot(rows, args)
     return 0

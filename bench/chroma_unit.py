@@ -22,6 +22,8 @@ import sys
 
 import numpy as np
 
+import _record  # bench/_record.py: the figures kept as docs/results/NAME.json
+
 
 def main(argv=None) -> int:
     from btfcore import colour
@@ -32,7 +34,9 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--inputs", nargs="*", default=[], help="resampled .btfc files (their mean colour is used)")
     ap.add_argument("--shift", type=float, default=0.01, help="shift in user units (default 0.01)")
+    _record.add_option(ap, "chroma-unit")
     args = ap.parse_args(argv)
+    started = _record.start()
     colours = [("mid-grey", np.array([0.18, 0.18, 0.18]))]
     for p in args.inputs:
         b = open_btf(p)
@@ -43,6 +47,7 @@ def main(argv=None) -> int:
     print(f"ΔE00 of a chroma shift of {args.shift} user units (luminance kept), mean / max over 6 directions\n")
     print("| colour (linear RGB) | " + " | ".join(f"{m} (shift {args.shift * UNIT[m]:g})" for m in colour.MODELS) + " |")
     print("|---|" + "---|" * len(colour.MODELS))
+    rows = []
     for name, rgb in colours:
         cells = []
         for m in colour.MODELS:
@@ -53,6 +58,12 @@ def main(argv=None) -> int:
             de = delta_e_map(a, np.asarray(out, np.float32).reshape(len(dirs), 1, 3)).ravel()
             cells.append(f"{de.mean():.2f} / {de.max():.2f}")
         print(f"| {name} ({', '.join(f'{v:.3f}' for v in rgb)}) | " + " | ".join(cells) + " |")
+        rows.append((f"{name} ({', '.join(f'{v:.3f}' for v in rgb)})", *cells))
+    _record.save(args.record, {"shift": args.shift, "unit": dict(UNIT), "rows": rows},
+                 {"unit": _record.table(["colour (linear RGB)"] + [f"{m} (shift {args.shift * UNIT[m]:g})"
+                                                                   for m in colour.MODELS], rows,
+                                        f"ΔE00 of a chroma shift of {args.shift} user units (luminance kept), "
+                                        "mean / max over 6 directions.")}, started)
     return 0
 
 

@@ -32,6 +32,7 @@ import time
 
 import numpy as np
 
+import _record  # bench/_record.py: the figures kept as docs/results/NAME.json
 from compressor.metrics import tensor_errors
 from compressor.vq import DEFAULT_QUALITY, EncoderSettings, compress
 from btfcore.sizes import size_report
@@ -84,11 +85,12 @@ def run(data, hdr, **kw):
     return m, time.perf_counter() - t
 
 
-def compare(data, files):
+def compare(data, files, record_as="", started=None):
     """Sizes, errors and recorded encoder settings of ``.mlvq`` files compressed from ``data``."""
     from btfcore.mlvq_format import read_mlvq
 
     print("file                 C.R.4     HC       stored   SSIM mean  SSIM min  rel.RMS   preselect  encode s")
+    rows = []
     for f in files:
         m = read_mlvq(f)
         if (m.height, m.width) != data.shape[:2]:
@@ -99,6 +101,12 @@ def compare(data, files):
         print(f"{os.path.basename(f):<20} 1:{rep['cr4']:<7.2f} 1:{rep['hc']:<6.2f} 1:{rep['stored']:<6.2f} "
               f"{s_mean:.4f}     {s_min:.4f}    {rel:.4f}    {md.get('preselect', '?'):<10} "
               f"{md.get('time_s', float('nan')):.1f}", flush=True)
+        rows.append((os.path.basename(f), _record.ratio(rep["cr4"]), _record.ratio(rep["hc"]),
+                     _record.ratio(rep["stored"]), round(s_mean, 4), round(s_min, 4), round(rel, 4),
+                     md.get("preselect"), md.get("time_s")))
+    _record.save(record_as, {"files": rows},
+                 {"compare": _record.table(["file", "C.R.4", "HC", "stored", "SSIM mean", "SSIM min", "rel. RMS",
+                                            "preselect", "encode s"], rows)}, started)
 
 
 def main(argv=None):
@@ -120,11 +128,22 @@ def main(argv=None):
     ap.add_argument("--skip", default="", help="comma list of parts to skip: backends,schemes,preselect,bands,sweep")
     ap.add_argument("--compare", nargs="+", metavar="FILE.mlvq",
                     help="only report sizes and errors of these files, compressed from --input")
+    _record.add_option(ap, "compress")
     args = ap.parse_args(argv)
+    started = _record.start()
     skip = set(filter(None, args.skip.split(",")))
     data, hdr = load(args)
     if args.compare:
-        return compare(data, args.compare)
+        return compare(data, args.compare, args.record, started)
+    figures, tables = {"input": os.path.basename(args.input) if args.input else args.material,
+                       "texels": list(data.shape[:2]), "hdr": hdr, "quality": args.quality}, {}
+    cols = ["C.R.4", "HC", "stored", "SSIM mean", "SSIM min", "rel. RMS", "seconds"]
+
+    def cells(m, t):
+        rep = size_report(m)
+        s_mean, s_min, rel = errors(data, m)
+        return [_record.ratio(rep["cr4"]), _record.ratio(rep["hc"]), _record.ratio(rep["stored"]), round(s_mean, 4),
+                round(s_min, 4), round(rel, 4), round(t, 1)]
     N = data.shape[0] * data.shape[1]
     print(f"input: {args.input or args.material} {data.shape[0]}x{data.shape[1]} texels, hdr={hdr}, "
           f"quality {args.quality}")
@@ -136,18 +155,28 @@ def main(argv=None):
                     and m_np.codebook_sizes() == m_cl.codebook_sizes())
         print(f"backends (scheme 2d): numpy {N / t_np:.2f} texels/s, opencl {N / t_cl:.2f} texels/s "
               f"({m_cl.metadata['device']}), ratio opencl/numpy {t_np / t_cl:.2f}x, same codebooks: {same}")
+        figures["backends"] = {"numpy_texels_per_s": N / t_np, "opencl_texels_per_s": N / t_cl,
+                               "device": m_cl.metadata["device"], "same_codebooks": same}
+        tables["backends"] = _record.table(
+            ["backend", "texels/s", "time / numpy's", "same codebooks"],
+            [("numpy", round(N / t_np, 2), 1.0, "–"), (f"opencl ({m_cl.metadata['device']})", round(N / t_cl, 2),
+                                                       round(t_cl / t_np, 2), "yes" if same else "no")],
+            "Scheme 2d, one after the other in one process on the same input.")
 
     if "schemes" not in skip:
         print("scheme  C.R.4     HC       stored   SSIM mean  SSIM min  rel.RMS   time s")
+        tables["schemes"] = _record.table(["scheme"] + cols, [])
         for k in (1, 2, 3, 4):
             m, t = run(data, hdr, scheme=k, quality=args.quality, backend="numpy", bands=args.bands, jobs=args.jobs)
             rep = size_report(m)
             s_mean, s_min, rel = errors(data, m)
             print(f"{k}d      1:{rep['cr4']:<7.1f} 1:{rep['hc']:<6.1f} 1:{rep['stored']:<6.1f} {s_mean:.4f}     {s_min:.4f}    "
                   f"{rel:.4f}    {t:.1f}")
+            tables["schemes"]["rows"].append([f"{k}d"] + cells(m, t))
 
     if "preselect" not in skip:
         print("search       C.R.4     HC       stored   SSIM mean  SSIM min  rel.RMS   time s")
+        tables["preselect"] = _record.table(["search"] + cols, [])
         for name, pre in (("exhaustive", 0), ("L2 top-16", 16)):
             m, t = run(data, hdr, scheme=2, quality=args.quality, backend="numpy", preselect=pre, bands=args.bands,
                        jobs=args.jobs)
@@ -155,9 +184,11 @@ def main(argv=None):
             s_mean, s_min, rel = errors(data, m)
             print(f"{name:<12} 1:{rep['cr4']:<7.2f} 1:{rep['hc']:<6.2f} 1:{rep['stored']:<6.2f} {s_mean:.4f}     "
                   f"{s_min:.4f}    {rel:.4f}    {t:.1f}", flush=True)
+            tables["preselect"]["rows"].append([name] + cells(m, t))
 
     if "bands" not in skip:
         print("bands  C.R.4     HC       stored   SSIM mean  rel.RMS   time s   biggest book")
+        tables["bands"] = _record.table(["bands"] + cols + ["biggest book"], [])
         for nb in (int(b) for b in args.bands_list.split(",")):
             m, t = run(data, hdr, scheme=2, quality=args.quality, backend="numpy", bands=nb, jobs=args.jobs)
             rep = size_report(m)
@@ -165,6 +196,7 @@ def main(argv=None):
             big = max((v, k) for k, v in m.codebook_sizes().items() if k != "texels")
             print(f"{nb:<6} 1:{rep['cr4']:<7.1f} 1:{rep['hc']:<6.1f} 1:{rep['stored']:<6.1f} {s_mean:.4f}     {rel:.4f}    {t:<8.1f} "
                   f"{big[1]} {big[0]}")
+            tables["bands"]["rows"].append([nb] + cells(m, t) + [f"{big[1]} {big[0]}"])
 
     if "sweep" not in skip:
         qs = [float(q) for q in args.sweep.split(",")]
@@ -174,6 +206,7 @@ def main(argv=None):
                 m, _ = run(data, hdr, scheme=k, quality=q, backend="numpy")
                 pts.setdefault(k, []).append((size_report(m)["cr4"], errors(data, m)[0], q))
                 print(f"sweep {k}d quality {q}: C.R.4 1:{pts[k][-1][0]:.0f}, SSIM {pts[k][-1][1]:.4f}")
+        figures["sweep"] = {f"{k}d": [{"cr4": a, "ssim_mean": b, "quality": q} for a, b, q in p] for k, p in pts.items()}
         import matplotlib
 
         matplotlib.use("Agg")
@@ -203,6 +236,7 @@ def main(argv=None):
         with atomic_path(args.plot) as tmp:
             fig.savefig(tmp)
         print(f"wrote {os.path.normpath(args.plot)}")
+    _record.save(args.record, figures, tables, started)
 
 
 if __name__ == "__main__":

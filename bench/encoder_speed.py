@@ -31,6 +31,8 @@ import sys
 import tempfile
 import time
 
+import _record  # bench/_record.py: the figures kept as docs/results/NAME.json
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CACHE = os.path.join(ROOT, ".cache", "bench", "encoder_speed")
 
@@ -137,7 +139,9 @@ def main(argv=None) -> int:
     ap.add_argument("--old-limit", type=float, default=None, metavar="SECONDS",
                     help="stop the old encoder after SECONDS and report the part it did (its rate then bounds the "
                          "speed-up from below; the table marks it 'stopped')")
+    _record.add_option(ap, "encoder-speed")
     args = ap.parse_args(argv)
+    started = _record.start()
     tmp = tempfile.mkdtemp(prefix="bench-encoder-speed-")
     arch = subprocess.run(["git", "-C", ROOT, "archive", args.rev, "compressor"], check=True, capture_output=True).stdout
     old_tree = os.path.join(tmp, "old")
@@ -172,6 +176,16 @@ def main(argv=None) -> int:
         print("|---|---|---|---|---|---|---|---|---|---|")
         for q, name, rate, f, last, s, cr4, hc, note, load in rows:
             print(f"| {q} | {name} | {rate:.2f} | {f:.2f} | {last:.2f} | {s:.0f} | 1:{cr4:.1f} | 1:{hc:.1f} | {load} | {note} |")
+        cols = ["quality", "encoder", "texels/s", "first tenth", "last tenth", "seconds", "C.R.4", "HC", "note"]
+        keys = ["quality", "encoder", "texels_per_s", "first_tenth", "last_tenth", "seconds", "cr4", "hc", "note", "load"]
+        _record.save(args.record, {"input": os.path.basename(args.input), "scheme": args.scheme, "old": args.rev,
+                                   "rows": [dict(zip(keys, r)) for r in rows]},
+                     {"speed": _record.table(cols, [(q, name if name == "new" else f"old ({args.rev})", round(rate, 2),
+                                                     round(f, 2), round(last, 2), round(s), _record.ratio(cr4),
+                                                     _record.ratio(hc), note)
+                                                    for q, name, rate, f, last, s, cr4, hc, note, _ in rows],
+                                            "Old and new encoder in subprocesses on the same input, one after "
+                                            "the other in one run: compare within the table.")}, started)
     return 0
 
 

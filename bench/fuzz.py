@@ -44,6 +44,8 @@ sys.path.insert(0, ROOT)
 import fuzzing  # noqa: E402
 from fuzzing import runner  # noqa: E402
 
+import _record  # noqa: E402  bench/_record.py: the figures kept as docs/results/NAME.json
+
 
 def _loadavg() -> str:
     try:
@@ -74,9 +76,11 @@ def main(argv=None) -> int:
     ap.add_argument("--no-progress", action="store_true")
     ap.add_argument("--adopt", metavar="FAILURES", help="turn the saved failures under FAILURES into regression "
                     "cases under tests/data/fuzz/ (only those the readers now handle)")
+    _record.add_option(ap, "fuzz")
     args = ap.parse_args(argv)
     if args.adopt:
         return adopt(args.adopt)
+    started = _record.start()
     readers = [r.strip() for r in args.readers.split(",") if r.strip()]
     unknown = sorted(set(readers) - set(fuzzing.READERS))
     if unknown:
@@ -126,6 +130,16 @@ def main(argv=None) -> int:
     with open(os.path.join(args.out, "summary.md"), "w") as f:
         f.write(text)
     print("\n" + text, flush=True)
+    cols = ["reader", "cases", "loaded", "refused", "failures", "wall s", "cases/s", "slowest case s", "peak MiB"]
+    _record.save(args.record, {"cases_per_reader": args.cases, "first_seed": args.first_seed,
+                               "deadline_s": args.deadline,
+                               "readers": results},
+                 {"fuzz": _record.table(cols, [(d["reader"], d["cases"], d["loaded"], d["refused"],
+                                                d["failures"],
+                                                round(d["wall_s"]), round(d["cases_per_s"]), round(d["max_case_s"], 2),
+                                                round(d["max_peak_mib"], 1)) for d in results],
+                                        f"Seeds {args.first_seed} to {args.first_seed + args.cases - 1} of every "
+                                        "reader; peak MiB: the largest traced allocation of one case.")}, started)
     return 1 if failed or any(d["failures"] for d in results) else 0
 
 

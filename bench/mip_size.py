@@ -24,6 +24,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+import _record  # noqa: E402  bench/_record.py: the figures kept as docs/results/NAME.json
+
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -33,7 +35,9 @@ def main(argv=None) -> int:
     ap.add_argument("--quality", type=float, default=0.9)
     ap.add_argument("--backend", default="numpy")
     ap.add_argument("--out", help="folder for the two .mlvq files (default: a temporary one)")
+    _record.add_option(ap, "mip-size")
     args = ap.parse_args(argv)
+    started = _record.start()
 
     import numpy as np
 
@@ -67,6 +71,17 @@ def main(argv=None) -> int:
               f"{entries:,} codebook entries {books}, encoded in {dt:.0f} s{more}")
     t_plain, t_mip = rows["without mip"][3], rows["with mip"][3]
     print(f"  size with / without mip: {rows['with mip'][0] / base:.3f}; encoding time ratio {t_mip / t_plain:.2f}")
+    keys = ("bytes", "mip_bytes", "entries", "seconds", "books", "levels", "extra_texels")
+    wo, wi = rows["without mip"], rows["with mip"]
+    _record.save(args.record, {"input": Path(args.input).name, "crop": n, "scheme": args.scheme,
+                               "quality": args.quality, "rows": {k: dict(zip(keys, v)) for k, v in rows.items()}},
+                 {"mip": _record.table(
+                     ["crop", "without mip", "with mip", "cost", "mip section", "codebook entries", "encoding time"],
+                     [(f"{n} x {n} ({wi[5]} levels, {wi[6]} more texels)", f"{wo[0]:,} B", f"{wi[0]:,} B",
+                       f"{100 * (wi[0] / wo[0] - 1):+.1f} %", f"{wi[1]:,} B", f"{wo[2]:,} -> {wi[2]:,}",
+                       f"{wo[3]:.0f} s vs {wi[3]:.0f} s")],
+                     f"Scheme {args.scheme}, quality {args.quality}, {args.backend} backend, both files in one run.")},
+                 started)
     return 0
 
 

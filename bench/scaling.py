@@ -31,6 +31,8 @@ import subprocess
 import sys
 import time
 
+import _record  # bench/_record.py: the figures kept as docs/results/NAME.json
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CACHE = os.path.join(ROOT, ".cache", "bench", "scaling")
 
@@ -84,7 +86,9 @@ def main(argv=None) -> int:
     ap.add_argument("--only-cached", action="store_true",
                     help="measure nothing new: table and PNG from the cached results (and --point) only")
     ap.add_argument("--fresh", action="store_true")
+    _record.add_option(ap, "scaling")
     args = ap.parse_args(argv)
+    started = _record.start()
     os.makedirs(CACHE, exist_ok=True)
     st = os.stat(args.input)
     from compressor.evaluate.cache import encoder_digest
@@ -130,6 +134,21 @@ def main(argv=None) -> int:
               f"{b.get('U4', b.get('M'))} | {r['memory_bytes'] / 1e6:.0f} MB | "
               f"{'(time -v)' if r['peak_rss'] != r['peak_rss'] else format(r['peak_rss'] / 1e9, '.2f') + ' GB'} | "
               f"{' '.join(r['load'])} |")
+    def rss(r):
+        return None if r["peak_rss"] != r["peak_rss"] else round(r["peak_rss"] / 1e9, 2)
+
+    _record.save(args.record, {"input": os.path.basename(args.input), "scheme": args.scheme,
+                               "rows": [{"quality": q, "crop": n, **r} for q, n, r in rows]},
+                 {"scaling": _record.table(
+                     ["quality", "crop", "C.R.4", "HC", "stored", "seconds", "texels/s", "P1 / M / U3 / U4",
+                      "peak RSS (GB)"],
+                     [(q, f"{n} x {n}", _record.ratio(r["cr4"]), _record.ratio(r["hc"]), _record.ratio(r["stored"]),
+                       round(r["seconds"]), round(r["texels"] / r["seconds"], 1),
+                       f"{r['books'].get('P1')} / {r['books'].get('M')} / {r['books'].get('U3', '-')} / "
+                       f"{r['books'].get('U4', r['books'].get('M'))}", rss(r)) for q, n, r in rows],
+                     f"Crops of the top-left N x N texels of one material, scheme {args.scheme}d, one codebook "
+                     "set each; peak RSS includes the pages of the memory-mapped input the crop reads.")},
+                 started)
     if args.png:
         import matplotlib
 

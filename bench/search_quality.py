@@ -31,6 +31,8 @@ import subprocess
 import sys
 import time
 
+import _record  # bench/_record.py: the figures kept as docs/results/NAME.json
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CACHE = os.path.join(ROOT, ".cache", "bench", "search_quality")
 
@@ -118,12 +120,15 @@ def main(argv=None) -> int:
     ap.add_argument("--joint-lum-rms", type=float, default=None,
                     help="sketch.JOINT_LUM_RMS for the run (0: joint books indexed by luminance alone)")
     ap.add_argument("--fresh", action="store_true")
+    _record.add_option(ap, "search-quality")
     args = ap.parse_args(argv)
+    started = _record.start()
     os.makedirs(CACHE, exist_ok=True)
     from compressor.evaluate.cache import encoder_digest
 
     digest = encoder_digest()[:12]  # the encoder's source and what it imports: results of another encoder miss
     print(f"{args.input}, scheme {args.scheme}d, q {args.quality}, {_extra(args)}, encoder {digest}", flush=True)
+    kept, table_rows, recall_rows = [], [], []
     for n in args.sizes:
         rows = [("index", run(args, n, args.preselect, args.audit, digest))]
         if not args.no_exhaustive:
@@ -133,6 +138,10 @@ def main(argv=None) -> int:
         print("|---|---|---|---|---|---|---|---|---|---|")
         for name, r in rows:
             e = r["errors"]
+            kept.append({"crop": n, "search": name, **r})
+            table_rows.append((f"{n} x {n}", f"index (K {args.preselect})" if name == "index" else name,
+                               round(r["seconds"]), _record.ratio(r["cr4"]), _record.ratio(r["hc"]),
+                               e.get("rel_rmse"), e.get("ssim_mean"), e.get("ssim_min"), e.get("chroma_de_mean")))
             books = " ".join(f"{k} {v}" for k, v in r["books"].items() if k != "texels")
             print(f"| {name} | {r['seconds']:.0f} | 1:{r['cr4']:.2f} | 1:{r['hc']:.2f} | {e.get('rel_rmse', float('nan')):.4f} "
                   f"| {e.get('ssim_mean', float('nan')):.4f} / {e.get('ssim_min', float('nan')):.4f} "
@@ -148,8 +157,19 @@ def main(argv=None) -> int:
                 if s.get("audited"):
                     em = s.get("exh_matched", 0)
                     rec = s.get("ann_matched", 0) / em if em else float("nan")
+                    recall_rows.append((f"{n} x {n}", book, s["audited"], em, s.get("ann_matched", 0), rec))
                     print(f"  {book}: audited {s['audited']}, exhaustive matched {em}, index matched {s.get('ann_matched', 0)}"
                           f" (recall {rec:.3f}), same entry {s.get('same', 0)}")
+    tables = {"search": _record.table(
+        ["crop", "search", "seconds", "C.R.4", "HC", "rel. RMS", "texel SSIM mean", "texel SSIM min", "chroma ΔE"],
+        table_rows, f"Scheme {args.scheme}d, q {args.quality}, {_extra(args)}; the index and exhaustive search "
+                    "(preselect 0) on the same crop in one run.")}
+    if recall_rows:
+        tables["recall"] = _record.table(["crop", "book", "audited", "exhaustive matched", "index matched", "recall"],
+                                         recall_rows, f"Every {args.audit}-th searched node also scored against "
+                                                      "every entry.")
+    _record.save(args.record, {"input": os.path.basename(args.input), "scheme": args.scheme, "quality": args.quality,
+                               "preselect": args.preselect, "runs": kept}, tables, started)
     return 0
 
 

@@ -9,9 +9,11 @@ A table in a Markdown file is a block between two markers::
 ``NAME`` is a measurement (``docs/results/NAME.json``, written by
 :func:`compressor.results.record`) and ``TABLE`` one of the tables it carries
 under ``"tables"`` (``{"columns": [...], "rows": [[...], ...], "note": "..."}``,
-made by the script that measured it from its own figures).  The block is
-replaced by the table, a line naming the command, commit and date it came from,
-and the table's note.  Nothing outside the markers is touched.
+made by the script that measured it from its own figures; a script writing
+through ``record`` puts them under ``figures["tables"]``).  The block is
+replaced by the table, a line naming the command, commit and date it came from
+(and the measurement's ``provenance`` where it has one, e.g. figures transcribed
+from earlier docs rather than re-run), and the table's note.  Nothing outside the markers is touched.
 
     python tools/report.py           # rewrite the blocks in place
     python tools/report.py --check   # exit 1 if any block differs from its JSON (the test suite runs this)
@@ -38,13 +40,23 @@ def _cell(v) -> str:
     return str(v).replace("|", "\\|")
 
 
+def tables_of(doc: dict) -> dict:
+    """The tables a measurement carries: top-level ``tables``, or ``figures["tables"]``.
+
+    Scripts that write through :func:`compressor.results.record` put their tables
+    among the figures (``record(name, {..., "tables": {...}})``); both places are read.
+    """
+    return doc.get("tables") or (doc.get("figures") or {}).get("tables") or {}
+
+
 def render_table(doc: dict, table: str) -> str:
     """The Markdown of ``doc["tables"][table]`` followed by its provenance line."""
+    tables = tables_of(doc)
     try:
-        t = doc["tables"][table]
+        t = tables[table]
     except KeyError:
         raise SystemExit(f"report: {doc.get('name')}.json has no table {table!r} "
-                         f"(it has: {', '.join(doc.get('tables', {})) or 'none'})") from None
+                         f"(it has: {', '.join(tables) or 'none'})") from None
     cols = t["columns"]
     align = t.get("align") or ["---" if i == 0 else "--:" for i in range(len(cols))]
     lines = ["| " + " | ".join(cols) + " |", "|" + "|".join(align) + "|"]
@@ -52,7 +64,8 @@ def render_table(doc: dict, table: str) -> str:
     src = f"`{doc['command']}` at {doc['commit']}{' (local changes)' if doc.get('dirty') else ''}, {doc['date'][:10]}"
     load = doc.get("load")
     where = f"{doc['machine'].get('cpus')} cores" + (f", load {load[0]:.1f}" if load else "")
-    lines += ["", f"<sub>From `docs/results/{doc['name']}.json`: {src}, {where}.</sub>"]
+    how = f" {doc['provenance'][0].upper()}{doc['provenance'][1:]}." if doc.get("provenance") else ""
+    lines += ["", f"<sub>From `docs/results/{doc['name']}.json`: {src}, {where}.{how}</sub>"]
     if t.get("note"):
         lines += ["", t["note"]]
     return "\n".join(lines) + "\n"

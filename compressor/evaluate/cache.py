@@ -1,7 +1,7 @@
 """What the evaluation's finished work is stored under, and when it may be reused.
 
-A long evaluation (``mlvq evaluate --texels 256``: hours) spans several
-sittings, so every piece of finished work is kept on disk the moment it
+A long evaluation (``mlvq evaluate --texels 256``: hours) is often
+interrupted, so every piece of finished work is kept on disk the moment it
 finishes, written atomically (:mod:`btfcore.atomic`), and found again by
 a key that names everything its result depends on:
 
@@ -26,7 +26,7 @@ rewritten in place (re-rendered, recompressed) misses.  A source digest is
 the SHA-256 of the Python modules that produce the result, found by
 following their imports inside the project (:func:`module_closure`), plus
 the data files they load (the OpenCL kernels, the scenes): an encoder
-changed between two sittings never reuses a stale ``.mlvq``, however its
+changed between two runs never reuses a stale ``.mlvq``, however its
 settings are spelled.  Nothing that reads a file or renders a material
 imports the encoder (the mip pyramid's encoding is
 :func:`compressor.vq.compress_mip`, on the encoder's side of the package), so

@@ -39,8 +39,8 @@ noisiest.  Two errors are defined:
     samples, so, like ``"wrms"``, a node whose children each keep ``e <= t``
     keeps it itself (the shift by the triangle inequality).
 ``"max"``
-    The largest absolute difference of a chroma coordinate over all samples
-    (the encoder of 2026-12-13 and earlier): exact but blind to luminance, so
+    The largest absolute difference of a chroma coordinate over all samples:
+    exact but blind to luminance, so
     noise in dark samples keeps chroma from being shared.
 
 Both are given in the units of the colour model's chroma; :data:`UNIT`
@@ -62,8 +62,8 @@ RMS_RATIO = 4.0
 #: tolerance means about the same CIEDE2000 in both.  Measured with
 #: ``bench/chroma_unit.py`` (docs/compressor.md, "Quality"): a shift of 0.01 in
 #: a (Cb/Y, Cr/Y) ratio gives ΔE00 0.64-0.74 on mid-grey and on the materials'
-#: colours, one of 0.004 in (u', v') 1.8-2.4 (the value 0.4 used until
-#: 2026-12-15 let HDR chroma err three times as visibly); 0.13 evens them.
+#: colours, one of 0.004 in (u', v') 1.8-2.4 (a unit of 0.4 lets HDR chroma
+#: err three times as visibly); 0.13 evens them.
 UNIT = {"ycbcr-ratio": 1.0, "luv-ratio": 0.13}
 
 

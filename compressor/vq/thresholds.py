@@ -11,9 +11,9 @@ Why one SSIM threshold for every level: the vector SSIM is a mean over
 windows of 11 samples, and the windows of a node are its children's, so a
 node built from children that each keep ``t`` keeps about ``t`` itself (the
 walk checks it and re-encodes the rare node that falls short; only the
-nodes of that last, unshared fallback are not scored again).  Stricter thresholds below (``t_l = 1 - (1 - q) 0.75^(4 - l)``
-until 2026-12-14) bought texel SSIM far above the promise at twice the size;
-looser ones below would break the promise at every level.
+nodes of that last, unshared fallback are not scored again).  Stricter thresholds below (shrinking towards the lower levels)
+buy texel SSIM far above the promise at a larger size; looser ones below
+would break the promise at every level.
 
 The chroma tolerance is in units of the LDR model's ratios (0.01 is about
 0.7 CIEDE2000 for a colour shifted by it everywhere, ``bench/chroma_unit.py``)
@@ -42,7 +42,7 @@ DEFAULT_QUALITY = 0.875
 SSIM_UNIT = {"ycbcr-ratio": 1.0, "luv-ratio": 0.8}
 #: Chroma tolerance per unit of (1 - quality) for the chroma error "bias" (the default; the shift).
 CHROMA_PER_Q = 0.06
-#: The same for the other chroma errors ("wrms": 0.15 was the default of 2026-12-15; "max": that of 2026-12-13).
+#: The same for the other chroma errors ("wrms", "max"; their earlier defaults are in CHANGELOG.md).
 CHROMA_PER_Q_OTHER = {"wrms": 0.15, "max": 0.5}
 CHROMA_MIN, CHROMA_MAX = 0.002, 0.05
 #: Default candidates proposed by the search index per node before exact scoring (0: exhaustive).
