@@ -5,6 +5,7 @@ Run::
     python bench/synth.py [--texels 32] [--materials wool,metal] [--sheets docs/img/materials] [--sheet-only]
     python bench/synth.py --texels 64 --materials wool --baseline 6eb9cd1 --baseline 9138646
     python bench/synth.py --folder-vs /work/data/wool64_jpg /work/data/wool64.btfc
+    python bench/synth.py --texels 64 --materials lacquer,pebbles,studs,satin,brushed --record materials
 
 For each material it renders the full UBO2003 81 x 81 set twice (seeds 0 and 1),
 prints the render time and the relative RMS difference between the two seeds
@@ -12,6 +13,14 @@ divided by sqrt(2) (the noise of one render), and writes the contact sheet of
 seed 0.  Times are wall clock and CPU seconds of the last seed's render (CPU
 time is the fairer figure on a shared machine; the renderer uses every core,
 so CPU seconds exceed the wall clock on an idle machine).
+
+``--record NAME`` keeps the rows as ``docs/results/NAME.json``
+(:func:`compressor.results.record`): ``figures`` maps each material to its
+``texels``, ``spp``, ``bounces``, ``wall_s``, ``cpu_s``, ``noise`` (a
+fraction), ``clipped`` (the share of seed 0's values at 1 for an LDR
+material, above 1 for an HDR one), ``max`` and ``set`` (calibration or
+held-out, :data:`compressor.synth.materials.CALIBRATION`); its table
+``noise`` is the one docs/materials.md shows (``python tools/report.py``).
 
 ``--baseline REV`` (a commit: its ``compressor`` package is taken with
 ``git archive REV compressor`` into a temporary folder, as
@@ -44,7 +53,7 @@ _wire_llvm()  # Dr.Jit's libLLVM before anything imports drjit
 from btfcore.container import open_btf
 from btfcore.parameterization import direction_set, spherical_to_local, ubo_to_local
 from compressor.synth.contact import SHEET_LIGHTS, SHEET_VIEWS, contact_sheet
-from compressor.synth.materials import MATERIALS
+from compressor.synth.materials import MATERIALS, get_material, material_set
 from compressor.synth.capture import VISIBILITY, render_to_file
 
 
@@ -168,6 +177,8 @@ def main(argv=None) -> int:
     ap.add_argument("--baseline-src", default=None, metavar="DIR",
                     help="also render with the project tree in DIR (its compressor package), side by side")
     ap.add_argument("--cell", type=int, default=96, help="pixels per contact-sheet image")
+    ap.add_argument("--record", default=None, metavar="NAME",
+                    help="keep the rows (time, noise, clipped share) as docs/results/NAME.json with a table 'noise'")
     ap.add_argument("--folder-vs", nargs=2, metavar=("FOLDER", "BTFC"), action="append", default=None,
                     help="only compare an image folder (e.g. JPEG, from mlvq synth --from) with its container; "
                          "repeatable")
@@ -190,6 +201,14 @@ def main(argv=None) -> int:
         views = lights = dirs
     if args.sheet_only and (args.baseline or args.baseline_src):
         raise SystemExit("--sheet-only renders different view and light sets; not with --baseline")
+    if args.record and (args.seeds != 2 or args.sheet_only or args.baseline or args.baseline_src):
+        raise SystemExit("--record keeps the noise of two seeds: not with --seeds 1, --sheet-only or --baseline")
+    started = None
+    if args.record:
+        from compressor.results import provenance
+
+        started = provenance()  # the load before the renders
+    rows = {}
     print(f"load average at start: {open('/proc/loadavg').read().split()[0]}" if os.path.exists("/proc/loadavg")
           else "", flush=True)
     print(f"{'material':10s} {'renderer':16s} {'texels':>6s} {'spp':>4s} {'bounces':>7s} {'seconds':>8s} "
@@ -232,20 +251,46 @@ def main(argv=None) -> int:
                                          visibility=args.visibility)
                     dt, cpu = time.perf_counter() - t0, time.process_time() - c0
                     out.append(btf)
-                _row(name, "this", args, out, dt, cpu, float("nan"))
+                rows[name] = _row(name, "this", args, out, dt, cpu, float("nan"))
             if args.sheets and dirs is None:
                 what = "4 x 4 directions" if args.sheet_only else "81 x 81"
                 contact_sheet(out[0], os.path.join(args.sheets, f"{name}.png"), cell=args.cell,
                               title=f"{name}: {args.texels} texels, {out[0].metadata['spp']} spp, "
                                     f"{out[0].metadata['bounces']} bounces, seed 0 ({what} rendered)")
             del out
+    if args.record:
+        _record(args, rows, started)
     return 0
 
 
-def _row(name, who, args, out, dt, cpu, peak):
+def _row(name, who, args, out, dt, cpu, peak) -> dict:
     noise = noise_of(out[0].data, out[1].data) if len(out) == 2 else float("nan")
     print(f"{name:10s} {who:16s} {args.texels:6d} {out[0].metadata['spp']:4d} {out[0].metadata['bounces']:7d} "
           f"{dt:8.1f} {cpu:7.1f} {peak:7.0f} {100 * noise:16.2f}%", flush=True)
+    first = np.asarray(out[0].data, np.float32)
+    # LDR values are clamped at 1 (a saturated camera pixel); HDR ones may exceed it.
+    clipped = float(np.mean(first > 1.0) if out[0].hdr else np.mean(first >= 1.0))
+    return {"texels": args.texels, "spp": out[0].metadata["spp"], "bounces": out[0].metadata["bounces"],
+            "wall_s": dt, "cpu_s": cpu, "noise": noise, "hdr": bool(out[0].hdr), "clipped": clipped,
+            "max": float(first.max()), "set": material_set(name)}
+
+
+def _record(args, rows: dict, started: dict):
+    """``docs/results/NAME.json``: the rows and the table ``noise`` of docs/materials.md."""
+    from compressor.results import record
+
+    table = {"columns": ["material", "set", "texels", "spp", "bounces", "wall (s)", "CPU (s)", "noise (rel. RMS)",
+                         "values clipped (LDR: at 1) or above 1 (HDR)", "largest value"],
+             "align": ["---", "---", "--:", "--:", "--:", "--:", "--:", "--:", "--:", "--:"],
+             "rows": [[f"`{n}`" + (" (HDR)" if r["hdr"] else ""), r["set"], r["texels"], r["spp"], r["bounces"],
+                       round(r["wall_s"], 1), round(r["cpu_s"], 1), f"{100 * r['noise']:.2f} %",
+                       f"{100 * r['clipped']:.2f} %", round(r["max"], 3)] for n, r in rows.items()],
+             "note": "Noise: relative RMS difference of the renders with seeds 0 and 1 over sqrt(2) (the noise "
+                     "of one render), every value of the 81 x 81 directions. Time: wall clock and CPU seconds "
+                     "of the seed-1 render, in this process (Dr.Jit's kernels of the seed-0 render compiled "
+                     "and cached). Clipped: share of seed 0's stored values."}
+    path = record(args.record, rows, started=started, tables={"noise": table})
+    print(f"recorded {path}", flush=True)
 
 
 if __name__ == "__main__":

@@ -32,6 +32,10 @@ def test01_record_keeps_provenance_and_plain_figures(tmp_path):
     assert doc["machine"]["cpus"] >= 1 and len(doc["load"]) == 3
     assert doc["commit"] is None or len(doc["commit"]) >= 7
     assert [p.name for p in tmp_path.iterdir()] == ["demo-figs.json"]   # no temporary left beside it
+    table = {"columns": ["a"], "rows": [[np.float64(0.5)]]}
+    doc = json.loads(results.record("with-table", figs, folder=tmp_path, tables={"t": table}).read_text())
+    assert doc["tables"] == {"t": {"columns": ["a"], "rows": [[0.5]]}} and "tables" not in doc["figures"]
+    assert report.render_table(doc, "t").startswith("| a |\n|---|\n| 0.5 |\n")   # what the docs' blocks read
     with pytest.raises(ValueError, match="result name"):
         results.record("../escape", figs, folder=tmp_path)
 

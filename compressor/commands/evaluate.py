@@ -85,9 +85,13 @@ def register(subparsers) -> None:
                     "and the bunny under an environment map and a point light from the uncompressed and the "
                     "compressed data with the same seeds, and write table1.md/.csv/.json and one figure per "
                     "material into the output folder.")
+    from ..synth.materials import split_listing  # numpy only: the help needs no renderer
+
     p.add_argument("--materials", nargs="+", default=["fabric", "wool", "wallpaper", "leather", "tiles", "metal"],
-                   help="materials (default: all six): NAME renders the material with mlvq synth at --texels; "
+                   help="materials (default: %(default)s): NAME renders the material with mlvq synth at --texels; "
                         "NAME=PATH evaluates a BTF file instead (a .btfc, measured or resampled, a UBO2014 .btf, "
-                        "a folder of UBO2003 images)")
+                        "a folder of UBO2003 images). Sets, " + split_listing().replace("%", "%%")
+                        + " (encoder defaults are tuned on the calibration set only and confirmed on the "
+                          "held-out set)")
     add_options(p, texels=64, spp=16, synth_spp=None, resolution=128)
     p.set_defaults(func=run)

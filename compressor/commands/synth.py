@@ -7,7 +7,7 @@ from btfcore.errors import ConfigError
 def register(subparsers) -> None:
     """Add the ``synth`` subcommand."""
     from ..synth.layout import JPEG_QUALITY
-    from ..synth.materials import DEFAULT, MATERIALS, REGISTRY
+    from ..synth.materials import DEFAULT, MATERIALS, REGISTRY, split_listing
 
     listing = "; ".join(f"{m.name}: {m.description}" for m in REGISTRY.values())
     p = subparsers.add_parser(
@@ -15,7 +15,8 @@ def register(subparsers) -> None:
         description="Render a material with Mitsuba 3 at the UBO2003 81 views x 81 lights: directional light "
                     "of unit irradiance, rectified orthographic views of an N x N crop of the material's "
                     "surface (geometry continues beyond the crop); values are reflected radiance per unit "
-                    "irradiance (light cosine included). Materials: " + listing)
+                    "irradiance (light cosine included). Materials: " + listing + ". Sets (encoder defaults are tuned "
+                    "on the calibration set only): " + split_listing() + ".")
     p.add_argument("name", nargs="?", default=DEFAULT, choices=MATERIALS, metavar="NAME",
                    help="material: " + ", ".join(MATERIALS) + " (default: %(default)s)")
     p.add_argument("-o", "--output", required=True, metavar="OUT",

@@ -1,3 +1,3 @@
-"""Rendered BTF materials: periodic micro-geometry (:mod:`.geometry`), the six named
-materials (:mod:`.materials`), the Mitsuba measurement (:mod:`.render`) and contact
+"""Rendered BTF materials: periodic micro-geometry (:mod:`.geometry`), the eleven named
+materials and their calibration / held-out split (:mod:`.materials`), the Mitsuba measurement (:mod:`.capture`) and contact
 sheets (:mod:`.contact`)."""

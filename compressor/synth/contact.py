@@ -9,8 +9,11 @@ from btfcore.colour import linear_to_srgb8
 
 #: Rows: views (UBO degrees theta, phi); columns: lights.  Light azimuth 180 deg
 #: from the view's puts the mirror direction in reach (highlights); the last
-#: column is a grazing light from the side (long shadows).
-SHEET_VIEWS = ((0, 0), (30, 0), (60, 0), (75, 0))
+#: column is a grazing light from the side (long shadows).  The last row is the
+#: second row turned by 90 deg about the normal: an isotropic material looks
+#: alike in both rows under the overhead light, an anisotropic one (brushed,
+#: satin) does not.
+SHEET_VIEWS = ((0, 0), (30, 0), (60, 0), (75, 0), (30, 90))
 SHEET_LIGHTS = ((0, 0), (45, 180), (60, 180), (75, 90))
 
 

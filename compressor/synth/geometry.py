@@ -10,7 +10,7 @@ an ``N x N`` BTF is the crop ``[0, N)^2`` of the material's surface.
 The surface
 -----------
 A material's surface is periodic with a large period, its *world* (256 texels
-for the six materials, the size of a Bonn sample): its pattern (stitches,
+for the named materials, the size of a Bonn sample): its pattern (stitches,
 threads, tiles) repeats with a much shorter *period* and carries slowly
 varying fields over the whole world (colour, height, position), so no two
 periods are copies.  A crop of at most one world is a window of this one
@@ -184,7 +184,8 @@ class Window:
         return rng.standard_normal(size) if kind == "normal" else rng.random(size)
 
 
-def lattice_worley(x, y, pitch: float, cells: int, seed: int, *, jitter: float = 0.8, unique: int | None = None):
+def lattice_worley(x, y, pitch: float, cells: int, seed: int, *, jitter: float = 0.8, unique: int | None = None,
+                   points: bool = False):
     """Voronoi (Worley) distances to jittered feature points, one per lattice cell.
 
     Parameters
@@ -202,6 +203,9 @@ def lattice_worley(x, y, pitch: float, cells: int, seed: int, *, jitter: float =
     unique : int, optional
         Number of cells per world: the returned ids count cells of the world
         (``row * unique + column``), so per-cell properties can differ between periods.
+    points : bool
+        Also return the position of the nearest feature point (for shapes
+        oriented about it, such as elliptical pebbles).
 
     Returns
     -------
@@ -209,6 +213,8 @@ def lattice_worley(x, y, pitch: float, cells: int, seed: int, *, jitter: float =
         Distances (texels) to the nearest and second nearest feature point.
     ids : ndarray of int
         Cell id of the nearest feature point.
+    px, py : ndarray
+        Texel coordinates of the nearest feature point (only with ``points=True``).
     """
     rng = np.random.default_rng([int(seed), int(cells)])
     off = (rng.random((cells, cells, 2)) - 0.5) * jitter
@@ -217,17 +223,23 @@ def lattice_worley(x, y, pitch: float, cells: int, seed: int, *, jitter: float =
     f1 = np.full(x.shape, np.inf)
     f2 = np.full(x.shape, np.inf)
     ids = np.zeros(x.shape, np.int64)
+    px = np.zeros(x.shape)
+    py = np.zeros(x.shape)
     u = unique or cells
     for dy in (-2, -1, 0, 1, 2):
         for dx in (-2, -1, 0, 1, 2):
             gx, gy = cx + dx, cy + dy
             o = off[gy % cells, gx % cells]
-            d = np.hypot(x - (gx + 0.5 + o[..., 0]) * pitch, y - (gy + 0.5 + o[..., 1]) * pitch)
+            fx, fy = (gx + 0.5 + o[..., 0]) * pitch, (gy + 0.5 + o[..., 1]) * pitch
+            d = np.hypot(x - fx, y - fy)
             closer = d < f1
             f2 = np.where(closer, f1, np.minimum(f2, d))
             f1 = np.where(closer, d, f1)
             ids = np.where(closer, (gy % u) * u + gx % u, ids)
-    return f1, f2, ids
+            if points:
+                px = np.where(closer, fx, px)
+                py = np.where(closer, fy, py)
+    return (f1, f2, ids, px, py) if points else (f1, f2, ids)
 
 
 # ---------------------------------------------------------------- the surface

@@ -1,4 +1,11 @@
-"""The project's rendered materials: six micro-geometries shaped like measured samples.
+"""The project's rendered materials: eleven micro-geometries shaped like measured samples.
+
+The first six (wool, fabric, wallpaper, leather, tiles, metal) are the
+paper's kinds of sample; five more add what they lack: a narrow specular
+highlight (lacquer), deep cast shadows and inter-reflection between raised
+parts (pebbles, studs) and anisotropic reflection (satin, brushed).  The
+materials are split once into :data:`CALIBRATION` (encoder defaults may be
+tuned on them) and :data:`HELD_OUT` (a default is only confirmed there).
 
 Each material is a surface with a fixed texel size, a pattern that repeats
 with a *period* (in texels: a stitch, two threads of a weave, a checker of
@@ -35,7 +42,7 @@ LDR_EXPOSURE = 0.7 * math.pi
 #: the texture's mean, such as ``roughplastic``).
 COLOUR = {"type": "tile_colour"}
 
-#: Period of the whole surface of the six materials (texels): the size of a Bonn sample.
+#: Period of the whole surface of the named materials (texels): the size of a Bonn sample.
 WORLD = 256
 
 
@@ -330,6 +337,214 @@ def _metal(win: Window) -> Surface:
     return Surface(h, labels, np.clip(colour, 0, 1))
 
 
+# ------------------------------------------------------------------ lacquer
+def _lacquer(win: Window) -> Surface:
+    """Lacquered mosaic parquet: 32-texel wooden blocks, grain turned 90 deg in alternate blocks (period 64).
+
+    A smooth clear coat over the wood: the relief is gentle (sunken pores and
+    earlywood, V-joints between the blocks, a faint orange peel of the coat),
+    so each texel keeps the coat's narrow highlight.
+    """
+    x, y = win.xy()
+    b = 32.0  # block size; two blocks, grain along x and along y, make the 64-texel period
+    n_b = win.world // 32
+    bp = win.table(701, n_b, (5,))  # per block: ring offset, ring spacing, tint, tilt x, tilt y
+    i = np.floor(x / b).astype(np.int64)
+    j = np.floor(y / b).astype(np.int64)
+    p = bp[j % n_b, i % n_b]
+    along_x = ((i + j) % 2 == 0)
+    # Grain coordinate across the rings, warped like a real board (rings wander over tens of texels).
+    across = np.where(along_x, y, x) + 2.5 * win.noise(40.0, 702) + 0.8 * win.noise(9.0, 703)
+    spacing = 7.0 * (1.0 + 0.12 * p[..., 1]) * (1.0 + 0.08 * win.noise(100.0, 704))
+    ring = np.mod(across / spacing + p[..., 0], 1.0)
+    late = smoothstep(0.55, 0.8, ring) * smoothstep(1.0, 0.85, ring)  # the dense, dark latewood band
+    # Pores: short grooves along the grain in the earlywood, the coat only partly filling them.
+    pore_n = np.where(along_x, win.noise(0.5, 705, anisotropy=(8.0, 1.0)), win.noise(0.5, 706, anisotropy=(1.0, 8.0)))
+    pores = smoothstep(1.3, 2.2, pore_n) * (1.0 - late)
+    du = np.minimum(x - i * b, (i + 1) * b - x)
+    dv = np.minimum(y - j * b, (j + 1) * b - y)
+    joint = smoothstep(1.0, 0.0, np.minimum(du, dv))  # a V-joint a texel wide each side of the block edge
+    peel = win.noise(6.0, 707)  # orange peel of the sprayed coat
+    tilt = 0.006 * (p[..., 3] * (x - (i + 0.5) * b) + p[..., 4] * (y - (j + 0.5) * b))  # blocks set by hand
+    h = 0.05 * late - 0.02 * pores - 0.45 * joint + 0.012 * peel + tilt * (1.0 - joint)
+    labels = np.where(joint > 0.3, 1, 0).astype(np.int32)
+    early = np.array([0.50, 0.27, 0.12])
+    dark = np.array([0.24, 0.11, 0.045])
+    colour = early + (dark - early) * (0.85 * late + 0.5 * pores)[..., None]
+    colour = colour * (1.0 + 0.08 * p[..., 2])[..., None] * _hue_field(win, 708, 120.0, 0.05)
+    colour = colour * (1.0 + 0.05 * win.noise(0.7, 709))[..., None]
+    colour[labels == 1] *= 0.6
+    return Surface(h, labels, np.clip(colour, 0, 1))
+
+
+# ------------------------------------------------------------------ pebbles
+#: Stone colours of the pebble mosaic (linear RGB): greys, browns, a white quartz.
+_STONES = np.array([[0.42, 0.41, 0.39], [0.22, 0.22, 0.22], [0.09, 0.09, 0.10], [0.40, 0.30, 0.18],
+                    [0.24, 0.13, 0.07], [0.62, 0.60, 0.56], [0.33, 0.17, 0.11]])
+
+
+def _pebbles(win: Window) -> Surface:
+    """River-pebble mosaic: polished, rounded stones (5 x 5 per 64-texel period) set in dark matte mortar."""
+    x, y = win.xy()
+    p, cells = 64.0, 5
+    pitch = p / cells
+    # The stones were set by hand: the lattice is warped by more than a texel.
+    xw = x + 1.5 * win.noise(70.0, 801)
+    yw = y + 1.5 * win.noise(70.0, 802)
+    f1, f2, cell, px, py = lattice_worley(xw, yw, pitch, cells, 81, jitter=0.6, unique=cells * (win.world // 64),
+                                          points=True)
+    n_c = cells * (win.world // 64)
+    tab = win.table(803, 1, (n_c * n_c, 8))[0, 0]  # per stone: size, elongation, angle, height, tilt x, tilt y, tint
+    kind = win.table(804, 1, (n_c * n_c,), kind="uniform")[0, 0][cell]  # per stone: which rock, how polished
+    s = tab[cell]
+    ang = np.pi * s[..., 2]
+    dx, dy = xw - px, yw - py
+    u = dx * np.cos(ang) + dy * np.sin(ang)
+    v = -dx * np.sin(ang) + dy * np.cos(ang)
+    a = 0.5 * pitch * (1.0 + 0.08 * s[..., 0]) * (1.0 + 0.12 * np.abs(s[..., 1]))
+    bb = 0.5 * pitch * (1.0 + 0.08 * s[..., 0]) / (1.0 + 0.12 * np.abs(s[..., 1]))
+    q = np.hypot(u / a, v / bb)
+    gap = 0.8 * (1.0 + 0.3 * win.noise(90.0, 805))  # half the mortar joint between two stones
+    # Distance inside the stone: a soft minimum of the ellipse's and the joint's, so corners are rounded.
+    e1, e2 = 0.5 * (f2 - f1) - gap, (1.0 - q) * np.minimum(a, bb)
+    k = 0.9
+    m_ = np.minimum(e1, e2)
+    edge = m_ - k * np.log(np.exp(-(e1 - m_) / k) + np.exp(-(e2 - m_) / k))
+    round_ = 2.2
+    t = np.clip(edge / round_, 0.0, 1.0)
+    height = 1.8 * (1.0 + 0.12 * s[..., 3])
+    dome = 0.5 * np.clip(1.0 - q * q, 0.0, None)  # flattened tops: a gentle dome over rounded flanks
+    tilt = 0.05 * (s[..., 4] * u + s[..., 5] * v) / pitch
+    stone = height * np.sqrt(1.0 - (1.0 - t) ** 2) + (dome + tilt) * t
+    sand = win.noise(0.5, 806)
+    mortar = -0.2 + 0.06 * sand + 0.1 * win.noise(8.0, 807)
+    on_stone = edge > 0.0
+    grain = win.noise(0.6, 808)
+    h = np.where(on_stone, np.maximum(stone + 0.01 * grain, mortar), mortar)
+    dull = kind > 0.8  # one stone in five is less polished
+    labels = np.where(on_stone, np.where(dull, 1, 0), 2).astype(np.int32)
+    rock = _STONES[(np.floor(kind * 7.0 * 1.7).astype(np.int64)) % len(_STONES)]
+    veins = smoothstep(1.6, 2.4, win.noise(1.5, 809, anisotropy=(1.0, 0.3)))  # quartz veins and speckle
+    stone_c = rock * (1.0 + 0.1 * s[..., 6])[..., None] * (1.0 + 0.12 * grain)[..., None]
+    stone_c = stone_c + (np.array([0.7, 0.68, 0.64]) - stone_c) * (0.6 * veins)[..., None]
+    dirt = 1.0 - 0.2 * smoothstep(-0.5, 1.5, win.noise(50.0, 810))
+    mortar_c = np.array([0.11, 0.10, 0.09]) * ((1.0 + 0.2 * sand) * dirt)[..., None]
+    colour = np.where(on_stone[..., None], stone_c, mortar_c) * _hue_field(win, 811, 130.0, 0.04)
+    return Surface(h, labels, np.clip(colour, 0, 1))
+
+
+# -------------------------------------------------------------------- studs
+def _studs(win: Window) -> Surface:
+    """Silicone pin mat: tall rounded pins 16 texels apart in staggered rows (period 64), bright and matte.
+
+    The pins are as tall as the gaps between them are wide, so a grazing
+    light leaves the floor and the pins' lower flanks in the shadow of the
+    neighbours and much of what lights the crevices is light reflected by
+    the pins (the bright albedo makes that visible).
+    """
+    x, y = win.xy()
+    s = 16.0  # pin pitch; 4 staggered rows make the 64-texel period
+    xw = x + 0.6 * win.noise(100.0, 901)  # the mat is stretched a little, unevenly
+    yw = y + 0.6 * win.noise(100.0, 902)
+    n_p = win.world // 16
+    tab = win.table(903, n_p, (4,))  # per pin: height, radius, tint, top wear
+    jr = np.floor(yw / s).astype(np.int64)
+    h = np.full_like(x, -np.inf)
+    pin_tint = np.ones_like(x)
+    for dj in (-1, 0, 1):
+        r_ = jr + dj
+        off = 0.5 * (r_ % 2)  # odd rows are shifted by half a pitch
+        ir = np.floor(xw / s - off).astype(np.int64)
+        for di in (-1, 0, 1):
+            c_ = ir + di
+            q_ = tab[r_ % n_p, c_ % n_p]
+            cx, cy = (c_ + 0.5 + off) * s, (r_ + 0.5) * s
+            rad = 4.3 * (1.0 + 0.04 * q_[..., 1])
+            hgt = 7.0 * (1.0 + 0.06 * q_[..., 0]) * (1.0 - 0.04 * smoothstep(-1.0, 2.0, q_[..., 3]))
+            r = np.hypot(xw - cx, yw - cy) / rad
+            pin = hgt * np.clip(1.0 - r ** 3, 0.0, None) ** (1.0 / 3.0)
+            pin = np.where(r < 1.0, pin, -np.inf)
+            up = pin > h
+            h = np.where(up, pin, h)
+            pin_tint = np.where(up, 1.0 + 0.05 * q_[..., 2], pin_tint)
+    stipple = win.noise(0.6, 904)
+    floor = 0.05 * stipple
+    on_pin = h > floor + 0.05
+    h = np.where(on_pin, h + 0.02 * stipple, floor)
+    labels = np.where(on_pin, 0, 1).astype(np.int32)
+    colour = np.where(on_pin[..., None], np.array([0.86, 0.72, 0.40]) * pin_tint[..., None],
+                      np.array([0.72, 0.72, 0.69]))
+    colour = colour * (1.0 + 0.03 * stipple)[..., None] * _hue_field(win, 905, 120.0, 0.03)
+    return Surface(h, labels, np.clip(colour, 0, 1))
+
+
+# -------------------------------------------------------------------- satin
+def _satin(win: Window) -> Surface:
+    """Eight-shaft satin (move 3), warp-faced: warp threads along ``y`` 8 texels apart float over
+    seven wefts and dip under the eighth (period 64: eight threads each way)."""
+    x, y = win.xy()
+    t = 8.0
+    xw = x + 0.6 * win.noise(80.0, 1001)  # the threads meander a little
+    yw = y + 0.6 * win.noise(80.0, 1002)
+    i = np.floor(xw / t).astype(np.int64)  # warp thread
+    j = np.floor(yw / t).astype(np.int64)  # weft thread
+    n_th = win.world // 8
+    warp_p = win.table(1003, 1, (n_th, 3))[0, 0]  # per warp: thickness, tint, tension
+    wp = warp_p[i % n_th]
+    dx = xw - (i + 0.5) * t
+    hw = 3.9 * (1.0 + 0.04 * wp[..., 0])
+    # Warp i goes under weft j where j = 3 i (mod 8): the satin's scattered interlacings.
+    j_int = j + ((3 * i - j) % 8 + 4) % 8 - 4  # the nearest weft (row) where this warp goes under
+    d_int = yw - (j_int + 0.5) * t
+    dip = (1.5 + 0.15 * wp[..., 2]) * np.exp(-0.5 * (d_int / 3.2) ** 2)
+    prof = np.sqrt(np.clip(1.0 - (dx / hw) ** 2, 0.0, None))
+    tension = 0.1 * win.noise(60.0, 1004)  # the floats lie a little higher or lower over the cloth
+    fibres = win.noise(0.35, 1005, anisotropy=(1.0, 12.0))  # filaments along the warp
+    h_warp = np.where(prof > 0, 0.9 * prof + 0.3 + tension - dip + 0.025 * fibres * prof, -1e3)
+    # The weft j shows at its interlacing, over warp 3 j (mod 8), where that warp dips under it.
+    i_int = i + ((3 * j - i) % 8 + 4) % 8 - 4
+    e_int = xw - (i_int + 0.5) * t
+    dy = yw - (j + 0.5) * t
+    prof_f = np.sqrt(np.clip(1.0 - (dy / 3.6) ** 2, 0.0, None))
+    h_weft = np.where(prof_f > 0, -0.9 + 1.3 * np.exp(-0.5 * (e_int / 3.0) ** 2) + 0.8 * prof_f, -1e3)
+    floor = np.full_like(x, -1.0)
+    h = np.maximum(np.maximum(h_warp, h_weft), floor)
+    labels = np.where(h == h_warp, 0, np.where(h == h_weft, 1, 2)).astype(np.int32)
+    colour = np.empty(x.shape + (3,))
+    colour[...] = np.array([0.05, 0.30, 0.17]) * (1.0 + 0.04 * wp[..., 1])[..., None]
+    colour[labels == 1] = np.array([0.04, 0.20, 0.13])
+    colour[labels == 2] = np.array([0.01, 0.04, 0.025])
+    colour = colour * (1.0 + 0.06 * fibres)[..., None] * _hue_field(win, 1006, 110.0, 0.03)
+    return Surface(h, labels, np.clip(colour, 0, 1))
+
+
+# ------------------------------------------------------------------ brushed
+def _brushed(win: Window) -> Surface:
+    """Brushed aluminium plate, brushed along ``x``, engraved with a diamond grid of V-grooves
+    (32 texels) and dented here and there (one dent site per 32-texel cell, period 64)."""
+    x, y = win.xy()
+    xw = x + 0.4 * win.noise(90.0, 1101)
+    yw = y + 0.4 * win.noise(90.0, 1102)
+    g = 32.0
+    d1 = np.abs(wrap((xw + yw) / g)) * g / math.sqrt(2.0)  # distance to the nearest groove of each direction
+    d2 = np.abs(wrap((xw - yw) / g)) * g / math.sqrt(2.0)
+    depth = 0.7 * (1.0 + 0.1 * win.noise(90.0, 1103))
+    w = 1.4
+    groove = depth * np.clip(1.0 - np.minimum(d1, d2) / w, 0.0, None)
+    f1, _, cell = lattice_worley(xw, yw, g, 2, 111, jitter=0.5, unique=2 * (win.world // 64))
+    n_c = 2 * (win.world // 64)
+    tab = win.table(1104, 1, (n_c * n_c, 2))[0, 0]  # per dent site: depth (some sites have none), radius
+    dent_d = 0.4 * np.clip(tab[cell, 0] + 0.5, 0.0, None)
+    rad = 7.0 * (1.0 + 0.15 * tab[cell, 1])
+    dent = dent_d * np.clip(1.0 - (f1 / rad) ** 2, 0.0, None) ** 2
+    strength = 1.0 + 0.4 * win.noise(100.0, 1105)  # the brushing is heavier in places
+    brush = win.noise(0.35, 1106, anisotropy=(25.0, 1.0))  # fine scratches, long along x
+    h = 0.035 * strength * brush - groove - dent
+    labels = np.where(groove > 0.15, 1, 0).astype(np.int32)
+    colour = np.ones(x.shape + (3,)) * (0.93 + 0.03 * brush)[..., None] * _hue_field(win, 1107, 130.0, 0.02)
+    return Surface(h, labels, np.clip(colour, 0, 1))
+
+
 def _diffuse():
     return {"type": "diffuse", "reflectance": COLOUR}
 
@@ -373,12 +588,74 @@ REGISTRY: dict[str, Material] = {
                  hdr=True, exposure=1.0, period=64, texel_mm=0.1,
                  variation="dent lattice warped (0.5 texel over 90), per-dent depth (25 %), patina patches "
                            "denser in places (over 120), slow colour field (4 %), brushed scratches"),
+        Material("lacquer", "lacquered mosaic parquet, wood grain under a smooth clear coat (narrow highlights)",
+                 _lacquer, [_plastic(0.04), _plastic(0.2)], period=64, texel_mm=0.25,
+                 variation="rings wander (2.5 texels over 40), ring spacing (12 % per block, 8 % over 100), "
+                           "per-block ring phase, tint (8 %) and tilt, orange peel of the coat, slow colour field (5 %)"),
+        Material("pebbles", "river-pebble mosaic, polished grey and brown stones in dark matte mortar",
+                 _pebbles, [_plastic(0.07), _plastic(0.2), _diffuse()], period=64, texel_mm=0.8,
+                 variation="stone lattice warped (1.5 texels over 70), per stone: size (8 %), elongation, angle, "
+                           "height (12 %), tilt, rock and tint (10 %); mortar joint width (30 % over 90), "
+                           "mortar dirt, slow colour field (4 %)"),
+        Material("studs", "silicone pin mat, tall rounded matte pins in staggered rows (deep shadows, inter-reflection)",
+                 _studs, [_diffuse(), _diffuse()], period=64, texel_mm=0.25,
+                 variation="pin lattice stretched (0.6 texel over 100), per pin: height (6 %), radius (4 %), "
+                           "tint (5 %), worn top; floor stipple, slow colour field (3 %)"),
+        Material("satin", "emerald eight-shaft satin, warp floats along v with an anisotropic sheen",
+                 _satin, [{"type": "principled", "base_color": COLOUR, "roughness": 0.35, "anisotropic": 0.85,
+                           "specular": 0.4},
+                          _plastic(0.3, specular_reflectance=0.5), _diffuse()],
+                 period=64, texel_mm=0.025,
+                 variation="threads meander (0.6 texel over 80), per warp: thickness (4 %), tint (4 %) and "
+                           "tension (dip depth 10 %); float height (over 60), filaments, slow colour field (3 %)"),
+        Material("brushed", "brushed aluminium brushed along u, engraved diamond grooves and dents (HDR)",
+                 _brushed,
+                 [{"type": "roughconductor", "material": "Al", "distribution": "ggx", "alpha_u": 0.05,
+                   "alpha_v": 0.3, "specular_reflectance": COLOUR},
+                  {"type": "roughconductor", "material": "Al", "distribution": "ggx", "alpha": 0.2,
+                   "specular_reflectance": COLOUR}],
+                 hdr=True, exposure=1.0, period=64, texel_mm=0.1,
+                 variation="plate warped (0.4 texel over 90), groove depth (10 % over 90), per dent site: "
+                           "depth (none at about a third) and radius (15 %), brushing heavier in places "
+                           "(40 % over 100), slow colour field (2 %)"),
     ]
 }
 
 #: Names of the rendered materials (the demo default is ``"wool"``).
 MATERIALS: tuple[str, ...] = tuple(REGISTRY)
 DEFAULT = "wool"
+
+#: The materials an encoder default may be tuned on.  Each phenomenon of the set has a
+#: held-out counterpart: narrow highlights (``lacquer`` / ``pebbles``), anisotropy
+#: (``brushed`` / ``satin``), relief with shadows and inter-reflection (``wool``, ``fabric``,
+#: ``tiles`` / ``studs``, ``leather``, ``wallpaper``).  docs/materials.md gives the reasons.
+CALIBRATION: tuple[str, ...] = ("wool", "metal", "fabric", "tiles", "lacquer", "brushed")
+#: The materials a default is confirmed on and never tuned on.
+HELD_OUT: tuple[str, ...] = ("wallpaper", "leather", "pebbles", "studs", "satin")
+
+
+def split_listing() -> str:
+    """The split in words, for help texts: ``"calibration: wool, ...; held-out: wallpaper, ..."``."""
+    return f"calibration: {', '.join(CALIBRATION)}; held-out: {', '.join(HELD_OUT)}"
+
+
+def material_set(label: str) -> str:
+    """``"calibration"`` or ``"held-out"``: which set the material behind ``label`` belongs to.
+
+    ``label`` is a material name or a name derived from it the way the
+    project names its files and evaluation rows: the name, then ``-`` or
+    ``=`` and anything (``pebbles-32-jpeg-res``, ``pebbles=/path/to/folder``).
+
+    Raises
+    ------
+    KeyError
+        When the label names no rendered material.
+    """
+    base = str(label).split("=", 1)[0]
+    for name in sorted(MATERIALS, key=len, reverse=True):  # the longest name that starts the label
+        if base == name or base.startswith(name + "-"):
+            return "calibration" if name in CALIBRATION else "held-out"
+    raise KeyError(f"{label!r} names no rendered material; known materials: {', '.join(MATERIALS)}")
 
 
 def get_material(name: str) -> Material:
