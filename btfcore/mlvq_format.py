@@ -18,8 +18,10 @@ its child codebook, quantizer ranges, finite chroma points.
 What is stored how (the lossy parts are applied by :func:`quantize_mlvq`, so
 an encoder that calls it sees exactly what a reader will see):
 
-* index streams: fixed width at ``index_bits(child codebook)`` or canonical
-  Huffman, whichever is smaller (:mod:`btfcore.huffman`);
+* index streams: fixed width at ``index_bits(child codebook)``, canonical
+  Huffman of the indices or of their differences (:mod:`btfcore.huffman`), or
+  an adaptive range code of tokens predicted from the neighbours and the
+  parent (:mod:`btfcore.context_coding`), whichever is smallest;
 * scales of levels 2-4 and of the upper levels, and the level-1 luminance
   values (also conditional probabilities in [0, 1]): log-quantized codes of
   :func:`btfcore.quantize.entry_quantizer` (8 bits LDR, 16 bits HDR);
@@ -38,6 +40,7 @@ from dataclasses import replace
 import numpy as np
 
 from . import colour
+from . import context_coding as cc
 from . import huffman as hc
 from . import mip
 from . import parameterization as param
@@ -58,6 +61,8 @@ VERSIONS = (VERSION, MIP_VERSION)
 MAX_HEADER = 16 << 20
 #: Section encodings.
 INDEX, CODES, FLOAT16 = "index", "codes", "float16"
+#: Index stream modes as the header names them (informative; the payload's mode byte decides).
+MODE_NAMES = {**hc.MODE_NAMES, cc.MODE: "context"}
 _F16_MAX = float(np.finfo(np.float16).max)
 
 
@@ -88,6 +93,43 @@ def _section_specs(scheme: int, sizes: dict, height: int, width: int) -> list:
         specs.append((f"C{lv}.index", INDEX, sizes[f"C{lv}"] * DIMS[lv], sizes[f"C{lv - 1}"]))
     specs.append(("C0.points", FLOAT16, sizes["C0"] * 2, None))
     return specs
+
+
+def stream_layout(name: str, scheme: int, width: int) -> tuple:
+    """``(dims, parent)`` of an index stream: indices per row, and the stream that indexes its rows.
+
+    The texel stream is the ``H x W`` grid (no parent); a codebook's stream has
+    one row per entry of ``dims`` children and is indexed by the stream one
+    level up (which the file holds before it).  Mode 3 predicts from these
+    neighbours (:mod:`btfcore.context_coding`).
+
+    Examples
+    --------
+    >>> stream_layout("texels.index", 4, 64), stream_layout("M.lum", 2, 64), stream_layout("C2.index", 2, 64)
+    ((64, None), (1, 'U3.index'), (11, 'M.chroma'))
+    """
+    if name == "texels.index":
+        return int(width), None
+    top = "texels.index" if scheme == 4 else f"U{scheme + 1}.index"
+    if name in ("M.lum", "M.chroma"):
+        return 1, top
+    kind, lv = name[0], int(name[1])
+    if kind == "U":
+        return DIMS[lv], "texels.index" if lv == 4 else f"U{lv + 1}.index"
+    up = {"P": "M.lum", "C": "M.chroma"}[kind] if lv == scheme else f"{kind}{lv + 1}.index"
+    return DIMS[lv], up
+
+
+def stream_siblings(name: str, scheme: int, width: int, streams: dict, count: int):
+    """``(dims, siblings)`` of index stream ``name`` of ``count`` indices (``streams``: its parent, flat, by name).
+
+    ``siblings`` is :func:`btfcore.context_coding.sibling_rows`, ``None`` for the texel stream.
+    """
+    dims, parent = stream_layout(name, scheme, width)
+    if parent is None:
+        return dims, None
+    pdims, _ = stream_layout(parent, scheme, width)
+    return dims, cc.sibling_rows(streams[parent], pdims, count // dims)
 
 
 def codebook_names(scheme: int) -> list:
@@ -291,12 +333,19 @@ def check_mlvq(m: MLVQ, path=None) -> None:
 
 
 # ------------------------------------------------------------------ writer
-def _payload(name: str, enc: str, values: np.ndarray, alphabet, q: dict, huff: bool, delta: bool) -> bytes:
+def _payload(name: str, enc: str, values: np.ndarray, alphabet, q: dict, huff: bool, delta: bool,
+             layout=None) -> bytes:
+    """One section's bytes; ``layout`` ``(dims, siblings)`` also tries mode 3 for an index stream."""
     if enc == INDEX:
         p = hc.plan(values, alphabet, delta=delta)
         if not huff:
             p.mode = hc.FIXED
-        return hc.encode_stream(values, alphabet, p)
+        data = hc.encode_stream(values, alphabet, p)
+        if huff and layout is not None and values.size:
+            ctx = cc.encode(values, alphabet, *layout)
+            if len(ctx) < len(data):
+                return ctx
+        return data
     if enc == CODES:
         quant = q["texel"] if name == "texels.scale" else q["entry"]
         return quant.encode(values).astype("<u2" if quant.bits > 8 else "u1").tobytes()
@@ -310,11 +359,11 @@ def _section_entry(name: str, enc: str, count: int, alphabet, offset: int, data:
              "bytes": len(data), "crc32": zlib.crc32(data)}
     if enc == INDEX:
         entry["alphabet"] = int(alphabet)
-        entry["mode"] = hc.MODE_NAMES[data[0]]
+        entry["mode"] = MODE_NAMES[data[0]]
     return entry
 
 
-def write_mlvq(path, m: MLVQ, *, huffman: bool = True, delta: bool = True) -> dict:
+def write_mlvq(path, m: MLVQ, *, huffman: bool = True, delta: bool = True, context: bool = True) -> dict:
     """Write ``m`` as a ``.mlvq`` file, atomically.
 
     Parameters
@@ -329,6 +378,10 @@ def write_mlvq(path, m: MLVQ, *, huffman: bool = True, delta: bool = True) -> di
     delta : bool
         Let a stream be the Huffman code of its differences where that is
         smaller still (mode 2); ``False`` keeps to the paper's two modes (HC).
+    context : bool
+        Let a stream be context coded (mode 3, :mod:`btfcore.context_coding`)
+        where that is smaller than its Huffman or fixed-width stream (needs
+        ``huffman``); ``False`` writes modes 0-2 only.
 
     Returns
     -------
@@ -352,7 +405,8 @@ def write_mlvq(path, m: MLVQ, *, huffman: bool = True, delta: bool = True) -> di
     streams = _streams(m)
     sections, payloads, offset = [], [], 0
     for name, enc, count, alphabet in _section_specs(m.scheme, sizes, m.height, m.width):
-        data = _payload(name, enc, streams[name], alphabet, q, huffman, delta)
+        layout = stream_siblings(name, m.scheme, m.width, streams, count) if context and enc == INDEX else None
+        data = _payload(name, enc, streams[name], alphabet, q, huffman, delta, layout)
         sections.append(_section_entry(name, enc, count, alphabet, offset, data))
         payloads.append(data)
         offset += len(data)
@@ -373,7 +427,7 @@ def write_mlvq(path, m: MLVQ, *, huffman: bool = True, delta: bool = True) -> di
         "metadata": m.metadata,
     }
     if m.mip:
-        header["mip"], mip_payloads = _mip_header(m, offset, huffman, delta)
+        header["mip"], mip_payloads = _mip_header(m, offset, huffman, delta, context)
         payloads += mip_payloads
         sections = sections + header["mip"]["sections"]
         offset += sum(len(p) for p in mip_payloads)
@@ -529,8 +583,9 @@ def _validate_sections(path, h: dict, data_start: int, file_size: int) -> list:
         else:
             if nbytes < 1:
                 raise BTFFormatError(path, f"{f}.bytes", "at least 1 (the mode byte)", str(nbytes))
-            if count > 8 * nbytes:
-                raise BTFFormatError(path, f"{f}.bytes", f"at least {count // 8} for {count} indices", str(nbytes))
+            if count > cc.SYMBOLS_PER_BYTE * nbytes:
+                raise BTFFormatError(path, f"{f}.bytes", f"at least {-(-count // cc.SYMBOLS_PER_BYTE)} for "
+                                     f"{count} indices", str(nbytes))
             if count and alphabet == 0:
                 raise BTFFormatError(path, f"{f}.alphabet", "a non-empty child codebook", "0 entries")
         out.append((name, enc, count, alphabet, offset, nbytes, crc))
@@ -539,6 +594,21 @@ def _validate_sections(path, h: dict, data_start: int, file_size: int) -> list:
         raise BTFFormatError(path, "file size", f"{data_start + offset} bytes (header + sections)",
                              f"{file_size} bytes")
     return out
+
+
+def _decode_index(buf, name: str, count: int, alphabet: int, scheme: int, width: int, arrays: dict, path,
+                  layout=None) -> np.ndarray:
+    """Decode one index stream payload, Huffman modes or mode 3 (whose parent stream ``arrays`` already holds)."""
+    field = f"section {name}"
+    if len(buf) and buf[0] == cc.MODE:
+        if layout is None:
+            layout = stream_siblings(name, scheme, width, arrays, count)
+        dims, sib = layout
+        return cc.decode(buf, count, alphabet, dims, sib, path=path, field=field)
+    if len(buf) and buf[0] not in hc.MODE_NAMES:
+        raise BTFFormatError(path, f"{field}.mode", "0 (fixed width), 1 (Huffman), 2 (Huffman of differences) or "
+                             "3 (context coded)", str(buf[0]))
+    return hc.decode_stream(buf, count, alphabet, path=path, field=field)
 
 
 def read_mlvq(path) -> MLVQ:
@@ -579,7 +649,7 @@ def read_mlvq(path) -> MLVQ:
         if zlib.crc32(buf) != crc:
             raise BTFFormatError(path, f"section {name}.crc32", f"{crc:08x}", f"{zlib.crc32(buf):08x}")
         if enc == INDEX:
-            arrays[name] = hc.decode_stream(buf, count, alphabet, path=path, field=f"section {name}")
+            arrays[name] = _decode_index(buf, name, count, alphabet, scheme, h["width"], arrays, path)
         elif enc == CODES:
             quant = q["texel"] if name == "texels.scale" else q["entry"]
             codes = np.frombuffer(buf, dtype="<u2" if quant.bits > 8 else "u1", count=count)
@@ -639,7 +709,7 @@ def _mip_specs(levels: list, alphabet: int) -> list:
     return out
 
 
-def _mip_header(m: MLVQ, offset: int, huff: bool, delta: bool):
+def _mip_header(m: MLVQ, offset: int, huff: bool, delta: bool, context: bool = True):
     """The header's ``mip`` block and the payloads of its sections (written after the base sections)."""
     q = _mip_quantizer(m.mip, m.hdr)
     alphabet = mip.top_codebook_size(m)
@@ -647,7 +717,8 @@ def _mip_header(m: MLVQ, offset: int, huff: bool, delta: bool):
     for name, enc, count, a in _mip_specs([(L.height, L.width) for L in m.mip], alphabet):
         L = m.mip[int(name[3:].split(".")[0]) - 1]
         values = np.asarray(L.texel_index if enc == INDEX else L.texel_scale).ravel()
-        data = _payload("texels.scale" if enc == CODES else name, enc, values, a, {"texel": q}, huff, delta)
+        layout = (L.width, None) if context and enc == INDEX else None
+        data = _payload("texels.scale" if enc == CODES else name, enc, values, a, {"texel": q}, huff, delta, layout)
         sections.append(_section_entry(name, enc, count, a, offset, data))
         payloads.append(data)
         offset += len(data)
@@ -709,15 +780,16 @@ def _read_mip(path, h: dict, m: MLVQ, data, base_bytes: int) -> list:
             if s.get("alphabet") != alphabet:
                 raise BTFFormatError(path, f"{f}.alphabet", f"{alphabet} (top codebook size)",
                                      repr(s.get("alphabet"))[:40])
-            if nbytes < 1 or count > 8 * nbytes:
-                raise BTFFormatError(path, f"{f}.bytes", f"at least {max(1, count // 8)} for {count} indices",
-                                     str(nbytes))
+            if nbytes < 1 or count > cc.SYMBOLS_PER_BYTE * nbytes:
+                raise BTFFormatError(path, f"{f}.bytes", f"at least {max(1, -(-count // cc.SYMBOLS_PER_BYTE))} "
+                                     f"for {count} indices", str(nbytes))
         elif nbytes != count * (2 if q.bits > 8 else 1):
             raise BTFFormatError(path, f"{f}.bytes", f"{count * (2 if q.bits > 8 else 1)} ({count} codes)", str(nbytes))
         if zlib.crc32(buf) != crc:
             raise BTFFormatError(path, f"{f}.crc32", f"{crc:08x}", f"{zlib.crc32(buf):08x}")
         if enc == INDEX:
-            arrays[name] = hc.decode_stream(buf, count, alphabet, path=path, field=f)
+            w = levels[int(name[3:].split(".")[0]) - 1][1]
+            arrays[name] = _decode_index(buf, name, count, alphabet, m.scheme, w, arrays, path, layout=(w, None))
         else:
             arrays[name] = q.decode(np.frombuffer(buf, dtype="<u2" if q.bits > 8 else "u1", count=count))
     out = [mip.MipLevel(hh, ww, np.asarray(arrays[f"mip{k}.index"], np.uint32), arrays[f"mip{k}.scale"])

@@ -11,9 +11,11 @@ The rules follow mlvq-reference.md section 7 (the paper's Table 1):
   float16 values;
 * HC: C.R.4 with each index stream replaced by the smaller of its canonical
   Huffman coding (tree and sync table included) and its fixed-width stream;
-* stored (ours, beyond the paper): what the ``.mlvq`` file holds, HC with a
-  third choice per index stream, the Huffman code of the differences of
-  consecutive indices (:mod:`btfcore.huffman`, mode 2).
+* stored (ours, beyond the paper): what the ``.mlvq`` file holds, HC with
+  more choices per index stream, the Huffman code of the differences of
+  consecutive indices (:mod:`btfcore.huffman`, mode 2) and the context code
+  (:mod:`btfcore.context_coding`, mode 3; only from a file's actual bytes,
+  ``stored_bytes``: without them the plan covers modes 0-2).
 
 Each stream is rounded up to whole bytes on its own, as the ``.mlvq`` file
 stores it; the file's header and per-section mode bytes are not counted (they

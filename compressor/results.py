@@ -83,7 +83,8 @@ def provenance(command=None) -> dict:
             "machine": machine(), "load": load}
 
 
-def record(name: str, figures: dict, *, command=None, folder=None, started: dict | None = None) -> Path:
+def record(name: str, figures: dict, *, command=None, folder=None, started: dict | None = None,
+           tables: dict | None = None) -> Path:
     """Write ``figures`` as ``docs/results/NAME.json`` (atomically) with their provenance; returns the path.
 
     Parameters
@@ -98,6 +99,9 @@ def record(name: str, figures: dict, *, command=None, folder=None, started: dict
         Another folder than the checkout's ``docs/results`` (tests).
     started : dict, optional
         :func:`provenance` taken when the measurement began (so ``load`` is the load before it).
+    tables : dict, optional
+        Tables made from the figures, ``{TABLE: {"columns", "rows", "note"}}``, that
+        ``tools/report.py`` puts in the docs (``<!-- report: NAME/TABLE -->``).
     """
     import re
 
@@ -108,6 +112,8 @@ def record(name: str, figures: dict, *, command=None, folder=None, started: dict
     out = Path(folder) if folder is not None else repo_root() / RESULTS_DIR
     out.mkdir(parents=True, exist_ok=True)
     doc = {"name": name, **(started or provenance(command)), "figures": _plain(figures)}
+    if tables:
+        doc["tables"] = _plain(tables)
     path = out / f"{name}.json"
     with atomic_path(path, suffix=".json") as tmp:
         Path(tmp).write_text(json.dumps(doc, indent=1, sort_keys=False) + "\n", encoding="utf-8")

@@ -33,14 +33,14 @@ ALLOC_SLACK = 2 << 20
 
 
 def test00_bases_load_and_use_every_stream_mode(tmp_path):
-    """The unmutated bases load and use all three stream modes, so every refusal below is a mutation's doing."""
+    """The unmutated bases load and use all four stream modes, so every refusal below is a mutation's doing."""
     seen = set()
     for name, files in fuzzing.bases("mlvq"):
         p = tmp_path / f"{name}.mlvq"
         p.write_bytes(files["case.mlvq"])
         assert fuzzing.judge("mlvq", str(p))[0] == "loaded", name
         seen |= {s.get("mode") for s in split_file(files["case.mlvq"])[1]["sections"]}
-    assert {"fixed", "huffman", "delta-huffman"} <= seen
+    assert {"fixed", "huffman", "delta-huffman", "context"} <= seen
 
 
 def test01_fuzz_cases_load_or_are_refused():

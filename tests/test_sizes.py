@@ -87,7 +87,7 @@ def test03_hc_matches_file_and_entropy(tmp_path):
     entropy_bytes = -(p[p > 0] * np.log2(p[p > 0])).sum() * m.texel_index.size / 8
     assert entropy_bytes < s["hc"] < s["cr4"] == 4096 * 3 // 8
     path = tmp_path / "m.mlvq"
-    mf.write_mlvq(path, m)
+    mf.write_mlvq(path, m, context=False)  # the Huffman modes this accounting plans
     secs = {x["name"]: x for x in split_file(path.read_bytes())[1]["sections"]}
     assert secs["texels.index"]["mode"] == "huffman" and secs["texels.index"]["bytes"] == 1 + s["hc"]
     assert summary.describe(path)["sizes"] == rep
@@ -109,12 +109,18 @@ def test04_stored_takes_differences_where_smaller(tmp_path):
     # + 3 sync offsets (4 chunks of 1024) x 4 = 12 + 4096 bits = 512
     assert s["stored"] == 12 + 9 + 12 + 512
     path = tmp_path / "d.mlvq"
-    mf.write_mlvq(path, m)
+    mf.write_mlvq(path, m, context=False)
     secs = {x["name"]: x for x in split_file(path.read_bytes())[1]["sections"]}
     assert secs["texels.index"]["mode"] == "delta-huffman" and secs["texels.index"]["bytes"] == 1 + s["stored"]
     np.testing.assert_array_equal(mf.read_mlvq(path).texel_index, m.texel_index)
     rep = summary.describe(path)["sizes"]
     assert rep["streams"]["texels.index"] == s and rep["stored_bytes"] < rep["hc_bytes"]
     # the paper's modes only: the file holds the HC stream
-    mf.write_mlvq(path, m, delta=False)
+    mf.write_mlvq(path, m, delta=False, context=False)
     assert summary.describe(path)["sizes"]["stored_bytes"] == rep["hc_bytes"]
+    # context coded (the default): mostly "next" tokens, far below half a bit each, so the stream sits at
+    # mode 3's floor of one byte per 16 indices (btfcore.context_coding.SYMBOLS_PER_BYTE), padded
+    mf.write_mlvq(path, m)
+    secs = {x["name"]: x for x in split_file(path.read_bytes())[1]["sections"]}
+    assert secs["texels.index"]["mode"] == "context" and secs["texels.index"]["bytes"] == 4096 // 16
+    np.testing.assert_array_equal(mf.read_mlvq(path).texel_index, m.texel_index)

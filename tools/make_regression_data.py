@@ -117,7 +117,9 @@ def make_mlvq(out: Path) -> dict:
             raise SystemExit("mlvq synth failed")
         res = resample.resample(read_btf(measured_path), Path(tmp) / "wool.resampled.btfc", progress=False)
         m = vq.compress(res, vq.EncoderSettings(scheme=2, quality=0.9), progress=False)
-    mlvq_format.write_mlvq(out, m)
+    # Huffman modes only: the file is also the suite's file of the format before mode 3
+    # (tests/test_context_coding.py reads it as an old-format file)
+    mlvq_format.write_mlvq(out, m, context=False)
     return sizes.size_report(m)
 
 

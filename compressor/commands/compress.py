@@ -50,6 +50,9 @@ def register(subparsers) -> None:
     p.add_argument("--checkpoint-every", type=float, default=60.0, metavar="S",
                    help="seconds between checkpoints [60]")
     p.add_argument("--no-huffman", action="store_true", help="write every index stream fixed width (C.R.4)")
+    p.add_argument("--no-context", action="store_true",
+                   help="Huffman modes only: no context-coded index streams (mode 3, docs/format.md), as files "
+                        "were before it")
     p.add_argument("--mip", action="store_true",
                    help="also store mip levels (2 x 2 box-filtered pyramid down to 1 x 1, encoded against the same "
                         "codebooks; a third more texels to encode) for filtered rendering under minification")
@@ -106,7 +109,7 @@ def run(args) -> int:
 
             cache.tag_if_as_evaluated(m, args.input, settings, float(m.metadata.get("time_s") or 0.0))
     m.metadata["source"] = os.path.basename(os.fspath(args.input))
-    sizes = write_mlvq(args.output, m, huffman=not args.no_huffman)
+    sizes = write_mlvq(args.output, m, huffman=not args.no_huffman, context=not args.no_context)
     from ..vq.bands import checkpoint_files
 
     for f in checkpoint_files(ckpt, max(args.jobs, settings.bands)):
@@ -115,7 +118,9 @@ def run(args) -> int:
     if not args.quiet:
         from btfcore.sizes import size_report
 
-        rep = size_report(m)
+        # "stored" as written: the index streams' payloads after their mode byte (context coding included)
+        rep = size_report(m, stored_bytes={n: b - 1 for n, b in sizes.items() if n.endswith(".index") or
+                                           n in ("M.lum", "M.chroma")})
         mip_note = f", {len(m.mip)} mip levels" if m.mip else ""
         print(f"{args.output}: scheme {m.scheme}d{mip_note}, {sizes['total']} bytes, C.R.4 1:{rep['cr4']:.0f}, "
               f"HC 1:{rep['hc']:.0f}, stored 1:{rep['stored']:.0f}, {m.metadata['time_s']:.1f} s on {m.metadata['device']}")

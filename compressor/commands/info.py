@@ -10,7 +10,10 @@ def register(subparsers) -> None:
         "info", help="describe a BTF (.btfc, UBO2014 .btf, image folder) or a compressed .mlvq file",
         description="For a BTF: kind (measured or resampled), shape, HDR flag, directions, size on disk and "
                     "value range (min, max, mean; streamed, never loaded whole). For a .mlvq file: codebook "
-                    "sizes, bytes per section, C.R.1, C.R.4 and Huffman ratios, scheme, quality; with --against, "
+                    "sizes, bytes per section, C.R.1, C.R.4 and Huffman ratios, scheme, quality, where the bytes go (by level "
+                    "and kind: index streams, chroma, scales, entry values, header) and for each index stream its "
+                    "entropy alone and given its left, upper or parent's-sibling index beside its coded size; "
+                    "with --against, "
                     "the errors of its decoded tensor against the resampled original (relative RMS of RGB, "
                     "per-texel luminance vector SSIM mean and worst, chroma CIEDE2000).")
     p.add_argument("file", metavar="FILE", help="a .btfc, .btf (FMF), .mlvq file or a folder of BTF images")

@@ -24,7 +24,7 @@ EXT = ".mlvq"
 
 
 def bases() -> list:
-    """Valid files: every scheme, LDR and HDR, all three stream modes, the extreme file, one with mip levels."""
+    """Valid files: every scheme, LDR and HDR, all four stream modes, the extreme file, one with mip levels."""
     out = []
     with tempfile.TemporaryDirectory() as d:
         p = os.path.join(d, "b.mlvq")
@@ -38,9 +38,10 @@ def bases() -> list:
                                 {"case.mlvq": open(p, "rb").read()}))
             mf.write_mlvq(p, extreme_mlvq(scheme, scheme % 2 == 0))
             out.append((f"s{scheme}-extreme", {"case.mlvq": open(p, "rb").read()}))
-        # one longer file, so that Huffman streams have several sync chunks
-        mf.write_mlvq(p, random_mlvq(7, 2, False, height=48, width=48, max_entries=40))
-        out.append(("s2-ldr-48x48", {"case.mlvq": open(p, "rb").read()}))
+        # one longer file, so that Huffman streams have several sync chunks, and the same context coded
+        for context in (False, True):
+            mf.write_mlvq(p, random_mlvq(7, 2, False, height=48, width=48, max_entries=40), context=context)
+            out.append((f"s2-ldr-48x48{'-context' if context else ''}", {"case.mlvq": open(p, "rb").read()}))
         # format version 2: a file with mip levels (its mip header, quantizer and texel tables)
         mf.write_mlvq(p, _with_mip(random_mlvq(9, 3, False, height=4, width=4, max_entries=12)))
         out.append(("s3-ldr-mip", {"case.mlvq": open(p, "rb").read()}))
@@ -131,6 +132,8 @@ def section_bytes(rnd, p: Parts) -> str:
 #: Typed fields of a Huffman stream payload (mode 1 and 2): offset, struct format.
 _STREAM_FIELDS = {"mode": (0, "B"), "max_len": (1, "B"), "tree_mode": (2, "B"), "reserved": (3, "H"),
                   "sync": (5, "I"), "tree_bytes": (9, "I")}
+#: Typed fields of a context-coded stream payload (mode 3, btfcore/context_coding.py).
+_CONTEXT_FIELDS = {"mode": (0, "B"), "model": (1, "B"), "reserved": (2, "H"), "crc32": (4, "I"), "n_words": (8, "I")}
 
 
 def stream_field(rnd, p: Parts) -> str:
@@ -139,8 +142,18 @@ def stream_field(rnd, p: Parts) -> str:
     sec = p.payloads[i]
     name = p.header["sections"][i]["name"]
     if sec[0] == 0 or len(sec) < 13 or rnd.random() < 0.15:
-        sec[0] = values.uint(rnd, sec[0], 8) % 4 if rnd.random() < 0.8 else values.uint(rnd, sec[0], 8)
+        sec[0] = values.uint(rnd, sec[0], 8) % 5 if rnd.random() < 0.8 else values.uint(rnd, sec[0], 8)
         return f"section {name}: mode byte = {sec[0]}"
+    if sec[0] == 3:  # context coded: its fields, or a word of the range code
+        if rnd.random() < 0.4 and len(sec) >= 16:
+            j = rnd.randrange(12, len(sec) - 3)
+            struct.pack_into("<I", sec, j, values.uint(rnd, struct.unpack_from("<I", sec, j)[0], 32))
+            return f"section {name}: context code u32 at byte {j}"
+        field = rnd.choice(sorted(_CONTEXT_FIELDS))
+        off, fmt = _CONTEXT_FIELDS[field]
+        new = values.uint(rnd, struct.unpack_from("<" + fmt, sec, off)[0], struct.calcsize(fmt) * 8)
+        struct.pack_into("<" + fmt, sec, off, new)
+        return f"section {name}: context {field} = {new}"
     if rnd.random() < 0.3:  # a chunk offset or a tree byte after the fixed fields
         j = rnd.randrange(13, len(sec) - 3)
         old = struct.unpack_from("<I", sec, j)[0]
