@@ -1,35 +1,46 @@
-"""Decoding speed of the ``btf`` plugin, measured side by side in one run.
+"""Decoding speed of the ``btf`` plugin, every filter mode side by side in one run.
 
 1. BTF evaluations per second (``bsdf.eval`` on random uv, wi, wo, all inside
-   one Dr.Jit kernel) for each texel filter side by side: ``nearest`` (one
-   texel), ``bilinear`` (four, the default) and ``mip`` (bilinear on the two
-   mip levels around a footprint drawn uniformly over the pyramid: up to
-   eight), with their ratios to ``nearest``; and ``sample`` (a sampled
-   direction with its ``eval`` and the exact ``pdf`` of the tap mixture) per
-   second the same way.
-2. Beside ``nearest``, a plain Dr.Jit gather kernel that reads the same
-   number of random values per lane from a table of the same size: the
-   memory-bound floor.  The ratio ``eval / floor`` says how close the decoder
-   is to the cost of its memory traffic alone.
-3. Render time of the bunny (``scenes/bunny.xml``, envmap) with ``btf`` in
-   each filter against the same scene with Mitsuba's ``diffuse``: the ratio
-   is the price of the BTF material in a full path tracer.
+   one Dr.Jit kernel) and gathers per ``eval`` for each mode: ``exact``
+   (``bilinear``, every tap and corner), ``texels`` (``bilinear``, one texel
+   tap drawn by its weight), ``texels+view`` (also one view corner drawn),
+   ``nearest`` (one texel, exact corners) and, for a file with mip levels,
+   ``mip`` (exact trilinear over a footprint drawn uniformly over the
+   pyramid); ``sample`` per second the same way.
+2. Beside each mode, a plain Dr.Jit gather kernel that reads the same number
+   of values per lane from a table of the same size, at random (the
+   random-gather floor) and consecutively from one random offset (the
+   coherent-gather floor).  ``eval / floor`` says how close the decoder is to
+   the cost of its memory traffic alone.
+3. Render time of the bunny (256 x 256, 16 spp, envmap, path depth 3) in every
+   mode against the same scene with Mitsuba's ``diffuse``, in both scene
+   forms: ``scenes/bunny.xml`` through :func:`mitsuba_btf.scene_render.load_scene`
+   (the diffuse one the same XML with the material replaced) and the same
+   scene built with ``mi.load_dict``.  The scenes render in turn, round after
+   round, until the last ``--window`` times of every scene lie within
+   ``--tol`` of each other (or ``--max-rounds``); the median of that window
+   and its spread are reported, with the first render and the round at which
+   each scene settled.  Dr.Jit's kernel history splits each render into
+   tracing (Python and the IR, on the host), code generation and LLVM
+   compilation (first render, or a cache miss) and kernel execution.
 4. Sampling efficiency: the relative standard deviation of ``eval / pdf``
    for the plugin's sampler and for cosine-weighted sampling, per view.
 
 Run in ``llvm_ad_rgb`` and, where a CUDA device exists, ``cuda_ad_rgb``::
 
-    python bench/interpolate.py [--btf FILE.mlvq] [--n 1000000] [--spp 16] [--res 256] [--variants cuda_ad_rgb]
+    python bench/decode.py [--btf FILE.mlvq] [--n 1000000] [--spp 16] [--res 256] [--variants cuda_ad_rgb]
+                           [--record NAME]
 
 Without ``--btf`` an in-memory MLVQ of a smooth analytic BTF (8 x 8 texels,
-exact codebooks, scheme 2, with its mip levels) is used.  A ``--btf`` file
-without mip levels skips the ``mip`` column.  Each kernel runs once to
-compile and is then timed as the best of ``--repeat`` runs.
+exact codebooks, scheme 2, with its mip levels) is used.  ``--record NAME``
+writes the figures and the docs' tables to ``docs/results/NAME.json``
+(``tools/report.py`` puts the tables into docs/plugin.md).
 """
 from __future__ import annotations
 
 import argparse
 import os
+import statistics
 import sys
 import time
 
@@ -40,18 +51,30 @@ from btfcore.llvm import configure as _wire_llvm  # noqa: E402
 _wire_llvm()  # Dr.Jit's libLLVM before anything imports drjit
 
 
-def _timed(fn, repeat):
+def stable_time(fn, *, window=3, tol=0.05, min_runs=4, max_runs=12):
+    """Run ``fn`` (then ``dr.sync_thread``) until the last ``window`` times agree within ``tol``.
+
+    Returns ``{"median", "spread", "first", "runs", "times"}``: the median of
+    the last ``window`` runs, their (max - min) / median, the first run (it
+    includes tracing and compiling the kernel) and every time.
+    """
     import drjit as dr
 
-    fn()  # compile (and warm the kernel cache)
-    dr.sync_thread()
-    best = float("inf")
-    for _ in range(repeat):
+    times = []
+    while len(times) < max_runs:
         t0 = time.perf_counter()
         fn()
         dr.sync_thread()
-        best = min(best, time.perf_counter() - t0)
-    return best
+        times.append(time.perf_counter() - t0)
+        if len(times) >= max(min_runs, window + 1) and _spread(times[-window:]) <= tol:
+            break
+    w = times[-window:]
+    return {"median": statistics.median(w), "spread": _spread(w), "first": times[0], "runs": len(times),
+            "times": times}
+
+
+def _spread(w):
+    return (max(w) - min(w)) / statistics.median(w)
 
 
 def count_gathers(bsdf):
@@ -108,8 +131,8 @@ def configure(bsdf):
     return len(bsdf.levels) - 1
 
 
-def bench_eval(bsdf, n, repeat):
-    """Seconds for ``n`` evaluations, inputs generated in-kernel by a PCG32."""
+def eval_kernel(bsdf, n):
+    """A function launching ``n`` evaluations, inputs generated in-kernel by a PCG32."""
     import drjit as dr
     import mitsuba as mi
 
@@ -120,11 +143,16 @@ def bench_eval(bsdf, n, repeat):
         v = bsdf.eval(mi.BSDFContext(), si, wo)
         dr.eval(v.x + v.y + v.z)
 
-    return _timed(run, repeat)
+    return run
 
 
-def bench_sample(bsdf, n, repeat):
-    """Seconds for ``n`` calls of ``sample`` (direction, ``eval`` and the mixture ``pdf``)."""
+def bench_eval(bsdf, n):
+    """Timing (:func:`stable_time`) of :func:`eval_kernel`."""
+    return stable_time(eval_kernel(bsdf, n))
+
+
+def sample_kernel(bsdf, n):
+    """A function launching ``n`` calls of ``sample`` (direction, ``eval`` and the mixture ``pdf``)."""
     import drjit as dr
     import mitsuba as mi
 
@@ -136,18 +164,22 @@ def bench_sample(bsdf, n, repeat):
                                                                                   rng.next_float32()))
         dr.eval(w.x + w.y + w.z + bs.pdf)
 
-    return _timed(run, repeat)
+    return run
 
 
-def bench_floor(table_size, gathers, n, repeat, coherent=False):
-    """Seconds for ``n`` lanes each summing ``gathers`` random reads of a float table.
+def floor_kernel(table_size, gathers, n, coherent=False):
+    """A function launching ``n`` lanes each summing ``gathers`` reads of a float table.
 
-    The table has the next power of two at or above ``table_size`` entries, so
-    a random index costs one multiply-add and a mask (an LCG step), not a
-    division: the kernel is as close to pure memory traffic as Dr.Jit gets.
-    ``coherent=True`` reads ``gathers`` consecutive values from one random
-    offset per lane instead (the best case of locality; the decoder's 16
-    corners and 11-value rows lie between the two).
+    Each lane first makes the same random inputs as :func:`eval_kernel`
+    (surface point, view, light: a PCG32 and two hemisphere warps) and seeds
+    its indices from them, so the floor holds everything of an ``eval``
+    but the decoding.  The table has the next power of two at or above
+    ``table_size`` entries, so a random index costs one multiply-add and a
+    mask (an LCG step), not a division.  ``coherent=False``: every read at an
+    independent random index (the random-gather floor); ``coherent=True``:
+    ``gathers`` consecutive values from one random offset per lane (the
+    coherent-gather floor, the best case of locality; the decoder's corners
+    and 11-value rows lie between the two).
     """
     import drjit as dr
     import mitsuba as mi
@@ -157,7 +189,10 @@ def bench_floor(table_size, gathers, n, repeat, coherent=False):
     dr.eval(table)
 
     def run():
-        state = dr.arange(mi.UInt32, n) * 2654435761 + 12345
+        _, si, wo = _random_si(n)
+        bits = lambda x: dr.reinterpret_array(mi.UInt32, x)  # noqa: E731
+        state = (bits(si.uv.x) ^ (bits(si.uv.y) * 31) ^ (bits(si.wi.x) * 131) ^ (bits(si.wi.y) * 8191)
+                 ^ (bits(wo.x) * 524287) ^ (bits(wo.y) * 65537)) * 2654435761 + 12345
         acc = mi.Float(0)
         base = (state >> 7) & (size - 1)
         for i in range(gathers):
@@ -169,7 +204,29 @@ def bench_floor(table_size, gathers, n, repeat, coherent=False):
             acc += dr.gather(mi.Float, table, idx)
         dr.eval(acc)
 
-    return _timed(run, repeat)
+    return run
+
+
+def round_robin(kernels, *, window=3, tol=0.05, min_rounds=4, max_rounds=12):
+    """Time every kernel of ``{key: fn}`` once per round, round after round, until each one's last ``window``
+    times agree within ``tol`` (or ``max_rounds``): ``{key: {"median", "spread", "first", "runs", "times"}}``.
+
+    Kernels timed in the same rounds share the machine's load, so their ratios are fair even when the
+    absolute times drift (a shared machine).
+    """
+    import drjit as dr
+
+    times = {k: [] for k in kernels}
+    for rnd in range(max_rounds):
+        for k, fn in kernels.items():
+            t0 = time.perf_counter()
+            fn()
+            dr.sync_thread()
+            times[k].append(time.perf_counter() - t0)
+        if rnd + 1 >= max(min_rounds, window + 1) and all(_spread(t[-window:]) <= tol for t in times.values()):
+            break
+    return {k: {"median": statistics.median(t[-window:]), "spread": _spread(t[-window:]), "first": t[0],
+                "runs": len(t), "times": t} for k, t in times.items()}
 
 
 def sampling_efficiency(bsdf, n, views_deg=((10, 0), (40, 30), (70, 200))):
@@ -210,26 +267,99 @@ def diffuse_scene_xml():
     return re.sub(r'<bsdf type="btf".*?</bsdf>', '<bsdf type="diffuse" id="material"/>', text, flags=re.S)
 
 
-def bench_render(sources, spp, res, repeat):
-    """Seconds per bunny frame for each ``{name: (filename, filter_type)}`` and for ``diffuse``."""
-    import drjit as dr
+def bunny_dict(bsdf, spp, res):
+    """The scene of ``scenes/bunny.xml`` (envmap, its defaults) as a ``mi.load_dict`` dictionary."""
     import mitsuba as mi
 
     from mitsuba_btf import scene_render
 
-    params = dict(light="envmap", spp=str(spp), width=str(res), height=str(res))
+    return {
+        "type": "scene",
+        "integrator": {"type": "path", "max_depth": 3},
+        "sensor": {"type": "perspective", "fov": 30,
+                   "to_world": mi.ScalarTransform4f().look_at(origin=[0.9, 0.9, 2.4], target=[0, 0.45, 0],
+                                                              up=[0, 1, 0]),
+                   "sampler": {"type": "independent", "sample_count": spp},
+                   "film": {"type": "hdrfilm", "width": res, "height": res, "rfilter": {"type": "gaussian"}}},
+        "bunny": {"type": "ply", "filename": os.path.join(scene_render.SCENES, "bunny.ply"), "bsdf": bsdf},
+        "light": {"type": "envmap", "filename": os.path.join(scene_render.SCENES, "envmap.exr"), "scale": 0.7,
+                  "to_world": mi.ScalarTransform4f().rotate([0, 1, 0], 0.0)},
+    }
+
+
+def render_scenes(modes, spp, res):
+    """``{(form, mode): scene}``: the bunny in every mode and with ``diffuse``, as XML and as a dict."""
+    import mitsuba as mi
+
+    import mitsuba_btf
+    from mitsuba_btf import scene_render
+
     mi.file_resolver().prepend(scene_render.SCENES)
-    scenes = {name: scene_render.load_scene("bunny", fn, light="envmap", spp=spp, resolution=(res, res),
-                                      variant=mi.variant(), filter_type=ft)
-              for name, (fn, ft) in sources.items()}
-    scenes["diffuse"] = mi.load_string(diffuse_scene_xml(), **params)
+    out = {}
+    for name, (fn, ft, st) in modes.items():
+        out["xml", name] = scene_render.load_scene("bunny", fn, light="envmap", spp=spp, resolution=(res, res),
+                                                   variant=mi.variant(), filter_type=ft, stochastic=st)
+        sc = mi.load_dict(bunny_dict({"type": "btf", "filename": fn, "filter_type": ft, "stochastic": st,
+                                      "tile": 6.0}, spp, res))
+        mitsuba_btf.prepare(sc)
+        out["dict", name] = sc
+    out["xml", "diffuse"] = mi.load_string(diffuse_scene_xml(), light="envmap", spp=str(spp), width=str(res),
+                                           height=str(res))
+    out["dict", "diffuse"] = mi.load_dict(bunny_dict({"type": "diffuse"}, spp, res))
+    return out
 
-    def run(sc):
-        def f():
-            dr.eval(mi.render(sc, spp=spp, seed=0))
-        return f
 
-    return {name: _timed(run(sc), repeat) for name, sc in scenes.items()}
+def _history():
+    """Host-side totals of the kernels launched since the last call: (execution, codegen, compile) in seconds."""
+    import drjit as dr
+
+    ex = cg = be = 0.0
+    for k in dr.kernel_history():
+        ex += k.get("execution_time", 0.0) / 1e3
+        cg += k.get("codegen_time", 0.0) / 1e3
+        be += k.get("backend_time", 0.0) / 1e3
+    return ex, cg, be
+
+
+def bench_render(scenes, spp, *, window=3, tol=0.05, max_rounds=10):
+    """Round-robin renders of every scene until each one's last ``window`` times agree within ``tol``.
+
+    Returns ``{key: {"median", "spread", "first", "settled_round", "times", "cpu", "cpu_median", "trace",
+    "codegen", "compile", "execute"}}`` (``cpu``: the process's CPU seconds per render, all threads; the
+    last four: per render, seconds, from Dr.Jit's kernel history; ``trace`` is the rest of the wall time:
+    Python and IR construction on the host).
+    """
+    import drjit as dr
+    import mitsuba as mi
+
+    rec = {k: {"times": [], "cpu": [], "trace": [], "codegen": [], "compile": [], "execute": []} for k in scenes}
+    for rnd in range(max_rounds):
+        for key, sc in scenes.items():
+            with dr.scoped_set_flag(dr.JitFlag.KernelHistory, True):
+                dr.kernel_history()  # clear
+                t0, c0 = time.perf_counter(), time.process_time()
+                dr.eval(mi.render(sc, spp=spp, seed=rnd))
+                dr.sync_thread()
+                wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+                ex, cg, be = _history()
+            r = rec[key]
+            r["times"].append(wall)
+            r["cpu"].append(cpu)
+            r["execute"].append(ex)
+            r["codegen"].append(cg)
+            r["compile"].append(be)
+            r["trace"].append(max(0.0, wall - ex - cg - be))
+        if rnd + 1 >= window + 1 and all(_spread(r["times"][-window:]) <= tol for r in rec.values()):
+            break
+    for r in rec.values():
+        t = r["times"]
+        r["median"], r["spread"], r["first"] = statistics.median(t[-window:]), _spread(t[-window:]), t[0]
+        r["cpu_median"] = statistics.median(r["cpu"][-window:])
+        # The first round from which every later time stays within tol of the final median.
+        med = r["median"]
+        r["settled_round"] = next(i for i in range(len(t)) if all(abs(x - med) <= tol * med for x in t[i:])) \
+            if abs(t[-1] - med) <= tol * med else None
+    return rec
 
 
 def default_material():
@@ -265,71 +395,139 @@ def sources(btf):
     return plain, (mitsuba_btf.memory_source(m) if m.mip else None), what
 
 
+#: The modes: (filter_type, stochastic) and what they are.
+MODES = {
+    "exact": ("bilinear", "none", "bilinear, every tap and corner (the exact filter)"),
+    "texels": ("bilinear", "texels", "bilinear, one texel tap drawn by its weight"),
+    "texels+view": ("bilinear", "texels+view", "one texel tap and one view corner drawn"),
+    "nearest": ("nearest", "none", "one texel, exact corners"),
+}
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--btf", help="a .mlvq or resampled .btfc file (default: in-memory analytic MLVQ)")
     ap.add_argument("--n", type=int, default=1_000_000, help="evaluations per kernel (default 1e6)")
     ap.add_argument("--spp", type=int, default=16)
     ap.add_argument("--res", type=int, default=256)
-    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--tol", type=float, default=0.05, help="stable when the last --window times lie within this")
+    ap.add_argument("--window", type=int, default=3)
+    ap.add_argument("--max-rounds", type=int, default=10, help="render rounds at most (default 10)")
+    ap.add_argument("--skip-render", action="store_true", help="evaluations and floors only")
     ap.add_argument("--variants", default=None, help="comma-separated (default: llvm_ad_rgb, cuda_ad_rgb if present)")
+    ap.add_argument("--record", metavar="NAME", help="write docs/results/NAME.json (figures and tables)")
     args = ap.parse_args(argv)
 
     import mitsuba as mi
 
+    from compressor import results
     from mitsuba_btf import scene_render
 
+    started = results.provenance()
     variants = args.variants.split(",") if args.variants else ["llvm_ad_rgb"]
     if not args.variants and scene_render.default_variant() == "cuda_ad_rgb":
         variants.append("cuda_ad_rgb")
     print(f"threads: {os.cpu_count()} cores visible; n = {args.n:,} evaluations; render {args.res}x{args.res}, "
           f"{args.spp} spp")
+    figures, tables = {}, {}
     for v in variants:
         mi.set_variant(v)
         import mitsuba_btf  # noqa: F401
 
         plain, with_mip, what = sources(args.btf)
-        configs = {"nearest": (plain, "nearest"), "bilinear": (plain, "bilinear")}
+        configs = {k: (plain, ft, st) for k, (ft, st, _) in MODES.items()}
         if with_mip is not None:
-            configs["mip"] = (with_mip, "bilinear")
-        bsdfs = {k: mi.load_dict({"type": "btf", "filename": fn, "filter_type": ft}) for k, (fn, ft) in configs.items()}
-        near = bsdfs["nearest"]
+            configs["mip"] = (with_mip, "bilinear", "none")
+        bsdfs = {k: mi.load_dict({"type": "btf", "filename": fn, "filter_type": ft, "stochastic": st})
+                 for k, (fn, ft, st) in configs.items()}
         for b in bsdfs.values():
             configure(b)
+        table = max(1, bsdfs["nearest"].host.nbytes // 4)
+        fig = {"material": what, "table_bytes": table * 4, "n": args.n, "modes": {}}
+        t_trace = bench_eval(bsdfs["nearest"], 1)["median"]
         gathers = {k: count_gathers(b) for k, b in bsdfs.items()}
-        table = max(1, near.host.nbytes // 4)
-        t_eval = {k: bench_eval(b, args.n, args.repeat) for k, b in bsdfs.items()}
-        t_samp = {k: bench_sample(b, args.n, args.repeat) for k, b in bsdfs.items()}
-        g = gathers["nearest"]
-        t_floor = bench_floor(table, g, args.n, args.repeat)
-        t_coh = bench_floor(table, g, args.n, args.repeat, coherent=True)
-        t_trace = bench_eval(near, 1, args.repeat)
-        t_render = bench_render(configs, args.spp, args.res, args.repeat)
-        eff = sampling_efficiency(bsdfs["bilinear"], 200_000)
-        print(f"\n[{v}] material: {what}; tables {table * 4 / 1e6:.1f} MB")
-        print("  filter      gathers/eval   eval M/s  (x nearest time)   sample M/s  (x nearest time)")
+        kernels = {}
+        for k, b in bsdfs.items():
+            kernels["eval", k], kernels["sample", k] = eval_kernel(b, args.n), sample_kernel(b, args.n)
+        for g in sorted(set(gathers.values())):
+            kernels["random", g] = floor_kernel(table, g, args.n)
+            kernels["coherent", g] = floor_kernel(table, g, args.n, coherent=True)
+        tt = round_robin(kernels, window=args.window, tol=args.tol)
         for k in bsdfs:
-            print(f"  {k:<10} {gathers[k]:>13}   {args.n / t_eval[k] / 1e6:8.2f}  ({t_eval[k] / t_eval['nearest']:5.2f})"
-                  f"          {args.n / t_samp[k] / 1e6:8.2f}  ({t_samp[k] / t_samp['nearest']:5.2f})")
-        if "mip" in bsdfs:
-            print("  (mip: footprints spread uniformly over 2**-1 .. 2**levels texels, so most lookups blend two "
-                  "levels; the gather count is of a traced lookup with all taps)")
-        print(f"  gather floor     : {args.n / t_floor / 1e6:8.2f} M lanes/s  ({g} random gathers each, "
-              f"{t_floor * 1e3:.1f} ms)")
-        print(f"  coherent floor   : {args.n / t_coh / 1e6:8.2f} M lanes/s  ({g} consecutive values each, "
-              f"{t_coh * 1e3:.1f} ms)")
-        print(f"  ratio nearest eval time / random-gather time   : {t_eval['nearest'] / t_floor:6.2f}")
-        print(f"  ratio nearest eval time / coherent-gather time : {t_eval['nearest'] / t_coh:6.2f}")
+            g = gathers[k]
+            te, ts, fr, fc = tt["eval", k], tt["sample", k], tt["random", g], tt["coherent", g]
+            fig["modes"][k] = {"gathers": g, "eval": te, "sample": ts, "random_floor": fr, "coherent_floor": fc,
+                               "eval_Ms": args.n / te["median"] / 1e6, "sample_Ms": args.n / ts["median"] / 1e6,
+                               "eval_over_random": te["median"] / fr["median"],
+                               "eval_over_coherent": te["median"] / fc["median"]}
+        fig["trace_1_lane_s"] = t_trace
+        ev = fig["modes"]
+        print(f"\n[{v}] material: {what}; tables {table * 4 / 1e6:.1f} MB")
+        print("  mode          gathers/eval  eval M/s (spread)  x exact   sample M/s  / random floor  / coherent floor")
+        for k, r in ev.items():
+            print(f"  {k:<13} {r['gathers']:>12}  {r['eval_Ms']:8.2f} ({r['eval']['spread']:4.0%})  "
+                  f"{r['eval']['median'] / ev['exact']['eval']['median']:6.2f}   {r['sample_Ms']:8.2f}"
+                  f"   {r['eval_over_random']:12.2f}  {r['eval_over_coherent']:14.2f}")
         print(f"  (eval times include tracing the Python BSDF: {t_trace * 1e3:.1f} ms for a 1-lane call)")
-        dif = t_render["diffuse"]
-        print("  bunny render     : " + ", ".join(f"{k} {t:.2f} s" for k, t in t_render.items()))
-        print("  ratio to diffuse : " + ", ".join(f"{k} {t / dif:.2f}" for k, t in t_render.items() if k != "diffuse")
-              + f"; bilinear / nearest {t_render['bilinear'] / t_render['nearest']:.2f}"
-              + (f", mip / nearest {t_render['mip'] / t_render['nearest']:.2f}" if "mip" in t_render else ""))
+        tables[f"eval_{v}"] = {
+            "columns": ["mode", "gathers / eval", "eval M/s", "spread", "time / exact", "sample M/s",
+                        "eval / random floor", "eval / coherent floor"],
+            "rows": [[f"`{k}`", r["gathers"], round(r["eval_Ms"], 2), f"{r['eval']['spread']:.0%}",
+                      round(r["eval"]["median"] / ev["exact"]["eval"]["median"], 2), round(r["sample_Ms"], 2),
+                      round(r["eval_over_random"], 2), round(r["eval_over_coherent"], 2)] for k, r in ev.items()],
+            "note": (f"{what}, {table * 4 / 1e6:.1f} MB of tables, {v}, n = {args.n:,} lanes per kernel; every "
+                     f"kernel timed once per round, round after round, medians of the last {args.window} rounds "
+                     f"(spread: their range / median; stable when within {args.tol:.0%}, else after 12 rounds). "
+                     "A floor makes the same random inputs in the kernel and reads as many values per lane as the "
+                     "mode's `eval` gathers (random: independent random indices; coherent: consecutive values "
+                     "from one random offset).")}
+        if not args.skip_render:
+            scenes = render_scenes({k: c for k, c in configs.items() if k != "mip"}, args.spp, args.res)
+            rr = bench_render(scenes, args.spp, window=args.window, tol=args.tol, max_rounds=args.max_rounds)
+            fig["render"] = {f"{form}/{k}": r for (form, k), r in rr.items()}
+            print(f"  bunny {args.res}x{args.res}, {args.spp} spp (median of the last {args.window}, spread; "
+                  "first render; round settled; trace/exec of the last render):")
+            rows = []
+            for k in list(configs) + ["diffuse"]:
+                if ("xml", k) not in rr:
+                    continue
+                cells = [f"`{k}`"]
+                line = f"    {k:<12}"
+                for form in ("xml", "dict"):
+                    r, d = rr[form, k], rr[form, "diffuse"]
+                    ratio = r["median"] / d["median"]
+                    line += (f"  {form}: {r['median']:.3f} s ({r['spread']:.0%}) x{ratio:.2f} diffuse, first "
+                             f"{r['first']:.2f} s, settled {r['settled_round']}, trace {r['trace'][-1]:.3f} s "
+                             f"exec {r['execute'][-1]:.3f} s")
+                    cells += [f"{r['median']:.3f} s ± {r['spread'] * r['median'] / 2:.3f}", round(ratio, 2),
+                              round(r["cpu_median"] / d["cpu_median"], 2),
+                              f"{r['first']:.2f} s", r["settled_round"] if r["settled_round"] is not None else "no",
+                              f"{r['trace'][-1]:.3f} / {r['execute'][-1]:.3f}"]
+                print(line)
+                rows.append(cells)
+            tables[f"render_{v}"] = {
+                "columns": ["mode", "XML: time", "/ diffuse", "CPU / diffuse", "first", "settled (round)",
+                            "trace / execute s", "dict: time", "/ diffuse", "CPU / diffuse", "first",
+                            "settled (round)", "trace / execute s"],
+                "rows": rows,
+                "note": (f"Bunny {args.res} x {args.res}, {args.spp} spp, envmap, path depth 3, {v}; each scene "
+                         f"rendered in turn, round after round, until every scene's last {args.window} times "
+                         f"agreed within {args.tol:.0%} (at most {args.max_rounds} rounds): time = their median "
+                         "± half their range; first = the first render (tracing and compiling); settled = the "
+                         "round from which every render stayed within the tolerance of the median; CPU / diffuse: the "
+                         "ratio of the process's CPU seconds (all threads), which other jobs inflate less; trace / "
+                         "execute = the last render's host time outside kernels (Python, IR) and its kernels' "
+                         "execution (Dr.Jit's kernel history).")}
+        eff = sampling_efficiency(bsdfs["exact"], 200_000)
+        fig["sampling"] = [{"theta_v": t, "phi_v": p, "rsd_btf": rb, "rsd_cosine": rc} for t, p, rb, rc in eff]
         for t, p, rb, rc in eff:
             ratio = f"variance ratio {(rc / rb) ** 2:.1f}" if rb > 1e-4 else "sampler exact to float precision"
-            print(f"  sampling (bilinear), view ({t:2d}, {p:3d}) deg: relative std of eval/pdf {rb:.3g} (btf sampler) "
+            print(f"  sampling (exact), view ({t:2d}, {p:3d}) deg: relative std of eval/pdf {rb:.3g} (btf sampler) "
                   f"vs {rc:.3f} (cosine), {ratio}")
+        figures[v] = fig
+    if args.record:
+        path = results.record(args.record, figures, started=started, tables=tables)
+        print(f"recorded {path}")
     return 0
 
 

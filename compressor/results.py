@@ -72,6 +72,8 @@ def provenance(command=None) -> dict:
     cmd = argv if isinstance(argv, str) else " ".join(shlex.quote(str(a)) for a in argv)
     root = str(repo_root())
     cmd = cmd.replace(root + os.sep, "")  # no path of this machine in a committed file
+    # ... nor one outside the checkout (input files in a scratch folder): their names are what matters.
+    cmd = " ".join(os.path.basename(w) if os.path.isabs(w) and len(w) > 1 else w for w in cmd.split(" "))
     try:
         load = [round(x, 2) for x in os.getloadavg()]
     except OSError:
@@ -83,7 +85,8 @@ def provenance(command=None) -> dict:
             "machine": machine(), "load": load}
 
 
-def record(name: str, figures: dict, *, command=None, folder=None, started: dict | None = None) -> Path:
+def record(name: str, figures: dict, *, command=None, folder=None, started: dict | None = None,
+           tables: dict | None = None) -> Path:
     """Write ``figures`` as ``docs/results/NAME.json`` (atomically) with their provenance; returns the path.
 
     Parameters
@@ -98,6 +101,9 @@ def record(name: str, figures: dict, *, command=None, folder=None, started: dict
         Another folder than the checkout's ``docs/results`` (tests).
     started : dict, optional
         :func:`provenance` taken when the measurement began (so ``load`` is the load before it).
+    tables : dict, optional
+        ``{TABLE: {"columns": [...], "rows": [[...]], "note": "..."}}``: the tables the docs show,
+        made by the script from its figures (``tools/report.py`` renders them between markers).
     """
     import re
 
@@ -108,6 +114,8 @@ def record(name: str, figures: dict, *, command=None, folder=None, started: dict
     out = Path(folder) if folder is not None else repo_root() / RESULTS_DIR
     out.mkdir(parents=True, exist_ok=True)
     doc = {"name": name, **(started or provenance(command)), "figures": _plain(figures)}
+    if tables is not None:
+        doc["tables"] = _plain(tables)
     path = out / f"{name}.json"
     with atomic_path(path, suffix=".json") as tmp:
         Path(tmp).write_text(json.dumps(doc, indent=1, sort_keys=False) + "\n", encoding="utf-8")

@@ -29,6 +29,18 @@ BTF (:monosp:`btf`)
    - Spatial filter, Mitsuba's names as for ``bitmap``: ``bilinear`` (default:
      the four texels around the point, weighted, each decoded through the
      codebook chain; wraps at the tile edge) or ``nearest`` (one texel).
+ * - stochastic
+   - |string|
+   - Stochastic filtering (:mod:`mitsuba_btf.filtering`): ``texels+view``
+     (default: one of the filter's texel taps per lookup, drawn with
+     probability equal to its weight, so a ``bilinear`` or mip-blended lookup
+     costs one texel, and one of the four view corners of the direction grid,
+     drawn by its bilinear weight: one codebook chain to level 2), ``texels``
+     (the texel only, the 16 direction corners exact) or ``none`` (the exact
+     filter: every tap and corner decoded and weighted).  The
+     expected value over the draws is the exact filter; the draws add noise
+     that the pixel's samples average away (docs/plugin.md, "Stochastic
+     filtering", for the equal-time errors that chose the default).
  * - mipmap
    - |bool|
    - Use mip levels under minification, blending the two levels around the
@@ -48,6 +60,23 @@ shading frame (``z`` = normal, ``x`` = the texture's ``u`` direction).
   column ``x`` of the container); ``bilinear``: the four texels around
   ``(frac(u') W - 1/2, frac(v') H - 1/2)``, wrapping; with mip levels, the
   same on the two levels around ``log2`` of the footprint, blended.
+* Stochastic filtering (``stochastic``, default ``texels+view``): the lookup
+  draws one of those taps with probability equal to its weight (and, with
+  ``texels+view``, one of the four view corners by its bilinear weight) from
+  a random number per lookup, a hash of the interaction (``si.p``,
+  ``si.uv``, ``si.wi``; never ``wo``).  Why it is well defined: Mitsuba's
+  ``eval`` and ``pdf`` receive no sample, but the calls at one path vertex
+  (``eval_pdf`` for the emitter sample, ``sample`` with its ``pdf``) see the
+  same interaction and so draw the same texel and corner; given the draw
+  the plugin is an ordinary BSDF whose ``eval``, ``sample`` and ``pdf``
+  agree, so the estimate is unbiased for the drawn lookup, and the draw has
+  probability equal to its filter weight, so the expectation is the exact
+  filter.  Why it is uncorrelated with the path's other decisions: the
+  sampler's dimensions at the vertex (BSDF and emitter samples) are not
+  inputs of the hash, and its input, the hit point, is a continuous
+  function of the earlier dimensions that a full-avalanche mixer turns into
+  an independent word for every sample (the filter weights vary over whole
+  texels, the hash over the last bit of ``p``).
 * Directions: linear interpolation over the 16 x 7 x 11 x 11
   ``(phi_v, theta_v, alpha, sin beta)`` grid of
   :mod:`btfcore.parameterization`: ``phi_v`` periodic, ``theta_v`` clamped
@@ -144,6 +173,10 @@ def _define(base):
             if filter_type not in filtering.FILTERS:
                 raise ConfigError(f"btf: filter_type must be {' or '.join(map(repr, filtering.FILTERS))}, "
                                   f"not {filter_type!r}")
+            stochastic = str(props.get("stochastic", filtering.DEFAULT_STOCHASTIC))
+            if stochastic not in filtering.STOCHASTIC:
+                raise ConfigError(f"btf: stochastic must be {', '.join(map(repr, filtering.STOCHASTIC[:-1]))} or "
+                                  f"{filtering.STOCHASTIC[-1]!r} (none: the exact filter), not {stochastic!r}")
             mipmap = bool(props.get("mipmap")) if "mipmap" in props else None
             host = _load_tables(filename, mipmap)
             uv = [[float(x) for x in row] for row in _uv_matrix(props)]  # Python floats: plain arithmetic
@@ -156,7 +189,7 @@ def _define(base):
                 # The device arrays are copies: a 256 x 256 reference container is gigabytes.
                 self.host.release()
             self.uv, self.scale = uv, scale
-            self.filter_type = filter_type
+            self.filter_type, self.stochastic = filter_type, stochastic
             self.levels = list(host.levels) if mipmap is not False else host.levels[:1]
             #: A pixel spans ``pixel_offset + t * pixel_angle`` across a ray (set by :meth:`set_pixel_footprint`).
             self.pixel_angle, self.pixel_offset = 0.0, 0.0
@@ -173,8 +206,8 @@ def _define(base):
             self.pixel_angle, self.pixel_offset = float(angle), float(offset)
 
         # ------------------------------------------------------------ helpers
-        def _taps(self, si, active):
-            """The filter's ``[(texel, weight)]`` at ``si``: the one decision eval, sample and pdf share."""
+        def _lookup(self, si, active):
+            """The :class:`~mitsuba_btf.filtering.Lookup` at ``si``: the one decision eval, sample and pdf share."""
             a = self.uv
             u = si.uv.x * a[0][0] + si.uv.y * a[0][1] + a[0][2]
             v = si.uv.x * a[1][0] + si.uv.y * a[1][1] + a[1][2]
@@ -188,14 +221,21 @@ def _define(base):
                            "integrator provides ray differentials (Mitsuba's path and direct do not)")
                 f = filtering.footprint(si, a, self.host.height, self.host.width, self.pixel_angle, self.pixel_offset)
                 lod = filtering.lod_of(f)
-            return filtering.taps((u, v), self.levels, self.filter_type, lod, active)
+            return filtering.lookup(si, (u, v), self.levels, self.filter_type, lod, self.stochastic, active)
 
-        def _eval(self, taps, axes, active):
+        def _eval(self, look, axes, active):
+            corners = look.corners(axes)
             r = g = b = 0.0
-            for texel, w in taps:
-                cr, cg, cb = interpolate.interpolate(self.fetchers[0], self.t, texel, axes, active & (w > 0.0))
-                r, g, b = r + w * cr, g + w * cg, b + w * cb
-            return mi.Color3f(r, g, b) * self.scale
+            for texel, w in look.taps:
+                on = active if isinstance(w, float) else active & (w > 0.0)
+                cr, cg, cb = interpolate.interpolate(self.fetchers[0], self.t, texel, corners, on)
+                r, g, b = r + interpolate._times(w, cr), g + interpolate._times(w, cg), b + interpolate._times(w, cb)
+            value = mi.Color3f(r, g, b)
+            return value if self.scale == 1.0 else value * self.scale
+
+        def _pdf(self, look, wi, wo, axes, active):
+            view = look.corners(axes, (4, 3))
+            return sampling.pdf(self.fetchers, self.t, look.taps, view, wi, wo, active)
 
         @staticmethod
         def _enabled(ctx):
@@ -207,8 +247,8 @@ def _define(base):
                 return mi.Color3f(0.0)
             wi = si.wi
             active = active & (wi.z > 0.0) & (wo.z > 0.0)
-            taps = self._taps(si, active)
-            value = self._eval(taps, interpolate.grid_axes(wi, wo), active)
+            look = self._lookup(si, active)
+            value = self._eval(look, interpolate.grid_axes(wi, wo), active)
             return dr.select(active, value, mi.Color3f(0.0))
 
         def pdf(self, ctx, si, wo, active=True):
@@ -216,19 +256,18 @@ def _define(base):
                 return mi.Float(0.0)
             wi = si.wi
             active = active & (wi.z > 0.0) & (wo.z > 0.0)
-            taps = self._taps(si, active)
-            axes = interpolate.grid_axes(wi, wo)
-            return sampling.pdf(self.fetchers, self.t, taps, wi, wo, axes, active)
+            look = self._lookup(si, active)
+            return self._pdf(look, wi, wo, interpolate.grid_axes(wi, wo), active)
 
         def eval_pdf(self, ctx, si, wo, active=True):
             if not self._enabled(ctx):
                 return mi.Color3f(0.0), mi.Float(0.0)
             wi = si.wi
             active = active & (wi.z > 0.0) & (wo.z > 0.0)
-            taps = self._taps(si, active)
+            look = self._lookup(si, active)
             axes = interpolate.grid_axes(wi, wo)
-            value = dr.select(active, self._eval(taps, axes, active), mi.Color3f(0.0))
-            return value, sampling.pdf(self.fetchers, self.t, taps, wi, wo, axes, active)
+            value = dr.select(active, self._eval(look, axes, active), mi.Color3f(0.0))
+            return value, self._pdf(look, wi, wo, axes, active)
 
         def sample(self, ctx, si, sample1, sample2, active=True):
             bs = dr.zeros(mi.BSDFSample3f)
@@ -236,15 +275,15 @@ def _define(base):
                 return bs, mi.Color3f(0.0)
             wi = si.wi
             active = active & (wi.z > 0.0)
-            taps = self._taps(si, active)
-            # The view corners depend on wi only; any light gives the same view axes.
-            view_axes = interpolate.grid_axes(wi, wi)
-            x, y, z = sampling.sample(self.fetchers, self.t, taps, wi, view_axes, sample1, sample2, active)
+            look = self._lookup(si, active)
+            # The view corners depend on wi only; any light gives the same view axes (and the same drawn corner).
+            view = look.corners(interpolate.grid_axes(wi, wi), (4, 3))
+            x, y, z = sampling.sample(self.fetchers, self.t, look.taps, view, wi, sample1, sample2, active)
             wo = mi.Vector3f(x, y, z)
             active = active & (wo.z > 0.0)
             axes = interpolate.grid_axes(wi, wo)
-            value = self._eval(taps, axes, active)
-            pdf = sampling.pdf(self.fetchers, self.t, taps, wi, wo, axes, active)
+            value = self._eval(look, axes, active)
+            pdf = self._pdf(look, wi, wo, axes, active)
             bs.wo = wo
             bs.pdf = pdf
             bs.eta = 1.0
@@ -264,7 +303,7 @@ def _define(base):
             h = self.host
             extra = f", scheme={h.scheme}" if self.kind == "mlvq" else ""
             return (f"BTFBSDF[filename={self.filename!r}, kind={self.kind}{extra}, texels={h.width}x{h.height}, "
-                    f"filter_type={self.filter_type}, mip_levels={len(self.levels) - 1}, "
+                    f"filter_type={self.filter_type}, stochastic={self.stochastic}, mip_levels={len(self.levels) - 1}, "
                     f"colour_model={h.colour_model}, scale={self.scale}, table_bytes={h.nbytes}]")
 
     BTFBSDF.__name__ = BTFBSDF.__qualname__ = "BTFBSDF"

@@ -1,4 +1,4 @@
-"""Decoding in Dr.Jit: the 16-corner interpolator and the two fetchers behind it.
+"""Decoding in Dr.Jit: the corner interpolator and the two fetchers behind it.
 
 Conventions (mlvq-reference.md section 6)
 -----------------------------------------
@@ -11,14 +11,19 @@ Conventions (mlvq-reference.md section 6)
   (luminance and chroma recombined in the file's colour model by
   :func:`btfcore.colour.lum_chroma_to_rgb`) before it is weighted, which is
   exactly a multilinear interpolation of the RGB tensor.
+* The corners of a lookup come as ``{lv: [(index, weight), ...]}``
+  (:func:`mitsuba_btf.filtering.corners`): two per axis for the exact
+  interpolation, one (weight 1) where the filter drew it, so a fully drawn
+  lookup is one codebook chain.
 
-A *fetcher* decodes the 16 corners of one lookup, ``fetch(tables, texel,
-axes, active) -> {(bp, bt, ba, bb): (r, g, b)}``:
+A *fetcher* decodes the corners of one lookup, ``fetch(tables, texel,
+corners, active) -> {(bp, bt, ba, bb): (r, g, b)}`` (``b*`` the position in
+each axis's list):
 
 * :func:`mlvq_corners` walks the codebook chain as a tree: the level-4 entry is
   shared by all corners, level 3 by the two ``phi_v`` branches, and so on, so a
   lookup costs ``1 + 2 + 4 + 8 + 16`` dependent gathers per chain instead of
-  ``16 x 5``;
+  ``16 x 5`` (one chain when every axis has one corner);
 * :func:`dense_corners` reads the uncompressed tensor.
 
 All code is written once for every variant: in JIT variants the arrays are
@@ -127,25 +132,54 @@ def grid_axes(wi, wo):
 
 
 CORNERS = tuple(itertools.product((0, 1), repeat=4))
+_AXES = (4, 3, 2, 1)
 
 
-def interpolate(fetch, tables, texel, axes, active=True):
-    """Weighted sum of the 16 corners decoded by ``fetch``: RGB as a tuple ``(r, g, b)``."""
-    corners = fetch(tables, texel, axes, active)
-    r = g = b = 0.0
-    for bits in CORNERS:
+def exact_corners(axes):
+    """Both neighbours of every axis of :func:`grid_axes`, weighted: ``{lv: [(i0, 1 - w1), (i1, w1)]}``."""
+    return {lv: [(i0, 1.0 - w1), (i1, w1)] for lv, (i0, i1, w1) in axes.items()}
+
+
+def _times(a, b):
+    """``a * b``, skipping the Python ``1.0`` of a drawn corner (no multiply traced)."""
+    if isinstance(b, float) and b == 1.0:
+        return a
+    if isinstance(a, float) and a == 1.0:
+        return b
+    return a * b
+
+
+def corner_weights(corners):
+    """``[(bits, weight)]`` of every corner of ``corners`` (the product of its axes' weights)."""
+    out = []
+    for bits in itertools.product(*(range(len(corners[lv])) for lv in _AXES)):
         w = 1.0
-        for lv, bit in zip((4, 3, 2, 1), bits):
-            w1 = axes[lv][2]
-            w = w * (w1 if bit else 1.0 - w1)
-        cr, cg, cb = corners[bits]
-        r, g, b = r + w * cr, g + w * cg, b + w * cb
+        for lv, bit in zip(_AXES, bits):
+            w = _times(w, corners[lv][bit][1])
+        out.append((bits, w))
+    return out
+
+
+def interpolate(fetch, tables, texel, corners, active=True):
+    """Weighted sum of the corners decoded by ``fetch``: RGB as a tuple ``(r, g, b)``.
+
+    ``corners``: ``{lv: [(index, weight), ...]}`` (:func:`exact_corners`,
+    :func:`mitsuba_btf.filtering.corners`).
+    """
+    decoded = fetch(tables, texel, corners, active)
+    r = g = b = 0.0
+    for bits, w in corner_weights(corners):
+        cr, cg, cb = decoded[bits]
+        if isinstance(r, float) and r == 0.0:
+            r, g, b = _times(w, cr), _times(w, cg), _times(w, cb)
+        else:
+            r, g, b = r + _times(w, cr), g + _times(w, cg), b + _times(w, cb)
     return r, g, b
 
 
 # ------------------------------------------------------------------ fetchers
-def mlvq_corners(t, texel, axes, active=True):
-    """Decode the 16 corners from MLVQ tables (a dict from :meth:`MLVQTables.to_variant`).
+def mlvq_corners(t, texel, corners, active=True):
+    """Decode the corners from MLVQ tables (a dict from :meth:`MLVQTables.to_variant`).
 
     ``t`` also holds ``"scheme"`` and ``"model"``.
     """
@@ -155,7 +189,7 @@ def mlvq_corners(t, texel, axes, active=True):
     for lv in range(4, k, -1):  # upper levels: (index into the level below, scale)
         dim, new = DIMS[lv], []
         for bits, idx, s in states:
-            for bit, pos in enumerate(axes[lv][:2]):
+            for bit, (pos, _) in enumerate(corners[lv]):
                 o = idx * dim + pos
                 new.append((bits + (bit,), gather(t[f"U{lv}_idx"], o, active),
                             s * gather(t[f"U{lv}_scale"], o, active)))
@@ -166,7 +200,7 @@ def mlvq_corners(t, texel, axes, active=True):
     for lv in range(k, 0, -1):
         dim, new = DIMS[lv], []
         for bits, li, ci, s in states:
-            for bit, pos in enumerate(axes[lv][:2]):
+            for bit, (pos, _) in enumerate(corners[lv]):
                 ol, oc = li * dim + pos, ci * dim + pos
                 c_next = gather(t[f"C{lv}_idx"], oc, active)
                 if lv > 1:
@@ -188,11 +222,11 @@ def _dense_offset(texel, ip, it, ia, ib):
     return (((texel * param.N_PHI_V + ip) * param.N_THETA_V + it) * param.N_ALPHA + ia) * param.N_BETA + ib
 
 
-def dense_corners(t, texel, axes, active=True):
-    """Decode the 16 corners from a resampled tensor (:class:`DenseTables`)."""
+def dense_corners(t, texel, corners, active=True):
+    """Decode the corners from a resampled tensor (:class:`DenseTables`)."""
     out = {}
-    for bits in CORNERS:
-        ip, it, ia, ib = (axes[lv][bit] for lv, bit in zip((4, 3, 2, 1), bits))
+    for bits, _ in corner_weights(corners):
+        ip, it, ia, ib = (corners[lv][bit][0] for lv, bit in zip(_AXES, bits))
         o = _dense_offset(texel, ip, it, ia, ib) * 3
         out[bits] = tuple(gather(t["rgb"], o + c, active) for c in range(3))
     return out
@@ -224,47 +258,17 @@ def mlvq_view(t, texel, ip, it, active=True):
     return idx, s
 
 
-def mlvq_alpha_masses(t, handle, active=True):
-    """The 11 luminance sums over beta (one per alpha sample) of a view sample."""
-    e, s = handle
-    name = "U2" if t["scheme"] == 1 else "P2"
-    return [s * gather(t[f"{name}_scale"], e * param.N_ALPHA + a, active) for a in range(param.N_ALPHA)]
-
-
-def mlvq_beta_row(t, handle, ia, active=True):
-    """The 11 luminance grid values (one per beta sample) of a view sample's alpha row ``ia``."""
-    e, s = handle
-    o = e * param.N_ALPHA + ia
-    if t["scheme"] == 1:
-        s = s * gather(t["U2_scale"], o, active)
-        row = gather(t["M_lum"], gather(t["U2_idx"], o, active), active)
-    else:
-        s = s * gather(t["P2_scale"], o, active)
-        row = gather(t["P2_idx"], o, active)
-    return [s * gather(t["P1"], row * param.N_BETA + b, active) for b in range(param.N_BETA)]
-
-
 def dense_view(t, texel, ip, it, active=True):
     """Handle of a view sample in a resampled tensor: ``(view offset, total luminance)``."""
     ov = (texel * param.N_PHI_V + ip) * param.N_THETA_V + it
     return ov, gather(t["V"], ov, active)
 
 
-def dense_alpha_masses(t, handle, active=True):
-    ov, _ = handle
-    return [gather(t["A"], ov * param.N_ALPHA + a, active) for a in range(param.N_ALPHA)]
-
-
-def dense_beta_row(t, handle, ia, active=True):
-    ov, _ = handle
-    o = (ov * param.N_ALPHA + ia) * param.N_BETA
-    return [gather(t["Y"], o + b, active) for b in range(param.N_BETA)]
-
-
-#: The fetcher set of each table kind: (corners, view, alpha_masses, beta_row).
+#: The fetcher set of each table kind: (corners, view); the sampler's densities are in
+#: :data:`mitsuba_btf.sampling.DENSITIES`.
 FETCHERS = {
-    "mlvq": (mlvq_corners, mlvq_view, mlvq_alpha_masses, mlvq_beta_row),
-    "resampled": (dense_corners, dense_view, dense_alpha_masses, dense_beta_row),
+    "mlvq": (mlvq_corners, mlvq_view),
+    "resampled": (dense_corners, dense_view),
 }
 
 
@@ -272,15 +276,19 @@ def device_tables(host):
     """Arrays of the current variant for a :mod:`mitsuba_btf.tables` object, plus its metadata."""
     t = host.to_variant()
     t["model"] = host.colour_model
-    t["scheme"] = getattr(host, "scheme", 0)
+    t["kind"] = host.kind
+    t["scheme"] = k = getattr(host, "scheme", 0)
+    # The sampler's level-2 scales (alpha nodes) and the level-1 row of each of their components.
+    t["s2_name"] = "U2_scale" if k == 1 else "P2_scale"
+    t["r2_name"] = "R2" if k == 1 else "P2_idx"
     return t
 
 
 def evaluate(host_or_dev, kind, texel, wi, wo, active=True):
     """RGB BTF value at a texel for local directions (no horizon masking, no scale)."""
     fetch = FETCHERS[kind][0]
-    return interpolate(fetch, host_or_dev, texel, grid_axes(wi, wo), active)
+    return interpolate(fetch, host_or_dev, texel, exact_corners(grid_axes(wi, wo)), active)
 
 
-__all__ = ["gather", "grid_axes", "interpolate", "mlvq_corners", "dense_corners",
-           "FETCHERS", "device_tables", "evaluate", "CORNERS"]
+__all__ = ["gather", "grid_axes", "exact_corners", "corner_weights", "interpolate", "mlvq_corners",
+           "dense_corners", "FETCHERS", "device_tables", "evaluate", "CORNERS"]

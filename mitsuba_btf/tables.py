@@ -139,6 +139,14 @@ class MLVQTables(_Tables):
         for lv, L in m.chroma.items():
             h[f"C{lv}_idx"] = u32(L.index)
         h["C0"] = f32(m.chroma_points)
+        # The sampler's tables (mitsuba_btf.sampling), derived once here from the codebooks: the
+        # cumulative trapezoid masses of every level-2 scale vector (the alpha masses of a view) and of
+        # every level-1 vector (a beta row), and for scheme 1 the level-1 row of every U2 component.
+        s2 = m.upper[2].scale if self.scheme == 1 else m.lum[2].scale
+        h["S2_cdf"] = f32(cumulative_trapezoid(s2, param.D_ALPHA))
+        h["P1_cdf"] = f32(cumulative_trapezoid(m.lum_values, param.D_U))
+        if self.scheme == 1:
+            h["R2"] = u32(np.asarray(m.M[:, 0])[np.asarray(m.upper[2].index)])
         if h["tex_idx"].size >= 2 ** 32 or max(a.size for a in h.values()) >= 2 ** 32:
             raise BTFFormatError(path, "codebooks", "fewer than 2**32 values per table (32-bit gathers)",
                                  f"{max(a.size for a in h.values())} values")
@@ -203,10 +211,25 @@ class DenseTables(_Tables):
                 A[sl] = Y[sl].astype(np.float32).sum(axis=-1, dtype=np.float64)
             offset += h * w
         self.file_mip_levels = 0
+        n_a = param.N_ALPHA
+        self.host["A_cdf"] = cumulative_trapezoid(A.reshape(-1, n_a), param.D_ALPHA).astype(np.float32).reshape(-1)
         self.host["rgb"] = rgb.reshape(-1)
         self.host["Y"] = Y.reshape(-1)
         self.host["A"] = A.reshape(-1)
         self.host["V"] = A.reshape(N * n_view, param.N_ALPHA).sum(axis=-1, dtype=np.float64).astype(np.float32)
+
+
+def cumulative_trapezoid(values, dx) -> np.ndarray:
+    """``(n, k)`` node values -> ``(n, k)`` cumulative trapezoid masses, ``0`` first and the total last.
+
+    Computed in float64; :mod:`mitsuba_btf.sampling` inverts them (the
+    piecewise-linear density through the nodes) and divides by the last.
+    """
+    v = np.asarray(values, dtype=np.float64)
+    v = v.reshape(v.shape[0], -1)
+    out = np.zeros_like(v)
+    out[:, 1:] = np.cumsum(0.5 * dx * (v[:, 1:] + v[:, :-1]), axis=1)
+    return out
 
 
 def load(filename, mipmap=None) -> _Tables:

@@ -1,6 +1,6 @@
 <!-- The Stanford bunny (npm bunny@1.0.1, UVs by tools/make_scenes.py) covered with a BTF.
      Parameters as in sphere.xml: btf (required), light = envmap | point, spp, width, height, max_depth,
-     filter_type = bilinear | nearest, tile. -->
+     filter_type = bilinear | nearest, stochastic = texels+view | texels | none, tile. -->
 <scene version="3.0.0">
     <default name="spp" value="16"/>
     <default name="width" value="256"/>
@@ -8,6 +8,7 @@
     <default name="max_depth" value="3"/>
     <default name="light" value="envmap"/>
     <default name="filter_type" value="bilinear"/>
+    <default name="stochastic" value="texels+view"/>
     <default name="env_rotate" value="0"/>
     <default name="env_scale" value="0.7"/>
     <default name="point_intensity" value="60"/>
@@ -35,6 +36,7 @@
     <bsdf type="btf" id="material">
         <string name="filename" value="$btf"/>
         <string name="filter_type" value="$filter_type"/>
+        <string name="stochastic" value="$stochastic"/>
         <float name="tile" value="$tile"/>
     </bsdf>
 

@@ -1,5 +1,6 @@
 <!-- A BTF-covered sphere.  Parameters (mi.load_file(path, name=value) or `mlvq render --light`):
-     btf (required: .mlvq or resampled .btfc), light = envmap | point, spp, width, height, max_depth.
+     btf (required: .mlvq or resampled .btfc), light = envmap | point, spp, width, height, max_depth, filter_type = bilinear | nearest,
+     stochastic = texels+view | texels | none (the plugin's, default texels+view).
      The sphere's uv is (phi / 2pi, theta / pi); to_uv tiles the material 8 x 4 times so texels stay square. -->
 <scene version="3.0.0">
     <default name="spp" value="16"/>
@@ -8,6 +9,7 @@
     <default name="max_depth" value="3"/>
     <default name="light" value="envmap"/>
     <default name="filter_type" value="bilinear"/>
+    <default name="stochastic" value="texels+view"/>
     <default name="env_rotate" value="0"/>
     <default name="env_scale" value="0.7"/>
     <default name="point_intensity" value="60"/>
@@ -36,6 +38,7 @@
     <bsdf type="btf" id="material">
         <string name="filename" value="$btf"/>
         <string name="filter_type" value="$filter_type"/>
+        <string name="stochastic" value="$stochastic"/>
         <transform name="to_uv">
             <scale x="$tile_u" y="$tile_v"/>
         </transform>

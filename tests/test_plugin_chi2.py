@@ -4,6 +4,8 @@
 integral of ``pdf()`` over the sphere: it fails when the sampler and the pdf
 disagree (or the pdf does not integrate to one).  It runs in the JIT variants
 (it needs wide arrays); a small resolution keeps each run to about a second.
+The BSDFs here use the exact filter (``stochastic="none"``): the drawn lookups
+have their own chi-square tests in ``tests/test_plugin_stochastic.py``.
 """
 from __future__ import annotations
 
@@ -44,7 +46,7 @@ def _run_chi2(filename, view, uv, seed):
 
     theta, phi = np.radians(view)
     wi = [float(v) for v in param.spherical_to_local(theta, phi)]
-    sample_func, pdf_func = BSDFAdapter("btf", {"type": "btf", "filename": filename}, wi=wi, uv=uv)
+    sample_func, pdf_func = BSDFAdapter("btf", {"type": "btf", "stochastic": "none", "filename": filename}, wi=wi, uv=uv)
     chi2 = ChiSquareTest(domain=SphericalDomain(), sample_func=sample_func, pdf_func=pdf_func,
                          sample_dim=3, sample_count=200_000, res=48, ires=8, seed=seed)
     assert chi2.run(), chi2.messages
@@ -86,7 +88,7 @@ def test02_sample_weight_is_eval_over_pdf_and_pdf_integrates_to_one():
     mi = _jit_variant()
     from mitsuba_btf import batch
 
-    b = mi.load_dict({"type": "btf", "filename": _source("mlvq2", seed=2)})
+    b = mi.load_dict({"type": "btf", "stochastic": "none", "filename": _source("mlvq2", seed=2)})
     rng = np.random.default_rng(0)
     wi = np.stack(param.spherical_to_local(np.radians(40.0), np.radians(10.0)), -1)
     _check_sample_against_eval_and_pdf(b, wi, [0.2, 0.2], rng)
@@ -200,7 +202,7 @@ def test05_chi2_of_the_bilinear_mip_mixture(kind, view):
     _jit_variant()
     theta, phi = np.radians(view)
     wi = [float(v) for v in param.spherical_to_local(theta, phi)]
-    sample_func, pdf_func = _plane_adapter({"type": "btf", "filename": _filtered_source(kind)}, wi,
+    sample_func, pdf_func = _plane_adapter({"type": "btf", "stochastic": "none", "filename": _filtered_source(kind)}, wi,
                                            uv=[0.33, 0.71], lod=0.6)
     chi2 = ChiSquareTest(domain=SphericalDomain(), sample_func=sample_func, pdf_func=pdf_func,
                          sample_dim=3, sample_count=200_000, res=48, ires=8, seed=3)
@@ -211,7 +213,7 @@ def test06_filtered_sample_weight_is_eval_over_pdf():
     mi = _jit_variant()
     from mitsuba_btf import batch
 
-    b = mi.load_dict({"type": "btf", "filename": _filtered_source("mlvq2", seed=5)})
+    b = mi.load_dict({"type": "btf", "stochastic": "none", "filename": _filtered_source("mlvq2", seed=5)})
     rng = np.random.default_rng(6)
     wi = np.stack(param.spherical_to_local(np.radians(35.0), np.radians(70.0)), -1)
     b.set_pixel_footprint(2.0 ** 1.3 * wi[2] / b.host.width)  # lod 1.3 on a unit plane at distance 1

@@ -68,7 +68,7 @@ def test01_registered_for_every_variant_also_after_import():
         mi.set_variant(v)
         if fn is None:
             fn = mitsuba_btf.memory_source(batch.analytic_btf(2, 2))
-        b = mi.load_dict({"type": "btf", "filename": fn})
+        b = mi.load_dict({"type": "btf", "stochastic": "none", "filename": fn})
         assert "BTFBSDF" in str(b)
         assert b.flags() & int(mi.BSDFFlags.GlossyReflection)
 
@@ -83,9 +83,9 @@ def test01b_import_before_any_variant_then_set_one(tmp_path):
         "from mitsuba_btf import batch\n"
         "assert mi.variant() is None\n"
         "mi.set_variant('llvm_ad_rgb')\n"
-        "b = mi.load_dict({'type': 'btf', 'filename': mitsuba_btf.memory_source(batch.analytic_btf(1, 1))})\n"
+        "b = mi.load_dict({'type': 'btf', 'stochastic': 'none', 'filename': mitsuba_btf.memory_source(batch.analytic_btf(1, 1))})\n"
         "mi.set_variant('scalar_rgb')\n"
-        "b = mi.load_dict({'type': 'btf', 'filename': mitsuba_btf.memory_source(batch.analytic_btf(1, 1))})\n"
+        "b = mi.load_dict({'type': 'btf', 'stochastic': 'none', 'filename': mitsuba_btf.memory_source(batch.analytic_btf(1, 1))})\n"
         "print('ok', b.flags())\n")
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     env = dict(os.environ, PYTHONPATH=root + os.pathsep + os.environ.get("PYTHONPATH", ""))
@@ -104,7 +104,7 @@ def test02_mlvq_eval_equals_numpy_decoder_at_grid_points(variant, scheme):
     h, w = 2, 3
     rgb = batch.analytic_rgb(h, w, seed=scheme)
     m = _shared_mlvq(rgb, h, w, scheme)
-    b = mi.load_dict({"type": "btf", "filename": mitsuba_btf.memory_source(m)})
+    b = mi.load_dict({"type": "btf", "stochastic": "none", "filename": mitsuba_btf.memory_source(m)})
     tex, flat, wi, wo = _grid_points(rng, N_POINTS, h * w)
     ip, it, ia, ib = np.unravel_index(flat, param.GRID_SHAPE)
     y, c = codebooks.decode_at(m, tex, ip, it, ia, ib)
@@ -125,7 +125,7 @@ def test03_resampled_file_equals_tensor_at_grid_points(variant, tmp_path, dtype)
     btf.data = btf.data.astype(dtype)  # float16 files stay half floats on the device
     path = tmp_path / "analytic.btfc"
     container.save_btf(path, btf)
-    b = mi.load_dict({"type": "btf", "filename": str(path)})
+    b = mi.load_dict({"type": "btf", "stochastic": "none", "filename": str(path)})
     rng = np.random.default_rng(0)
     tex, flat, wi, wo = _grid_points(rng, N_POINTS, h * w)
     want = btf.data.reshape(h * w, -1, 3)[tex, flat].astype(np.float64)
@@ -170,9 +170,9 @@ def test04_interpolation_between_grid_points_is_multilinear(variant):
 
     rng = np.random.default_rng(4)
     btf = batch.analytic_btf(1, 1, seed=4)
-    b = mi.load_dict({"type": "btf", "filename": mitsuba_btf.memory_source(btf)})
+    b = mi.load_dict({"type": "btf", "stochastic": "none", "filename": mitsuba_btf.memory_source(btf)})
     m = codebooks.build_exact(btf.data.reshape(1, *param.GRID_SHAPE, 3), 1, 1, scheme=2)
-    bm = mi.load_dict({"type": "btf", "filename": mitsuba_btf.memory_source(m)})
+    bm = mi.load_dict({"type": "btf", "stochastic": "none", "filename": mitsuba_btf.memory_source(m)})
     # Random directions above the horizon, theta_v < 90 deg.
     n = N_POINTS
     phi_v = rng.uniform(0, 2 * np.pi, n)
@@ -197,7 +197,7 @@ def test05_below_horizon_is_zero_and_tiling_wraps(variant):
     h, w = 2, 2
     btf = batch.analytic_btf(h, w, seed=5)
     fn = mitsuba_btf.memory_source(btf)
-    b = mi.load_dict({"type": "btf", "filename": fn})
+    b = mi.load_dict({"type": "btf", "stochastic": "none", "filename": fn})
     up = np.array([[0.3, 0.2, 0.9]]) / np.linalg.norm([0.3, 0.2, 0.9])
     down = up * np.array([1, 1, -1])
     uv = np.array([[0.25, 0.75]])
@@ -208,11 +208,11 @@ def test05_below_horizon_is_zero_and_tiling_wraps(variant):
     # Wrap-around: uv + integers selects the same texel; negative uv wraps too.
     np.testing.assert_array_equal(batch.eval_batch(b, uv + [[3.0, -2.0]], up, up), v)
     # tile=2 maps uv (0.125, 0.375) onto the texel of (0.25, 0.75); scale multiplies.
-    bt = mi.load_dict({"type": "btf", "filename": fn, "tile": 2.0, "scale": 3.0})
+    bt = mi.load_dict({"type": "btf", "stochastic": "none", "filename": fn, "tile": 2.0, "scale": 3.0})
     np.testing.assert_allclose(batch.eval_batch(bt, [[0.125, 0.375]], up, up), 3.0 * v, rtol=1e-6)
     # to_uv: a translation by half a texel column picks the neighbouring texel (1, 0) of (0, 0).
     tr = mi.ScalarTransform4f().translate([0.5, 0.0, 0.0])
-    bu = mi.load_dict({"type": "btf", "filename": fn, "to_uv": tr})
+    bu = mi.load_dict({"type": "btf", "stochastic": "none", "filename": fn, "to_uv": tr})
     got = batch.eval_batch(bu, uv, up, up)
     np.testing.assert_allclose(got, batch.eval_batch(b, [[0.75, 0.75]], up, up), rtol=1e-6)
     assert not np.allclose(got, v)
@@ -230,13 +230,13 @@ def test06_bad_files_are_refused_with_a_clear_message(tmp_path):
     path = tmp_path / "measured.btfc"
     container.save_btf(path, measured)
     with pytest.raises(Exception) as e:
-        mi.load_dict({"type": "btf", "filename": str(path)})
+        mi.load_dict({"type": "btf", "stochastic": "none", "filename": str(path)})
     msg = str(e.value)
     assert "measured.btfc" in msg and "resampled" in msg
     other = tmp_path / "x.png"
     other.write_bytes(b"\x89PNG")
     with pytest.raises(Exception) as e:
-        mi.load_dict({"type": "btf", "filename": str(other)})
+        mi.load_dict({"type": "btf", "stochastic": "none", "filename": str(other)})
     assert "x.png" in str(e.value) and ".mlvq" in str(e.value)
     with pytest.raises(Exception) as e:
         mi.load_dict({"type": "btf"})
@@ -260,7 +260,7 @@ def test07_mlvq_file_eval_equals_numpy_decoder_of_the_file(variant, tmp_path, sc
     from mitsuba_btf import batch
 
     path, m = _write_mlvq(tmp_path, scheme)
-    b = mi.load_dict({"type": "btf", "filename": str(path)})
+    b = mi.load_dict({"type": "btf", "stochastic": "none", "filename": str(path)})
     rng = np.random.default_rng(7)
     tex, flat, wi, wo = _grid_points(rng, N_POINTS, m.n_texels)
     y, c = codebooks.decode_at(m, tex, *np.unravel_index(flat, param.GRID_SHAPE))
@@ -297,7 +297,7 @@ def test08_unknown_version_or_parameterization_is_refused_naming_both(tmp_path):
             ("parameterization", "grid.mlvq", {"parameterization": "hfm10-24x9x13x13"})):
         bad = _rewrite_header(path, tmp_path / out, **change)
         with pytest.raises(RuntimeError) as e:
-            mi.load_dict({"type": "btf", "filename": str(bad)})
+            mi.load_dict({"type": "btf", "stochastic": "none", "filename": str(bad)})
         msg = str(e.value)
         assert out in msg and field in msg, msg
         assert "version 1" in msg and "hfm10-16x7x11x11" in msg, msg  # what the plugin understands
@@ -338,7 +338,7 @@ def test10_docs_mirror_the_docstring_parameters():
     from mitsuba_btf import bsdf
 
     names = re.findall(r"^ \* - (\w+)$", bsdf.__doc__, re.M)
-    assert names == ["filename", "to_uv", "tile", "scale", "filter_type", "mipmap"]
+    assert names == ["filename", "to_uv", "tile", "scale", "filter_type", "stochastic", "mipmap"]
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     doc = open(os.path.join(root, "docs", "plugin.md"), encoding="utf-8").read()
     for n in names:
@@ -350,7 +350,7 @@ def test11_non_finite_inputs_never_index_out_of_bounds(variant):
     import mitsuba_btf
     from mitsuba_btf import batch
 
-    b = mi.load_dict({"type": "btf", "filename": mitsuba_btf.memory_source(batch.analytic_btf(2, 2))})
+    b = mi.load_dict({"type": "btf", "stochastic": "none", "filename": mitsuba_btf.memory_source(batch.analytic_btf(2, 2))})
     nan, inf = float("nan"), float("inf")
     uv = np.array([[nan, 0.5], [inf, -inf], [1e30, -1e30], [0.5, 0.5]])
     up = np.array([0.0, 0.0, 1.0])
@@ -393,7 +393,7 @@ def test12_corrupted_mlvq_files_load_cleanly_or_are_refused(tmp_path):
             data = data[:cut]
         bad.write_bytes(bytes(data))
         try:
-            b = mi.load_dict({"type": "btf", "filename": str(bad)})
+            b = mi.load_dict({"type": "btf", "stochastic": "none", "filename": str(bad)})
         except RuntimeError as e:
             assert "btf: " in str(e) and "bad.mlvq" in str(e), str(e)[-300:]
             return

@@ -11,6 +11,9 @@ Expectations are independent of :mod:`mitsuba_btf.filtering`:
   closed form on a plane seen at an angle;
 * a minified checkerboard rendered by Mitsuba: the aliasing energy with mip
   levels stays below a stated level and far below nearest's.
+
+All of them check the exact filter (``stochastic="none"``); the stochastic
+modes are checked against it in ``tests/test_plugin_stochastic.py``.
 """
 from __future__ import annotations
 
@@ -54,8 +57,8 @@ def test01_bilinear_is_nearest_at_centres_and_the_mean_of_four_at_corners(varian
 
     h, w = 3, 4
     fn = _sources(h, w, seed=1)[kind]
-    bil = mi.load_dict({"type": "btf", "filename": fn})  # bilinear is the default
-    near = mi.load_dict({"type": "btf", "filename": fn, "filter_type": "nearest"})
+    bil = mi.load_dict({"type": "btf", "stochastic": "none", "filename": fn})  # bilinear is the default
+    near = mi.load_dict({"type": "btf", "stochastic": "none", "filename": fn, "filter_type": "nearest"})
     assert "filter_type=bilinear" in str(bil) and "filter_type=nearest" in str(near)
     rng = np.random.default_rng(1)
     wi, wo = _directions(rng, N_POINTS)
@@ -81,8 +84,8 @@ def test02_bilinear_weights_between_centres(variant):
 
     h, w = 2, 3
     fn = _sources(h, w, seed=2)["mlvq"]
-    bil = mi.load_dict({"type": "btf", "filename": fn, "tile": 2.0})
-    near = mi.load_dict({"type": "btf", "filename": fn, "filter_type": "nearest", "tile": 2.0})
+    bil = mi.load_dict({"type": "btf", "stochastic": "none", "filename": fn, "tile": 2.0})
+    near = mi.load_dict({"type": "btf", "stochastic": "none", "filename": fn, "filter_type": "nearest", "tile": 2.0})
     rng = np.random.default_rng(2)
     n = 12
     wi, wo = _directions(rng, n)
@@ -108,7 +111,7 @@ def test03_bad_filter_type_is_refused():
 
     fn = _sources(1, 1, seed=0)["resampled"]
     with pytest.raises(RuntimeError) as e:
-        mi.load_dict({"type": "btf", "filename": fn, "filter_type": "ewa"})
+        mi.load_dict({"type": "btf", "stochastic": "none", "filename": fn, "filter_type": "ewa"})
     assert "filter_type" in str(e.value) and "'bilinear' or 'nearest'" in str(e.value)
 
 
@@ -152,7 +155,7 @@ def test04_mip_level_k_at_a_footprint_of_2_to_the_k_texels(variant, filter_type)
 
     H = W = 8
     fn, want = _mip_source(H, W)
-    b = mi.load_dict({"type": "btf", "filename": fn, "filter_type": filter_type})
+    b = mi.load_dict({"type": "btf", "stochastic": "none", "filename": fn, "filter_type": filter_type})
     assert "mip_levels=3" in str(b)
     rng = np.random.default_rng(4)
     flat, wi, wo = _grid_points(rng, N_POINTS)
@@ -178,7 +181,7 @@ def test04b_between_two_levels_the_lookup_blends_them_linearly(variant):
 
     H = W = 8
     fn, want = _mip_source(H, W, seed=7)
-    b = mi.load_dict({"type": "btf", "filename": fn, "filter_type": "nearest"})
+    b = mi.load_dict({"type": "btf", "stochastic": "none", "filename": fn, "filter_type": "nearest"})
     rng = np.random.default_rng(7)
     flat, wi, wo = _grid_points(rng, 1)
     view, light = np.repeat(wi, N_POINTS, 0), np.repeat(wo, N_POINTS, 0)
@@ -198,8 +201,8 @@ def test05_magnified_lookups_read_level_0_only(variant):
     from mitsuba_btf import batch
 
     fn, _ = _mip_source(4, 4, seed=5)
-    with_mip = mi.load_dict({"type": "btf", "filename": fn})
-    without = mi.load_dict({"type": "btf", "filename": fn, "mipmap": False})
+    with_mip = mi.load_dict({"type": "btf", "stochastic": "none", "filename": fn})
+    without = mi.load_dict({"type": "btf", "stochastic": "none", "filename": fn, "mipmap": False})
     assert "mip_levels=0" in str(without)
     rng = np.random.default_rng(5)
     wi, wo = _directions(rng, N_POINTS)
@@ -252,7 +255,7 @@ def test07_prepare_takes_the_pixel_angle_from_the_sensor():
     scene = mi.load_dict({
         "type": "scene",
         "sensor": {"type": "perspective", "fov": fov, "film": {"type": "hdrfilm", "width": width, "height": 32}},
-        "plane": {"type": "rectangle", "bsdf": {"type": "btf", "filename": fn}},
+        "plane": {"type": "rectangle", "bsdf": {"type": "btf", "stochastic": "none", "filename": fn}},
     })
     assert mitsuba_btf.prepare(scene) == 1
     b = scene.shapes()[0].bsdf()
@@ -297,7 +300,7 @@ def render_checkerboard(filter_type, mipmap, *, tile=26.4, res=48, spp=8, seed=0
                    "sampler": {"type": "independent", "sample_count": spp},
                    "film": {"type": "hdrfilm", "width": res, "height": res, "rfilter": {"type": "box"}}},
         "plane": {"type": "rectangle",
-                  "bsdf": {"type": "btf", "filename": fn, "tile": tile, "filter_type": filter_type,
+                  "bsdf": {"type": "btf", "stochastic": "none", "filename": fn, "tile": tile, "filter_type": filter_type,
                            "mipmap": mipmap}},
         "sky": {"type": "constant"},
     })

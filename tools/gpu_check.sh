@@ -1,15 +1,17 @@
 #!/usr/bin/env bash
-# tools/gpu_check.sh [OUT.txt]: the plugin on an NVIDIA GPU, figures into one file, in under 10 minutes.
+# tools/gpu_check.sh [OUT.txt]: the plugin on an NVIDIA GPU, figures into one file, in under 13 minutes.
 #
 #   1. checks for an NVIDIA GPU and a CUDA-capable Dr.Jit, and stops within seconds where there is none;
 #   2. sets up nothing beyond the README: `make venv` (a no-op when .venv is current);
 #   3. runs the plugin's tests in cuda_ad_rgb (MLVQ_TEST_VARIANTS / MLVQ_JIT_VARIANT, tests/plugin_variants.py);
-#   4. runs bench/decode.py in cuda_ad_rgb beside llvm_ad_rgb (evaluations per second per filter, bunny render
-#      times against diffuse);
+#   4. runs bench/decode.py in cuda_ad_rgb beside llvm_ad_rgb (evaluations per second and gathers per eval of
+#      every filter mode: exact bilinear, stochastic texels, stochastic texels+view, nearest, with their ratios
+#      to the gather floors; bunny render times against diffuse, XML and load_dict scenes, warmed up until
+#      stable), then bench/filter_error.py's equal-time error on a small synthesized material;
 #   5. runs bench/compress.py with the OpenCL backend on the GPU if its driver exposes an OpenCL GPU device
 #      (numpy beside it, a small wool material), else says so.
 #
-# Every step has its own time limit (they add up to 9.5 minutes) and writes into OUT (default
+# Every step has its own time limit (they add up to about 12 minutes) and writes into OUT (default
 # gpu_check-<host>-<date>.txt in the repository root).  Exit status: 0 all steps passed, 1 a step failed
 # (the file says which), 2 no GPU here.  docs/plugin.md ("GPU") says what has been run and where.
 set -u
@@ -59,13 +61,27 @@ case "$CUDA_OK" in yes*) ;; *) die "no CUDA backend in Dr.Jit/Mitsuba on this ma
 # ---------------------------------------------------------------- 3. the plugin's tests in cuda_ad_rgb
 export MLVQ_TEST_VARIANTS=cuda_ad_rgb MLVQ_JIT_VARIANT=cuda_ad_rgb
 step "plugin tests, cuda_ad_rgb" 210 $PY -m pytest -q -p no:cacheprovider \
-    tests/test_plugin_eval.py tests/test_plugin_filter.py tests/test_plugin_chi2.py tests/test_render.py \
+    tests/test_plugin_eval.py tests/test_plugin_filter.py tests/test_plugin_chi2.py tests/test_plugin_stochastic.py \
+    tests/test_render.py \
     tests/test_regression_images.py tests/test_import_order.py
 unset MLVQ_TEST_VARIANTS MLVQ_JIT_VARIANT
 
 # ---------------------------------------------------------------- 4. decoding speed, CUDA beside LLVM
-step "bench/decode.py, cuda_ad_rgb and llvm_ad_rgb" 150 \
-    $PY bench/decode.py --variants cuda_ad_rgb,llvm_ad_rgb --n 4000000 --spp 16 --res 256 --repeat 3
+step "bench/decode.py (every filter mode), cuda_ad_rgb and llvm_ad_rgb" 150 \
+    $PY bench/decode.py --variants cuda_ad_rgb,llvm_ad_rgb --n 4000000 --spp 16 --res 256 --max-rounds 6
+
+# The stochastic modes' equal-time error in cuda_ad_rgb, on a small material made here (8 x 8 texels, 2d).
+GPU_TMP=$(mktemp -d)
+if timeout 120 .venv/bin/mlvq synth wool -o "$GPU_TMP/w.btfc" --texels 8 --no-progress >> "$OUT" 2>&1 \
+   && timeout 60 .venv/bin/mlvq resample "$GPU_TMP/w.btfc" -o "$GPU_TMP/w-res.btfc" --no-progress >> "$OUT" 2>&1 \
+   && timeout 120 .venv/bin/mlvq compress "$GPU_TMP/w-res.btfc" -o "$GPU_TMP/w.mlvq" >> "$OUT" 2>&1; then
+    step "bench/filter_error.py (every filter mode), cuda_ad_rgb" 120 \
+        $PY bench/filter_error.py --variant cuda_ad_rgb --btf "$GPU_TMP/w.mlvq" --texels 8 --res 128 \
+        --spp 4 16 64 --ref-spp 512 --plot "$GPU_TMP/filter_equal_time.png"
+else
+    say "## bench/filter_error.py: skipped, the small material could not be made (see above)"
+    FAILED+=("filter_error material")
+fi
 
 # ---------------------------------------------------------------- 5. the encoder's OpenCL backend on the GPU
 HAS_CL_GPU=$(timeout 60 $PY -c "

@@ -86,7 +86,10 @@ def sphere_scene(btf_file, light: str, *, resolution: int = RESOLUTION, spp: int
                    "sampler": {"type": "independent", "sample_count": spp},
                    "film": {"type": "hdrfilm", "width": resolution, "height": resolution,
                             "rfilter": {"type": "box"}, "pixel_format": "rgb"}},
-        "sphere": {"type": "sphere", "bsdf": {"type": "btf", "filename": os.fspath(btf_file), "tile": tile}},
+        # The exact filter: the references check the decoder, not the stochastic draw (which renders the same
+        # image in expectation, tests/test_plugin_stochastic.py).
+        "sphere": {"type": "sphere", "bsdf": {"type": "btf", "filename": os.fspath(btf_file), "tile": tile,
+                                              "stochastic": "none"}},
         "light": emitter,
     }
 
