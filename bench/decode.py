@@ -385,12 +385,13 @@ def sources(btf):
     elif btf.endswith(".mlvq"):
         from btfcore import mlvq_format
 
-        m, what = mlvq_format.read_mlvq(btf), btf
+        m, what = mlvq_format.read_mlvq(btf), os.path.basename(btf)
     else:
         from btfcore import container
 
         b = container.open_btf(btf)
-        return mitsuba_btf.memory_source(b), mitsuba_btf.memory_source(b, mipmap=True), btf + " (pyramid built at load)"
+        return (mitsuba_btf.memory_source(b), mitsuba_btf.memory_source(b, mipmap=True),
+                os.path.basename(btf) + " (pyramid built at load)")
     plain = mitsuba_btf.memory_source(replace(m, mip=[]))
     return plain, (mitsuba_btf.memory_source(m) if m.mip else None), what
 

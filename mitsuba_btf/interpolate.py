@@ -167,10 +167,10 @@ def interpolate(fetch, tables, texel, corners, active=True):
     :func:`mitsuba_btf.filtering.corners`).
     """
     decoded = fetch(tables, texel, corners, active)
-    r = g = b = 0.0
+    r = g = b = None  # the first corner starts the sums (no traced 0 + x; a float test fails in scalar variants)
     for bits, w in corner_weights(corners):
         cr, cg, cb = decoded[bits]
-        if isinstance(r, float) and r == 0.0:
+        if r is None:
             r, g, b = _times(w, cr), _times(w, cg), _times(w, cb)
         else:
             r, g, b = r + _times(w, cr), g + _times(w, cg), b + _times(w, cb)
