@@ -72,6 +72,8 @@ def provenance(command=None) -> dict:
     cmd = argv if isinstance(argv, str) else " ".join(shlex.quote(str(a)) for a in argv)
     root = str(repo_root())
     cmd = cmd.replace(root + os.sep, "")  # no path of this machine in a committed file
+    # ... nor one outside the checkout (input files in a scratch folder): their names are what matters.
+    cmd = " ".join(os.path.basename(w) if os.path.isabs(w) and len(w) > 1 else w for w in cmd.split(" "))
     try:
         load = [round(x, 2) for x in os.getloadavg()]
     except OSError:
