@@ -28,6 +28,8 @@ def add_options(p: argparse.ArgumentParser, *, texels: int, spp: int, synth_spp:
     p.add_argument("--jobs", type=int, default=None,
                    help="processes compressing schemes side by side (default: min(2, cores))")
     p.add_argument("--variant", default=None, help="Mitsuba variant of the scene renders (default: the renderer's)")
+    p.add_argument("--checkpoint-every", type=float, default=60.0, metavar="SECONDS",
+                   help="seconds between checkpoints of a compression in progress (default: %(default)s)")
 
 
 def config_from_args(args):
@@ -45,7 +47,7 @@ def config_from_args(args):
                               quality=pipeline.parse_quality(args.quality), spp=args.spp, synth_spp=args.synth_spp,
                               seed=args.seed, schemes=tuple(schemes), resolution=args.resolution,
                               scenes=tuple(args.scenes), lights=tuple(args.lights), baselines=args.baselines,
-                              cache_dir=args.cache, variant=args.variant)
+                              cache_dir=args.cache, variant=args.variant, checkpoint_s=args.checkpoint_every)
     if args.jobs is not None:
         if args.jobs < 1:
             raise ConfigError(f"--jobs must be at least 1, got {args.jobs}")
@@ -61,15 +63,31 @@ def report(out: dict) -> None:
         print(f"figure:  {f}")
     if out.get("rate_quality"):
         print(f"rate-distortion: {out['rate_quality']}")
+    if out.get("tasks") is not None:
+        print(f"cluster: {out['workers']}; {_task_summary(out['tasks'])}")
     print(f"wall time: {out['wall_s']:.1f} s")
+
+
+def _task_summary(records) -> str:
+    """``42 tasks, 30 run (worker 0: 16, worker 1: 14), 12 from the cache``."""
+    run = [r for r in records if r["worked"]]
+    per = {}
+    for r in run:
+        per[r["worker"]] = per.get(r["worker"], 0) + 1
+    who = ", ".join(f"worker {w}: {n}" for w, n in sorted(per.items()))
+    return f"{len(records)} tasks, {len(run)} run{f' ({who})' if who else ''}, {len(records) - len(run)} from the cache"
 
 
 def run(args) -> int:
     from ..evaluate import pipeline
 
     cfg = config_from_args(args)
+    if args.cluster is not None:
+        from ..evaluate.cluster import parse
+
+        parse(args.cluster)  # a malformed address fails before any work
     try:
-        out = pipeline.evaluate(cfg, args.output)
+        out = pipeline.evaluate(cfg, args.output, cluster=args.cluster)
     except KeyboardInterrupt:
         print(f"mlvq evaluate: stopped; the work finished so far is kept ({cfg.cache_dir}/, {args.output}/files/): "
               "the same command resumes from there", file=sys.stderr)
@@ -90,4 +108,9 @@ def register(subparsers) -> None:
                         "NAME=PATH evaluates a BTF file instead (a .btfc, measured or resampled, a UBO2014 .btf, "
                         "a folder of UBO2003 images)")
     add_options(p, texels=64, spp=16, synth_spp=None, resolution=128)
+    p.add_argument("--cluster", default=None, metavar="ADDRESS",
+                   help="run the stages as tasks of a Dask distributed cluster: a scheduler's address "
+                        "(tcp://host:8786) or local:N (N local worker processes); the cache folder (--cache) and "
+                        "the output folder must be shared by every worker at the same path (README, 'On a "
+                        "cluster'). Default: this process, --jobs compressions side by side")
     p.set_defaults(func=run)

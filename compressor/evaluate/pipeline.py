@@ -32,6 +32,12 @@ keyed on: a compression on its source, settings and the encoder's source
 code), so a stopped run resumes where it was; one progress bar
 (:mod:`.progress`) covers the whole plan with the time left.
 
+With ``--cluster`` the same pieces of work run first as tasks of a Dask
+cluster (:mod:`.graph` lists them with their dependencies, :mod:`.cluster`
+runs them), each into the cache; this module then writes the table and the
+figures from the cache as it does after a local run.  A new stage added here
+adds its tasks' builder to :data:`.graph.MATERIAL_STAGES`.
+
 The stages are plain callables in a :class:`Stages` record, bound by default
 to the functions below, each a direct call of the module that owns the step;
 a caller can substitute a stage (e.g. :func:`btfcore.codebooks.build_exact`
@@ -100,6 +106,10 @@ class EvalConfig:
         Mitsuba variant for the scene renders (``None``: the renderer's default).
     jobs : int
         Processes compressing schemes side by side (default: up to 2 cores).
+    checkpoint_s : float
+        Seconds between two checkpoints of a compression in progress (a stopped
+        run or a killed cluster worker resumes from the last one); the codebooks
+        do not depend on it.
     """
 
     materials: list = field(default_factory=lambda: ["wool"])
@@ -116,11 +126,14 @@ class EvalConfig:
     cache_dir: str = ".cache"
     variant: str | None = None
     jobs: int = field(default_factory=lambda: min(2, os.cpu_count() or 1))
+    checkpoint_s: float = 60.0
 
     def validate(self) -> None:
         """Raise :class:`ConfigError` for settings no stage could run with."""
         if not self.materials:
             raise ConfigError("evaluate: no materials given")
+        if not self.checkpoint_s >= 0:
+            raise ConfigError(f"evaluate: --checkpoint-every must be at least 0 seconds, got {self.checkpoint_s}")
         for name, v, lo in (("--texels", self.texels, 1), ("--spp", self.spp, 1),
                             ("--synth-spp", self.synth_spp, 1), ("--resolution", self.resolution, 11)):
             if v is not None and int(v) < lo:
@@ -167,11 +180,11 @@ def resample_btf(measured, out_path: Path):
     return resample(measured, out_path, progress=True)
 
 
-def compress_btf(resampled, *, scheme: int, quality, checkpoint=None, resume=False):
+def compress_btf(resampled, *, scheme: int, quality, checkpoint=None, resume=False, checkpoint_every=60.0):
     """Build the MLVQ codebooks of one scheme at ``quality`` (``None``: the encoder's default), every other
     setting the encoder's default (:func:`compressor.vq.compress`)."""
     return vq.compress(resampled, vq.EncoderSettings(scheme=scheme, quality=quality), progress=True,
-                       checkpoint=checkpoint, resume=resume)
+                       checkpoint=checkpoint, resume=resume, checkpoint_every=checkpoint_every)
 
 
 def write_mlvq(m, path: Path):
@@ -537,6 +550,40 @@ def evaluate_material(name: str, cfg: EvalConfig, out_dir: Path, stages: Stages 
     """
     stages = stages or Stages()
     out_dir = Path(out_dir)
+    m = measure_material(name, cfg, out_dir, stages, plan)
+    result, ref, masks, tests = m.result, m.ref, m.masks, m.tests
+    name, imgs, best = result["material"], _images(cfg), result["best_scheme"]
+    fig = out_dir / f"{name}.png"
+    panels = [{"label": f"{s} / {l}", "reference": ref[(s, l)], "test": tests[best][(s, l)],
+               "exposure": metrics.auto_exposure(ref[(s, l)]), "mask": masks[(s, l)],
+               "mssim": result["schemes"][best]["mssim_images"][f"{s}/{l}"],
+               "de": result["schemes"][best].get("de_images", {}).get(f"{s}/{l}")} for s, l in imgs]
+    figures.comparison_figure(fig, f"{name}: {best}D scheme, C.R.4 1:{result['schemes'][best]['cr4']:.0f} "
+                                   f"({result['texels']} texels, {cfg.spp} spp)", panels)
+    result["figure"] = os.fspath(fig)
+    if cfg.baselines and stages.baselines is not None:
+        result["baselines"] = _baselines(stages, cfg, name, m.resampled, m.res_path, result, ref, masks, out_dir,
+                                         plan)
+    return result
+
+
+@dataclass
+class Measured:
+    """What :func:`measure_material` found: the result without figure and baselines, and the images behind it."""
+
+    result: dict
+    ref: dict
+    masks: dict
+    tests: dict
+    resampled: object
+    res_path: Path
+
+
+def measure_material(name: str, cfg: EvalConfig, out_dir: Path, stages: Stages, plan: Plan | None = None) -> Measured:
+    """The measurements of one material up to its best scheme (:func:`evaluate_material` without the figure and
+    the baselines): material, reference renders, masks, compressions, their renders, scores and tensor errors,
+    each from the cache where it is there."""
+    out_dir = Path(out_dir)
     files = out_dir / "files"
     files.mkdir(parents=True, exist_ok=True)
     resampled, res_path = prepare_material(stages, cfg, name, plan)
@@ -579,19 +626,8 @@ def evaluate_material(name: str, cfg: EvalConfig, out_dir: Path, stages: Stages 
         if qi == 0:
             result["schemes"][k] = entry
             tests[k] = rendered
-    best = table.table_row(result)["best_scheme"]
-    result["best_scheme"] = best
-    fig = out_dir / f"{name}.png"
-    panels = [{"label": f"{s} / {l}", "reference": ref[(s, l)], "test": tests[best][(s, l)],
-               "exposure": metrics.auto_exposure(ref[(s, l)]), "mask": masks[(s, l)],
-               "mssim": result["schemes"][best]["mssim_images"][f"{s}/{l}"],
-               "de": result["schemes"][best].get("de_images", {}).get(f"{s}/{l}")} for s, l in imgs]
-    figures.comparison_figure(fig, f"{name}: {best}D scheme, C.R.4 1:{result['schemes'][best]['cr4']:.0f} "
-                                   f"({result['texels']} texels, {cfg.spp} spp)", panels)
-    result["figure"] = os.fspath(fig)
-    if cfg.baselines and stages.baselines is not None:
-        result["baselines"] = _baselines(stages, cfg, name, resampled, res_path, result, ref, masks, out_dir, plan)
-    return result
+    result["best_scheme"] = table.table_row(result)["best_scheme"]
+    return Measured(result, ref, masks, tests, resampled, res_path)
 
 
 # Kept under their old names for scripts that precompressed files for the evaluation.
@@ -608,13 +644,14 @@ def _compress_job(job):
     compression resumes from its last checkpoint; the checkpoint goes once
     the file is written.
     """
-    res_path, k, q, path = job
+    res_path, k, q, path, *every = job
     from btfcore.container import open_btf
 
     ckpt = cache.checkpoint_path(path, res_path, k, q)
     ckpt.parent.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    m = compress_btf(open_btf(res_path), scheme=k, quality=q, checkpoint=os.fspath(ckpt), resume=True)
+    m = compress_btf(open_btf(res_path), scheme=k, quality=q, checkpoint=os.fspath(ckpt), resume=True,
+                     checkpoint_every=float(every[0]) if every else 60.0)
     t = max(time.perf_counter() - t0, float((m.metadata or {}).get("time_s") or 0.0))  # checkpointed time counts
     cache.tag(m, res_path, k, q, t)
     write_mlvq(m, path)
@@ -647,7 +684,7 @@ def _compress_all(stages: Stages, cfg: EvalConfig, resampled, res_path, jobs, na
     if default and cfg.jobs > 1 and len(todo) > 1:
         from ..workers import spawn_pool
 
-        work = [(os.fspath(res_path), jobs[i][2], jobs[i][1], os.fspath(jobs[i][3])) for i in todo]
+        work = [(os.fspath(res_path), jobs[i][2], jobs[i][1], os.fspath(jobs[i][3]), cfg.checkpoint_s) for i in todo]
         if plan is not None:
             plan.note(f"{name}: {len(work)} compressions in {min(cfg.jobs, len(work))} processes")
         with spawn_pool(min(cfg.jobs, len(work))) as pool:
@@ -662,7 +699,7 @@ def _compress_all(stages: Stages, cfg: EvalConfig, resampled, res_path, jobs, na
         if plan is not None:
             plan.note(f"compress {path.name}")
         if default:
-            out[i] = _compress_job((os.fspath(res_path), k, q, os.fspath(path)))
+            out[i] = _compress_job((os.fspath(res_path), k, q, os.fspath(path), cfg.checkpoint_s))
         else:
             t0 = time.perf_counter()
             m = stages.compress(resampled, scheme=k, quality=q)
@@ -696,16 +733,22 @@ def _baseline_rows(stages, cfg, name, resampled, res_path, budgets, out_dir, pla
                           valid=files_there)
 
 
-def _baselines(stages, cfg, name, resampled, res_path, result, ref, masks, out_dir, plan=None) -> list | None:
-    """Baseline rows at the table's budgets (``cr4``, ``hc``) and, for the rate-distortion figure, at the
-    best C.R.4 size of every further quality (budget ``q<quality>``), each rendered and scored like MLVQ."""
+def baseline_budgets(cfg: EvalConfig, result: dict) -> dict:
+    """The byte budgets of the baselines: the best scheme's C.R.4 and HC sizes (``cr4``, ``hc``) and, for the
+    rate-distortion figure, the best C.R.4 size of every further quality (``q<quality>``)."""
     best = result["schemes"][result["best_scheme"]]
     budgets = {"cr4": int(best["cr4_bytes"]), "hc": int(best["hc_bytes"])}
     for q in cfg.quality[1:]:
         pts = [p for p in result["rate_quality"] if p["quality"] == q]
         if pts:
             budgets[f"q{q:g}"] = int(max(pts, key=lambda p: p["cr4"])["cr4_bytes"])
-    rows = _baseline_rows(stages, cfg, name, resampled, res_path, budgets, out_dir, plan)
+    return budgets
+
+
+def _baselines(stages, cfg, name, resampled, res_path, result, ref, masks, out_dir, plan=None) -> list | None:
+    """Baseline rows at the table's budgets (``cr4``, ``hc``) and, for the rate-distortion figure, at the
+    best C.R.4 size of every further quality (budget ``q<quality>``), each rendered and scored like MLVQ."""
+    rows = _baseline_rows(stages, cfg, name, resampled, res_path, baseline_budgets(cfg, result), out_dir, plan)
     if rows is None:
         if plan is not None:
             for _ in range(_baseline_images(cfg)):
@@ -778,7 +821,8 @@ def make_plan(cfg: EvalConfig, stages: Stages, progress: bool = True) -> Plan:
     return plan
 
 
-def evaluate(cfg: EvalConfig, out_dir, stages: Stages | None = None, progress: bool = True) -> dict:
+def evaluate(cfg: EvalConfig, out_dir, stages: Stages | None = None, progress: bool = True,
+             cluster: str | None = None) -> dict:
     """Run every material and write ``table1.{md,csv,json}``, the figures and the rate-quality plot.
 
     Resumable: every finished piece of work is kept (:mod:`.cache`), so the
@@ -786,11 +830,19 @@ def evaluate(cfg: EvalConfig, out_dir, stages: Stages | None = None, progress: b
     redoes only what had not finished, and writes the same table.  One
     progress bar covers the whole plan, with the time left.
 
+    With ``cluster`` (``local:N`` or a Dask scheduler's address, :mod:`.cluster`)
+    every piece of work runs first as a task on the cluster's workers
+    (:mod:`.graph`), each into the cache; the table and figures are then
+    written here from the cache by the same code as without, so they are the
+    same.
+
     Returns
     -------
     dict
         ``{"table": {ext: path}, "figures": [paths], "rate_quality": path or None,
-        "results": [...], "wall_s": float}``.
+        "results": [...], "wall_s": float}``; with ``cluster`` also ``"tasks"``
+        (:func:`.cluster.run_graph`'s records), ``"workers"`` and ``"assembled_here"`` (the kinds of the steps
+        the assembly found missing from the cache and did here: none when the graph covers the pipeline).
     """
     cfg.validate()
     stages = stages or Stages()
@@ -800,19 +852,67 @@ def evaluate(cfg: EvalConfig, out_dir, stages: Stages | None = None, progress: b
     out_dir.mkdir(parents=True, exist_ok=True)
     _sweep_killed_runs(cfg, out_dir)
     t0 = time.perf_counter()
-    results = []
-    plan = make_plan(cfg, stages, progress).start()
+    results, extra, meta = [], {}, {}
+    if cluster is not None:
+        extra = _run_on_cluster(cfg, out_dir, stages, progress, cluster)
+        meta = {"cluster": extra["workers"]}
+        plan = _AssemblyLog()
+    else:
+        plan = make_plan(cfg, stages, progress).start()
     try:
         for name in cfg.materials:
             results.append(evaluate_material(name, cfg, out_dir, stages, plan))
             if len(results) < len(cfg.materials):  # a long run keeps its finished rows if stopped
-                _write(cfg, out_dir, results, time.perf_counter() - t0)
+                _write(cfg, out_dir, results, time.perf_counter() - t0, meta)
     finally:
         plan.close()
+    if cluster is not None:
+        extra["assembled_here"] = plan.did
+    if cluster is not None and plan.did:
+        _say(None, f"{len(plan.did)} step(s) were not on the cluster's task graph and ran here: "
+                   f"{', '.join(sorted(set(plan.did)))} (compressor/evaluate/graph.py, MATERIAL_STAGES)")
     wall = time.perf_counter() - t0
-    paths, rq, points = _write(cfg, out_dir, results, wall)
+    paths, rq, points = _write(cfg, out_dir, results, wall, meta)
     return {"table": {k: os.fspath(v) for k, v in paths.items()}, "figures": [r["figure"] for r in results],
-            "rate_quality": None if rq is None else os.fspath(rq), "results": results, "wall_s": wall}
+            "rate_quality": None if rq is None else os.fspath(rq), "results": results, "wall_s": wall, **extra}
+
+
+class _AssemblyLog(Plan):
+    """The plan of a cluster run's assembly: no bar (the cluster's covered the run), the steps done here kept."""
+
+    def __init__(self):
+        super().__init__(enabled=False)
+        self.did: list[str] = []
+
+    def finish(self, kind, units=None, seconds=None, cached=False, label=None):
+        if not cached:
+            self.did.append(kind)
+        super().finish(kind, units, seconds=seconds, cached=cached, label=label)
+
+
+def _run_on_cluster(cfg: EvalConfig, out_dir: Path, stages: Stages, progress: bool, address: str) -> dict:
+    """Every task of the run's graph on the cluster at ``address``, under one progress bar naming the workers."""
+    from . import cluster, graph
+
+    if stages.compress is not compress_btf or stages.write is not write_mlvq:
+        raise ConfigError("evaluate --cluster: runs the default compression stage only (its files are the cache)")
+    env = graph.worker_env(cfg, out_dir, stages)
+    g = graph.build(env)
+    with cluster.connect(address) as client:
+        cluster.check_workers(client, env)
+        known = cluster.workers(client)
+        plan = Plan(enabled=progress, desc=f"evaluate {len(cfg.materials)} material(s) on {cluster.describe(known)}")
+        for t in g.tasks.values():
+            plan.add(t.kind, t.units)
+            for kind, units, count in t.reserve:
+                plan.add(kind, units, count)
+        plan.start()
+        try:
+            records = cluster.run_graph(client, g, plan)
+        finally:
+            plan.close()
+        label = f"{address}, {cluster.describe(cluster.workers(client))}"
+    return {"tasks": records, "workers": label}
 
 
 def _sweep_killed_runs(cfg: EvalConfig, out_dir: Path) -> None:
@@ -872,7 +972,7 @@ def _rate_distortion_figures(cfg: EvalConfig, out_dir: Path, results: list, poin
     return out
 
 
-def _write(cfg: EvalConfig, out_dir: Path, results: list, wall: float):
+def _write(cfg: EvalConfig, out_dir: Path, results: list, wall: float, extra_meta: dict | None = None):
     points = [p for r in results for p in r["rate_quality"]]
     rq = None
     if len(cfg.quality) > 1:
@@ -884,6 +984,9 @@ def _write(cfg: EvalConfig, out_dir: Path, results: list, wall: float):
             "schemes": " ".join(f"{k}D" for k in cfg.schemes),
             "images": ", ".join(f"{sc}/{li}" for sc, li in _images(cfg)), "compression processes": cfg.jobs,
             "wall time": f"{wall:.0f} s"}
+    if extra_meta and "cluster" in extra_meta:  # each compression is a task of its own there
+        del meta["compression processes"]
+    meta.update(extra_meta or {})
     meta["materials done"] = f"{len(results)} of {len(cfg.materials)}"
     paths = table.write_table(results, out_dir, meta=meta, extra={"config": _json_cfg(cfg), "rate_quality": points},
                               extra_columns=stored_columns(results) + baseline_columns(results))
