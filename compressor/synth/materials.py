@@ -353,8 +353,10 @@ def _lacquer(win: Window) -> Surface:
     j = np.floor(y / b).astype(np.int64)
     p = bp[j % n_b, i % n_b]
     along_x = ((i + j) % 2 == 0)
-    # Grain coordinate across the rings, warped like a real board (rings wander over tens of texels).
-    across = np.where(along_x, y, x) + 2.5 * win.noise(40.0, 702) + 0.8 * win.noise(9.0, 703)
+    # Grain coordinate across the rings, from the block's own edge (each block is its own piece
+    # of wood, and the world's 256 texels are no multiple of the ring spacing), warped like a
+    # real board (rings wander over tens of texels).
+    across = np.where(along_x, y - j * b, x - i * b) + 2.5 * win.noise(40.0, 702) + 0.8 * win.noise(9.0, 703)
     spacing = 7.0 * (1.0 + 0.12 * p[..., 1]) * (1.0 + 0.08 * win.noise(100.0, 704))
     ring = np.mod(across / spacing + p[..., 0], 1.0)
     late = smoothstep(0.55, 0.8, ring) * smoothstep(1.0, 0.85, ring)  # the dense, dark latewood band
