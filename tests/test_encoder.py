@@ -74,6 +74,30 @@ def test01_every_scheme_decodes_within_thresholds(small, scheme):
     np.testing.assert_allclose(decode_texels(quantize_mlvq(m)), decode_texels(m), rtol=1e-5, atol=1e-7)
 
 
+@pytest.mark.parametrize("scheme", [2, 4])
+def test01b_energy_bound_is_kept_per_texel(scheme):
+    """Every texel's luminance keeps the energy bound (the walk checks each node at every level), and a
+    tighter bound keeps more of the highlights' energy at more bytes."""
+    from compressor.metrics import energy_error
+
+    btf = synthetic_btf(4, 4, seed=3, repeats=2)
+    y0, _ = colour.rgb_to_lum_chroma(btf.reshape(16, -1, 3), "ycbcr-ratio")
+    out = {}
+    for eb in (np.inf, 0.01):
+        m = compress(btf, EncoderSettings(scheme=scheme, quality=0.7, thresholds={"energy": eb}), backend="numpy",
+                     progress=False)
+        g = np.meshgrid(*[np.arange(n) for n in param.GRID_SHAPE], indexing="ij")
+        y1, _ = decode_at(m, np.arange(16).reshape(-1, 1, 1, 1, 1), *g)
+        out[eb] = (np.abs(energy_error(y0, y1.reshape(16, -1))), m)
+    e, m = out[0.01]
+    # the bound, plus the 8-bit texel scale and log-quantized values that no threshold checks
+    assert e.max() <= 0.01 + 2e-3, e.max()
+    assert m.metadata["thresholds"]["energy"] == 0.01
+    loose, mi = out[np.inf]
+    assert loose.max() > e.max()
+    assert sum(mi.codebook_sizes().values()) <= sum(m.codebook_sizes().values())
+
+
 @pytest.mark.parametrize("scheme", [1, 2, 4])
 def test02_opencl_builds_the_same_codebooks(small, scheme, cl_ctx):
     """Identical indices; floats within 1e-6 relative (in practice bit-identical)."""

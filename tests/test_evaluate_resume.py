@@ -222,12 +222,12 @@ def test02b_renders_and_materials_do_not_follow_the_encoder(tmp_path):
         p.write_text(text)
     # a module newly imported by the plugin joins
     (root / "compressor" / "newpart.py").write_text("X = 1\n")
-    dec = root / "mitsuba_btf" / "decode.py"
+    dec = root / "mitsuba_btf" / "interpolate.py"
     dec.write_text("from compressor.newpart import X\n" + dec.read_text())
     assert "compressor/newpart.py" in {p.relative_to(root).as_posix() for p in C.render_files(root)}
     # and were the file format to import the encoder, the renders would follow it (no cut hides it)
-    fmt = root / "compressor" / "mlvq_format.py"
-    fmt.write_text("from .vq import walk as _walk\n" + fmt.read_text())
+    fmt = root / "btfcore" / "mlvq_format.py"
+    fmt.write_text("from compressor.vq import walk as _walk\n" + fmt.read_text())
     assert "compressor/vq/walk.py" in {p.relative_to(root).as_posix() for p in C.render_files(root)}
 
 

@@ -290,7 +290,7 @@ def test25_reader_needs_no_opencl(tmp_path, good):
     import subprocess
     import sys
 
-    code = ("import sys; from compressor import mlvq_format as mf, mlvq_summary as summary; "
+    code = ("import sys; from btfcore import mlvq_format as mf; from compressor import mlvq_summary as summary; "
             "mf.read_mlvq(sys.argv[1]); summary.describe(sys.argv[1]); print('pyopencl' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code, str(good[0])], capture_output=True, text=True,
                          cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))), check=True)

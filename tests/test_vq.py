@@ -29,6 +29,31 @@ def test01_ssim_pairs(scorers, n):
     assert (b == a).mean() > 0.95
 
 
+@pytest.mark.parametrize("n", [11, 121, 847, 13552])
+def test01b_energy_pairs(scorers, n):
+    """The kernel's E[xy] gives the reference's energy error; both match metrics.energy_error (a second
+    implementation, straight from the definition on the mean-one vectors)."""
+    from compressor.metrics import energy_error
+
+    ref, dev = scorers
+    rng = np.random.default_rng(n + 7)
+    ent = rng.gamma(0.5, 1.0, (20, n)).astype(np.float32)       # peaked, as highlights are
+    ent[3] = 0
+    cand = np.concatenate([rng.gamma(0.5, 1.0, (5, n)), 1 + 0.5 * (ent[:2] - ent[:2].mean(1, keepdims=True))])
+    cand = cand.astype(np.float32)
+    rows = rng.integers(0, len(cand), 150)
+    cols = rng.integers(0, len(ent), 150)
+    a = ref.energy_pairs(LumCandidates(cand), rows, LumEntries(ent), cols)
+    b = dev.energy_pairs(LumCandidates(cand), rows, LumEntries(ent), cols)
+    np.testing.assert_allclose(b, a, atol=1.01e-6)
+    flat = np.where(ent.sum(1, keepdims=True) > 0, ent, 1.0)   # a zero entry scores as a flat one (as in SSIM)
+    want = np.abs(energy_error(cand[rows], flat[cols]))
+    np.testing.assert_allclose(a, want, atol=2e-6)
+    s_only = ref.ssim_pairs(LumCandidates(cand), rows, LumEntries(ent), cols)
+    s_both, _ = ref.ssim_energy_pairs(LumCandidates(cand), rows, LumEntries(ent), cols)
+    np.testing.assert_array_equal(s_only, s_both)
+
+
 @pytest.mark.parametrize("n,mode", [(1, "wrms"), (11, "wrms"), (121, "max"), (847, "wrms"), (121, "bias"), (847, "bias")])
 def test02_chroma_pairs(scorers, n, mode):
     ref, dev = scorers

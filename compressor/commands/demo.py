@@ -34,5 +34,6 @@ def register(subparsers) -> None:
                                           "compressed data with the material tiled so a texel covers about a pixel, "
                                           "print the ratio, CIEDE2000 and MSSIM and where the figures are.")
     p.add_argument("--materials", nargs="+", default=[demo.MATERIAL], help="materials (default: %(default)s)")
-    _evaluate.add_options(p, texels=demo.TEXELS, spp=demo.SPP, synth_spp=None, resolution=demo.RESOLUTION)
+    _evaluate.add_options(p, texels=demo.TEXELS, spp=demo.SPP, synth_spp=None, resolution=demo.RESOLUTION,
+                          closeup=False)  # the demo's scenes are close-ups already (demo.tiling)
     p.set_defaults(func=run, schemes=[f"{demo.SCHEME}d"], baselines=False, cache=".cache/demo")

@@ -5,7 +5,8 @@ import argparse
 import sys
 
 
-def add_options(p: argparse.ArgumentParser, *, texels: int, spp: int, synth_spp: int, resolution: int) -> None:
+def add_options(p: argparse.ArgumentParser, *, texels: int, spp: int, synth_spp: int, resolution: int,
+                closeup: bool = True) -> None:
     """Options shared by ``evaluate`` and ``demo`` (only their defaults differ)."""
     p.add_argument("-o", "--output", default="results", help="output folder (default: %(default)s)")
     p.add_argument("--texels", type=int, default=texels, help="texels per side of each material (default: %(default)s)")
@@ -28,6 +29,9 @@ def add_options(p: argparse.ArgumentParser, *, texels: int, spp: int, synth_spp:
     p.add_argument("--jobs", type=int, default=None,
                    help="processes compressing schemes side by side (default: min(2, cores))")
     p.add_argument("--variant", default=None, help="Mitsuba variant of the scene renders (default: the renderer's)")
+    p.add_argument("--closeup", action=argparse.BooleanOptionalAction, default=closeup,
+                   help="also render the sphere at about one pixel per texel under each light and score it "
+                        "(the close-up columns; default: %(default)s)")
 
 
 def config_from_args(args):
@@ -45,7 +49,7 @@ def config_from_args(args):
                               quality=pipeline.parse_quality(args.quality), spp=args.spp, synth_spp=args.synth_spp,
                               seed=args.seed, schemes=tuple(schemes), resolution=args.resolution,
                               scenes=tuple(args.scenes), lights=tuple(args.lights), baselines=args.baselines,
-                              cache_dir=args.cache, variant=args.variant)
+                              cache_dir=args.cache, variant=args.variant, closeup=args.closeup)
     if args.jobs is not None:
         if args.jobs < 1:
             raise ConfigError(f"--jobs must be at least 1, got {args.jobs}")

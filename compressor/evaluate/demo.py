@@ -76,11 +76,11 @@ class TiledRender:
         #: what instances differ in, for the render cache's key (:func:`pipeline._stage_name`)
         self.stage_key = f"{self.texels} texels, 1 px per texel"
 
-    def __call__(self, scene, btf_file, *, light, spp, resolution, seed, variant=None):
+    def __call__(self, scene, btf_file, *, light, spp, resolution, seed, variant=None, **params):
         from mitsuba_btf.scene_render import render
 
         kw = dict(light=light, spp=spp, resolution=(resolution, resolution), seed=seed, progress=False,
-                  **tiling(scene, self.texels, resolution))
+                  **(params or tiling(scene, self.texels, resolution)))
         if variant:
             kw["variant"] = variant
         img = np.asarray(render(scene, os.fspath(btf_file), **kw), np.float32)[..., :3]

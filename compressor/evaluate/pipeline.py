@@ -64,6 +64,24 @@ from .progress import Plan, Timer
 SCENES = ("sphere", "bunny")
 LIGHTS = ("envmap", "point")
 DEFAULT_MATERIALS = ("fabric", "wool", "wallpaper", "leather", "tiles", "metal")
+#: The close-up's scene: the sphere with the material tiled so that a texel covers about one pixel
+#: (:func:`compressor.evaluate.demo.tiling`), under each of the run's lights.  Why: the paper's scenes
+#: minify a large material several texels to a pixel, so their ΔE averages texels; the close-up resolves
+#: them, and the faithful line is judged on it.
+CLOSEUP_SCENE = "sphere"
+#: Close-up width and height: 4 pixels per texel of the material's side, within these bounds.
+CLOSEUP_MIN, CLOSEUP_MAX = 128, 384
+
+
+def closeup_resolution(texels: int) -> int:
+    """Width and height in pixels of the close-up of an ``N x N`` material.
+
+    Examples
+    --------
+    >>> closeup_resolution(8), closeup_resolution(64), closeup_resolution(256)
+    (128, 256, 384)
+    """
+    return int(min(CLOSEUP_MAX, max(CLOSEUP_MIN, 4 * int(texels))))
 
 
 # ----------------------------------------------------------------- settings
@@ -100,6 +118,9 @@ class EvalConfig:
         Mitsuba variant for the scene renders (``None``: the renderer's default).
     jobs : int
         Processes compressing schemes side by side (default: up to 2 cores).
+    closeup : bool
+        Also render and score the close-up (:data:`CLOSEUP_SCENE` at one pixel per texel,
+        :func:`closeup_resolution`) under every light of ``lights``.
     """
 
     materials: list = field(default_factory=lambda: ["wool"])
@@ -116,6 +137,7 @@ class EvalConfig:
     cache_dir: str = ".cache"
     variant: str | None = None
     jobs: int = field(default_factory=lambda: min(2, os.cpu_count() or 1))
+    closeup: bool = True
 
     def validate(self) -> None:
         """Raise :class:`ConfigError` for settings no stage could run with."""
@@ -167,11 +189,12 @@ def resample_btf(measured, out_path: Path):
     return resample(measured, out_path, progress=True)
 
 
-def compress_btf(resampled, *, scheme: int, quality, checkpoint=None, resume=False):
+def compress_btf(resampled, *, scheme: int, quality, checkpoint=None, resume=False, stop_after=None):
     """Build the MLVQ codebooks of one scheme at ``quality`` (``None``: the encoder's default), every other
-    setting the encoder's default (:func:`compressor.vq.compress`)."""
+    setting the encoder's default (:func:`compressor.vq.compress`; ``stop_after``: stop as Ctrl-C would after
+    that many texels, for tests of the resume)."""
     return vq.compress(resampled, vq.EncoderSettings(scheme=scheme, quality=quality), progress=True,
-                       checkpoint=checkpoint, resume=resume)
+                       checkpoint=checkpoint, resume=resume, stop_after=stop_after)
 
 
 def write_mlvq(m, path: Path):
@@ -197,12 +220,14 @@ def file_errors(resampled, path: Path) -> dict:
 
 
 def render_image(scene: str, btf_file: Path, *, light: str, spp: int, resolution: int, seed: int,
-                 variant=None) -> np.ndarray:
-    """Render ``scenes/<scene>.xml`` with ``btf_file`` (:func:`mitsuba_btf.scene_render.render`) as linear RGB."""
+                 variant=None, **params) -> np.ndarray:
+    """Render ``scenes/<scene>.xml`` with ``btf_file`` (:func:`mitsuba_btf.scene_render.render`) as linear RGB.
+
+    ``params``: scene parameters (the close-up's ``tile_u`` and ``tile_v``)."""
     from mitsuba_btf.scene_render import render  # Mitsuba loads only when a render is asked for
 
     img = render(scene, os.fspath(btf_file), light=light, spp=spp, resolution=(resolution, resolution), seed=seed,
-                 variant=variant)
+                 variant=variant, **params)
     a = np.asarray(img, dtype=np.float32)
     if a.ndim == 3 and a.shape[-1] > 3:
         a = a[..., :3]
@@ -280,13 +305,27 @@ def _image_cache(cache_dir: Path, btf_path: Path, **settings) -> Path:
     return cache_dir / "renders" / (cache.key_hash(blob) + ".npy")
 
 
+def _view(cfg: EvalConfig, scene: str, texels: int | None):
+    """``(scene, resolution, scene parameters)`` of image ``scene`` (``"closeup"``: :data:`CLOSEUP_SCENE` tiled)."""
+    if scene != "closeup":
+        return scene, cfg.resolution, {}
+    from .demo import tiling
+
+    res = closeup_resolution(texels)
+    return CLOSEUP_SCENE, res, tiling(CLOSEUP_SCENE, int(texels), res)
+
+
 def cached_render(stages: Stages, cfg: EvalConfig, btf_path: Path, scene: str, light: str, seed: int,
-                  use_cache: bool = True, plan: Plan | None = None, label: str = "") -> np.ndarray:
-    """A render of ``btf_path``, cached under ``cache_dir/renders`` (every render is done once)."""
-    settings = dict(scene=scene, light=light, spp=cfg.spp, res=cfg.resolution, seed=seed, variant=cfg.variant,
-                    stage=_stage_name(stages.render))
+                  use_cache: bool = True, plan: Plan | None = None, label: str = "",
+                  texels: int | None = None) -> np.ndarray:
+    """A render of ``btf_path``, cached under ``cache_dir/renders`` (every render is done once).
+
+    ``scene`` ``"closeup"``: the close-up of a material of ``texels`` per side (:func:`_view`)."""
+    real, res, params = _view(cfg, scene, texels)
+    settings = dict(scene=real, light=light, spp=cfg.spp, res=res, seed=seed, variant=cfg.variant,
+                    stage=_stage_name(stages.render), **params)
     path = _image_cache(Path(cfg.cache_dir), btf_path, **settings)
-    units = cfg.resolution ** 2 * cfg.spp
+    units = res ** 2 * cfg.spp
     img = cache.load_npy(path) if use_cache else None
     if img is not None:
         if plan is not None:
@@ -295,8 +334,8 @@ def cached_render(stages: Stages, cfg: EvalConfig, btf_path: Path, scene: str, l
     if plan is not None:
         plan.note(f"render {label or Path(btf_path).name}: {scene}/{light}")
     with Timer() as t:
-        img = stages.render(scene, btf_path, light=light, spp=cfg.spp, resolution=cfg.resolution, seed=seed,
-                            variant=cfg.variant)
+        img = stages.render(real, btf_path, light=light, spp=cfg.spp, resolution=res, seed=seed,
+                            variant=cfg.variant, **params)
     if not np.all(np.isfinite(img)):
         raise ConfigError(f"render of {scene} ({light}) from {btf_path} contains NaN or Inf")
     if use_cache:
@@ -307,21 +346,22 @@ def cached_render(stages: Stages, cfg: EvalConfig, btf_path: Path, scene: str, l
 
 
 def cached_mask(stages: Stages, cfg: EvalConfig, stand_in: Path, scene: str, light: str,
-                plan: Plan | None = None) -> np.ndarray:
-    """:func:`render_mask` of one image, cached under ``cache_dir/masks``."""
-    key = {"scene": scene, "light": light, "res": cfg.resolution, "variant": cfg.variant,
+                plan: Plan | None = None, texels: int | None = None) -> np.ndarray:
+    """:func:`render_mask` of one image, cached under ``cache_dir/masks`` (tiling moves no pixel of the object)."""
+    real, res, _ = _view(cfg, scene, texels)
+    key = {"scene": real, "light": light, "res": res, "variant": cfg.variant,
            "stand_in": cache.identity(stand_in), "plugin": cache.render_digest(), "stage": _stage_name(stages.mask)}
     path = Path(cfg.cache_dir) / "masks" / (cache.key_hash(key) + ".npy")
     m = cache.load_npy(path)
     if m is not None:
         if plan is not None:
-            plan.finish("mask", cfg.resolution ** 2, cached=True)
+            plan.finish("mask", res ** 2, cached=True)
         return m
     with Timer() as t:
-        m = np.asarray(stages.mask(scene, stand_in, light=light, resolution=cfg.resolution, variant=cfg.variant))
+        m = np.asarray(stages.mask(real, stand_in, light=light, resolution=res, variant=cfg.variant))
     cache.save_npy(path, m)
     if plan is not None:
-        plan.finish("mask", cfg.resolution ** 2, seconds=t.s)
+        plan.finish("mask", res ** 2, seconds=t.s)
     return m
 
 
@@ -474,6 +514,11 @@ def _images(cfg: EvalConfig):
     return [(s, l) for s in cfg.scenes for l in cfg.lights]
 
 
+def _closeups(cfg: EvalConfig):
+    """The close-up images ``("closeup", light)`` of a run (none with ``closeup=False``)."""
+    return [("closeup", l) for l in cfg.lights] if cfg.closeup else []
+
+
 def score(reference: dict, test: dict, masks: dict | None = None) -> dict:
     """MSSIM and CIEDE2000 of each test image against its reference, and their means over the images.
 
@@ -549,17 +594,21 @@ def evaluate_material(name: str, cfg: EvalConfig, out_dir: Path, stages: Stages 
         plan.resize("tensor", n_jobs, n_texels)
         plan.resize("baselines", 1, n_texels)
     imgs = _images(cfg)
-    ref = {k: cached_render(stages, cfg, res_path, *k, seed=cfg.seed, plan=plan, label=f"{name} reference")
-           for k in imgs}
-    noise = {k: cached_render(stages, cfg, res_path, *k, seed=cfg.seed + 1, plan=plan, label=f"{name} reference")
-             for k in imgs}
+    close = _closeups(cfg)
+    side = int(resampled.width)
+    ref = {k: cached_render(stages, cfg, res_path, *k, seed=cfg.seed, plan=plan, label=f"{name} reference",
+                            texels=side) for k in imgs + close}
+    noise = {k: cached_render(stages, cfg, res_path, *k, seed=cfg.seed + 1, plan=plan, label=f"{name} reference",
+                              texels=side) for k in imgs + close}
     stand_in = stand_in_btf(Path(cfg.cache_dir) / "materials")
-    masks = {k: cached_mask(stages, cfg, stand_in, *k, plan=plan) for k in imgs}
-    floor = score(ref, noise, masks)
+    masks = {k: cached_mask(stages, cfg, stand_in, *k, plan=plan, texels=side) for k in imgs + close}
+    floor = score(_only(ref, imgs), _only(noise, imgs), masks)
+    floor_close = score(_only(ref, close), _only(noise, close), masks) if close else {}
     result = {"material": name, "texels": f"{resampled.height}x{resampled.width}", "hdr": hdr,
               "resampled": os.fspath(res_path),
               "noise_floor_mssim": floor["mssim"], "noise_floor_images": floor["mssim_images"],
               "noise_floor_de": floor.get("de_mean"), "noise_floor_de_p95": floor.get("de_p95"),
+              "noise_floor_close_mssim": floor_close.get("mssim"), "noise_floor_close_de": floor_close.get("de_mean"),
               "mask_pixels": {"/".join(k): int(np.count_nonzero(v)) for k, v in masks.items()},
               "schemes": {}, "rate_quality": []}
     tests = {}
@@ -567,18 +616,25 @@ def evaluate_material(name: str, cfg: EvalConfig, out_dir: Path, stages: Stages 
     compressed = _compress_all(stages, cfg, resampled, res_path, jobs, name, plan)
     for (qi, q, k, path), (m, t) in zip(jobs, compressed):
         sizes = ratios(stages.sizes(m), n_texels, hdr)
-        rendered = {key: cached_render(stages, cfg, path, *key, seed=cfg.seed, plan=plan, label=path.name)
-                    for key in imgs}
-        sc = score(ref, rendered, masks)
+        rendered = {key: cached_render(stages, cfg, path, *key, seed=cfg.seed, plan=plan, label=path.name,
+                                       texels=side) for key in imgs + close}
+        sc = score(_only(ref, imgs), _only(rendered, imgs), masks)
+        sc_close = _prefixed("close_", score(_only(ref, close), _only(rendered, close), masks)) if close else {}
         tens = cached_tensor_errors(stages, cfg, resampled, res_path, path, plan)
-        entry = {"time_s": t, **sizes, **sc, "tensor": tens, "file": os.fspath(path), "quality": q,
+        entry = {"time_s": t, **sizes, **sc, **sc_close, "tensor": tens, "file": os.fspath(path), "quality": q,
                  "codebooks": _codebook_sizes(m)}
         result["rate_quality"].append({"material": name, "scheme": k, "quality": q, "cr4": sizes["cr4"],
                                        "cr4_bytes": sizes["cr4_bytes"], "hc": sizes["hc"], "mssim": sc["mssim"],
-                                       "de_mean": sc.get("de_mean"), "de_p95": sc.get("de_p95"), "tensor": tens})
+                                       "de_mean": sc.get("de_mean"), "de_p95": sc.get("de_p95"),
+                                       "close_mssim": sc_close.get("close_mssim"),
+                                       "close_de_mean": sc_close.get("close_de_mean"),
+                                       "close_de_p95": sc_close.get("close_de_p95"), "tensor": tens})
         if qi == 0:
             result["schemes"][k] = entry
             tests[k] = rendered
+            if close:
+                _closeup_figure(out_dir / f"{name}-closeup-{k}d.png", name, k, ref, rendered, masks, close,
+                                entry)
     best = table.table_row(result)["best_scheme"]
     result["best_scheme"] = best
     fig = out_dir / f"{name}.png"
@@ -592,6 +648,24 @@ def evaluate_material(name: str, cfg: EvalConfig, out_dir: Path, stages: Stages 
     if cfg.baselines and stages.baselines is not None:
         result["baselines"] = _baselines(stages, cfg, name, resampled, res_path, result, ref, masks, out_dir, plan)
     return result
+
+
+def _only(images: dict, keys) -> dict:
+    return {k: images[k] for k in keys}
+
+
+def _prefixed(prefix: str, d: dict) -> dict:
+    return {prefix + k: v for k, v in d.items()}
+
+
+def _closeup_figure(path: Path, name: str, k: int, ref: dict, test: dict, masks: dict, close, entry) -> None:
+    """The close-ups of one compression beside the uncompressed ones, with their difference (PNG)."""
+    panels = [{"label": f"close-up / {key[1]}", "reference": ref[key], "test": test[key],
+               "exposure": metrics.auto_exposure(ref[key]), "mask": masks[key],
+               "mssim": entry["close_mssim_images"][f"closeup/{key[1]}"],
+               "de": entry.get("close_de_images", {}).get(f"closeup/{key[1]}")} for key in close]
+    figures.comparison_figure(path, f"{name}: {k}D scheme close-up (a texel about a pixel), "
+                                    f"C.R.4 1:{entry['cr4']:.0f}", panels)
 
 
 # Kept under their old names for scripts that precompressed files for the evaluation.
@@ -764,11 +838,16 @@ def make_plan(cfg: EvalConfig, stages: Stages, progress: bool = True) -> Plan:
     n_img = len(_images(cfg))
     n_jobs = len(cfg.quality) * len(cfg.schemes)
     pixels = cfg.resolution ** 2 * cfg.spp
+    n_close = len(_closeups(cfg))
+    close_px = closeup_resolution(cfg.texels) ** 2
     for _ in cfg.materials:
         plan.add("synth", texels)
         plan.add("resample", texels)
         plan.add("render", pixels, 2 * n_img)
         plan.add("mask", cfg.resolution ** 2, n_img)
+        if n_close:
+            plan.add("render", close_px * cfg.spp, (2 + n_jobs) * n_close)
+            plan.add("mask", close_px, n_close)
         plan.add("compress", texels, n_jobs)
         plan.add("render", pixels, n_jobs * n_img)
         plan.add("tensor", texels, n_jobs)
@@ -882,7 +961,8 @@ def _write(cfg: EvalConfig, out_dir: Path, results: list, wall: float):
             "material spp": "default" if cfg.synth_spp is None else cfg.synth_spp, "render spp": cfg.spp, "resolution": f"{cfg.resolution}x{cfg.resolution}",
             "seed": cfg.seed, "quality": ", ".join("default" if q is None else f"{q:g}" for q in cfg.quality),
             "schemes": " ".join(f"{k}D" for k in cfg.schemes),
-            "images": ", ".join(f"{sc}/{li}" for sc, li in _images(cfg)), "compression processes": cfg.jobs,
+            "images": ", ".join(f"{sc}/{li}" for sc, li in _images(cfg) + _closeups(cfg)),
+            "compression processes": cfg.jobs,
             "wall time": f"{wall:.0f} s"}
     meta["materials done"] = f"{len(results)} of {len(cfg.materials)}"
     paths = table.write_table(results, out_dir, meta=meta, extra={"config": _json_cfg(cfg), "rate_quality": points},

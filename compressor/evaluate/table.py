@@ -46,14 +46,19 @@ from btfcore.atomic import atomic_open
 SCHEMES = (1, 2, 3, 4)
 #: Tensor errors (keys of :func:`compressor.metrics.tensor_errors`) the table carries, with their headers.
 TENSOR_COLUMNS = (("rel_rmse", "rel. RMS"), ("ssim_mean", "SSIM mean"), ("ssim_min", "SSIM worst"),
-                  ("chroma_de_mean", "chroma ΔE mean"), ("chroma_de_p95", "chroma ΔE p95"), ("de_mean", "ΔE mean"))
+                  ("chroma_de_mean", "chroma ΔE mean"), ("chroma_de_p95", "chroma ΔE p95"), ("de_mean", "ΔE mean"),
+                  ("de_mean_dark", "ΔE -2 stops"), ("channel_bias_max", "channel bias"),
+                  ("energy_mean", "energy err."), ("peak_ratio", "brightest 1 %"), ("max_abs", "max |d|"))
+#: Render measures per scheme: the paper's scenes, then the close-up (a texel about a pixel).
+RENDER_MEASURES = ("mssim", "de_mean", "de_p95", "close_mssim", "close_de_mean", "close_de_p95")
 #: Columns of the Markdown's first table after the paper's: ours only.
 MAIN_COLUMNS = (["time_s"] + [f"cr1_{k}d" for k in SCHEMES] + [f"cr4_{k}d" for k in SCHEMES]
-                + ["best", "hc", "best_over_2d", "hc_over_2d", "mssim", "de_mean", "de_p95"])
+                + ["best", "hc", "best_over_2d", "hc_over_2d", "mssim", "de_mean", "de_p95", "close_mssim",
+                   "close_de_mean"])
 #: Numeric columns of a row (keys of :func:`table_row`): the first table's, in the paper's order, then per
 #: scheme MSSIM, ΔE and tensor errors, then the best scheme's tensor errors.
 COLUMNS = (MAIN_COLUMNS
-           + [f"{m}_{k}d" for m in ("mssim", "de_mean", "de_p95") for k in SCHEMES]
+           + [f"{m}_{k}d" for m in RENDER_MEASURES for k in SCHEMES]
            + [f"tensor_{t}_{k}d" for t, _ in TENSOR_COLUMNS for k in SCHEMES]
            + [f"tensor_{t}" for t, _ in TENSOR_COLUMNS])
 PAPER_FILE = "egert-havran-2014-parallel-btf-mlvq.md"
@@ -211,7 +216,7 @@ def table_row(result: dict) -> dict:
         e = sch.get(k, {})
         row[f"cr1_{k}d"] = e.get("cr1")
         row[f"cr4_{k}d"] = e.get("cr4")
-        for m in ("mssim", "de_mean", "de_p95"):
+        for m in RENDER_MEASURES:
             row[f"{m}_{k}d"] = e.get(m)
         for t, _ in TENSOR_COLUMNS:
             row[f"tensor_{t}_{k}d"] = (e.get("tensor") or {}).get(t)
@@ -220,12 +225,12 @@ def table_row(result: dict) -> dict:
         row["best_scheme"] = best_k
         row["best"] = sch[best_k]["cr4"]
         row["hc"] = sch[best_k]["hc"]
-        for m in ("mssim", "de_mean", "de_p95"):
+        for m in RENDER_MEASURES:
             row[m] = sch[best_k].get(m)
         for t, _ in TENSOR_COLUMNS:
             row[f"tensor_{t}"] = row[f"tensor_{t}_{best_k}d"]
     else:
-        row.update(best_scheme=None, best=None, hc=None, mssim=None, de_mean=None, de_p95=None)
+        row.update(best_scheme=None, best=None, hc=None, **dict.fromkeys(RENDER_MEASURES))
         row.update({f"tensor_{t}": None for t, _ in TENSOR_COLUMNS})
     _gains(row)
     return row
@@ -283,17 +288,32 @@ def _md_cells(row: dict, time_unit: str, time_key: str = "time_s", bold_best: bo
     m = row.get("mssim")
     cells.append("–" if m is None else f"{m:.3f}")
     cells += [_de(row.get("de_mean")), _de(row.get("de_p95"))]
+    m = row.get("close_mssim")
+    cells += ["–" if m is None else f"{m:.3f}", _de(row.get("close_de_mean"))]
     return cells
 
 
 HEADER = (["BTF", "T", "C.R.1 1D", "C.R.1 2D", "C.R.1 3D", "C.R.1 4D", "C.R.4 1D", "C.R.4 2D", "C.R.4 3D",
-           "C.R.4 4D", "C.R.4 best", "C.R.4 HC", "best/2D", "HC/2D", "MSSIM", "ΔE mean", "ΔE p95"])
+           "C.R.4 4D", "C.R.4 best", "C.R.4 HC", "best/2D", "HC/2D", "MSSIM", "ΔE mean", "ΔE p95", "close MSSIM",
+           "close ΔE"])
 
 
 def _md_table(lines: list[list[str]], header=HEADER) -> str:
     out = ["| " + " | ".join(header) + " |", "|" + "|".join(["---"] + ["--:"] * (len(header) - 1)) + "|"]
     out += ["| " + " | ".join(c) + " |" for c in lines]
     return "\n".join(out)
+
+
+def _tensor_cell(key: str, v) -> str:
+    if v is None:
+        return "–"
+    if key == "channel_bias_max":
+        return f"{100 * v:+.1f} %"
+    if key in ("rel_rmse", "ssim_mean", "ssim_min", "energy_mean"):
+        return f"{v:.4f}"
+    if key in ("peak_ratio", "max_abs"):
+        return f"{v:.3f}"
+    return _de(v)
 
 
 def render_markdown(rows: list[dict], *, paper: dict | None = None, meta: dict | None = None,
@@ -332,7 +352,9 @@ def render_markdown(rows: list[dict], *, paper: dict | None = None, meta: dict |
                  "uncompressed renders with the same sampler seed, averaged over the images (the paper's "
                  "measure: display luma only); ΔE: CIEDE2000 of the same renders over the object's pixels "
                  "(the mean and the 95th percentile of each image, averaged over the images; about 1 is "
-                 "a just-noticeable difference, above 5 a different colour; not in the paper). "
+                 "a just-noticeable difference, above 5 a different colour; not in the paper); close MSSIM and "
+                 "close ΔE: the same measures on the close-up (the sphere with a texel about a pixel, under every "
+                 "light; the faithful line is judged on it). "
                  "Average rows: arithmetic mean "
                  "of each column, gains formed from the averaged columns (as the paper's Avg rows). "
                  "Paper rows: read from shared/paper (10 Bonn BTFs at 256 x 256 texels)."
@@ -387,15 +409,19 @@ def render_markdown(rows: list[dict], *, paper: dict | None = None, meta: dict |
                       "| BTF | scheme | " + " | ".join(h for _, h in TENSOR_COLUMNS) + " |",
                       "|---|---|" + "--:|" * len(TENSOR_COLUMNS)]
             for mat, k, e in tens:
-                cells = [f"{e[t]:.4f}" if t in ("rel_rmse", "ssim_mean", "ssim_min") else _de(e.get(t))
-                         for t, _ in TENSOR_COLUMNS]
+                cells = [_tensor_cell(t, e.get(t)) for t, _ in TENSOR_COLUMNS]
                 parts.append(f"| {mat} | {k}D | " + " | ".join(cells) + " |")
             parts += ["", "Each `.mlvq` file decoded as the plugin decodes it, against the resampled tensor "
                       "(`compressor.metrics.tensor_errors`, also `mlvq info FILE --against RESAMPLED.btfc`): "
                       "relative RMS of the RGB values; per-texel vector SSIM of luminance (the encoder's SSIM), "
                       "mean and worst texel; chroma ΔE: CIEDE2000 of each sample against the decoded sample "
                       "scaled to the original's luminance (only chromaticity counts), mean and 95th percentile; "
-                      "ΔE: the same without the rescaling."]
+                      "ΔE: the same without the rescaling; ΔE -2 stops: the same two stops darker (the highlights "
+                      "seen); channel bias: the luminance-weighted mean of the channel that moved most, decoded "
+                      "over original, minus one; energy err.: per-texel 1 - sum(xy)/sum(x^2) of the luminance "
+                      "(mean magnitude; positive: highlights flattened); brightest 1 %: the decoded luminance of "
+                      "each texel's brightest 1 % of samples over the original's; max |d|: the largest error of "
+                      "a sample."]
     return "\n".join(parts) + "\n"
 
 

@@ -34,6 +34,26 @@ One pass over texel chunks (bounded memory: a 256 x 256 resampled tensor is
 ``de_mean``, ``de_p95``
     The same CIEDE2000 without the rescaling: the whole colour difference of
     the samples, lightness included.
+``de_mean_dark``, ``de_p95_dark``
+    ``de_mean`` and ``de_p95`` two stops darker (:data:`DARK_STOPS`): the
+    brightest samples, which the default exposure clips to white, are seen.
+``channel_bias``, ``channel_bias_max``
+    Per RGB channel, the luminance-weighted mean of the decoded tensor over
+    that of the original, minus one (``sum Y_a b_c / sum Y_a a_c - 1``, the
+    weight ``Y_a`` the original's Rec. 709 luminance): what a render that
+    integrates over directions and texels sees as a colour or brightness
+    shift; and the largest of the three in magnitude.
+``energy_mean``, ``energy_max``
+    Per texel, the energy error of the luminance vector (:func:`energy_error`,
+    both vectors scaled to mean one): ``1 - sum xy / sum x^2``, the loss of
+    the original's highlight energy (positive: highlights flattened), blind to
+    noise that is uncorrelated with the original; its mean magnitude over the
+    texels and its largest magnitude.
+``peak_ratio``, ``dark_ratio``
+    Over all texels, the decoded luminance of the brightest
+    :data:`PEAK_FRACTION` of each texel's samples over the original's (1:
+    highlights kept, below 1: flattened), and the same for the darker half
+    of each texel's samples (above 1: shadows lifted).
 ``exposure``, ``de_samples``, ``n_texels``, ``colour_model``
     What the numbers were computed with.
 
@@ -58,7 +78,9 @@ from ._tonemap import LUMA_709, auto_exposure
 SAMPLES = 16 * 7 * 11 * 11
 #: Keys of :func:`tensor_errors`'s result, in the order reports print them.
 KEYS = ("rel_rmse", "rmse", "max_abs", "ssim_mean", "ssim_min", "ssim_min_texel", "chroma_de_mean",
-        "chroma_de_p95", "de_mean", "de_p95", "exposure", "de_samples", "n_texels", "colour_model")
+        "chroma_de_p95", "de_mean", "de_p95", "de_mean_dark", "de_p95_dark", "channel_bias", "channel_bias_max",
+        "energy_mean", "energy_max", "peak_ratio", "dark_ratio", "exposure", "de_samples", "n_texels",
+        "colour_model")
 #: Texels read at once (64 texels of float64 RGB are 21 MB).
 CHUNK = 64
 #: Every DE_STRIDE-th sample of a texel enters the CIEDE2000 figures.
@@ -66,6 +88,39 @@ DE_STRIDE = 16
 #: Texels (evenly spaced) whose samples choose the exposure.
 EXPOSURE_TEXELS = 64
 _HIST_BINS = np.linspace(0.0, 100.0, 10001)
+#: The second CIEDE2000 exposure, in stops below the automatic one (shows the highlights).
+DARK_STOPS = 2.0
+#: The share of a texel's samples, its brightest, that ``peak_ratio`` compares.
+PEAK_FRACTION = 0.01
+
+
+def energy_error(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Energy error ``1 - sum(x y) / sum(x^2)`` of rows ``y`` against rows ``x``, both scaled to mean one.
+
+    With both rows at mean one, ``sum(x y) / sum(x^2)`` is the mean of the ratio
+    ``y / x`` weighted by ``x^2``: the share of the original's energy, which
+    its brightest samples dominate, that the reconstruction keeps.  A
+    flattened highlight (``y = m + b (x - m)``, ``b < 1``) gives
+    ``(1 - b) var(x) / E[x^2] > 0``; noise uncorrelated with ``x`` gives 0 on
+    average, however strong.  Zero rows count as exact against zero rows.
+
+    Examples
+    --------
+    >>> x = np.array([[0.5, 0.5, 0.5, 2.5]])            # one highlight, mean one
+    >>> float(energy_error(x, x)[0])
+    0.0
+    >>> round(float(energy_error(x, 1 + 0.5 * (x - 1))[0]), 4)   # contrast halved
+    0.2143
+    """
+    x = np.asarray(x, np.float64)
+    y = np.asarray(y, np.float64)
+    sx = x.mean(axis=-1, keepdims=True)
+    sy = y.mean(axis=-1, keepdims=True)
+    xn = np.where(sx > 0, x / np.where(sx > 0, sx, 1.0), 0.0)
+    yn = np.where(sy > 0, y / np.where(sy > 0, sy, 1.0), 0.0)
+    xx = np.einsum("...i,...i->...", xn, xn)
+    xy = np.einsum("...i,...i->...", xn, yn)
+    return np.where(xx > 0, 1.0 - xy / np.where(xx > 0, xx, 1.0), np.where(np.any(yn != 0, -1), 1.0, 0.0))
 
 
 def _array(x):
@@ -206,10 +261,18 @@ def tensor_errors(reference, decoded, *, hdr: bool | None = None, colour_model: 
     se = sr = 0.0
     max_abs = 0.0
     ssim_sum, ssim_min, ssim_arg = 0.0, np.inf, -1
-    de_sum = cde_sum = 0.0
+    de_sum = cde_sum = dde_sum = 0.0
     n_de = 0
     de_hist = np.zeros(len(_HIST_BINS) - 1, np.int64)
     cde_hist = np.zeros_like(de_hist)
+    dde_hist = np.zeros_like(de_hist)
+    chan_num = np.zeros(3)
+    chan_den = np.zeros(3)
+    en_sum, en_max = 0.0, 0.0
+    peak = np.zeros(2)  # decoded, original luminance of the brightest samples
+    dark = np.zeros(2)
+    n_peak = max(1, int(round(PEAK_FRACTION * SAMPLES)))
+    w709 = np.asarray(LUMA_709)
     for t0 in tqdm(range(0, T, chunk), desc="tensor errors", unit="chunk", disable=not progress, leave=False):
         t1 = min(T, t0 + chunk)
         a = np.asarray(ref_rows[t0:t1], dtype=np.float64)
@@ -224,6 +287,16 @@ def tensor_errors(reference, decoded, *, hdr: bool | None = None, colour_model: 
         max_abs = max(max_abs, float(np.abs(d).max(initial=0.0)))
         ya, _ = colour.rgb_to_lum_chroma(a, model)
         yb, _ = colour.rgb_to_lum_chroma(b, model)
+        la709 = a @ w709
+        chan_num += np.einsum("ts,tsc->c", la709, b)
+        chan_den += np.einsum("ts,tsc->c", la709, a)
+        en = np.abs(energy_error(ya, yb))
+        en_sum += float(en.sum())
+        en_max = max(en_max, float(en.max(initial=0.0)))
+        order = np.argsort(ya, axis=1)
+        ys, yd = np.take_along_axis(ya, order, 1), np.take_along_axis(yb, order, 1)
+        peak += (yd[:, -n_peak:].sum(), ys[:, -n_peak:].sum())
+        dark += (yd[:, :SAMPLES // 2].sum(), ys[:, :SAMPLES // 2].sum())
         for i in range(t1 - t0):
             s = float(vector_ssim(ya[i:i + 1], yb[i:i + 1])[0, 0])
             ssim_sum += s
@@ -239,12 +312,16 @@ def tensor_errors(reference, decoded, *, hdr: bool | None = None, colour_model: 
         ya_j, yb_j = aj @ w, bj @ w
         k = np.where(yb_j > 0, ya_j / np.where(yb_j > 0, yb_j, 1.0), 1.0)
         cde = delta_e_lab(la, _lab(bj * k[:, None], exposure))
+        dde = delta_e_lab(_lab(aj, exposure - DARK_STOPS), _lab(bj, exposure - DARK_STOPS))
+        dde_sum += float(dde.sum())
+        dde_hist += np.histogram(np.minimum(dde, 100.0), _HIST_BINS)[0]
         de_sum += float(de.sum())
         cde_sum += float(cde.sum())
         n_de += int(de.size)
         de_hist += np.histogram(np.minimum(de, 100.0), _HIST_BINS)[0]
         cde_hist += np.histogram(np.minimum(cde, 100.0), _HIST_BINS)[0]
     n = T * SAMPLES * 3
+    bias = np.where(chan_den > 0, chan_num / np.where(chan_den > 0, chan_den, 1.0) - 1.0, 0.0)
     return {
         "rel_rmse": float(np.sqrt(se / sr)) if sr > 0 else (0.0 if se == 0 else float("inf")),
         "rmse": float(np.sqrt(se / n)) if n else 0.0,
@@ -256,6 +333,14 @@ def tensor_errors(reference, decoded, *, hdr: bool | None = None, colour_model: 
         "chroma_de_p95": _percentile(cde_hist, 95.0),
         "de_mean": de_sum / n_de if n_de else 0.0,
         "de_p95": _percentile(de_hist, 95.0),
+        "de_mean_dark": dde_sum / n_de if n_de else 0.0,
+        "de_p95_dark": _percentile(dde_hist, 95.0),
+        "channel_bias": bias.tolist(),
+        "channel_bias_max": float(bias[np.argmax(np.abs(bias))]),
+        "energy_mean": en_sum / T if T else 0.0,
+        "energy_max": en_max,
+        "peak_ratio": float(peak[0] / peak[1]) if peak[1] > 0 else 1.0,
+        "dark_ratio": float(dark[0] / dark[1]) if dark[1] > 0 else 1.0,
         "exposure": exposure,
         "de_samples": n_de,
         "n_texels": T,
@@ -274,4 +359,11 @@ def format_tensor_errors(e: dict) -> str:
         f"(decoded scaled to the original's luminance)",
         f"  CIEDE2000                mean {e['de_mean']:.2f}, 95th pct {e['de_p95']:.2f}  "
         f"(exposure {e['exposure']:+.1f} stops, {e['de_samples']} samples)",
+        *([f"  CIEDE2000, {DARK_STOPS:g} stops down  mean {e['de_mean_dark']:.2f}, 95th pct {e['de_p95_dark']:.2f}"]
+          if "de_mean_dark" in e else []),
+        *([f"  channel means (lum-weighted)  " + " / ".join(f"{100 * v:+.1f} %" for v in e["channel_bias"]) +
+           f"  (R / G / B)",
+           f"  energy error             mean {e['energy_mean']:.4f}, worst {e['energy_max']:.4f}",
+           f"  brightest {100 * PEAK_FRACTION:g} % / darker half  decoded at {e['peak_ratio']:.3f} / "
+           f"{e['dark_ratio']:.3f} of the original"] if "channel_bias" in e else []),
     ])

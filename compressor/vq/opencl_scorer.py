@@ -17,7 +17,7 @@ from btfcore import colour as colour_model
 from btfcore.errors import ConfigError
 from ..opencl_device import describe, get_context
 from .chroma import MODES
-from .score import SCORE_DECIMALS, NumpyScorer
+from .score import SCORE_DECIMALS, NumpyScorer, energy_formula
 
 #: Default of :class:`OpenCLScorer`'s ``min_work``.
 DEFAULT_MIN_WORK = 1 << 16
@@ -79,17 +79,30 @@ class OpenCLScorer:
         return out.astype(np.float64)
 
     # -------------------------------------------------------------- scores
-    def ssim_pairs(self, cand, rows, ent, cols) -> np.ndarray:
-        """:meth:`compressor.vq.score.NumpyScorer.ssim_pairs` on the device."""
+    def ssim_energy_pairs(self, cand, rows, ent, cols):
+        """:meth:`compressor.vq.score.NumpyScorer.ssim_energy_pairs` on the device."""
         P = len(rows)
         if P * cand.n < self.min_work or P == 0:
-            return self.host.ssim_pairs(cand, rows, ent, cols)
+            return self.host.ssim_energy_pairs(cand, rows, ent, cols)
         r = self.real
+        dots = np.empty(P, r)
+        db = self.cl.Buffer(self.ctx, self.cl.mem_flags.WRITE_ONLY, max(8, dots.nbytes))
         out = self._run(self.k["ssim_pairs"], P, self._dev(cand.xn, np.float32), self._dev(cand.mu, r),
                         self._dev(cand.ex2, r), self._dev(cand.L, r), self._dev(ent.yn, np.float32),
                         self._dev(ent.mu, r), self._dev(ent.ex2, r), self._dev(rows, np.int32),
-                        self._dev(cols, np.int32), np.int32(cand.n))
-        return np.round(out, SCORE_DECIMALS)
+                        self._dev(cols, np.int32), np.int32(cand.n), db)
+        self.cl.enqueue_copy(self.queue, dots, db)
+        rows = np.asarray(rows, np.int64)
+        energy = energy_formula(cand.e2[rows], dots.astype(np.float64))
+        return np.round(out, SCORE_DECIMALS), np.round(energy, SCORE_DECIMALS)
+
+    def ssim_pairs(self, cand, rows, ent, cols) -> np.ndarray:
+        """:meth:`compressor.vq.score.NumpyScorer.ssim_pairs` on the device."""
+        return self.ssim_energy_pairs(cand, rows, ent, cols)[0]
+
+    def energy_pairs(self, cand, rows, ent, cols) -> np.ndarray:
+        """:meth:`compressor.vq.score.NumpyScorer.energy_pairs` on the device."""
+        return self.ssim_energy_pairs(cand, rows, ent, cols)[1]
 
     def chroma_pairs(self, cand, rows, rc, cols) -> np.ndarray:
         """:meth:`compressor.vq.score.NumpyScorer.chroma_pairs` on the device."""

@@ -9,6 +9,11 @@ call scores thousands of pairs (numpy calls and OpenCL launches stay large).
   vectors scaled to mean one in float32, windows of 11 along beta, constants
   from the candidate's data range), computed from window moments in float64:
   within 5e-6 of the definition (tests/test_ssim.py).
+* :meth:`NumpyScorer.energy_pairs`: the energy error ``|1 - sum(xy) / sum(x^2)|``
+  of the same mean-one vectors (:func:`compressor.metrics.energy_error`),
+  the share of the candidate's highlight energy the entry loses or adds, which
+  the SSIM barely sees: from the same window moments (``E[xy]`` per window).
+  :meth:`NumpyScorer.ssim_energy_pairs` gives both from one pass.
 * :meth:`NumpyScorer.chroma_pairs`: the chroma error of :mod:`compressor.vq.chroma`.
 
 Scores are rounded to :data:`SCORE_DECIMALS` before any decision, so float32
@@ -49,6 +54,8 @@ class LumCandidates:
         self.raw = x
         self.n = x.shape[1]
         self.W, self.xn, self.x64, self.mu, self.ex2 = _moments(x)
+        #: E[x^2] over the whole row (the energy error's denominator)
+        self.e2 = self.ex2.mean(axis=1)
         s = x.sum(axis=1, dtype=np.float64)
         # the data range L: the largest value of the candidate scaled to mean one (1 for a zero candidate)
         self.L = np.where(s > 0, self.xn.max(axis=1), 1.0).astype(np.float64)
@@ -60,7 +67,7 @@ class LumCandidates:
         """The candidates ``rows`` (no statistics recomputed)."""
         out = object.__new__(LumCandidates)
         out.n, out.W = self.n, self.W
-        for a in ("raw", "xn", "x64", "mu", "ex2", "L"):
+        for a in ("raw", "xn", "x64", "mu", "ex2", "e2", "L"):
             setattr(out, a, getattr(self, a)[rows])
         return out
 
@@ -72,6 +79,11 @@ class LumEntries:
         y = np.asarray(y, np.float32)
         self.n = y.shape[1]
         self.W, self.yn, self.y64, self.mu, self.ex2 = _moments(y)
+
+
+def energy_formula(e2x, exy_mean):
+    """``|1 - E[xy] / E[x^2]|`` (a zero candidate: 0 against anything with ``E[xy] = 0``)."""
+    return np.abs(1.0 - exy_mean / np.where(e2x > 0, e2x, 1.0)) * (e2x > 0)
 
 
 def ssim_formula(mux, ex2x, muy, ex2y, exy, L):
@@ -97,8 +109,8 @@ class NumpyScorer:
 
         return rgb_to_lum_chroma(rgb, model)
 
-    def ssim_pairs(self, cand: LumCandidates, rows, ent: LumEntries, cols) -> np.ndarray:
-        """SSIM ``(P,)`` of candidate ``rows[p]`` against entry reconstruction ``cols[p]``, float64, rounded."""
+    def ssim_energy_pairs(self, cand: LumCandidates, rows, ent: LumEntries, cols):
+        """SSIM and energy error ``(P,)`` each of candidate ``rows[p]`` against entry ``cols[p]``, rounded."""
         rows = np.asarray(rows, np.int64)
         cols = np.asarray(cols, np.int64)
         P = len(rows)
@@ -109,10 +121,20 @@ class NumpyScorer:
             xw = cand.x64[r].reshape(p1 - p0, W, WINDOW)
             yw = ent.y64[c].reshape(p1 - p0, W, WINDOW)
             exy = np.einsum("pwi,pwi->pw", xw, yw) / WINDOW
-            return ssim_formula(cand.mu[r], cand.ex2[r], ent.mu[c], ent.ex2[c], exy, cand.L[r][:, None])
+            return np.stack([ssim_formula(cand.mu[r], cand.ex2[r], ent.mu[c], ent.ex2[c], exy, cand.L[r][:, None]),
+                             energy_formula(cand.e2[r], exy.mean(axis=1))], axis=1)
 
-        out = parallel_chunks(part, P, cand.n, np.empty(P, np.float64))
-        return np.round(out, SCORE_DECIMALS)
+        out = parallel_chunks(part, P, cand.n, np.empty((P, 2), np.float64))
+        out = np.round(out, SCORE_DECIMALS)
+        return out[:, 0], out[:, 1]
+
+    def ssim_pairs(self, cand: LumCandidates, rows, ent: LumEntries, cols) -> np.ndarray:
+        """SSIM ``(P,)`` of candidate ``rows[p]`` against entry reconstruction ``cols[p]``, float64, rounded."""
+        return self.ssim_energy_pairs(cand, rows, ent, cols)[0]
+
+    def energy_pairs(self, cand: LumCandidates, rows, ent: LumEntries, cols) -> np.ndarray:
+        """Energy error ``(P,)`` of candidate ``rows[p]`` against entry ``cols[p]`` (:func:`energy_formula`)."""
+        return self.ssim_energy_pairs(cand, rows, ent, cols)[1]
 
     def chroma_pairs(self, cand, rows, rc: np.ndarray, cols) -> np.ndarray:
         """Chroma error ``(P,)`` of candidate ``rows[p]`` against chroma reconstruction ``rc[cols[p]]``, rounded."""

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from btfcore.errors import ConfigError
 
 from .chroma import DEFAULT_MODE, MODES
-from .thresholds import (CHROMA_KEYS, DEFAULT_PRESELECT, DEFAULT_QUALITY, TEXEL_BATCH, parse_scheme,
+from .thresholds import (OVERRIDE_KEYS, DEFAULT_PRESELECT, DEFAULT_QUALITY, TEXEL_BATCH, parse_scheme,
                          thresholds_for)
 
 
@@ -87,8 +87,8 @@ class EncoderSettings:
             raise ConfigError("--scheme best already runs the four schemes in parallel processes; "
                               "use --jobs/--bands with one scheme")
         for k, _ in self.thresholds:
-            if k not in (1, 2, 3, 4) + CHROMA_KEYS:
-                raise ConfigError(f"--threshold: unknown level {k!r}; use 1, 2, 3, 4, {', '.join(CHROMA_KEYS)}")
+            if k not in (1, 2, 3, 4) + OVERRIDE_KEYS:
+                raise ConfigError(f"--threshold: unknown level {k!r}; use 1, 2, 3, 4, {', '.join(OVERRIDE_KEYS)}")
         thresholds_for(self.quality, self.overrides(), self.chroma_mode)  # every other option error, now
 
     def overrides(self) -> dict:

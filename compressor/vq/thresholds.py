@@ -3,6 +3,7 @@
 Thresholds from ``quality`` (measurements in docs/compressor.md, "Quality")::
 
     t_l = 1 - SSIM_UNIT[model] (1 - quality)           every level l = 1..4 (vector SSIM)
+    energy bound = ENERGY_PER_Q (1 - quality)           every level (|1 - sum xy / sum x^2|)
     chroma tolerance = clip(per_q(mode) * (1 - quality), CHROMA_MIN, CHROMA_MAX)
     chroma RMS tolerance = max(RMS_RATIO * chroma tolerance, NOISE_RMS * input chroma noise)   ("bias" only)
     texel-level chroma (C4, 4d) RMS = CHROMA_RMS_RATIO_LEVEL[4] * chroma tolerance
@@ -73,6 +74,16 @@ CHROMA_RMS_LEVELS = (3, 4)
 CHROMA_RMS_KEYS = ("chroma_rms",) + tuple(f"chroma_rms_{lv}" for lv in CHROMA_RMS_LEVELS)
 #: Keys of expert overrides besides the levels 1-4.
 CHROMA_KEYS = ("chroma",) + CHROMA_RMS_KEYS
+#: Energy bound per unit of (1 - quality): the largest energy error ``|1 - sum(xy) / sum(x^2)|`` of a
+#: node's luminance (both at mean one) that sharing may cost, at every level
+#: (:meth:`compressor.vq.score.NumpyScorer.energy_pairs`).  Why a second luminance bound: the vector
+#: SSIM's contrast and luminance terms barely see a flattened highlight (a decoded standard deviation at
+#: 85 % of the source's still scores 0.987), while the energy error is the loss of exactly that energy and
+#: is blind to noise uncorrelated with the source.  Calibrated on the calibration materials
+#: (``bench/criterion.py``).
+ENERGY_PER_Q = 0.16
+#: Every key of an override besides the levels 1-4.
+OVERRIDE_KEYS = CHROMA_KEYS + ("energy",)
 
 
 def thresholds_for(quality: float, overrides: dict | None = None, chroma_mode: str = DEFAULT_MODE,
@@ -84,7 +95,8 @@ def thresholds_for(quality: float, overrides: dict | None = None, chroma_mode: s
     quality : float
         Target vector SSIM of a whole texel (level 4).
     overrides : dict, optional
-        ``{1..4: ssim, "chroma": tol, "chroma_rms": tol, "chroma_rms_3": tol, "chroma_rms_4": tol}``:
+        ``{1..4: ssim, "chroma": tol, "chroma_rms": tol, "chroma_rms_3": tol, "chroma_rms_4": tol,
+        "energy": bound}``:
         expert overrides (an overridden ``chroma`` moves the default RMS tolerances with it;
         ``chroma_rms_L`` applies to the chroma-only book ``C_L`` alone).
     chroma_mode : str
@@ -98,7 +110,7 @@ def thresholds_for(quality: float, overrides: dict | None = None, chroma_mode: s
     Returns
     -------
     dict
-        Keys ``1, 2, 3, 4``, ``"chroma"`` and, for the error ``"bias"``, ``"chroma_rms"`` and the
+        Keys ``1, 2, 3, 4``, ``"chroma"``, ``"energy"`` and, for the error ``"bias"``, ``"chroma_rms"`` and the
         ``"chroma_rms_L"`` of :data:`CHROMA_RMS_RATIO_LEVEL` (and of the overrides).
 
     Examples
@@ -117,8 +129,8 @@ def thresholds_for(quality: float, overrides: dict | None = None, chroma_mode: s
         raise ConfigError(f"--chroma-error {chroma_mode!r}: use {', '.join(MODES)}")
     over = dict(overrides or {})
     for k in over:
-        if k not in (1, 2, 3, 4) + CHROMA_KEYS:
-            raise ConfigError(f"--threshold: unknown level {k!r}; use 1, 2, 3, 4, {', '.join(CHROMA_KEYS)}")
+        if k not in (1, 2, 3, 4) + OVERRIDE_KEYS:
+            raise ConfigError(f"--threshold: unknown level {k!r}; use 1, 2, 3, 4, {', '.join(OVERRIDE_KEYS)}")
     for k in CHROMA_RMS_KEYS:
         if k in over and chroma_mode != "bias":
             raise ConfigError(f"--threshold {k} applies to --chroma-error bias only, not {chroma_mode}")
@@ -128,6 +140,7 @@ def thresholds_for(quality: float, overrides: dict | None = None, chroma_mode: s
     t = {lv: float(1.0 - unit * (1.0 - quality)) for lv in (1, 2, 3, 4)}
     per_q = CHROMA_PER_Q if chroma_mode == "bias" else CHROMA_PER_Q_OTHER[chroma_mode]
     t["chroma"] = float(min(CHROMA_MAX, max(CHROMA_MIN, per_q * (1.0 - quality))))
+    t["energy"] = float(ENERGY_PER_Q * (1.0 - quality))
     for k, v in over.items():
         if not str(k).startswith("chroma_rms"):
             t[k] = float(v)
@@ -146,11 +159,11 @@ def parse_threshold(spec: str):
     try:
         k, v = spec.split("=", 1)
         k = k.strip().lower()
-        key = k if k in CHROMA_KEYS else int(k)
+        key = k if k in OVERRIDE_KEYS else int(k)
         return key, float(v)
     except ValueError:
         raise ConfigError(f"--threshold {spec!r}: expected LEVEL=VALUE with LEVEL 1-4, "
-                          f"{', '.join(CHROMA_KEYS)}") from None
+                          f"{', '.join(OVERRIDE_KEYS)}") from None
 
 
 def parse_scheme(scheme) -> int:

@@ -6,8 +6,10 @@ nodes handed down from the level above:
 
 1. *Match.*  The book's search index proposes ``preselect`` candidates per
    node; the exact scores decide (:mod:`compressor.vq.score`): luminance SSIM
-   >= the level's threshold and, in joint books, chroma error <= the
-   tolerance; the best SSIM wins (ties: the lowest index).  A match stores
+   >= the level's threshold, the luminance energy error <= the energy bound
+   (``thresholds["energy"]``: the highlights' share of the node's energy kept)
+   and, in joint books, chroma error <= the tolerance; the best SSIM wins
+   (ties: the lowest index).  A match stores
    (index, scale) and the node is done.
 2. *Leaders and followers.*  Among the unmatched nodes, in order, a node whose
    data is close to an earlier unmatched node's data (a stricter threshold,
@@ -246,7 +248,7 @@ class Walk:
                 rec_c[better] = recs[1][inv[w]]
         return entry, rec_l, rec_c
 
-    def _dedup(self, book, lv, lum, chroma, rec_l, rec_c, thr=None, tol=None):
+    def _dedup(self, book, lv, lum, chroma, rec_l, rec_c, thr=None, tol=None, eb=None):
         """Among new nodes (in order): the earlier new node each one reuses, or -1 (it becomes an entry).
 
         Node ``j`` is scored against the would-be entries of earlier nodes that
@@ -293,18 +295,25 @@ class Walk:
                     ids.append(committed[nc.ravel()])
                 rows, ids = np.concatenate(rows), np.concatenate(ids)
             if len(rows):
-                valid, score = self._pairs_local(book, lum, chroma, rows, ids, thr, tol, rec_l, rec_c)
+                valid, score = self._pairs_local(book, lum, chroma, rows, ids, thr, tol, rec_l, rec_c, eb)
                 _resolve(target, rows[valid], ids[valid], score[valid])
             if not self.exhaustive:
                 committed = np.concatenate([committed, c0 + np.nonzero(target[c0:c1] < 0)[0]])
         return target
 
-    def _pairs_local(self, book, lum, chroma, rows, ids, thr, tol, rec_l, rec_c):
-        """:meth:`_pairs` against reconstructions given as arrays (the would-be entries of a batch)."""
+    @property
+    def energy(self) -> float:
+        """The energy bound in force (``thresholds["energy"]``; no bound when absent)."""
+        return float(self.t.get("energy", np.inf))
+
+    def _pairs_local(self, book, lum, chroma, rows, ids, thr, tol, rec_l, rec_c, eb=None):
+        """:meth:`_pairs` against reconstructions given as arrays (the would-be entries of a batch).
+
+        ``eb``: the energy bound (default :attr:`energy`)."""
         if book.has_lum:
             ent = LumEntries(rec_l)
-            score = self.scorer.ssim_pairs(lum, rows, ent, ids)
-            valid = score >= thr
+            score, en = self.scorer.ssim_energy_pairs(lum, rows, ent, ids)
+            valid = (score >= thr) & (en <= (self.energy if eb is None else eb))
             if book.has_chroma:
                 (p,) = np.nonzero(valid)
                 if len(p):
@@ -323,7 +332,8 @@ class Walk:
         against its leader's entry once that is built.
         """
         thr = 1.0 - GROUP_MARGIN * (1.0 - self.t.get(max(lv, 1)))
-        return self._dedup(book, lv, lum, chroma, x, c, thr=thr, tol=GROUP_MARGIN * self.tol)
+        return self._dedup(book, lv, lum, chroma, x, c, thr=thr, tol=GROUP_MARGIN * self.tol,
+                           eb=GROUP_MARGIN * self.energy)
 
     def _verify(self, book, lum, chroma, rows, rec_l, rec_c, lv):
         """Whether node ``rows[p]`` passes against reconstruction ``p`` (its leader's entry)."""
@@ -410,9 +420,11 @@ class Walk:
 
     @contextlib.contextmanager
     def _stricter(self, top: int):
-        """Thresholds of levels ``<= top`` halfway closer to a perfect score (a fallback's second try)."""
+        """Thresholds of levels ``<= top`` and the energy bound halfway closer to a perfect score (a fallback's
+        second try)."""
         saved = self.t
-        self.t = {k: (1.0 - FALLBACK_TIGHTEN * (1.0 - v) if isinstance(k, int) and k <= top else v)
+        self.t = {k: (1.0 - FALLBACK_TIGHTEN * (1.0 - v) if isinstance(k, int) and k <= top
+                      else FALLBACK_TIGHTEN * v if k == "energy" else v)
                   for k, v in saved.items()}
         try:
             yield
@@ -420,9 +432,10 @@ class Walk:
             self.t = saved
 
     def _promise(self, lv, lum, rec):
-        """Nodes whose would-be reconstruction misses the level's threshold (they fall back to exact)."""
-        s = self.scorer.ssim_pairs(lum, np.arange(len(lum)), LumEntries(rec), np.arange(len(lum)))
-        return np.nonzero(s < self.t[lv])[0]
+        """Nodes whose would-be reconstruction misses the level's threshold or the energy bound (they fall
+        back to exact)."""
+        s, en = self.scorer.ssim_energy_pairs(lum, np.arange(len(lum)), LumEntries(rec), np.arange(len(lum)))
+        return np.nonzero((s < self.t[lv]) | (en > self.energy))[0]
 
     # ================================================================ the walk
     def _count(self, book, target, fol):
