@@ -54,32 +54,39 @@ CANDIDATES = (
 
 
 class OverrideCompress:
-    """The evaluation's compression stage with threshold overrides (``{"energy": x}``)."""
+    """The evaluation's compression stage with an energy bound: fixed (``energy``) or per unit of
+    ``1 - quality`` (``per_q``, as :data:`compressor.vq.thresholds.ENERGY_PER_Q` sets the default)."""
 
-    def __init__(self, overrides: dict):
-        self.overrides = dict(overrides)
+    def __init__(self, energy: float | None = None, per_q: float | None = None):
+        self.energy, self.per_q = energy, per_q
         #: what instances differ in, for the render cache's key
-        self.stage_key = json.dumps(self.overrides, sort_keys=True)
+        self.stage_key = json.dumps({"energy": energy, "per_q": per_q})
 
     def __call__(self, resampled, *, scheme, quality, checkpoint=None, resume=False):
         from compressor import vq
 
-        settings = vq.EncoderSettings(scheme=scheme, quality=quality, thresholds=self.overrides)
+        q = vq.EncoderSettings(quality=quality).quality
+        eb = self.energy if self.per_q is None else self.per_q * (1.0 - q)
+        settings = vq.EncoderSettings(scheme=scheme, quality=q, thresholds={"energy": eb})
         return vq.compress(resampled, settings, progress=True)
 
 
 def cmd_run(a) -> int:
     from compressor.evaluate import pipeline
 
-    over = {} if a.energy == "default" else {"energy": math.inf if a.energy == "off" else float(a.energy)}
-    stages = pipeline.Stages(compress=OverrideCompress(over)) if over else pipeline.Stages()
+    if a.energy_per_q is not None:
+        stages = pipeline.Stages(compress=OverrideCompress(per_q=float(a.energy_per_q)))
+    elif a.energy == "default":
+        stages = pipeline.Stages()
+    else:
+        stages = pipeline.Stages(compress=OverrideCompress(math.inf if a.energy == "off" else float(a.energy)))
     cfg = pipeline.EvalConfig(materials=list(a.materials), texels=a.texels, quality=[float(q) for q in a.quality],
                               spp=a.spp, schemes=tuple(int(str(s).rstrip("d")) for s in a.schemes),
                               resolution=a.resolution, scenes=("sphere",), lights=("point", "envmap"),
                               baselines=False, cache_dir=a.cache, jobs=a.jobs, closeup=True)
     out = pipeline.evaluate(cfg, Path(a.output) / a.label, stages)
     doc = json.loads(Path(out["table"]["json"]).read_text())
-    doc.setdefault("criterion", {})["energy"] = a.energy
+    doc.setdefault("criterion", {}).update(energy=a.energy, energy_per_q=a.energy_per_q)
     Path(out["table"]["json"]).write_text(json.dumps(doc, indent=1))
     print(f"{a.label}: {out['table']['md']}")
     return 0
@@ -212,6 +219,8 @@ def main(argv=None) -> int:
     r = sub.add_parser("run", help="one evaluation with an energy bound")
     r.add_argument("--label", required=True)
     r.add_argument("--energy", default="default", help="off, default or a bound (default: %(default)s)")
+    r.add_argument("--energy-per-q", type=float, default=None,
+                   help="the bound per unit of 1 - quality instead of --energy (the default's form)")
     r.add_argument("--materials", nargs="+", default=["wool", "metal", "fabric", "tiles"])
     r.add_argument("--quality", nargs="+", default=["0.95", "0.9", "0.875", "0.8", "0.7"])
     r.add_argument("--schemes", nargs="+", default=["2d"])
