@@ -213,6 +213,54 @@ def cmd_report(a) -> int:
     return 0
 
 
+def _material_set(name: str) -> str:
+    from compressor.synth import materials
+
+    cal, held = getattr(materials, "CALIBRATION", ()), getattr(materials, "HELD_OUT", ())
+    return "calibration" if name in cal else "held-out" if name in held else "other"
+
+
+def _pick(spec: str):
+    """``RUN_DIR:QUALITY`` -> (label, points of that quality by material)."""
+    run, _, q = spec.rpartition(":")
+    pts = _points(Path(run))
+    q = float(q)
+    return Path(run).name, {p["material"]: p for p in pts if abs(float(p["quality"]) - q) < 1e-9}
+
+
+def cmd_compare(a) -> int:
+    """Per material, before and after: ratio, renders, tensor errors (docs/results/NAME.json)."""
+    from compressor.results import record
+
+    sides = [_pick(x) for x in a.sides]
+    mats = sorted({m for _, by in sides for m in by}, key=lambda m: (_material_set(m), m))
+    rows = []
+    for m in mats:
+        for label, by in sides:
+            p = by.get(m)
+            if p is None:
+                continue
+            t = p["tensor"]
+            rows.append([m, _material_set(m), label, f"{p['quality']:g}", f"1:{p['cr4']:.1f}", f"1:{p['hc']:.1f}",
+                         f"{p['close_de_mean']:.2f}", f"{p['close_mssim']:.3f}", f"{p['de_mean']:.2f}",
+                         f"{p['mssim']:.3f}", " / ".join(f"{100 * v:+.1f}" for v in t["channel_bias"]) + " %",
+                         f"{t['rel_rmse']:.3f}", f"{t['max_abs']:.3f}", f"{t['energy_mean']:.4f}",
+                         f"{t['peak_ratio']:.3f}"])
+    table = {"columns": ["material", "set", "run", "quality", "C.R.4", "HC", "close ΔE", "close MSSIM", "sphere ΔE",
+                         "sphere MSSIM", "channel bias R / G / B", "rel. RMS", "max |d|", "energy err.",
+                         "brightest 1 %"], "rows": rows,
+             "note": "Close: the sphere at about one pixel per texel under a point light and the environment map; "
+                     "sphere: the paper's sphere at the run's resolution; tensor errors of the file against its "
+                     "resampled source (docs/fidelity.md)."}
+    path = record(a.name, {"sides": a.sides, "tables": {"materials": table},
+                           "points": {label: by for label, by in sides}},
+                  command="python bench/criterion.py compare " + " ".join(a.sides) + f" --name {a.name}")
+    for r in rows:
+        print(" | ".join(r))
+    print(f"results: {path}")
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -236,6 +284,10 @@ def main(argv=None) -> int:
     p.add_argument("--name", default="criterion", help="docs/results/NAME.json (default: %(default)s)")
     p.add_argument("--figures", default="docs/img")
     p.set_defaults(func=cmd_report)
+    c = sub.add_parser("compare", help="per material, before and after (RUN_DIR:QUALITY each)")
+    c.add_argument("sides", nargs="+")
+    c.add_argument("--name", default="fidelity", help="docs/results/NAME.json (default: %(default)s)")
+    c.set_defaults(func=cmd_compare)
     a = ap.parse_args(argv)
     return a.func(a)
 
