@@ -247,3 +247,18 @@ def test10_tables_of_several_runs_merge_into_one(run, tmp_path):
         assert {k: v for k, v in r.items() if k != "material"} == {k: v for k, v in mine.items() if k != "material"}
     with pytest.raises(SystemExit, match="not a table1.json"):
         merge.main([str(tmp_path / "x"), str(tmp_path / "missing.json")])
+
+
+def test08_closeup_renders_a_texel_about_a_pixel(run):
+    # The close-up: the sphere tiled to about a pixel per texel at closeup_resolution(N), scored like the
+    # other images; the lossless encoder's close-up ΔE far below its own noise floor, a figure per scheme.
+    cfg, _, out, tmp, calls = run
+    res = out["results"][0]
+    assert res["noise_floor_close_de"] > 1.0
+    for k, e in res["schemes"].items():
+        assert set(e["close_de_images"]) == {f"closeup/{l}" for l in cfg.lights}
+        assert e["close_de_mean"] < 0.2 * res["noise_floor_close_de"] and e["close_mssim"] > 0.97
+        assert (tmp / "results" / f"analytic-closeup-{k}d.png").stat().st_size > 10_000
+    row = T.read_csv(out["table"]["csv"])[0]
+    assert row["close_de_mean"] == pytest.approx(res["schemes"][res["best_scheme"]]["close_de_mean"])
+    assert "close ΔE" in open(out["table"]["md"]).read()
