@@ -81,7 +81,7 @@ CHROMA_KEYS = ("chroma",) + CHROMA_RMS_KEYS
 #: 85 % of the source's still scores 0.987), while the energy error is the loss of exactly that energy and
 #: is blind to noise uncorrelated with the source.  Calibrated on the calibration materials
 #: (``bench/criterion.py``).
-ENERGY_PER_Q = 0.16
+ENERGY_PER_Q = 0.32
 #: Every key of an override besides the levels 1-4.
 OVERRIDE_KEYS = CHROMA_KEYS + ("energy",)
 
