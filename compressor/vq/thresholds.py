@@ -34,13 +34,16 @@ from __future__ import annotations
 from btfcore.errors import ConfigError
 from .chroma import DEFAULT_MODE, MODES, RMS_RATIO
 
-#: Default user quality (the largest ratio whose renders stayed faithful on three materials).
-DEFAULT_QUALITY = 0.875
+#: Default user quality: the largest ratio whose close-ups stay faithful (mean ΔE00 <= 1.0, MSSIM >= 0.95,
+#: channel means within 2 %) on every calibration material with the energy bound (docs/fidelity.md,
+#: ``bench/criterion.py``); at 0.875 the glazed tiles' close-up erred 1.12 and the wool's 1.03.
+DEFAULT_QUALITY = 0.9
 #: SSIM freedom ``1 - t`` per unit of ``1 - quality``, per colour model (the model tells LDR from HDR).
-#: HDR luminance gets less: the vector SSIM's constants scale with a node's data range, which an HDR
-#: highlight dominates, so one threshold let metal's renders err more (mean ΔE00 1.03 at t 0.875
-#: against 0.95 for the wool, 0.86 at t 0.9; docs/compressor.md, "The default quality").
-SSIM_UNIT = {"ycbcr-ratio": 1.0, "luv-ratio": 0.8}
+#: One unit for both: the vector SSIM's constants scale with a node's data range, which an HDR highlight
+#: dominates, so the SSIM alone let metal's highlights fade (HDR had a stricter unit, 0.8, for it); the
+#: energy bound now bounds that loss directly (metal 32 x 32 at t 0.9: channel means 9.2 % low without
+#: it, 0.7 % with it; docs/fidelity.md).
+SSIM_UNIT = {"ycbcr-ratio": 1.0, "luv-ratio": 1.0}
 #: Chroma tolerance per unit of (1 - quality) for the chroma error "bias" (the default; the shift).
 CHROMA_PER_Q = 0.06
 #: The same for the other chroma errors ("wrms", "max"; their earlier defaults are in CHANGELOG.md).
@@ -118,8 +121,8 @@ def thresholds_for(quality: float, overrides: dict | None = None, chroma_mode: s
     >>> t = thresholds_for(0.875)
     >>> t[4], t[1], round(t["chroma"], 4), round(t["chroma_rms"], 4), round(t["chroma_rms_4"], 4)
     (0.875, 0.875, 0.0075, 0.03, 0.015)
-    >>> round(thresholds_for(0.875, hdr=True)[4], 4)
-    0.9
+    >>> round(thresholds_for(0.875, hdr=True)[4], 4), round(thresholds_for(0.875)["energy"], 4)
+    (0.875, 0.04)
     >>> round(thresholds_for(0.875, noise=0.04)["chroma_rms"], 4)    # a noisy (JPEG-stored) input
     0.06
     """
