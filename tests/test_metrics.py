@@ -173,7 +173,7 @@ def test07_chunking_does_not_change_the_result():
     for chunk in (1, 4):
         part = metrics.tensor_errors(a, b, hdr=True, chunk=chunk, de_stride=3)
         for k, v in whole.items():
-            assert part[k] == (pytest.approx(v, rel=1e-12) if isinstance(v, float) else v), k
+            assert part[k] == (pytest.approx(v, rel=1e-12) if isinstance(v, (float, list)) else v), k
     assert whole["colour_model"] == "luv-ratio"
     # the worst texel is the one whose own SSIM is lowest
     from compressor.ssim import vector_ssim

@@ -295,8 +295,9 @@ def tensor_errors(reference, decoded, *, hdr: bool | None = None, colour_model: 
         en_max = max(en_max, float(en.max(initial=0.0)))
         order = np.argsort(ya, axis=1)
         ys, yd = np.take_along_axis(ya, order, 1), np.take_along_axis(yb, order, 1)
-        peak += (yd[:, -n_peak:].sum(), ys[:, -n_peak:].sum())
-        dark += (yd[:, :SAMPLES // 2].sum(), ys[:, :SAMPLES // 2].sum())
+        f64 = np.float64  # sums independent of the chunking
+        peak += (yd[:, -n_peak:].sum(dtype=f64), ys[:, -n_peak:].sum(dtype=f64))
+        dark += (yd[:, :SAMPLES // 2].sum(dtype=f64), ys[:, :SAMPLES // 2].sum(dtype=f64))
         for i in range(t1 - t0):
             s = float(vector_ssim(ya[i:i + 1], yb[i:i + 1])[0, 0])
             ssim_sum += s
