@@ -86,7 +86,10 @@ def sphere_scene(btf_file, light: str, *, resolution: int = RESOLUTION, spp: int
                    "sampler": {"type": "independent", "sample_count": spp},
                    "film": {"type": "hdrfilm", "width": resolution, "height": resolution,
                             "rfilter": {"type": "box"}, "pixel_format": "rgb"}},
-        "sphere": {"type": "sphere", "bsdf": {"type": "btf", "filename": os.fspath(btf_file), "tile": tile}},
+        # The exact filter: the references check the decoder, not the stochastic draw (which renders the same
+        # image in expectation, tests/test_plugin_stochastic.py).
+        "sphere": {"type": "sphere", "bsdf": {"type": "btf", "filename": os.fspath(btf_file), "tile": tile,
+                                              "stochastic": "none"}},
         "light": emitter,
     }
 
@@ -117,7 +120,9 @@ def make_mlvq(out: Path) -> dict:
             raise SystemExit("mlvq synth failed")
         res = resample.resample(read_btf(measured_path), Path(tmp) / "wool.resampled.btfc", progress=False)
         m = vq.compress(res, vq.EncoderSettings(scheme=2, quality=0.9), progress=False)
-    mlvq_format.write_mlvq(out, m)
+    # Huffman modes only: the file is also the suite's file of the format before mode 3
+    # (tests/test_context_coding.py reads it as an old-format file)
+    mlvq_format.write_mlvq(out, m, context=False)
     return sizes.size_report(m)
 
 
