@@ -169,7 +169,7 @@ def cmd_report(a) -> int:
     handles += [plt.Line2D([], [], color="k", marker=markers[r.name], ls="", label=r.name) for r in runs]
     fig.legend(handles=handles, loc="lower center", ncol=min(8, len(handles)), fontsize=8)
     fig.tight_layout(rect=(0, 0.12, 1, 1))
-    scatter = figdir / "criterion_scatter.png"
+    scatter = figdir / f"{a.name}_scatter.png"
     fig.savefig(scatter, dpi=90)
     plt.close(fig)
     # rate-distortion: C.R.4 against close-up ΔE00, one panel per material, one line per run
@@ -185,7 +185,7 @@ def cmd_report(a) -> int:
     axes[0][0].set_ylabel("C.R.4 (1:N)")
     axes[0][0].legend(fontsize=7)
     fig.tight_layout()
-    rd = figdir / "criterion_rate_distortion.png"
+    rd = figdir / f"{a.name}_rate_distortion.png"
     fig.savefig(rd, dpi=90)
     plt.close(fig)
     point_rows = [[p["run"], p["material"], f"{p['scheme']}D", f"{p['quality']:g}", f"1:{p['cr4']:.1f}",
