@@ -179,18 +179,9 @@ def _plane_adapter(props, wi, uv, lod, t=1.0, s=1.0):
         batch._plane(si, t, s)
         return b, si
 
-    def sample_func(sample):
-        b, si = make(dr.width(sample))
-        bs, weight = b.sample(mi.BSDFContext(), si, sample[0], mi.Vector2f([sample[1], sample[2]]))
-        w = dr.full(mi.Float, 1.0, dr.width(weight))
-        w[dr.all(weight == 0)] = 0
-        return bs.wo, w
+    from plugin_variants import chi2_adapters
 
-    def pdf_func(wo):
-        b, si = make(dr.width(wo))
-        return b.pdf(mi.BSDFContext(), si, wo)
-
-    return sample_func, pdf_func
+    return chi2_adapters(make)
 
 
 @pytest.mark.parametrize("kind", ["resampled", "mlvq2"])

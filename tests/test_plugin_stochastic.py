@@ -133,18 +133,9 @@ def _adapter(props, wi, uv, lod, point):
         b = mi.load_dict(props)
         return b, _interactions(b, n, wi, uv, lod, np.repeat(np.asarray(point, np.float32)[None], n, 0))
 
-    def sample_func(sample):
-        b, si = make(dr.width(sample))
-        bs, weight = b.sample(mi.BSDFContext(), si, sample[0], mi.Vector2f([sample[1], sample[2]]))
-        w = dr.full(mi.Float, 1.0, dr.width(weight))
-        w[dr.all(weight == 0)] = 0
-        return bs.wo, w
+    from plugin_variants import chi2_adapters
 
-    def pdf_func(wo):
-        b, si = make(dr.width(wo))
-        return b.pdf(mi.BSDFContext(), si, wo)
-
-    return sample_func, pdf_func
+    return chi2_adapters(make)
 
 
 POINTS = [(0.1, 0.2, 0.3), (0.7, 0.05, 0.9), (0.35, 0.8, 0.45)]
