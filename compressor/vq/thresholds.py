@@ -81,8 +81,8 @@ CHROMA_KEYS = ("chroma",) + CHROMA_RMS_KEYS
 #: node's luminance (both at mean one) that sharing may cost, at every level
 #: (:meth:`compressor.vq.score.NumpyScorer.energy_pairs`).  Why a second luminance bound: the vector
 #: SSIM's contrast and luminance terms barely see a flattened highlight (a decoded standard deviation at
-#: 85 % of the source's still scores 0.987), while the energy error is the contrast energy lost or added,
-#: which a narrow highlight dominates, and costs noise nothing (two noisy copies have one energy).  Calibrated on the calibration materials
+#: 85 % of the source's still scores 0.987), while the energy error is the loss of exactly that energy and
+#: is blind to noise uncorrelated with the source.  Calibrated on the calibration materials
 #: (``bench/criterion.py``).
 ENERGY_PER_Q = 0.32
 #: Every key of an override besides the levels 1-4.
