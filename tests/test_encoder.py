@@ -78,7 +78,7 @@ def test01_every_scheme_decodes_within_thresholds(small, scheme):
 def test01b_energy_bound_is_kept_per_texel(scheme):
     """Every texel's luminance keeps the energy bound (the walk checks each node at every level), and a
     tighter bound keeps more of the highlights' energy at more bytes."""
-    from compressor.metrics import contrast_energy_error
+    from compressor.metrics import energy_error
 
     btf = synthetic_btf(4, 4, seed=3, repeats=2)
     y0, _ = colour.rgb_to_lum_chroma(btf.reshape(16, -1, 3), "ycbcr-ratio")
@@ -88,7 +88,7 @@ def test01b_energy_bound_is_kept_per_texel(scheme):
                      progress=False)
         g = np.meshgrid(*[np.arange(n) for n in param.GRID_SHAPE], indexing="ij")
         y1, _ = decode_at(m, np.arange(16).reshape(-1, 1, 1, 1, 1), *g)
-        out[eb] = (contrast_energy_error(y0, y1.reshape(16, -1)), m)
+        out[eb] = (np.abs(energy_error(y0, y1.reshape(16, -1))), m)
     e, m = out[0.01]
     # the bound, plus the 8-bit texel scale and log-quantized values that no threshold checks
     assert e.max() <= 0.01 + 2e-3, e.max()

@@ -31,9 +31,9 @@ def test01_ssim_pairs(scorers, n):
 
 @pytest.mark.parametrize("n", [11, 121, 847, 13552])
 def test01b_energy_pairs(scorers, n):
-    """The device path's energy error equals the reference's; both match metrics.contrast_energy_error (a
-    second implementation, straight from the definition on the mean-one vectors)."""
-    from compressor.metrics import contrast_energy_error
+    """The kernel's E[xy] gives the reference's energy error; both match metrics.energy_error (a second
+    implementation, straight from the definition on the mean-one vectors)."""
+    from compressor.metrics import energy_error
 
     ref, dev = scorers
     rng = np.random.default_rng(n + 7)
@@ -46,7 +46,8 @@ def test01b_energy_pairs(scorers, n):
     a = ref.energy_pairs(LumCandidates(cand), rows, LumEntries(ent), cols)
     b = dev.energy_pairs(LumCandidates(cand), rows, LumEntries(ent), cols)
     np.testing.assert_allclose(b, a, atol=1.01e-6)
-    want = contrast_energy_error(cand[rows], ent[cols])          # a zero entry scores as a flat one (as in SSIM)
+    flat = np.where(ent.sum(1, keepdims=True) > 0, ent, 1.0)   # a zero entry scores as a flat one (as in SSIM)
+    want = np.abs(energy_error(cand[rows], flat[cols]))
     np.testing.assert_allclose(a, want, atol=2e-6)
     s_only = ref.ssim_pairs(LumCandidates(cand), rows, LumEntries(ent), cols)
     s_both, _ = ref.ssim_energy_pairs(LumCandidates(cand), rows, LumEntries(ent), cols)

@@ -16,11 +16,12 @@ typedef float REAL;
 #define WIN 11
 
 // out[p] = SSIM(candidate rows[p], entry cols[p]); x (C, n), y (E, n); moments (., W).
+// dots[p] = E[xy] over the whole row (the host forms the energy error |1 - E[xy] / E[x^2]| from it).
 __kernel void ssim_pairs(__global const float *x, __global const REAL *mux, __global const REAL *ex2x,
                          __global const REAL *L,
                          __global const float *y, __global const REAL *muy, __global const REAL *ex2y,
                          __global const int *rows, __global const int *cols,
-                         const int n, __global REAL *out)
+                         const int n, __global REAL *dots, __global REAL *out)
 {
     size_t p = get_global_id(0);
     int W = n / WIN;
@@ -31,18 +32,20 @@ __kernel void ssim_pairs(__global const float *x, __global const REAL *mux, __gl
     REAL c2 = (REAL)0.03 * L[r];
     c1 *= c1;
     c2 *= c2;
-    REAL acc = 0;
+    REAL acc = 0, exy_sum = 0;
     for (int w = 0; w < W; ++w) {
         REAL dot = 0;
         for (int i = 0; i < WIN; ++i)
             dot += (REAL)xr[w * WIN + i] * (REAL)yc[w * WIN + i];
         REAL exy = dot / (REAL)WIN;
+        exy_sum += exy;
         REAL mx = mux[r * W + w], my = muy[c * W + w];
         REAL vx = ex2x[r * W + w] - mx * mx, vy = ex2y[c * W + w] - my * my;
         REAL cxy = exy - mx * my;
         acc += (2 * mx * my + c1) * (2 * cxy + c2) / ((mx * mx + my * my + c1) * (vx + vy + c2));
     }
     out[p] = acc / (REAL)W;
+    dots[p] = exy_sum / (REAL)W;
 }
 
 // out[p] = chroma error of candidate rows[p] against entry cols[p]; c (C, n, 2), w (C, n), rc (E, n, 2).

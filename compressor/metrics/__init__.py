@@ -21,10 +21,10 @@ Tensor measures (a decoded BTF against its resampled original, streamed):
 from ._mssim import DATA_RANGE, K1, K2, RADIUS, SIGMA, gaussian_window_1d, max_abs_error, mssim, ssim_map
 from ._delta_e import delta_e, delta_e_lab, delta_e_map, summarize, to_lab
 from ._tensor import KEYS as TENSOR_KEYS
-from ._tensor import contrast_energy_error, energy_error, format_tensor_errors, tensor_errors
+from ._tensor import energy_error, format_tensor_errors, tensor_errors
 from ._tonemap import LUMA_709, auto_exposure, tonemap_luma, tonemap_rgb8, tonemap_srgb
 
 __all__ = ["mssim", "ssim_map", "gaussian_window_1d", "max_abs_error", "SIGMA", "RADIUS", "K1", "K2", "DATA_RANGE",
            "delta_e", "delta_e_map", "delta_e_lab", "summarize", "to_lab",
-           "tensor_errors", "format_tensor_errors", "TENSOR_KEYS", "energy_error", "contrast_energy_error",
+           "tensor_errors", "format_tensor_errors", "TENSOR_KEYS", "energy_error",
            "tonemap_rgb8", "tonemap_luma", "tonemap_srgb", "auto_exposure", "LUMA_709"]

@@ -94,33 +94,6 @@ DARK_STOPS = 2.0
 PEAK_FRACTION = 0.01
 
 
-def contrast_energy_error(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """The encoder's energy error ``|1 - sum(y^2) / sum(x^2)|`` of rows scaled to mean one.
-
-    With both rows at mean one, ``sum(x^2) / n = 1 + var(x)``: the error is the
-    contrast energy lost or added, ``|var(x) - var(y)| / (1 + var(x))``, which a
-    narrow highlight dominates; a flattened copy ``y = m + b (x - m)`` gives
-    ``(1 - b^2) var(x) / E[x^2]``.  Two noisy copies of one signal have the same
-    energy, so noise costs nothing (unlike ``1 - sum(xy) / sum(x^2)``,
-    :func:`energy_error`, which counts a noisy candidate's noise as lost).
-    Zero rows count as flat (as the SSIM scales them).
-
-    Examples
-    --------
-    >>> x = np.array([[0.5, 0.5, 0.5, 2.5]])
-    >>> round(float(contrast_energy_error(x, 1 + 0.5 * (x - 1))[0]), 4)   # contrast halved
-    0.3214
-    """
-    def e2(a):
-        a = np.asarray(a, np.float64)
-        s = a.mean(axis=-1, keepdims=True)
-        an = np.where(s > 0, a / np.where(s > 0, s, 1.0), 1.0)
-        return (an * an).mean(axis=-1)
-
-    ex, ey = e2(x), e2(y)
-    return np.abs(1.0 - ey / ex)
-
-
 def energy_error(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     """Energy error ``1 - sum(x y) / sum(x^2)`` of rows ``y`` against rows ``x``, both scaled to mean one.
 

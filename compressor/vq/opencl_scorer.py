@@ -85,12 +85,15 @@ class OpenCLScorer:
         if P * cand.n < self.min_work or P == 0:
             return self.host.ssim_energy_pairs(cand, rows, ent, cols)
         r = self.real
+        dots = np.empty(P, r)
+        db = self.cl.Buffer(self.ctx, self.cl.mem_flags.WRITE_ONLY, max(8, dots.nbytes))
         out = self._run(self.k["ssim_pairs"], P, self._dev(cand.xn, np.float32), self._dev(cand.mu, r),
                         self._dev(cand.ex2, r), self._dev(cand.L, r), self._dev(ent.yn, np.float32),
                         self._dev(ent.mu, r), self._dev(ent.ex2, r), self._dev(rows, np.int32),
-                        self._dev(cols, np.int32), np.int32(cand.n))
-        # the energy error needs only the rows' own moments, which the host has (no pass over the pairs)
-        energy = energy_formula(cand.e2[np.asarray(rows, np.int64)], ent.e2[np.asarray(cols, np.int64)])
+                        self._dev(cols, np.int32), np.int32(cand.n), db)
+        self.cl.enqueue_copy(self.queue, dots, db)
+        rows = np.asarray(rows, np.int64)
+        energy = energy_formula(cand.e2[rows], dots.astype(np.float64))
         return np.round(out, SCORE_DECIMALS), np.round(energy, SCORE_DECIMALS)
 
     def ssim_pairs(self, cand, rows, ent, cols) -> np.ndarray:

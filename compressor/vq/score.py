@@ -9,12 +9,11 @@ call scores thousands of pairs (numpy calls and OpenCL launches stay large).
   vectors scaled to mean one in float32, windows of 11 along beta, constants
   from the candidate's data range), computed from window moments in float64:
   within 5e-6 of the definition (tests/test_ssim.py).
-* :meth:`NumpyScorer.energy_pairs`: the energy error ``|1 - sum(y^2) / sum(x^2)|``
-  of the same mean-one vectors (:func:`compressor.metrics.contrast_energy_error`):
-  the share of the candidate's contrast energy, which its highlights dominate,
-  that the entry loses or adds, which the SSIM barely sees; from the moments
-  both sides have already (``E[x^2]``, ``E[y^2]``).
-  :meth:`NumpyScorer.ssim_energy_pairs` gives both.
+* :meth:`NumpyScorer.energy_pairs`: the energy error ``|1 - sum(xy) / sum(x^2)|``
+  of the same mean-one vectors (:func:`compressor.metrics.energy_error`),
+  the share of the candidate's highlight energy the entry loses or adds, which
+  the SSIM barely sees: from the same window moments (``E[xy]`` per window).
+  :meth:`NumpyScorer.ssim_energy_pairs` gives both from one pass.
 * :meth:`NumpyScorer.chroma_pairs`: the chroma error of :mod:`compressor.vq.chroma`.
 
 Scores are rounded to :data:`SCORE_DECIMALS` before any decision, so float32
@@ -80,12 +79,11 @@ class LumEntries:
         y = np.asarray(y, np.float32)
         self.n = y.shape[1]
         self.W, self.yn, self.y64, self.mu, self.ex2 = _moments(y)
-        self.e2 = self.ex2.mean(axis=1)
 
 
-def energy_formula(e2x, e2y):
-    """``|1 - E[y^2] / E[x^2]|`` of mean-one rows (a zero candidate, scaled to mean one, is flat: ``E[x^2] = 1``)."""
-    return np.abs(1.0 - e2y / np.where(e2x > 0, e2x, 1.0))
+def energy_formula(e2x, exy_mean):
+    """``|1 - E[xy] / E[x^2]|`` (a zero candidate: 0 against anything with ``E[xy] = 0``)."""
+    return np.abs(1.0 - exy_mean / np.where(e2x > 0, e2x, 1.0)) * (e2x > 0)
 
 
 def ssim_formula(mux, ex2x, muy, ex2y, exy, L):
@@ -124,7 +122,7 @@ class NumpyScorer:
             yw = ent.y64[c].reshape(p1 - p0, W, WINDOW)
             exy = np.einsum("pwi,pwi->pw", xw, yw) / WINDOW
             return np.stack([ssim_formula(cand.mu[r], cand.ex2[r], ent.mu[c], ent.ex2[c], exy, cand.L[r][:, None]),
-                             energy_formula(cand.e2[r], ent.e2[c])], axis=1)
+                             energy_formula(cand.e2[r], exy.mean(axis=1))], axis=1)
 
         out = parallel_chunks(part, P, cand.n, np.empty((P, 2), np.float64))
         out = np.round(out, SCORE_DECIMALS)

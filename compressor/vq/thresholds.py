@@ -3,7 +3,7 @@
 Thresholds from ``quality`` (measurements in docs/compressor.md, "Quality")::
 
     t_l = 1 - SSIM_UNIT[model] (1 - quality)           every level l = 1..4 (vector SSIM)
-    energy bound = ENERGY_PER_Q (1 - quality)           every level (|1 - sum y^2 / sum x^2|)
+    energy bound = ENERGY_PER_Q (1 - quality)           every level (|1 - sum xy / sum x^2|)
     chroma tolerance = clip(per_q(mode) * (1 - quality), CHROMA_MIN, CHROMA_MAX)
     chroma RMS tolerance = max(RMS_RATIO * chroma tolerance, NOISE_RMS * input chroma noise)   ("bias" only)
     texel-level chroma (C4, 4d) RMS = CHROMA_RMS_RATIO_LEVEL[4] * chroma tolerance
@@ -77,7 +77,7 @@ CHROMA_RMS_LEVELS = (3, 4)
 CHROMA_RMS_KEYS = ("chroma_rms",) + tuple(f"chroma_rms_{lv}" for lv in CHROMA_RMS_LEVELS)
 #: Keys of expert overrides besides the levels 1-4.
 CHROMA_KEYS = ("chroma",) + CHROMA_RMS_KEYS
-#: Energy bound per unit of (1 - quality): the largest energy error ``|1 - sum(y^2) / sum(x^2)|`` of a
+#: Energy bound per unit of (1 - quality): the largest energy error ``|1 - sum(xy) / sum(x^2)|`` of a
 #: node's luminance (both at mean one) that sharing may cost, at every level
 #: (:meth:`compressor.vq.score.NumpyScorer.energy_pairs`).  Why a second luminance bound: the vector
 #: SSIM's contrast and luminance terms barely see a flattened highlight (a decoded standard deviation at
