@@ -329,6 +329,47 @@ def _render_file(env, log, inputs, file_dep, scene, light, seed, label):
     _render(env, log, inputs, Path(inputs[file_dep]["path"]), scene, light, seed, label)
 
 
+def _side(res_path) -> int:
+    """Texels per side of the resampled material (the close-up's tiling and size follow it)."""
+    from btfcore.container import open_btf
+
+    return int(open_btf(res_path).width)
+
+
+def _closeup_render(env, log, inputs, res_dep, file_dep, light, seed, label):
+    """One close-up (:func:`.pipeline.cached_render`, scene ``"closeup"``) of the resampled material
+    (``file_dep`` None) or of a compressed file."""
+    path = Path(inputs[res_dep]) if file_dep is None else Path(inputs[file_dep]["path"])
+    P.cached_render(env.stages, env.cfg, path, "closeup", light, seed=seed, plan=log, label=label,
+                    texels=_side(inputs[res_dep]))
+
+
+def _closeup_mask(env, log, inputs, res_dep, stand_in, light):
+    P.cached_mask(env.stages, env.cfg, Path(stand_in), "closeup", light, plan=log, texels=_side(inputs[res_dep]))
+
+
+def closeup_tasks(g: Graph, name: str) -> None:
+    """The close-ups (a texel about a pixel): uncompressed at both seeds, the mask, every compressed file."""
+    cfg = g.env.cfg
+    if not cfg.closeup:
+        return
+    mat = P.split_material(name)[0]
+    res = f"{mat}/resample"
+    px = P.closeup_resolution(cfg.texels) ** 2
+    stand_in = os.fspath(P.stand_in_btf(Path(cfg.cache_dir) / "materials"))
+    for light in cfg.lights:
+        for seed in (cfg.seed, cfg.seed + 1):
+            g.add(Task(f"{mat}/reference/closeup/{light}/seed{seed}", "render", px * cfg.spp, _closeup_render,
+                       (res, None, light, seed, f"{mat} reference"), (res,),
+                       label=f"{mat} reference: closeup/{light}"))
+        g.add(Task(f"{mat}/mask/closeup/{light}", "mask", px, _closeup_mask, (res, stand_in, light), (res,),
+                   label=f"{mat} mask: closeup/{light}"))
+        for key in g.keys(f"{mat}/compress/"):
+            fname = key.rsplit("/", 1)[1]
+            g.add(Task(f"{mat}/render/{fname}/closeup/{light}", "render", px * cfg.spp, _closeup_render,
+                       (res, key, light, cfg.seed, fname), (res, key), label=f"{fname}: closeup/{light}"))
+
+
 def tensor_tasks(g: Graph, name: str) -> None:
     """Every compressed file's tensor errors against the resampled material."""
     cfg = g.env.cfg
@@ -352,8 +393,8 @@ def baseline_tasks(g: Graph, name: str) -> None:
 
 #: The stages' builders in the order of the data flow; a new stage of the pipeline adds its builder here.
 MATERIAL_STAGES: list[Callable[[Graph, str], None]] = [
-    material_tasks, reference_tasks, mask_tasks, compress_tasks, compressed_render_tasks, tensor_tasks,
-    baseline_tasks,
+    material_tasks, reference_tasks, mask_tasks, compress_tasks, compressed_render_tasks, closeup_tasks,
+    tensor_tasks, baseline_tasks,
 ]
 
 
