@@ -126,7 +126,7 @@ def test01_killed_worker_resumes_its_compression_and_the_table_is_the_local_one(
         killer.start()
         t0 = time.time()
         try:
-            res = P.evaluate(cfg, out, progress=False, cluster=lc.scheduler_address)
+            res = CL.evaluate(cfg, out, lc.scheduler_address, progress=False)
         finally:
             stop.set()
             killer.join()
@@ -241,5 +241,4 @@ def test04_clear_errors(tmp_path):
     assert "other project sources" in CL._check_here(os.fspath(probe), "t", {**digests, "encoder": "0" * 64})
     cfg = P.EvalConfig(**SETTINGS, cache_dir=os.fspath(tmp_path / "cache"))
     with pytest.raises(ConfigError, match="default compression stage"):
-        P.evaluate(cfg, tmp_path / "out", P.Stages(compress=lambda *a, **k: None), progress=False,
-                   cluster="local:1")
+        CL.evaluate(cfg, tmp_path / "out", "local:1", P.Stages(compress=lambda *a, **k: None), progress=False)

@@ -92,7 +92,12 @@ def run(args) -> int:
 
         parse(args.cluster)  # a malformed address fails before any work
     try:
-        out = pipeline.evaluate(cfg, args.output, cluster=args.cluster)
+        runner = None
+        if args.cluster:
+            from ..evaluate.cluster import GraphRunner
+
+            runner = GraphRunner(args.cluster)
+        out = pipeline.evaluate(cfg, args.output, runner=runner)
     except KeyboardInterrupt:
         print(f"mlvq evaluate: stopped; the work finished so far is kept ({cfg.cache_dir}/, {args.output}/files/): "
               "the same command resumes from there", file=sys.stderr)

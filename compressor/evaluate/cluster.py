@@ -245,3 +245,42 @@ def describe(known: dict) -> str:
     """``2 workers (0, 1)``."""
     names = sorted(known.values(), key=lambda n: (len(n), n))
     return f"{len(names)} worker{'s' if len(names) != 1 else ''} ({', '.join(names)})"
+
+
+class GraphRunner:
+    """:func:`compressor.evaluate.pipeline.evaluate`'s ``runner``: every task of the run's graph on the
+    cluster at ``address`` (``local:N`` or a scheduler), under one progress bar naming the workers."""
+
+    def __init__(self, address: str):
+        self.address = address
+
+    def __call__(self, cfg, out_dir: Path, stages, progress: bool) -> dict:
+        from . import pipeline as P
+
+        address = self.address
+        if stages.compress is not P.compress_btf or stages.write is not P.write_mlvq:
+            raise ConfigError("evaluate --cluster: runs the default compression stage only (its files are the cache)")
+        env = graph.worker_env(cfg, out_dir, stages)
+        g = graph.build(env)
+        with connect(address) as client:
+            check_workers(client, env)
+            known = workers(client)
+            plan = Plan(enabled=progress, desc=f"evaluate {len(cfg.materials)} material(s) on {describe(known)}")
+            for t in g.tasks.values():
+                plan.add(t.kind, t.units)
+                for kind, units, count in t.reserve:
+                    plan.add(kind, units, count)
+            plan.start()
+            try:
+                records = run_graph(client, g, plan)
+            finally:
+                plan.close()
+            label = f"{address}, {describe(workers(client))}"
+        return {"tasks": records, "workers": label}
+
+
+def evaluate(cfg, out_dir, address: str, stages=None, progress: bool = True) -> dict:
+    """:func:`compressor.evaluate.pipeline.evaluate` with every task run first on the cluster at ``address``."""
+    from . import pipeline as P
+
+    return P.evaluate(cfg, out_dir, stages, progress, runner=GraphRunner(address))

@@ -20,7 +20,6 @@ stage cached under ``.cache/demo/`` as the evaluation caches it):
 """
 from __future__ import annotations
 
-import math
 import os
 from pathlib import Path
 
@@ -34,33 +33,7 @@ SPP = 16
 #: ``mlvq compress``'s default scheme.
 SCHEME = 2
 
-# Texel footprint in pixels, from the scenes' cameras (scenes/*.xml):
-# * sphere: a unit sphere 4.75 from the camera, field of view 28 deg, so its
-#   radius spans 0.432 of the image width; ``u`` runs once around it
-#   (2 pi radii) and repeats the material ``tile_u`` times, so at the centre
-#   of the disc a texel is 2 pi 0.432 W / (tile_u N) pixels (``tile_v`` half
-#   of ``tile_u``: ``v`` spans half a turn, texels stay square);
-# * bunny: unit height, ``u`` runs once around its mean circumference (1.99,
-#   tools/make_scenes.py), the camera 2.6 away with a 30 deg field of view
-#   sees 1.39 units across, so a texel is 1.99 W / (1.39 tile N) pixels.
-_SPHERE_PX = 2 * math.pi * 0.432
-_BUNNY_PX = 1.99 / 1.39
-
-
-def tiling(scene: str, texels: int, resolution: int, pixels_per_texel: float = 1.0) -> dict:
-    """Scene parameters that tile an ``N x N`` material so a texel covers about ``pixels_per_texel`` pixels.
-
-    Examples
-    --------
-    >>> tiling("sphere", 32, 384), tiling("bunny", 32, 384)
-    ({'tile_u': 33, 'tile_v': 16}, {'tile': 17})
-    """
-    if scene == "sphere":
-        u = max(1, round(_SPHERE_PX * resolution / (texels * pixels_per_texel)))
-        return {"tile_u": u, "tile_v": max(1, u // 2)}
-    if scene == "bunny":
-        return {"tile": max(1, round(_BUNNY_PX * resolution / (texels * pixels_per_texel)))}
-    return {}
+from .views import tiling  # noqa: E402  (the demo's scenes are close-ups)
 
 
 class TiledRender:

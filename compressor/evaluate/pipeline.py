@@ -66,28 +66,11 @@ from ..synth.capture import render_to_file
 from . import cache, figures, table
 from .masks import stand_in_btf
 from .progress import Plan, Timer
+from .views import CLOSEUP_MAX, CLOSEUP_MIN, CLOSEUP_SCENE, closeup_resolution, tiling  # noqa: F401
 
 SCENES = ("sphere", "bunny")
 LIGHTS = ("envmap", "point")
 DEFAULT_MATERIALS = ("fabric", "wool", "wallpaper", "leather", "tiles", "metal")
-#: The close-up's scene: the sphere with the material tiled so that a texel covers about one pixel
-#: (:func:`compressor.evaluate.demo.tiling`), under each of the run's lights.  Why: the paper's scenes
-#: minify a large material several texels to a pixel, so their ΔE averages texels; the close-up resolves
-#: them, and the faithful line is judged on it.
-CLOSEUP_SCENE = "sphere"
-#: Close-up width and height: 4 pixels per texel of the material's side, within these bounds.
-CLOSEUP_MIN, CLOSEUP_MAX = 128, 384
-
-
-def closeup_resolution(texels: int) -> int:
-    """Width and height in pixels of the close-up of an ``N x N`` material.
-
-    Examples
-    --------
-    >>> closeup_resolution(8), closeup_resolution(64), closeup_resolution(256)
-    (128, 256, 384)
-    """
-    return int(min(CLOSEUP_MAX, max(CLOSEUP_MIN, 4 * int(texels))))
 
 
 # ----------------------------------------------------------------- settings
@@ -324,8 +307,6 @@ def _view(cfg: EvalConfig, scene: str, texels: int | None):
     """``(scene, resolution, scene parameters)`` of image ``scene`` (``"closeup"``: :data:`CLOSEUP_SCENE` tiled)."""
     if scene != "closeup":
         return scene, cfg.resolution, {}
-    from .demo import tiling
-
     res = closeup_resolution(texels)
     return CLOSEUP_SCENE, res, tiling(CLOSEUP_SCENE, int(texels), res)
 
@@ -903,7 +884,7 @@ def make_plan(cfg: EvalConfig, stages: Stages, progress: bool = True) -> Plan:
 
 
 def evaluate(cfg: EvalConfig, out_dir, stages: Stages | None = None, progress: bool = True,
-             cluster: str | None = None) -> dict:
+             runner: Callable | None = None) -> dict:
     """Run every material and write ``table1.{md,csv,json}``, the figures and the rate-quality plot.
 
     Resumable: every finished piece of work is kept (:mod:`.cache`), so the
@@ -911,17 +892,17 @@ def evaluate(cfg: EvalConfig, out_dir, stages: Stages | None = None, progress: b
     redoes only what had not finished, and writes the same table.  One
     progress bar covers the whole plan, with the time left.
 
-    With ``cluster`` (``local:N`` or a Dask scheduler's address, :mod:`.cluster`)
-    every piece of work runs first as a task on the cluster's workers
-    (:mod:`.graph`), each into the cache; the table and figures are then
-    written here from the cache by the same code as without, so they are the
-    same.
+    With ``runner`` (:class:`.cluster.GraphRunner`, ``mlvq evaluate --cluster``,
+    called as ``runner(cfg, out_dir, stages, progress)``) every piece of work
+    runs first elsewhere, each into the cache (:mod:`.graph`, on a Dask
+    cluster's workers); the table and figures are then written here from the
+    cache by the same code as without, so they are the same.
 
     Returns
     -------
     dict
         ``{"table": {ext: path}, "figures": [paths], "rate_quality": path or None,
-        "results": [...], "wall_s": float}``; with ``cluster`` also ``"tasks"``
+        "results": [...], "wall_s": float}``; with ``runner`` also ``"tasks"``
         (:func:`.cluster.run_graph`'s records), ``"workers"`` and ``"assembled_here"`` (the kinds of the steps
         the assembly found missing from the cache and did here: none when the graph covers the pipeline).
     """
@@ -934,8 +915,8 @@ def evaluate(cfg: EvalConfig, out_dir, stages: Stages | None = None, progress: b
     _sweep_killed_runs(cfg, out_dir)
     t0 = time.perf_counter()
     results, extra, meta = [], {}, {}
-    if cluster is not None:
-        extra = _run_on_cluster(cfg, out_dir, stages, progress, cluster)
+    if runner is not None:
+        extra = runner(cfg, out_dir, stages, progress)
         meta = {"cluster": extra["workers"]}
         plan = _AssemblyLog()
     else:
@@ -947,9 +928,9 @@ def evaluate(cfg: EvalConfig, out_dir, stages: Stages | None = None, progress: b
                 _write(cfg, out_dir, results, time.perf_counter() - t0, meta)
     finally:
         plan.close()
-    if cluster is not None:
+    if runner is not None:
         extra["assembled_here"] = plan.did
-    if cluster is not None and plan.did:
+    if runner is not None and plan.did:
         _say(None, f"{len(plan.did)} step(s) were not on the cluster's task graph and ran here: "
                    f"{', '.join(sorted(set(plan.did)))} (compressor/evaluate/graph.py, MATERIAL_STAGES)")
     wall = time.perf_counter() - t0
@@ -969,31 +950,6 @@ class _AssemblyLog(Plan):
         if not cached:
             self.did.append(kind)
         super().finish(kind, units, seconds=seconds, cached=cached, label=label)
-
-
-def _run_on_cluster(cfg: EvalConfig, out_dir: Path, stages: Stages, progress: bool, address: str) -> dict:
-    """Every task of the run's graph on the cluster at ``address``, under one progress bar naming the workers."""
-    from . import cluster, graph
-
-    if stages.compress is not compress_btf or stages.write is not write_mlvq:
-        raise ConfigError("evaluate --cluster: runs the default compression stage only (its files are the cache)")
-    env = graph.worker_env(cfg, out_dir, stages)
-    g = graph.build(env)
-    with cluster.connect(address) as client:
-        cluster.check_workers(client, env)
-        known = cluster.workers(client)
-        plan = Plan(enabled=progress, desc=f"evaluate {len(cfg.materials)} material(s) on {cluster.describe(known)}")
-        for t in g.tasks.values():
-            plan.add(t.kind, t.units)
-            for kind, units, count in t.reserve:
-                plan.add(kind, units, count)
-        plan.start()
-        try:
-            records = cluster.run_graph(client, g, plan)
-        finally:
-            plan.close()
-        label = f"{address}, {cluster.describe(cluster.workers(client))}"
-    return {"tasks": records, "workers": label}
 
 
 def _sweep_killed_runs(cfg: EvalConfig, out_dir: Path) -> None:
