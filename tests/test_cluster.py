@@ -217,8 +217,11 @@ def test03_graph_follows_the_data_flow(tmp_path):
     assert {k for k in keys if k.startswith(("wool/", "mask/")) and k != "wool/baselines"} == base
     n_img = 4
     assert sum(k.startswith("mask/") for k in keys) == n_img  # shared by the materials
-    per = {"synth": 1, "resample": 1, "reference": 2 * n_img, "compress": 4, "render": 4 * n_img, "tensor": 4,
-           "baselines": 1}
+    n_close = 2  # the close-up under each light (pipeline._closeups)
+    assert t["metal/render/metal-1d.mlvq/closeup/point"].deps == ("metal/resample", "metal/compress/metal-1d.mlvq")
+    assert t["wool/mask/closeup/envmap"].deps == ("wool/resample",)
+    per = {"synth": 1, "resample": 1, "reference": 2 * (n_img + n_close), "compress": 4,
+           "render": 4 * (n_img + n_close), "tensor": 4, "baselines": 1, "mask": n_close}
     for mat in ("wool", "metal"):
         for stage, n in per.items():
             assert sum(k.startswith(f"{mat}/{stage}/") or k == f"{mat}/{stage}" for k in keys) == n, (mat, stage)

@@ -90,14 +90,14 @@ def test04_round_trip_real_4d_compression(real4d, tmp_path):
         data = cc.encode(values, alphabet, dims, sib)
         np.testing.assert_array_equal(cc.decode(data, values.size, alphabet, dims, sib), values, err_msg=name)
     p = tmp_path / "c.mlvq"
-    mf.write_mlvq(p, real4d)
+    mf.write_mlvq(p, real4d, context=True)
     assert_same_mlvq(mf.read_mlvq(p), real4d)
 
 
 def test05_writer_keeps_the_smaller_of_huffman_and_context(real4d, tmp_path):
     ph, pc = tmp_path / "h.mlvq", tmp_path / "c.mlvq"
     mf.write_mlvq(ph, real4d, context=False)
-    mf.write_mlvq(pc, real4d)
+    mf.write_mlvq(pc, real4d, context=True)
     bh, bc = ph.read_bytes(), pc.read_bytes()
     _, hh, _ = split_file(bh)
     _, hc_, _ = split_file(bc)
@@ -135,7 +135,7 @@ def _context_section(blob):
 @pytest.mark.parametrize("where", ["code", "model", "crc", "padding", "truncated"])
 def test07_corrupt_context_stream_names_the_file(real4d, tmp_path, where):
     p = tmp_path / "c.mlvq"
-    mf.write_mlvq(p, real4d)
+    mf.write_mlvq(p, real4d, context=True)
     blob = p.read_bytes()
     name = _context_section(blob)
     sec = bytearray(section_bytes(blob, name))
@@ -158,7 +158,7 @@ def test07_corrupt_context_stream_names_the_file(real4d, tmp_path, where):
 
 def test08_section_checksum_still_guards_context_streams(real4d, tmp_path):
     p = tmp_path / "c.mlvq"
-    mf.write_mlvq(p, real4d)
+    mf.write_mlvq(p, real4d, context=True)
     blob = bytearray(p.read_bytes())
     name = _context_section(bytes(blob))
     _, h, _ = split_file(bytes(blob))
@@ -214,7 +214,7 @@ def test11_plugin_loads_and_renders_a_context_coded_file_identically(real4d, tmp
 
     ph, pc = tmp_path / "h.mlvq", tmp_path / "c.mlvq"
     mf.write_mlvq(ph, real4d, context=False)
-    mf.write_mlvq(pc, real4d)
+    mf.write_mlvq(pc, real4d, context=True)
     assert pc.stat().st_size < ph.stat().st_size
     th, tc = tables.load(ph).host, tables.load(pc).host
     assert th.keys() == tc.keys()

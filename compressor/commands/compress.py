@@ -1,6 +1,7 @@
 """``mlvq compress INPUT -o OUT.mlvq``: MLVQ-compress any supported BTF."""
 from __future__ import annotations
 
+import argparse
 import contextlib
 import os
 import sys
@@ -50,9 +51,9 @@ def register(subparsers) -> None:
     p.add_argument("--checkpoint-every", type=float, default=60.0, metavar="S",
                    help="seconds between checkpoints [60]")
     p.add_argument("--no-huffman", action="store_true", help="write every index stream fixed width (C.R.4)")
-    p.add_argument("--no-context", action="store_true",
-                   help="Huffman modes only: no context-coded index streams (mode 3, docs/format.md), as files "
-                        "were before it")
+    p.add_argument("--context", action=argparse.BooleanOptionalAction, default=False,
+                   help="also consider context-coded index streams (mode 3, docs/format.md): 17-25 %% fewer index "
+                        "bytes, but the file loads about 30x slower (a sequential decode); default: off")
     p.add_argument("--mip", action="store_true",
                    help="also store mip levels (2 x 2 box-filtered pyramid down to 1 x 1, encoded against the same "
                         "codebooks; a third more texels to encode) for filtered rendering under minification")
@@ -109,7 +110,7 @@ def run(args) -> int:
 
             cache.tag_if_as_evaluated(m, args.input, settings, float(m.metadata.get("time_s") or 0.0))
     m.metadata["source"] = os.path.basename(os.fspath(args.input))
-    sizes = write_mlvq(args.output, m, huffman=not args.no_huffman, context=not args.no_context)
+    sizes = write_mlvq(args.output, m, huffman=not args.no_huffman, context=args.context)
     from ..vq.bands import checkpoint_files
 
     for f in checkpoint_files(ckpt, max(args.jobs, settings.bands)):

@@ -590,7 +590,9 @@ def evaluate_material(name: str, cfg: EvalConfig, out_dir: Path, stages: Stages 
                                    f"({result['texels']} texels, {cfg.spp} spp)", panels)
     result["figure"] = os.fspath(fig)
     if cfg.baselines and stages.baselines is not None:
-        result["baselines"] = _baselines(stages, cfg, name, m.resampled, m.res_path, result, ref, masks, out_dir,
+        # the baselines are rendered in the paper's scenes only (their rows compare with those columns)
+        result["baselines"] = _baselines(stages, cfg, name, m.resampled, m.res_path, result, _only(ref, imgs), masks,
+                                         out_dir,
                                          plan)
     return result
 
