@@ -214,10 +214,15 @@ def cmd_report(a) -> int:
 
 
 def _material_set(name: str) -> str:
+    """``calibration`` or ``held-out`` (:func:`compressor.synth.materials.material_set`; ``pebbles_jpg``: its
+    material's), ``other`` for a material of neither set."""
+    from btfcore.errors import ConfigError
     from compressor.synth import materials
 
-    cal, held = getattr(materials, "CALIBRATION", ()), getattr(materials, "HELD_OUT", ())
-    return "calibration" if name in cal else "held-out" if name in held else "other"
+    try:
+        return materials.material_set(name.replace("_", "-"))
+    except (ConfigError, ValueError, KeyError):
+        return "other"
 
 
 def _pick(spec: str):
