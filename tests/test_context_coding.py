@@ -121,7 +121,7 @@ def test06_old_format_files_still_read(tmp_path):
     assert "context" not in {s.get("mode") for s in h["sections"]}
     old = mf.read_mlvq(OLD_FILE)
     p = tmp_path / "new.mlvq"
-    mf.write_mlvq(p, old)
+    mf.write_mlvq(p, old, context=True)
     assert "context" in {s.get("mode") for s in split_file(p.read_bytes())[1]["sections"]}
     assert_same_mlvq(mf.read_mlvq(p), old)
 

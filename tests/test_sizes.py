@@ -118,9 +118,9 @@ def test04_stored_takes_differences_where_smaller(tmp_path):
     # the paper's modes only: the file holds the HC stream
     mf.write_mlvq(path, m, delta=False, context=False)
     assert summary.describe(path)["sizes"]["stored_bytes"] == rep["hc_bytes"]
-    # context coded (the default): mostly "next" tokens, far below half a bit each, so the stream sits at
+    # context coded (asked for): mostly "next" tokens, far below half a bit each, so the stream sits at
     # mode 3's floor of one byte per 16 indices (btfcore.context_coding.SYMBOLS_PER_BYTE), padded
-    mf.write_mlvq(path, m)
+    mf.write_mlvq(path, m, context=True)
     secs = {x["name"]: x for x in split_file(path.read_bytes())[1]["sections"]}
     assert secs["texels.index"]["mode"] == "context" and secs["texels.index"]["bytes"] == 4096 // 16
     np.testing.assert_array_equal(mf.read_mlvq(path).texel_index, m.texel_index)
