@@ -188,14 +188,6 @@ def decompose(lum: np.ndarray):
     return pdfs, x
 
 
-def recompose(pdfs: dict, texel_scale: np.ndarray) -> np.ndarray:
-    """Inverse of :func:`decompose`."""
-    y = texel_scale[:, None] * pdfs[4]
-    y = y[..., None] * pdfs[3]
-    y = y[..., None] * pdfs[2]
-    return y[..., None] * pdfs[1]
-
-
 # ------------------------------------------------------------------ exact builder
 def build_exact(rgb: np.ndarray, height: int, width: int, scheme: int, hdr: bool = False,
                 model: str | None = None) -> MLVQ:

@@ -126,20 +126,6 @@ def contact_sheet(path, resampled, title: str = "") -> None:
     _save(fig, path)
 
 
-def render_grid(path, title: str, images: list[tuple[str, np.ndarray, float]]) -> None:
-    """A row of renders, each ``(label, linear image, exposure)``."""
-    plt = _plt()
-    fig, axes = plt.subplots(1, len(images), figsize=(2.4 * len(images), 2.8), squeeze=False)
-    for ax, (label, img, e) in zip(axes[0], images):
-        ax.imshow(_m.tonemap_rgb8(img, e))
-        ax.set_title(label, fontsize=8)
-        ax.set_xticks([])
-        ax.set_yticks([])
-    fig.suptitle(title, fontsize=9)
-    fig.tight_layout(rect=(0, 0, 1, 0.92))
-    _save(fig, path)
-
-
 def _log_ratio_axis(ax) -> None:
     # Plain 1:N labels; log minor ticks would print 2x10^0 ... over each other.
     from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter

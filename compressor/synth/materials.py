@@ -101,15 +101,6 @@ class Material:
         return self.world * max(1, -(-int(texels) // self.world))
 
 
-def _per_unit(win: Window, x, y, pitch: float, seed: int, shape=(), kind="normal", world=None):
-    """Random values of the lattice unit (size ``pitch`` texels) each vertex lies in, different per unit of the world."""
-    count = max(1, int(round((world or win.world) / pitch)))
-    tab = win.table(seed, count, shape, kind)
-    i = np.floor(x / pitch).astype(np.int64) % count
-    j = np.floor(y / pitch).astype(np.int64) % count
-    return tab[j, i]
-
-
 def _hue_field(win: Window, seed: int, wavelength: float, amount: float) -> np.ndarray:
     """A slowly varying colour multiplier ``(m, m, 3)``: brightness and a warm/cool shift of about ``amount``."""
     b = win.noise(wavelength, seed)
