@@ -57,11 +57,11 @@ SCRIPT = textwrap.dedent('''
         return analytic_btf(texels, texels, seed=7, hdr=False)
 
     def render(scene, path, **kw):
-        note("render", Path(path).name, scene, kw["light"], kw["seed"])
+        note("render", Path(path).name, scene, kw["light"], kw["seed"], kw.get("tile_u", ""))  # tile_u: close-up
         return P.render_image(scene, path, **kw)
 
     cfg = P.EvalConfig(materials=["analytic"], texels=2, spp=4, resolution=24, seed=3, schemes=(2, 4),
-                       quality=[0.9, 0.6], scenes=("sphere",), lights=("point",), baselines=False,
+                       quality=[0.95, 0.6], scenes=("sphere",), lights=("point",), baselines=False,
                        cache_dir=cache_dir, variant="llvm_ad_rgb", jobs=1)
     P.evaluate(cfg, out, P.Stages(synth=synth, render=render))
     note("finished")
@@ -98,7 +98,7 @@ def _flatten(d: dict, pre: str = "") -> dict:
     return out
 
 
-FILES = ["analytic-2d-q0.9.mlvq", "analytic-4d-q0.9.mlvq", "analytic-2d-q0.6.mlvq", "analytic-4d-q0.6.mlvq"]
+FILES = ["analytic-2d-q0.95.mlvq", "analytic-4d-q0.95.mlvq", "analytic-2d-q0.6.mlvq", "analytic-4d-q0.6.mlvq"]
 
 
 def test01_killed_run_resumes_without_redoing_work(tmp_path):
@@ -385,9 +385,9 @@ def test06_plan_of_an_evaluation_counts_every_step():
     cfg = P.EvalConfig(materials=["wool", "metal"], texels=4, quality=[0.9, 0.6], schemes=(1, 2, 3, 4),
                        scenes=("sphere", "bunny"), lights=("envmap", "point"), baselines=True)
     plan = P.make_plan(cfg, P.Stages(), progress=False)
-    n_img, n_jobs = 4, 8
-    per = {"synth": 1, "resample": 1, "mask": n_img, "compress": n_jobs, "tensor": n_jobs, "baselines": 1,
-           "render": 2 * n_img + n_jobs * n_img + 2 * 3 * n_img}
+    n_img, n_jobs, n_close = 4, 8, 2  # n_close: the close-up under each light
+    per = {"synth": 1, "resample": 1, "mask": n_img + n_close, "compress": n_jobs, "tensor": n_jobs, "baselines": 1,
+           "render": 2 * n_img + n_jobs * n_img + 2 * 3 * n_img + (2 + n_jobs) * n_close}
     assert {k: len(v) for k, v in plan.steps.items()} == {k: 2 * v for k, v in per.items()}
 
 

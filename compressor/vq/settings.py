@@ -51,7 +51,7 @@ class EncoderSettings:
     --------
     >>> s = EncoderSettings(scheme="4d", thresholds={"chroma": 0.01})
     >>> s.scheme, s.quality, s.overrides()
-    (4, 0.875, {'chroma': 0.01})
+    (4, 0.9, {'chroma': 0.01})
     >>> s.replace(quality=0.6).quality
     0.6
     >>> EncoderSettings(quality=1.5)
