@@ -152,7 +152,7 @@ def test01_killed_run_resumes_without_redoing_work(tmp_path):
         for k, v in ra.items():
             if isinstance(v, float):
                 assert v == pytest.approx(rb[k], rel=1e-6, abs=1e-9), k
-                if not k.startswith(("de_", "mssim", "noise_floor")):
+                if not k.startswith(("de_", "mssim", "noise_floor", "close_")):  # render measures
                     assert v == rb[k], k
             else:
                 assert v == rb[k], k
