@@ -582,10 +582,7 @@ def evaluate_material(name: str, cfg: EvalConfig, out_dir: Path, stages: Stages 
     result, ref, masks, tests = m.result, m.ref, m.masks, m.tests
     name, imgs, best = result["material"], _images(cfg), result["best_scheme"]
     fig = out_dir / f"{name}.png"
-    panels = [{"label": f"{s} / {l}", "reference": ref[(s, l)], "test": tests[best][(s, l)],
-               "exposure": metrics.auto_exposure(ref[(s, l)]), "mask": masks[(s, l)],
-               "mssim": result["schemes"][best]["mssim_images"][f"{s}/{l}"],
-               "de": result["schemes"][best].get("de_images", {}).get(f"{s}/{l}")} for s, l in imgs]
+    panels = _panels(imgs, ref, tests[best], masks, result["schemes"][best])
     figures.comparison_figure(fig, f"{name}: {best}D scheme, C.R.4 1:{result['schemes'][best]['cr4']:.0f} "
                                    f"({result['texels']} texels, {cfg.spp} spp)", panels)
     result["figure"] = os.fspath(fig)
@@ -679,12 +676,18 @@ def _prefixed(prefix: str, d: dict) -> dict:
     return {prefix + k: v for k, v in d.items()}
 
 
+def _panels(keys, ref: dict, test: dict, masks: dict, entry: dict, prefix: str = "") -> list:
+    """:func:`.figures.comparison_figure` panels of images ``keys`` (``(scene, light)``), scored in ``entry``
+    under ``prefix`` (``"close_"``: the close-up's measures)."""
+    return [{"label": f"{'close-up' if s == 'closeup' else s} / {l}", "reference": ref[(s, l)], "test": test[(s, l)],
+             "exposure": metrics.auto_exposure(ref[(s, l)]), "mask": masks[(s, l)],
+             "mssim": entry[f"{prefix}mssim_images"][f"{s}/{l}"],
+             "de": entry.get(f"{prefix}de_images", {}).get(f"{s}/{l}")} for s, l in keys]
+
+
 def _closeup_figure(path: Path, name: str, k: int, ref: dict, test: dict, masks: dict, close, entry) -> None:
     """The close-ups of one compression beside the uncompressed ones, with their difference (PNG)."""
-    panels = [{"label": f"close-up / {key[1]}", "reference": ref[key], "test": test[key],
-               "exposure": metrics.auto_exposure(ref[key]), "mask": masks[key],
-               "mssim": entry["close_mssim_images"][f"closeup/{key[1]}"],
-               "de": entry.get("close_de_images", {}).get(f"closeup/{key[1]}")} for key in close]
+    panels = _panels(close, ref, test, masks, entry, prefix="close_")
     figures.comparison_figure(path, f"{name}: {k}D scheme close-up (a texel about a pixel), "
                                     f"C.R.4 1:{entry['cr4']:.0f}", panels)
 
