@@ -145,13 +145,15 @@ def test01_killed_run_resumes_without_redoing_work(tmp_path):
     # samples in a thread order that varies between processes (1 ulp of
     # float32 in some pixels), which the float ΔE sees at 1e-8 (and the
     # 8-bit MSSIM could, rarely); the ratios and the tensor errors, which no
-    # render enters, are identical.
+    # render enters, are identical.  A 95th percentile is one pixel's ΔE, and
+    # ΔE00 amplifies a last-bit change of a dark pixel (seen: 1.1e-6 relative),
+    # so percentiles get 1e-4 ΔE, far below a visible difference (1.0).
     a, b = _table(out), _table(out3)
     assert [r.keys() for r in a] == [r.keys() for r in b]
     for ra, rb in zip(a, b):
         for k, v in ra.items():
             if isinstance(v, float):
-                assert v == pytest.approx(rb[k], rel=1e-6, abs=1e-9), k
+                assert v == pytest.approx(rb[k], rel=1e-6, abs=1e-4 if "_p95" in k else 1e-9), k
                 if not k.startswith(("de_", "mssim", "noise_floor", "close_")):  # render measures
                     assert v == rb[k], k
             else:
