@@ -78,28 +78,38 @@ def _spread(w):
 
 
 def count_gathers(bsdf):
-    """Gathers per ``eval`` lane, counted while tracing one evaluation."""
+    """``(single, pairs)``: 32-bit gathers and packet gathers of two words per ``eval`` lane, counted while tracing one evaluation."""
     import drjit as dr
     import mitsuba as mi
 
     from mitsuba_btf import interpolate
 
-    calls = [0]
-    orig = interpolate.gather
+    calls = {"single": 0, "pair": 0}
+    orig, orig_pair = interpolate.gather, interpolate.gather_pair
 
     def counting(table, index, active=True):
-        calls[0] += 1
+        calls["single"] += 1
         return orig(table, index, active)
 
-    interpolate.gather = counting
+    def counting_pair(table, index, active=True):
+        calls["pair"] += 1
+        return orig_pair(table, index, active)
+
+    interpolate.gather, interpolate.gather_pair = counting, counting_pair
     try:
         si = dr.zeros(mi.SurfaceInteraction3f, 1)
         si.wi = mi.Vector3f(0, 0.5, 0.8)
         si.uv = mi.Point2f(0.3, 0.3)
         dr.eval(bsdf.eval(mi.BSDFContext(), si, mi.Vector3f(0.1, 0.2, 0.9)))
     finally:
-        interpolate.gather = orig
-    return calls[0]
+        interpolate.gather, interpolate.gather_pair = orig, orig_pair
+    return calls["single"], calls["pair"]
+
+
+def _gathers_text(g):
+    """``30`` or ``10 + 10 pairs``: a mode's gathers per ``eval``."""
+    single, pairs = g
+    return f"{single} + {pairs} pairs" if pairs else f"{single}"
 
 
 def _random_si(n, levels=1):
@@ -168,23 +178,27 @@ def sample_kernel(bsdf, n):
 
 
 def floor_kernel(table_size, gathers, n, coherent=False):
-    """A function launching ``n`` lanes each summing ``gathers`` reads of a float table.
+    """A function launching ``n`` lanes each making the gathers ``gathers`` of a float table.
 
-    Each lane first makes the same random inputs as :func:`eval_kernel`
-    (surface point, view, light: a PCG32 and two hemisphere warps) and seeds
-    its indices from them, so the floor holds everything of an ``eval``
-    but the decoding.  The table has the next power of two at or above
+    ``gathers``: ``(single, pairs)`` as :func:`count_gathers` returns, the
+    same operations the decoder makes: ``single`` 32-bit gathers and
+    ``pairs`` packet gathers of two consecutive words.  Each lane first
+    makes the same random inputs as :func:`eval_kernel` (surface point,
+    view, light: a PCG32 and two hemisphere warps) and seeds its indices
+    from them, so the floor holds everything of an ``eval`` but the
+    decoding.  The table has the next power of two at or above
     ``table_size`` entries, so a random index costs one multiply-add and a
-    mask (an LCG step), not a division.  ``coherent=False``: every read at an
-    independent random index (the random-gather floor); ``coherent=True``:
-    ``gathers`` consecutive values from one random offset per lane (the
-    coherent-gather floor, the best case of locality; the decoder's corners
-    and 11-value rows lie between the two).
+    mask (an LCG step), not a division.  ``coherent=False``: every gather at
+    an independent random index (the random-gather floor);
+    ``coherent=True``: consecutive words from one random offset per lane
+    (the coherent-gather floor, the best case of locality; the decoder's
+    corners and 11-value rows lie between the two).
     """
     import drjit as dr
     import mitsuba as mi
 
-    size = 1 << max(1, (int(table_size) - 1).bit_length())
+    single, pairs = gathers
+    size = 1 << max(2, (int(table_size) - 1).bit_length())
     table = dr.arange(mi.Float, size) * 1e-6
     dr.eval(table)
 
@@ -195,13 +209,20 @@ def floor_kernel(table_size, gathers, n, coherent=False):
                  ^ (bits(wo.x) * 524287) ^ (bits(wo.y) * 65537)) * 2654435761 + 12345
         acc = mi.Float(0)
         base = (state >> 7) & (size - 1)
-        for i in range(gathers):
+        pos = mi.UInt32(0)
+        for i in range(single + pairs):
             if coherent:
-                idx = (base + i) & (size - 1)
+                idx = (base + pos) & (size - 1)
             else:
                 state = state * 1664525 + 1013904223
                 idx = (state >> 7) & (size - 1)
-            acc += dr.gather(mi.Float, table, idx)
+            if i < pairs:  # a pair: two words at an even index (the decoder's rows are word pairs)
+                v = dr.gather(mi.Array2f, table, idx >> 1)
+                acc += v.x + v.y
+                pos = pos + 2
+            else:
+                acc += dr.gather(mi.Float, table, idx)
+                pos = pos + 1
         dr.eval(acc)
 
     return run
@@ -464,24 +485,24 @@ def main(argv=None):
         fig["trace_1_lane_s"] = t_trace
         ev = fig["modes"]
         print(f"\n[{v}] material: {what}; tables {table * 4 / 1e6:.1f} MB")
-        print("  mode          gathers/eval  eval M/s (spread)  x exact   sample M/s  / random floor  / coherent floor")
+        print("  mode               gathers/eval  eval M/s (spread)  x exact   sample M/s  / random floor  / coherent floor")
         for k, r in ev.items():
-            print(f"  {k:<13} {r['gathers']:>12}  {r['eval_Ms']:8.2f} ({r['eval']['spread']:4.0%})  "
+            print(f"  {k:<13} {_gathers_text(r['gathers']):>17}  {r['eval_Ms']:8.2f} ({r['eval']['spread']:4.0%})  "
                   f"{r['eval']['median'] / ev['exact']['eval']['median']:6.2f}   {r['sample_Ms']:8.2f}"
                   f"   {r['eval_over_random']:12.2f}  {r['eval_over_coherent']:14.2f}")
         print(f"  (eval times include tracing the Python BSDF: {t_trace * 1e3:.1f} ms for a 1-lane call)")
         tables[f"eval_{v}"] = {
             "columns": ["mode", "gathers / eval", "eval M/s", "spread", "time / exact", "sample M/s",
                         "eval / random floor", "eval / coherent floor"],
-            "rows": [[f"`{k}`", r["gathers"], round(r["eval_Ms"], 2), f"{r['eval']['spread']:.0%}",
+            "rows": [[f"`{k}`", _gathers_text(r["gathers"]), round(r["eval_Ms"], 2), f"{r['eval']['spread']:.0%}",
                       round(r["eval"]["median"] / ev["exact"]["eval"]["median"], 2), round(r["sample_Ms"], 2),
                       round(r["eval_over_random"], 2), round(r["eval_over_coherent"], 2)] for k, r in ev.items()],
             "note": (f"{what}, {table * 4 / 1e6:.1f} MB of tables, {v}, n = {args.n:,} lanes per kernel; every "
                      f"kernel timed once per round, round after round, medians of the last {args.window} rounds "
                      f"(spread: their range / median; stable when within {args.tol:.0%}, else after 12 rounds). "
-                     "A floor makes the same random inputs in the kernel and reads as many values per lane as the "
-                     "mode's `eval` gathers (random: independent random indices; coherent: consecutive values "
-                     "from one random offset).")}
+                     "A floor makes the same random inputs in the kernel and makes the same gathers per lane as "
+                     "the mode's `eval` (32-bit gathers and packet gathers of two words; random: independent "
+                     "random indices; coherent: consecutive words from one random offset).")}
         if not args.skip_render:
             scenes = render_scenes({k: c for k, c in configs.items() if k != "mip"}, args.spp, args.res)
             rr = bench_render(scenes, args.spp, window=args.window, tol=args.tol, max_rounds=args.max_rounds)

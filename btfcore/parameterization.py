@@ -168,8 +168,13 @@ def view_light_to_angles(wi, wo, xp=NUMPY):
     lx, ly, lz = wo
     theta_v, phi_v = local_to_spherical(vx, vy, vz, xp)
     # Rotate the light by -(phi_v + 90 deg): cos(phi_v + 90) = -sin(phi_v), sin(...) = cos(phi_v).
-    c = -xp.sin(phi_v)
-    s = xp.cos(phi_v)
+    # sin and cos of phi_v = atan2(vy, vx) are vy / r and vx / r (no trigonometry: the
+    # plugin runs this per lookup); at the pole (r = 0) atan2 gives phi_v = 0: sin 0, cos 1.
+    r = xp.sqrt(vx * vx + vy * vy)
+    pole = r <= 0.0
+    inv_r = 1.0 / xp.where(pole, 1.0, r)
+    c = xp.where(pole, 0.0, -vy * inv_r)
+    s = xp.where(pole, 1.0, vx * inv_r)
     xr = lx * c + ly * s
     yr = -lx * s + ly * c
     u = xp.clip(xr, -1.0, 1.0)

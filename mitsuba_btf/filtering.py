@@ -73,9 +73,11 @@ uncorrelated with the path's other decisions: the dimensions the sampler
 draws *at* the vertex (the BSDF sample, the emitter sample) are not its
 input at all, and its input, the hit point, is a continuous function of the
 sampler's earlier dimensions (pixel position, lens, earlier bounces) that
-no two samples share; a full-avalanche integer mixer (``lowbias32``, every
-output bit depends on every input bit) turns a change in the last bit of
-``p`` into an independent 32-bit word, while the filter weights and the
+no two samples share; the input words are folded by bijective
+multiply-xor steps, so a change in the last bit of ``p`` changes the folded
+word, and a full-avalanche integer mixer (``lowbias32``, every output bit
+depends on every input bit) turns that change into an independent 32-bit
+word, while the filter weights and the
 BTF vary over whole texels.  So within a pixel the draws behave as
 independent uniforms per sample, and the pixel's average converges to the
 filtered image like any Monte Carlo estimate (``tests/test_plugin_stochastic.py``
@@ -146,20 +148,27 @@ def lookup_random(si, n=N_RANDOM):
 
     ``eval``, ``pdf`` and ``sample`` at the same interaction get the same
     numbers (see the module docstring for why they are unbiased and
-    uncorrelated with the path's other decisions).  24 bits each; the
-    ``k``-th is the mixer of the interaction's hash plus ``k`` times an odd
-    constant, so the numbers of one lookup are independent words.
+    uncorrelated with the path's other decisions).  The eight words are
+    folded into one by ``h = (h ^ w) * K`` (``K`` odd: each step is a
+    bijection of ``h`` and of ``w``, so a change of any input bit changes
+    ``h``), and the ``k``-th number is the top 24 bits of the full-avalanche
+    mixer of ``h + (k + 1) C``, so the numbers of one lookup are independent
+    words.  Numbers the lookup does not use cost nothing (the JIT drops them).
     """
     words = (si.p.x, si.p.y, si.p.z, si.uv.x, si.uv.y, si.wi.x, si.wi.y, si.wi.z)
     if interpolate.is_scalar():
-        h = 0x9E3779B9
+        h = _SEED
         for w in words:
-            h = _mix_int(h ^ _float_bits(w))
-        return [(_mix_int((h + 0x85EBCA6B * (k + 1)) & 0xFFFFFFFF) >> 8) * 2.0 ** -24 for k in range(n)]
-    h = mi.UInt32(0x9E3779B9)
+            h = ((h ^ _float_bits(w)) * _FOLD) & 0xFFFFFFFF
+        return [(_mix_int((h + _STEP * (k + 1)) & 0xFFFFFFFF) >> 8) * 2.0 ** -24 for k in range(n)]
+    h = mi.UInt32(_SEED)
     for w in words:
-        h = _mix(h ^ dr.reinterpret_array(mi.UInt32, mi.Float(w)))
-    return [mi.Float(_mix(h + (0x85EBCA6B * (k + 1)) % 2 ** 32) >> 8) * (2.0 ** -24) for k in range(n)]
+        h = (h ^ dr.reinterpret_array(mi.UInt32, mi.Float(w))) * _FOLD
+    return [mi.Float(_mix(h + (_STEP * (k + 1)) % 2 ** 32) >> 8) * (2.0 ** -24) for k in range(n)]
+
+
+#: The hash's start, its fold multiplier (odd) and the step between its numbers (odd).
+_SEED, _FOLD, _STEP = 0x9E3779B9, 0x2C1B3C6D, 0x85EBCA6B
 
 
 # ------------------------------------------------------------------ texel taps

@@ -50,6 +50,51 @@ def is_scalar() -> bool:
     return not dr.is_array_v(mi.Float)
 
 
+class PairTable:
+    """A device table of two fields per row (:class:`mitsuba_btf.tables.Pairs`), read by :func:`gather_pair`.
+
+    ``words``: the interleaved 32-bit words (``mi.UInt32``, or ``mi.Float``
+    when both fields are values); in scalar variants a list of the two
+    fields' lists.  ``kinds``: ``"index"`` or ``"value"`` per field.
+    """
+
+    def __init__(self, words, kinds):
+        self.words, self.kinds = words, tuple(kinds)
+
+    def field(self, j: int) -> "Field":
+        """Field ``j`` alone, for :func:`gather`."""
+        return Field(self, j)
+
+
+class Field:
+    """One field of a :class:`PairTable` (word ``2 i + j`` of row ``i``), for readers that need only it."""
+
+    def __init__(self, pairs: PairTable, j: int):
+        self.pairs, self.j = pairs, j
+
+
+def _as_kind(word, kind):
+    """A gathered 32-bit word as the field's type (``mi.UInt32`` index or ``mi.Float`` value)."""
+    if kind == "index":
+        return word if isinstance(word, mi.UInt32) else dr.reinterpret_array(mi.UInt32, word)
+    return word if isinstance(word, mi.Float) else dr.reinterpret_array(mi.Float, word)
+
+
+def gather_pair(table: PairTable, index, active=True):
+    """Both fields of row ``index`` of a :class:`PairTable`: one packet gather (8 consecutive bytes per lane).
+
+    Dr.Jit's LLVM backend reads ``dr.gather(Array2x, ...)`` of a flat array
+    as one vector load per lane and a shuffle (a "packet" gather), which
+    costs about what one 32-bit gather does.
+    """
+    if is_scalar():
+        a, b = table.words
+        return (a[int(index)], b[int(index)]) if active else (a[0] * 0, b[0] * 0)
+    floats = isinstance(table.words, mi.Float)
+    v = dr.gather(mi.Array2f if floats else mi.Array2u, table.words, index, active)
+    return _as_kind(v.x, table.kinds[0]), _as_kind(v.y, table.kinds[1])
+
+
 def gather(table, index, active=True):
     """Read ``table[index]`` as ``mi.Float`` / ``mi.UInt32`` (0 where inactive).
 
@@ -57,12 +102,17 @@ def gather(table, index, active=True):
     the table is a Python list and is indexed directly.  Half-float tables
     (uncompressed float16 containers) are :class:`mitsuba_btf.tables.HalfTable`:
     the 32-bit word holding the half is gathered and the half widened
-    (:func:`half_to_float`).
+    (:func:`half_to_float`).  A :class:`Field` reads one word of a pair row.
     """
     if isinstance(table, list):
         return table[int(index)] if active else table[0] * 0
     if isinstance(table, (mi.UInt32, mi.Float)):
         return dr.gather(type(table), table, index, active)
+    if isinstance(table, Field):
+        if is_scalar():
+            return gather(table.pairs.words[table.j], index, active)
+        word = dr.gather(type(table.pairs.words), table.pairs.words, index * 2 + table.j, active)
+        return _as_kind(word, table.pairs.kinds[table.j])
     word = dr.gather(mi.UInt32, table.words, index >> 1, active)  # a HalfTable (mitsuba_btf.tables)
     return half_to_float(dr.select((index & 1) == 1, word >> 16, word & 0xFFFF))
 
@@ -181,22 +231,21 @@ def interpolate(fetch, tables, texel, corners, active=True):
 def mlvq_corners(t, texel, corners, active=True):
     """Decode the corners from MLVQ tables (a dict from :meth:`MLVQTables.to_variant`).
 
-    ``t`` also holds ``"scheme"`` and ``"model"``.
+    ``t`` also holds ``"scheme"`` and ``"model"``.  Every (index, scale) pair
+    and chroma point is one packet gather (:func:`gather_pair`).
     """
     k = t["scheme"]
     xp = param.drjit_ops()
-    states = [((), gather(t["tex_idx"], texel, active), gather(t["tex_scale"], texel, active))]
+    states = [((), *gather_pair(t["tex"], texel, active))]
     for lv in range(4, k, -1):  # upper levels: (index into the level below, scale)
         dim, new = DIMS[lv], []
         for bits, idx, s in states:
             for bit, (pos, _) in enumerate(corners[lv]):
-                o = idx * dim + pos
-                new.append((bits + (bit,), gather(t[f"U{lv}_idx"], o, active),
-                            s * gather(t[f"U{lv}_scale"], o, active)))
+                i_next, s_next = gather_pair(t[f"U{lv}"], idx * dim + pos, active)
+                new.append((bits + (bit,), i_next, s * s_next))
         states = new
     # Codebook M splits every chain into luminance and chroma at level k.
-    states = [(bits, gather(t["M_lum"], idx, active), gather(t["M_chr"], idx, active), s)
-              for bits, idx, s in states]
+    states = [(bits, *gather_pair(t["M"], idx, active), s) for bits, idx, s in states]
     for lv in range(k, 0, -1):
         dim, new = DIMS[lv], []
         for bits, li, ci, s in states:
@@ -204,16 +253,14 @@ def mlvq_corners(t, texel, corners, active=True):
                 ol, oc = li * dim + pos, ci * dim + pos
                 c_next = gather(t[f"C{lv}_idx"], oc, active)
                 if lv > 1:
-                    new.append((bits + (bit,), gather(t[f"P{lv}_idx"], ol, active), c_next,
-                                s * gather(t[f"P{lv}_scale"], ol, active)))
+                    l_next, s_next = gather_pair(t[f"P{lv}"], ol, active)
+                    new.append((bits + (bit,), l_next, c_next, s * s_next))
                 else:
                     new.append((bits + (bit,), None, c_next, s * gather(t["P1"], ol, active)))
         states = new
     out = {}
     for bits, _, ci, y in states:
-        c1 = gather(t["C0"], ci * 2, active)
-        c2 = gather(t["C0"], ci * 2 + 1, active)
-        out[bits] = colour.lum_chroma_to_rgb(y, (c1, c2), t["model"], xp=xp)
+        out[bits] = colour.lum_chroma_to_rgb(y, gather_pair(t["C0"], ci, active), t["model"], xp=xp)
     return out
 
 
@@ -244,17 +291,15 @@ def mlvq_view(t, texel, ip, it, active=True):
         view sample's total luminance (the sum of its 11 x 11 grid values).
     """
     k = t["scheme"]
-    idx = gather(t["tex_idx"], texel, active)
-    s = gather(t["tex_scale"], texel, active)
+    idx, s = gather_pair(t["tex"], texel, active)
     for lv, pos in ((4, ip), (3, it)):
         if lv == k:
-            idx = gather(t["M_lum"], idx, active)
+            idx = gather(t["M"].field(0), idx, active)
         name = "U" if lv > k else "P"
-        o = idx * DIMS[lv] + pos
-        s = s * gather(t[f"{name}{lv}_scale"], o, active)
-        idx = gather(t[f"{name}{lv}_idx"], o, active)
+        idx, s_next = gather_pair(t[f"{name}{lv}"], idx * DIMS[lv] + pos, active)
+        s = s * s_next
     if k == 2:
-        idx = gather(t["M_lum"], idx, active)
+        idx = gather(t["M"].field(0), idx, active)
     return idx, s
 
 
@@ -279,8 +324,10 @@ def device_tables(host):
     t["kind"] = host.kind
     t["scheme"] = k = getattr(host, "scheme", 0)
     # The sampler's level-2 scales (alpha nodes) and the level-1 row of each of their components.
-    t["s2_name"] = "U2_scale" if k == 1 else "P2_scale"
-    t["r2_name"] = "R2" if k == 1 else "P2_idx"
+    if t["kind"] == "mlvq":
+        level2 = t["U2" if k == 1 else "P2"]
+        t["S2"] = level2.field(1)
+        t["R2_row"] = t["R2"] if k == 1 else level2.field(0)
     return t
 
 
@@ -290,5 +337,5 @@ def evaluate(host_or_dev, kind, texel, wi, wo, active=True):
     return interpolate(fetch, host_or_dev, texel, exact_corners(grid_axes(wi, wo)), active)
 
 
-__all__ = ["gather", "grid_axes", "exact_corners", "corner_weights", "interpolate", "mlvq_corners",
+__all__ = ["gather", "gather_pair", "PairTable", "Field", "grid_axes", "exact_corners", "corner_weights", "interpolate", "mlvq_corners",
            "dense_corners", "FETCHERS", "device_tables", "evaluate", "CORNERS"]

@@ -203,15 +203,18 @@ def pl_pdf(d, x0: float, dx: float, x, cell=None):
 # -------------------------------------------------- the densities of one view corner, per table kind
 def _mlvq_alpha(t, handle, active):
     e, s = handle
-    return _Table(t[t["s2_name"]], t["S2_cdf"], e * param.N_ALPHA, s, active)
+    return _Table(t["S2"], t["S2_cdf"], e * param.N_ALPHA, s, active)
 
 
 def _mlvq_row(t, handle, ia, active):
     """The beta row of alpha sample ``ia`` and its weight (its alpha node: the row holds level-1 values)."""
     e, s = handle
     o = e * param.N_ALPHA + ia
-    row = interpolate.gather(t[t["r2_name"]], o, active)
-    return _Table(t["P1"], t["P1_cdf"], row * param.N_BETA, 1.0, active), s * interpolate.gather(t[t["s2_name"]], o, active)
+    if t["scheme"] == 1:
+        row, s2 = interpolate.gather(t["R2_row"], o, active), interpolate.gather(t["S2"], o, active)
+    else:  # the row and the scale are the two fields of one P2 pair: one packet
+        row, s2 = interpolate.gather_pair(t["P2"], o, active)
+    return _Table(t["P1"], t["P1_cdf"], row * param.N_BETA, 1.0, active), s * s2
 
 
 def _dense_alpha(t, handle, active):

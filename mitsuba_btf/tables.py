@@ -70,11 +70,59 @@ class _Tables:
 
         if not dr.is_array_v(mi.Float):
             # Scalar variants: plain Python lists index fastest per sample.
-            return {k: a.tolist() for k, a in self.host.items()}
+            return {k: a.to_variant() if isinstance(a, Pairs) else a.tolist() for k, a in self.host.items()}
         out = {}
         for k, a in self.host.items():
-            out[k] = mi.UInt32(a) if a.dtype == np.uint32 else HalfTable(a) if a.dtype == np.float16 else mi.Float(a)
+            if isinstance(a, Pairs):
+                out[k] = a.to_variant()
+            else:
+                out[k] = mi.UInt32(a) if a.dtype == np.uint32 else HalfTable(a) if a.dtype == np.float16 else mi.Float(a)
         return out
+
+
+class Pairs:
+    """Two fields per row, interleaved in one array of 32-bit words: ``(a, b)``.
+
+    Each field is an index (``"index"``: uint32) or a value (``"value"``:
+    float32, held as its bits when the other field is an index).  On the
+    device the words are one ``mi.UInt32`` array (``mi.Float`` when both
+    fields are values), read by :func:`mitsuba_btf.interpolate.gather_pair`;
+    a field alone is read through :class:`mitsuba_btf.interpolate.Field`.
+    Scalar variants keep the two fields as two lists.
+    """
+
+    def __init__(self, a, b, first="index", second="value"):
+        self.kinds = (first, second)
+        cols = [np.ascontiguousarray(np.ravel(x), np.uint32 if k == "index" else np.float32)
+                for x, k in zip((a, b), self.kinds)]
+        if len(cols[0]) != len(cols[1]):
+            raise ValueError(f"the two fields differ in length: {len(cols[0])} and {len(cols[1])}")
+        self.floats = self.kinds == ("value", "value")
+        self.words = np.empty((len(cols[0]), 2), np.float32 if self.floats else np.uint32)
+        for j, c in enumerate(cols):
+            self.words[:, j] = c if self.floats or c.dtype == np.uint32 else c.view(np.uint32)
+        self.columns = cols
+
+    @property
+    def nbytes(self) -> int:
+        return int(self.words.nbytes)
+
+    @property
+    def size(self) -> int:
+        """32-bit words (both fields)."""
+        return int(self.words.size)
+
+    def to_variant(self):
+        """The device table (a ``PairTable``), or for scalar variants the two fields as lists."""
+        import drjit as dr
+        import mitsuba as mi
+
+        from .interpolate import PairTable
+
+        if not dr.is_array_v(mi.Float):
+            return PairTable([c.tolist() for c in self.columns], self.kinds)
+        flat = self.words.reshape(-1)
+        return PairTable(mi.Float(flat) if self.floats else mi.UInt32(flat), self.kinds)
 
 
 class HalfTable:
@@ -101,11 +149,15 @@ class HalfTable:
 class MLVQTables(_Tables):
     """Flat tables of an :class:`~btfcore.codebooks.MLVQ`.
 
-    Keys: ``tex_idx``, ``tex_scale``, ``U{lv}_idx``/``U{lv}_scale`` (levels above
-    the scheme), ``M_lum``, ``M_chr``, ``P{lv}_idx``/``P{lv}_scale`` (luminance
-    levels 2..scheme), ``P1`` (level-1 vectors), ``C{lv}_idx`` (chroma levels
-    1..scheme) and ``C0`` (chroma points, 2 floats each).  An entry ``e`` of a
-    level of dimension ``d`` occupies ``[e * d, (e + 1) * d)``.
+    Keys: ``tex`` (texel index and scale), ``U{lv}`` (levels above the scheme:
+    index and scale of every component), ``M`` (luminance and chroma index),
+    ``P{lv}`` (luminance levels 2..scheme: index and scale), ``P1`` (level-1
+    vectors), ``C{lv}_idx`` (chroma levels 1..scheme) and ``C0`` (chroma
+    points).  ``tex``, ``U{lv}``, ``M``, ``P{lv}`` and ``C0`` are
+    :class:`Pairs`: the two fields a decoder reads together lie side by side,
+    so one 8-byte packet gather reads both (a packet costs about what one
+    32-bit gather does; two separate tables cost two).  Component ``j`` of an
+    entry ``e`` of a level of dimension ``d`` is row ``e * d + j``.
     """
 
     kind = "mlvq"
@@ -123,22 +175,23 @@ class MLVQTables(_Tables):
         h = self.host
         # The mip levels' texel tables follow level 0's in the same arrays (same codebooks).
         levels = list(m.mip) if mipmap else []
-        h["tex_idx"] = u32(np.concatenate([np.ravel(m.texel_index)] + [np.ravel(L.texel_index) for L in levels]))
-        h["tex_scale"] = f32(np.concatenate([np.ravel(m.texel_scale)] + [np.ravel(L.texel_scale) for L in levels]))
+        h["tex"] = Pairs(np.concatenate([np.ravel(m.texel_index)] + [np.ravel(L.texel_index) for L in levels]),
+                         np.concatenate([np.ravel(m.texel_scale)] + [np.ravel(L.texel_scale) for L in levels]))
         offset = m.n_texels
         for L in levels:
             self.levels.append((offset, L.height, L.width))
             offset += L.n_texels
         self.file_mip_levels = len(m.mip)
         for lv, L in m.upper.items():
-            h[f"U{lv}_idx"], h[f"U{lv}_scale"] = u32(L.index), f32(L.scale)
-        h["M_lum"], h["M_chr"] = u32(m.M[:, 0]), u32(m.M[:, 1])
+            h[f"U{lv}"] = Pairs(L.index, L.scale)
+        h["M"] = Pairs(m.M[:, 0], m.M[:, 1], second="index")
         for lv, L in m.lum.items():
-            h[f"P{lv}_idx"], h[f"P{lv}_scale"] = u32(L.index), f32(L.scale)
+            h[f"P{lv}"] = Pairs(L.index, L.scale)
         h["P1"] = f32(m.lum_values)
         for lv, L in m.chroma.items():
             h[f"C{lv}_idx"] = u32(L.index)
-        h["C0"] = f32(m.chroma_points)
+        pts = np.asarray(m.chroma_points, dtype=np.float32).reshape(-1, 2)
+        h["C0"] = Pairs(pts[:, 0], pts[:, 1], first="value")
         # The sampler's tables (mitsuba_btf.sampling), derived once here from the codebooks: the
         # cumulative trapezoid masses of every level-2 scale vector (the alpha masses of a view) and of
         # every level-1 vector (a beta row), and for scheme 1 the level-1 row of every U2 component.
@@ -147,7 +200,7 @@ class MLVQTables(_Tables):
         h["P1_cdf"] = f32(cumulative_trapezoid(m.lum_values, param.D_U))
         if self.scheme == 1:
             h["R2"] = u32(np.asarray(m.M[:, 0])[np.asarray(m.upper[2].index)])
-        if h["tex_idx"].size >= 2 ** 32 or max(a.size for a in h.values()) >= 2 ** 32:
+        if max(a.size for a in h.values()) >= 2 ** 32:
             raise BTFFormatError(path, "codebooks", "fewer than 2**32 values per table (32-bit gathers)",
                                  f"{max(a.size for a in h.values())} values")
         self.codebook_sizes = m.codebook_sizes()
