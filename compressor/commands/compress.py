@@ -41,6 +41,9 @@ def register(subparsers) -> None:
     p.add_argument("--preselect", type=int, default=None,
                    help="candidates the search index proposes per node before exact scoring; 0 = exhaustive "
                         f"[{DEFAULT_PRESELECT}]")
+    p.add_argument("--refine", type=int, default=0, metavar="N",
+                   help="refinement passes after the online pass (Lloyd moves and merges in the luminance "
+                        "books, every node's promise kept; docs/compressor.md, 'Refinement'): time for ratio [0]")
     p.add_argument("--jobs", type=int, default=1, metavar="N",
                    help="encode N row bands in parallel processes, each with its own codebooks, "
                         "and merge them into one file [1: one codebook set for the whole input]")
@@ -89,7 +92,7 @@ def run(args) -> int:
     # into as many row bands as processes.
     settings = vq.EncoderSettings(
         scheme=args.scheme, quality=args.quality, thresholds=dict(vq.parse_threshold(t) for t in args.threshold),
-        chroma_mode=args.chroma_error, preselect=args.preselect,
+        chroma_mode=args.chroma_error, preselect=args.preselect, refine=args.refine,
         bands=args.bands if args.bands is not None else args.jobs)
     ckpt = args.output + ".ckpt"
     best = settings.scheme == "best"

@@ -189,6 +189,16 @@ def compress_one(btf, settings: EncoderSettings, *, backend="auto", progress=Tru
             "device": getattr(scorer, "device", "host numpy"), "preselect": s.preselect, "batch": s.batch,
             "fallbacks": walk.fallbacks, "exact_fallbacks": walk.exact_fallbacks, "memory_bytes": walk.books.nbytes(), "match_stats": walk.stats}
     m = compact(to_mlvq(walk, H, W, tex_idx, tex_scale, meta))
+    if s.refine > 0:
+        from .refine import refine
+
+        y = np.empty((N, int(np.prod(data.shape[1:-1]))), np.float32)
+        for b0 in range(0, N, 256):
+            b1 = min(N, b0 + 256)
+            y[b0:b1] = scorer.colour(np.asarray(data[b0:b1], np.float32).reshape(b1 - b0, -1, 3), model)[0]
+        m = refine(m, y, t, s.refine, hdr=hdr, progress=progress)
+        m.metadata["time_s_online"] = m.metadata["time_s"]
+        m.metadata["time_s"] = m.metadata["time_s"] + m.metadata["refine"]["time_s"]
     if keep_raw_scales:
         m.metadata["texel_scale_raw"] = tex_scale
     return m

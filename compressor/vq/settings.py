@@ -46,6 +46,9 @@ class EncoderSettings:
         Texels encoded together (the walk's breadth-first unit).
     bands : int
         Row bands, each with codebooks of its own (1: one codebook set for the whole input).
+    refine : int
+        Refinement passes after the online pass (:func:`compressor.vq.refine.refine`: Lloyd moves and
+        merges in the luminance books, every promise kept); 0: none.  Time for ratio.
 
     Examples
     --------
@@ -67,6 +70,7 @@ class EncoderSettings:
     preselect: int = DEFAULT_PRESELECT
     batch: int = TEXEL_BATCH
     bands: int = 1
+    refine: int = 0
 
     def __post_init__(self):
         best = str(self.scheme).lower() == "best"
@@ -77,6 +81,9 @@ class EncoderSettings:
         set_(self, "preselect", int(DEFAULT_PRESELECT if self.preselect is None else self.preselect))
         set_(self, "batch", int(self.batch))
         set_(self, "bands", int(1 if self.bands is None else self.bands))
+        set_(self, "refine", int(0 if self.refine is None else self.refine))
+        if self.refine < 0:
+            raise ConfigError(f"--refine must be >= 0, got {self.refine}")
         if self.chroma_mode not in MODES:
             raise ConfigError(f"--chroma-error {self.chroma_mode!r}: use {', '.join(MODES)}")
         if self.preselect < 0:
@@ -107,6 +114,8 @@ class EncoderSettings:
         """Plain JSON of every field and of the thresholds ``quality`` resolves to for an LDR input without
         noise (so a changed default rule changes the key even where the fields do not)."""
         out = dataclasses.asdict(self)
+        if not self.refine:  # files made before the knob existed keep their keys
+            del out["refine"]
         out["thresholds"] = {str(k): v for k, v in self.thresholds}
         out["resolved_thresholds"] = {str(a): b for a, b in self.resolved().items()}
         return out
