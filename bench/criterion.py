@@ -57,17 +57,23 @@ class OverrideCompress:
     """The evaluation's compression stage with an energy bound: fixed (``energy``) or per unit of
     ``1 - quality`` (``per_q``, as :data:`compressor.vq.thresholds.ENERGY_PER_Q` sets the default)."""
 
-    def __init__(self, energy: float | None = None, per_q: float | None = None):
-        self.energy, self.per_q = energy, per_q
+    def __init__(self, energy: float | None = None, per_q: float | None = None, refine: int = 0):
+        self.energy, self.per_q, self.refine = energy, per_q, int(refine)
         #: what instances differ in, for the render cache's key
-        self.stage_key = json.dumps({"energy": energy, "per_q": per_q})
+        key = {"energy": energy, "per_q": per_q}
+        if self.refine:
+            key["refine"] = self.refine
+        self.stage_key = json.dumps(key)
 
     def __call__(self, resampled, *, scheme, quality, checkpoint=None, resume=False):
         from compressor import vq
 
         q = vq.EncoderSettings(quality=quality).quality
-        eb = self.energy if self.per_q is None else self.per_q * (1.0 - q)
-        settings = vq.EncoderSettings(scheme=scheme, quality=q, thresholds={"energy": eb})
+        if self.energy is None and self.per_q is None:  # the encoder's default bound
+            over = {}
+        else:
+            over = {"energy": self.energy if self.per_q is None else self.per_q * (1.0 - q)}
+        settings = vq.EncoderSettings(scheme=scheme, quality=q, thresholds=over, refine=self.refine)
         return vq.compress(resampled, settings, progress=True)
 
 
@@ -75,7 +81,10 @@ def cmd_run(a) -> int:
     from compressor.evaluate import pipeline
 
     if a.energy_per_q is not None:
-        stages = pipeline.Stages(compress=OverrideCompress(per_q=float(a.energy_per_q)))
+        stages = pipeline.Stages(compress=OverrideCompress(per_q=float(a.energy_per_q), refine=a.refine))
+    elif a.refine:
+        energy = None if a.energy == "default" else (math.inf if a.energy == "off" else float(a.energy))
+        stages = pipeline.Stages(compress=OverrideCompress(energy, refine=a.refine))
     elif a.energy == "default":
         stages = pipeline.Stages()
     else:
@@ -86,7 +95,7 @@ def cmd_run(a) -> int:
                               baselines=False, cache_dir=a.cache, jobs=a.jobs, closeup=True)
     out = pipeline.evaluate(cfg, Path(a.output) / a.label, stages)
     doc = json.loads(Path(out["table"]["json"]).read_text())
-    doc.setdefault("criterion", {}).update(energy=a.energy, energy_per_q=a.energy_per_q)
+    doc.setdefault("criterion", {}).update(energy=a.energy, energy_per_q=a.energy_per_q, refine=a.refine)
     Path(out["table"]["json"]).write_text(json.dumps(doc, indent=1))
     print(f"{a.label}: {out['table']['md']}")
     return 0
@@ -271,6 +280,7 @@ def main(argv=None) -> int:
     sub = ap.add_subparsers(dest="cmd", required=True)
     r = sub.add_parser("run", help="one evaluation with an energy bound")
     r.add_argument("--label", required=True)
+    r.add_argument("--refine", type=int, default=0, help="refinement passes of every compression (default: 0)")
     r.add_argument("--energy", default="default", help="off, default or a bound (default: %(default)s)")
     r.add_argument("--energy-per-q", type=float, default=None,
                    help="the bound per unit of 1 - quality instead of --energy (the default's form)")

@@ -24,15 +24,15 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(__file__))
 import _record  # noqa: E402
 
-#: Variants: (passes, lloyd, merge, max_uses).
+#: Variants: (passes, lloyd, merge, max_uses); "lloyd+mergeN" is what ``refine=N`` runs.
 VARIANTS = {
-    "none": (0, False, False, 1),
-    "merge1": (1, False, True, 1),
-    "lloyd1": (1, True, False, 1),
-    "lloyd+merge1": (1, True, True, 1),
-    "lloyd+merge2": (2, True, True, 1),
-    "lloyd+merge3": (3, True, True, 1),
-    "lloyd+merge2-u2": (2, True, True, 2),
+    "none": (0, False, False, 3),
+    "merge1-u1": (1, False, True, 1),
+    "merge1": (1, False, True, 3),
+    "lloyd1": (1, True, False, 3),
+    "lloyd+merge1": (1, True, True, 3),
+    "lloyd+merge2": (2, True, True, 3),
+    "lloyd+merge3": (3, True, True, 3),
 }
 
 

@@ -47,7 +47,7 @@ from .sketch import lum_sketch
 #: Other entries proposed (by sketch distance) to each slot of an entry being merged away.
 CANDIDATES = 32
 #: Entries used by at most this many slots may be merged away.
-MAX_USES = 1
+MAX_USES = 3
 #: Rounds of undoing changes whose texels miss the texel promise.
 UNDO_ROUNDS = 8
 
