@@ -192,11 +192,13 @@ def compress_one(btf, settings: EncoderSettings, *, backend="auto", progress=Tru
     if s.refine > 0:
         from .refine import refine
 
-        y = np.empty((N, int(np.prod(data.shape[1:-1]))), np.float32)
+        # the source as the errors see it (luminance and chroma of every texel: 162 kB a texel, float32)
+        n = int(np.prod(data.shape[1:-1]))
+        y, c = np.empty((N, n), np.float32), np.empty((N, n, 2), np.float32)
         for b0 in range(0, N, 256):
             b1 = min(N, b0 + 256)
-            y[b0:b1] = scorer.colour(np.asarray(data[b0:b1], np.float32).reshape(b1 - b0, -1, 3), model)[0]
-        m = refine(m, y, t, s.refine, hdr=hdr, progress=progress)
+            y[b0:b1], c[b0:b1] = scorer.colour(np.asarray(data[b0:b1], np.float32).reshape(b1 - b0, -1, 3), model)
+        m = refine(m, y, t, s.refine, c=c, hdr=hdr, progress=progress)
         m.metadata["time_s_online"] = m.metadata["time_s"]
         m.metadata["time_s"] = m.metadata["time_s"] + m.metadata["refine"]["time_s"]
     if keep_raw_scales:

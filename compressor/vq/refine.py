@@ -1,35 +1,43 @@
-"""Refinement after the online pass: Lloyd moves and merges in the luminance books, keeping every promise.
+"""Refinement after the online pass: Lloyd moves and merges in the codebooks, keeping every promise.
 
 The walk (:mod:`compressor.vq.walk`) is one online pass: an entry, once made,
 never moves, and a node that no earlier entry fits makes a new one, so many
 entries stand for a single node.  :func:`refine` revisits the finished
-codebooks one luminance book ``P_L`` at a time (``L < k``, whose entries the
-child slots ``(entry, j)`` of ``P_(L+1)`` reference with a scale each),
-top-down, for ``passes`` rounds:
+codebooks one book at a time, top-down over levels 3, 2, 1, for ``passes``
+rounds.  The book of level ``L`` (:func:`book_name`: ``P_L`` below the
+scheme's level ``k``, the pair book ``M`` at ``k``, ``U_L`` above) is
+referenced by the child slots ``(entry, j)`` of the book of level ``L + 1``,
+each with a scale; the *source nodes* of a slot are the level-``L`` nodes of
+the input whose decomposition goes through it.
 
 1. *Lloyd move.*  Each entry moves towards the mean of the source nodes it
    stands for, in the domain the error is measured in (every node scaled to
    mean one): a ``P1`` entry takes the mean's normalized values, log-quantized
-   as the file stores them; a composite entry keeps its children and refits
-   its scales to the mean's shares (the part of the mean it can represent).
-   A move is kept only where every node the entry stands for still keeps the
-   level's promise (vector SSIM >= the threshold, energy error <= the bound)
-   and its mean SSIM over those nodes does not fall.
+   as the file stores them; a composite entry (``P_L``, ``U_L``) keeps its
+   children and refits its scales to the mean's shares (the part of the mean
+   it can represent); a pair (``M``) does not move.  A move is kept only where
+   every node the entry stands for still keeps the level's promise (vector
+   SSIM >= the threshold, energy error <= the bound) and the SSIM summed over
+   those nodes rises.
 2. *Merge.*  The slots of an entry used by at most ``max_uses`` slots re-pick
    among the ``candidates`` nearest other entries (by sketch, then exact
-   scores over every source node of the slot); where every slot finds an entry
-   that keeps its promise, they move (their scale rescaled so the child keeps
-   its sum) and the entry is dropped with whatever only it reached
-   (:func:`compressor.vq.compact.compact`).  An entry that receives a slot is
-   kept for the rest of the round, so no slot moves onto a dropped entry.
+   scores on every source node of the slot; joint books also the chroma
+   error); where every slot finds an entry that keeps its promise, they move
+   (each scale rescaled so the child keeps its sum) and the entry is dropped
+   with whatever only it reached (:func:`compressor.vq.compact.compact`).  An
+   entry that receives a slot is kept for the rest of the round, so no slot
+   moves onto a dropped entry.
 
 Both steps change what texels decode to, so every texel a change reaches is
-decoded again and checked against the texel level's promise (SSIM and
-energy bound); the changes reaching a texel that misses it are undone.
-Chroma is not touched (its error weighs samples by the source's luminance,
-so it does not change).  At the end the texel scales are fitted again to the
-new reconstructions' sums and quantized over their range.  The file format is
-the same: only the tables' contents change.
+decoded again and checked against the texel level's luminance promise (SSIM
+and energy bound; the SSIM of a texel is close to, but not exactly, the mean
+of its children's); the changes reaching a texel that misses it are undone.
+The chroma promise needs no texel check: chroma errors compose over levels
+(a node whose children keep the tolerance keeps it, docs/compressor.md,
+"Chroma error"), and a luminance-only change leaves chroma alone (its error
+weighs samples by the source's luminance).  At the end the texel scales are
+fitted again to the new reconstructions' sums and quantized over their range.
+The file format is the same: only the tables' contents change.
 """
 from __future__ import annotations
 
@@ -72,18 +80,44 @@ def decode_lum(m: cbk.MLVQ, name: str, ids) -> np.ndarray:
     return ch.reshape(len(ids), -1)
 
 
+def decode_chroma(m: cbk.MLVQ, name: str, ids) -> np.ndarray:
+    """Chroma reconstructions ``(len(ids), n, 2)`` float32 of entries ``ids`` of book ``name`` (``C0..Ck``,
+    ``M``, ``U(k+1)..U4``)."""
+    ids = np.asarray(ids, np.int64)
+    k = m.scheme
+    if name == "C0":
+        return np.asarray(m.chroma_points[ids], np.float32).reshape(len(ids), 1, 2)
+    if name == "M":
+        return decode_chroma(m, f"C{k}", m.M[ids, 1])
+    lv = int(name[1:])
+    L = m.chroma[lv] if name[0] == "C" else m.upper[lv]
+    child = f"C{lv - 1}" if name[0] == "C" else ("M" if lv - 1 == k else f"U{lv - 1}")
+    idx = L.index[ids]
+    u, inv = np.unique(idx.ravel(), return_inverse=True)
+    return decode_chroma(m, child, u)[inv.reshape(-1)].reshape(len(ids), -1, 2)
+
+
+def book_name(k: int, lv: int) -> str:
+    """The book whose entries stand for the nodes of level ``lv`` in scheme ``k``: ``P_lv`` below ``k``, ``M`` at
+    ``k``, ``U_lv`` above."""
+    return f"P{lv}" if lv < k else ("M" if lv == k else f"U{lv}")
+
+
 def texel_lum(m: cbk.MLVQ, texels) -> np.ndarray:
     """Decoded luminance ``(len(texels), 13552)`` of texels, without the texel scale (what the SSIM sees)."""
     top = "U4" if m.scheme < 4 else "M"
     return decode_lum(m, top, m.texel_index[np.asarray(texels, np.int64)])
 
 
-def node_entries(m: cbk.MLVQ, lv: int) -> np.ndarray:
-    """The ``P_lv`` entry (``lv <= k``) of every source node of level ``lv``, texel by texel in sample order."""
+def node_entries(m: cbk.MLVQ, lv: int, lum: bool = True) -> np.ndarray:
+    """The entry of every source node of level ``lv``, texel by texel in sample order: in ``P_lv`` (``lum``,
+    ``lv <= k``) or in the joint book of the level (``M`` at ``k``, ``U_lv`` above)."""
     k = m.scheme
     idx = np.asarray(m.texel_index, np.int64)
-    for l in range(4, k, -1):
+    for l in range(4, max(k, lv), -1):
         idx = m.upper[l].index[idx].ravel().astype(np.int64)
+    if lv > k or not lum:
+        return idx
     idx = m.M[idx, 0].astype(np.int64)
     for l in range(k, lv, -1):
         idx = m.lum[l].index[idx].ravel().astype(np.int64)
@@ -92,19 +126,25 @@ def node_entries(m: cbk.MLVQ, lv: int) -> np.ndarray:
 
 # ------------------------------------------------------------------ the refinement
 class _Level:
-    """One luminance book ``P_L`` (``L < k``) of a set of codebooks, with its source nodes and slots."""
+    """The book of level ``L < 4`` (``P_L``, ``M`` or ``U_L``, :func:`book_name`) with its source nodes and the
+    slots of the parent book that reference it."""
 
-    def __init__(self, m, y, L):
+    def __init__(self, m, y, c, L):
         self.m, self.L = m, L
+        k = m.scheme
+        self.name = book_name(k, L)
+        self.joint = L >= k
         self.d = DIMS[L + 1]
-        self.parent = m.lum[L + 1]
+        self.parent = m.lum[L + 1] if L < k else m.upper[L + 1]
         per_texel = NVEC[4] // NVEC[L]
-        a = node_entries(m, L + 1)                     # P_(L+1) entry of every level-(L+1) node
+        a = node_entries(m, L + 1, lum=L < k)          # parent entry of every level-(L+1) node
         g = np.arange(len(a) * self.d)
         self.slot_of = a[g // self.d] * self.d + g % self.d   # slot (parent entry, child) of every level-L node
         self.texel_of = g // per_texel
         self.x = y.reshape(-1, NVEC[L])                 # a view: source nodes of level L
-        self.n_entries = m.lum_values.shape[0] if L == 1 else m.lum[L].n
+        self.c = c.reshape(-1, NVEC[L], 2) if self.joint else None
+        self.n_entries = {"P1": m.lum_values.shape[0], "M": m.M.shape[0]}.get(self.name) or (
+            m.lum[L].n if self.name[0] == "P" else m.upper[L].n)
         # the nodes of every slot, grouped (slots no node reaches have none)
         order = np.argsort(self.slot_of, kind="stable")
         self.by_slot = order
@@ -124,14 +164,34 @@ class _Level:
 
     def recs(self, ids=None):
         ids = np.arange(self.n_entries) if ids is None else ids
-        return decode_lum(self.m, f"P{self.L}", ids)
+        return decode_lum(self.m, self.name, ids)
+
+    def chroma_recs(self):
+        return decode_chroma(self.m, self.name, np.arange(self.n_entries))
+
+    def table(self):
+        """The book's own (index, scale) table (composite books)."""
+        return self.m.lum[self.L] if self.name[0] == "P" else self.m.upper[self.L]
+
+    def child_name(self):
+        k = self.m.scheme
+        return f"P{self.L - 1}" if self.name[0] == "P" else ("M" if self.L - 1 == k else f"U{self.L - 1}")
 
 
 class Refiner:
     """State and steps of :func:`refine` (see the module docstring)."""
 
-    def __init__(self, m, y, thresholds, scorer, hdr, candidates=CANDIDATES, max_uses=MAX_USES):
-        self.m, self.y, self.t, self.scorer = m, y, thresholds, scorer
+    def __init__(self, m, y, thresholds, scorer, hdr, candidates=CANDIDATES, max_uses=MAX_USES, c=None,
+                 chroma_mode=None):
+        from .chroma import DEFAULT_MODE, RMS_RATIO, UNIT
+
+        self.m, self.y, self.c, self.t, self.scorer = m, y, c, thresholds, scorer
+        self.chroma_mode = chroma_mode or m.metadata.get("chroma_mode", DEFAULT_MODE)
+        self.tol = float(thresholds.get("chroma", 0.0)) * UNIT[m.colour_model]
+        # joint books' RMS allowance per unit of shift, as the walk's (mode "bias")
+        self.ratio = (float(thresholds["chroma_rms"]) / float(thresholds["chroma"])
+                      if self.chroma_mode == "bias" and thresholds.get("chroma_rms") and thresholds.get("chroma")
+                      else RMS_RATIO)
         self.eb = float(thresholds.get("energy", np.inf))
         self.q = entry_quantizer(hdr)
         self.hdr = hdr
@@ -154,6 +214,21 @@ class Refiner:
             s[c0:c0 + step], e[c0:c0 + step] = self.scorer.ssim_energy_pairs(
                 LumCandidates(np.asarray(x_rows[ur], np.float32)), ir.reshape(-1), LumEntries(rec[uc]), ic.reshape(-1))
         return s, e
+
+    def _chroma(self, lev, rc, cols, rows):
+        """Chroma error of source nodes ``rows[p]`` of ``lev`` against chroma reconstructions ``rc[cols[p]]``."""
+        from .chroma import ChromaCandidates
+
+        out = np.empty(len(cols))
+        step = max(1, (1 << 23) // lev.c.shape[1])
+        for c0 in range(0, len(cols), step):
+            r, c = rows[c0:c0 + step], cols[c0:c0 + step]
+            ur, ir = np.unique(r, return_inverse=True)
+            uc, ic = np.unique(c, return_inverse=True)
+            cand = ChromaCandidates(np.asarray(lev.c[ur], np.float32), np.asarray(lev.x[ur], np.float32),
+                                    self.chroma_mode, self.ratio)
+            out[c0:c0 + step] = self.scorer.chroma_pairs(cand, ir.reshape(-1), rc[uc], ic.reshape(-1))
+        return out
 
     def _texels_ok(self, texels):
         """Mask of ``texels`` whose decoded luminance keeps the texel level's promise."""
@@ -200,7 +275,9 @@ class Refiner:
     # ---------------------------------------------------------- Lloyd move
     def lloyd(self, L):
         """Move every entry of ``P_L`` to the mean of its source nodes where the promise allows."""
-        lev = _Level(self.m, self.y, L)
+        lev = _Level(self.m, self.y, self.c, L)
+        if lev.name == "M":  # a pair has no values or scales of its own to move
+            return 0
         ent = lev.slot_entry()[lev.slot_of]               # entry of every source node
         n = lev.n_entries
         order = np.argsort(ent, kind="stable")
@@ -212,14 +289,14 @@ class Refiner:
         used = np.nonzero(cnt > 0)[0]
         mu[used] /= cnt[used, None]
         old = lev.recs()
-        if L == 1:
+        if lev.name == "P1":
             s = mu.sum(axis=1)
             new = np.where(s[:, None] > 0, mu / np.where(s > 0, s, 1.0)[:, None], 1.0 / NVEC[1])
             new = self.q.roundtrip(new.astype(np.float32)).astype(np.float32)
         else:
-            P = self.m.lum[L]
+            P = lev.table()
             d = DIMS[L]
-            child = decode_lum(self.m, f"P{L - 1}", P.index.ravel()).reshape(n, d, -1)
+            child = decode_lum(self.m, lev.child_name(), P.index.ravel()).reshape(n, d, -1)
             share = mu.reshape(n, d, -1).sum(axis=2)
             share /= np.maximum(share.sum(axis=1, keepdims=True), 1e-300)
             rho = child.sum(axis=2, dtype=np.float64)
@@ -237,24 +314,24 @@ class Refiner:
 
         def apply(ii):
             for e in moved[ii]:
-                if L == 1:
+                if lev.name == "P1":
                     saved[e] = self.m.lum_values[e].copy()
                     self.m.lum_values[e] = new[e]
                 else:
-                    saved[e] = self.m.lum[L].scale[e].copy()
-                    self.m.lum[L].scale[e] = sc[e]
+                    saved[e] = P.scale[e].copy()
+                    P.scale[e] = sc[e]
 
         def undo(ii):
             for e in moved[ii]:
-                if L == 1:
+                if lev.name == "P1":
                     self.m.lum_values[e] = saved[e]
                 else:
-                    self.m.lum[L].scale[e] = saved[e]
+                    P.scale[e] = saved[e]
 
         # the slots of each moved entry (the nodes it stands for)
         slots_of = self._slots_by_entry(lev, n)
         kept = self._guard(lev, [slots_of[e] for e in moved], apply, undo)
-        st = self.stats.setdefault(f"P{L}", {"moved": 0, "merged": 0})
+        st = self.stats.setdefault(lev.name, {"moved": 0, "merged": 0})
         st["moved"] += int(kept.sum())
         return int(kept.sum())
 
@@ -270,7 +347,7 @@ class Refiner:
         """Move the slots of rarely used entries of ``P_L`` onto other entries that keep their promise."""
         from .index import SearchIndex
 
-        lev = _Level(self.m, self.y, L)
+        lev = _Level(self.m, self.y, self.c, L)
         se = lev.slot_entry().astype(np.int64)
         n = lev.n_entries
         use = np.bincount(se, minlength=n)
@@ -301,6 +378,9 @@ class Refiner:
         rows, cand = rows[ok], cand[ok]
         s, e = self._scores(lev.x, rec, cand, nodes[rows])
         valid = (s >= self.t[L]) & (e <= self.eb)
+        if lev.joint:  # joint books: the chroma error too (luminance first: fewer pairs to score)
+            v = np.nonzero(valid)[0]
+            valid[v] = self._chroma(lev, lev.chroma_recs(), cand[v], nodes[rows[v]]) <= self.tol
         # per (slot, candidate): valid on all of the slot's nodes, score the least SSIM
         key = node_slot[rows] * np.int64(n) + cand
         uk, inv = np.unique(key, return_inverse=True)
@@ -336,7 +416,7 @@ class Refiner:
             dropped[eid] = True
             keep[tg] = True
             plan.append((eid, slots[list(my)], np.array(tg, np.int64)))
-        P = self.parent_scale = lev.parent
+        P = lev.parent
         idx, scl = P.index.reshape(-1), P.scale.reshape(-1)
         rsum = rec.sum(axis=1, dtype=np.float64)
         saved = {}
@@ -354,7 +434,7 @@ class Refiner:
                 idx[sl], scl[sl] = saved[i]
 
         kept = self._guard(lev, [p[1] for p in plan], apply, undo)
-        st = self.stats.setdefault(f"P{L}", {"moved": 0, "merged": 0})
+        st = self.stats.setdefault(lev.name, {"moved": 0, "merged": 0})
         st["merged"] += int(kept.sum())
         st["rare"] = st.get("rare", 0) + len(rare)
         return int(kept.sum())
@@ -373,8 +453,8 @@ class Refiner:
         self.m.metadata["texel_scale_range"] = [tq.lo, tq.hi]
 
 
-def refine(m: cbk.MLVQ, y: np.ndarray, thresholds: dict, passes: int, *, scorer=None, hdr=False,
-           levels=None, lloyd=True, merge=True, candidates=CANDIDATES, max_uses=MAX_USES,
+def refine(m: cbk.MLVQ, y: np.ndarray, thresholds: dict, passes: int, *, c: np.ndarray | None = None,
+           scorer=None, hdr=False, levels=None, lloyd=True, merge=True, candidates=CANDIDATES, max_uses=MAX_USES,
            progress=False) -> cbk.MLVQ:
     """Refine a compacted set of codebooks for ``passes`` rounds (see the module docstring).
 
@@ -384,12 +464,15 @@ def refine(m: cbk.MLVQ, y: np.ndarray, thresholds: dict, passes: int, *, scorer=
         The online pass's result (compacted); not modified.
     y : ndarray (N, 13552)
         The source luminance of every texel (the colour model's), in texel order.
+    c : ndarray (N, 13552, 2), optional
+        The source chroma, needed where a joint book (``M``, ``U``) is refined (scheme ``k < 4``).
     thresholds : dict
         The thresholds the codebooks were built with (``1..4``, ``"energy"``).
     passes : int
         Rounds over the levels; 0 returns ``m`` unchanged.
     levels : sequence of int, optional
-        Luminance levels refined, top-down (default: ``k-1 .. 1``).
+        Levels refined, top-down (default: ``3 .. 1``, without the joint ones when ``c`` is not given); the
+        book of level ``L`` is ``P_L`` below ``k``, ``M`` at ``k``, ``U_L`` above (:func:`book_name`).
     lloyd, merge : bool
         Which steps run (measurement).
     candidates, max_uses : int
@@ -401,7 +484,7 @@ def refine(m: cbk.MLVQ, y: np.ndarray, thresholds: dict, passes: int, *, scorer=
         Compacted again; ``metadata["refine"]`` records the passes, what each level moved and merged,
         the entries before and after, and the time.
     """
-    if passes <= 0 or m.scheme < 2:
+    if passes <= 0:
         return m
     from .score import NumpyScorer
 
@@ -409,8 +492,8 @@ def refine(m: cbk.MLVQ, y: np.ndarray, thresholds: dict, passes: int, *, scorer=
     scorer = scorer or NumpyScorer()
     m = compact(_copy(m))
     before = m.codebook_sizes()
-    r = Refiner(m, y, thresholds, scorer, hdr, candidates, max_uses)
-    levels = list(levels) if levels is not None else list(range(m.scheme - 1, 0, -1))
+    r = Refiner(m, y, thresholds, scorer, hdr, candidates, max_uses, c=c)
+    levels = list(levels) if levels is not None else [L for L in (3, 2, 1) if c is not None or L < m.scheme]
     bar = None
     if progress:
         from tqdm import tqdm
