@@ -198,10 +198,10 @@ def compress_one(btf, settings: EncoderSettings, *, backend="auto", progress=Tru
         for b0 in range(0, N, 256):
             b1 = min(N, b0 + 256)
             y[b0:b1], c[b0:b1] = scorer.colour(np.asarray(data[b0:b1], np.float32).reshape(b1 - b0, -1, 3), model)
-        m = refine(m, y, t, s.refine, c=c, hdr=hdr, progress=progress)
+        m = refine(m, y, t, s.refine, c=c, hdr=hdr, progress=progress, keep_raw_scales=keep_raw_scales)
         m.metadata["time_s_online"] = m.metadata["time_s"]
         m.metadata["time_s"] = m.metadata["time_s"] + m.metadata["refine"]["time_s"]
-    if keep_raw_scales:
+    if keep_raw_scales and "texel_scale_raw" not in m.metadata:  # refinement keeps its own, refitted
         m.metadata["texel_scale_raw"] = tex_scale
     return m
 

@@ -451,11 +451,12 @@ class Refiner:
         tq = texel_quantizer(raw, self.hdr)
         self.m.texel_scale = tq.roundtrip(raw).astype(np.float32)
         self.m.metadata["texel_scale_range"] = [tq.lo, tq.hi]
+        return raw
 
 
 def refine(m: cbk.MLVQ, y: np.ndarray, thresholds: dict, passes: int, *, c: np.ndarray | None = None,
            scorer=None, hdr=False, levels=None, lloyd=True, merge=True, candidates=CANDIDATES, max_uses=MAX_USES,
-           progress=False) -> cbk.MLVQ:
+           progress=False, keep_raw_scales=False) -> cbk.MLVQ:
     """Refine a compacted set of codebooks for ``passes`` rounds (see the module docstring).
 
     Parameters
@@ -477,6 +478,9 @@ def refine(m: cbk.MLVQ, y: np.ndarray, thresholds: dict, passes: int, *, c: np.n
         Which steps run (measurement).
     candidates, max_uses : int
         :data:`CANDIDATES`, :data:`MAX_USES`.
+    keep_raw_scales : bool
+        Keep the refitted texel scales, unquantized, in ``metadata["texel_scale_raw"]`` (a mip pyramid's
+        split quantizes them per level).
 
     Returns
     -------
@@ -510,9 +514,11 @@ def refine(m: cbk.MLVQ, y: np.ndarray, thresholds: dict, passes: int, *, c: np.n
                 bar.update(1)
     if bar is not None:
         bar.close()
-    r.refit_texel_scales()
+    raw = r.refit_texel_scales()
     out = r.m
     out.metadata = dict(out.metadata)
+    if keep_raw_scales:
+        out.metadata["texel_scale_raw"] = raw
     out.metadata["refine"] = {"passes": int(passes), "levels": levels, "lloyd": bool(lloyd), "merge": bool(merge),
                               "candidates": int(candidates), "max_uses": int(max_uses), "steps": r.stats,
                               "entries_before": before, "entries_after": out.codebook_sizes(),
