@@ -192,12 +192,17 @@ def compress_one(btf, settings: EncoderSettings, *, backend="auto", progress=Tru
     if s.refine > 0:
         from .refine import refine
 
-        # the source as the errors see it (luminance and chroma of every texel: 162 kB a texel, float32)
+        # the source as the errors see it: luminance (54 kB a texel, float32) and, where joint books are
+        # refined (schemes below 4d), chroma (108 kB)
         n = int(np.prod(data.shape[1:-1]))
-        y, c = np.empty((N, n), np.float32), np.empty((N, n, 2), np.float32)
+        y = np.empty((N, n), np.float32)
+        c = np.empty((N, n, 2), np.float32) if k < 4 else None
         for b0 in range(0, N, 256):
             b1 = min(N, b0 + 256)
-            y[b0:b1], c[b0:b1] = scorer.colour(np.asarray(data[b0:b1], np.float32).reshape(b1 - b0, -1, 3), model)
+            yb, cb = scorer.colour(np.asarray(data[b0:b1], np.float32).reshape(b1 - b0, -1, 3), model)
+            y[b0:b1] = yb
+            if c is not None:
+                c[b0:b1] = cb
         m = refine(m, y, t, s.refine, c=c, hdr=hdr, progress=progress, keep_raw_scales=keep_raw_scales)
         m.metadata["time_s_online"] = m.metadata["time_s"]
         m.metadata["time_s"] = m.metadata["time_s"] + m.metadata["refine"]["time_s"]
