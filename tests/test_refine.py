@@ -98,3 +98,20 @@ def test03_the_knob():
     assert "refine" not in EncoderSettings().key()   # files made before the knob keep their keys
     with pytest.raises(ConfigError, match="--refine"):
         EncoderSettings(refine=-1)
+
+
+def test04_compress_refine_on_the_command_line(tmp_path, capsys):
+    """`mlvq compress --refine 2` writes what the encoder builds with ``refine=2`` (the file's metadata says so)."""
+    from btfcore.container import BTF, save_btf
+    from compressor.cli import main
+
+    btf, _, b = _pair(4)
+    src = tmp_path / "wool.btfc"
+    save_btf(src, BTF(data=btf, kind="resampled"))
+    out = tmp_path / "o.mlvq"
+    assert main(["compress", str(src), "-o", str(out), "--backend", "numpy", "--scheme", "4d", "--quality", str(Q),
+                 "--refine", "2", "--quiet"]) == 0
+    got = read_mlvq(out)
+    assert got.metadata["refine"]["passes"] == 2
+    assert got.codebook_sizes() == b.codebook_sizes()
+    np.testing.assert_allclose(decode_texels(got), decode_texels(quantize_mlvq(b)), rtol=1e-5, atol=1e-7)
