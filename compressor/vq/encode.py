@@ -189,7 +189,24 @@ def compress_one(btf, settings: EncoderSettings, *, backend="auto", progress=Tru
             "device": getattr(scorer, "device", "host numpy"), "preselect": s.preselect, "batch": s.batch,
             "fallbacks": walk.fallbacks, "exact_fallbacks": walk.exact_fallbacks, "memory_bytes": walk.books.nbytes(), "match_stats": walk.stats}
     m = compact(to_mlvq(walk, H, W, tex_idx, tex_scale, meta))
-    if keep_raw_scales:
+    if s.refine > 0:
+        from .refine import refine
+
+        # the source as the errors see it: luminance (54 kB a texel, float32) and, where joint books are
+        # refined (schemes below 4d), chroma (108 kB)
+        n = int(np.prod(data.shape[1:-1]))
+        y = np.empty((N, n), np.float32)
+        c = np.empty((N, n, 2), np.float32) if k < 4 else None
+        for b0 in range(0, N, 256):
+            b1 = min(N, b0 + 256)
+            yb, cb = scorer.colour(np.asarray(data[b0:b1], np.float32).reshape(b1 - b0, -1, 3), model)
+            y[b0:b1] = yb
+            if c is not None:
+                c[b0:b1] = cb
+        m = refine(m, y, t, s.refine, c=c, hdr=hdr, progress=progress, keep_raw_scales=keep_raw_scales)
+        m.metadata["time_s_online"] = m.metadata["time_s"]
+        m.metadata["time_s"] = m.metadata["time_s"] + m.metadata["refine"]["time_s"]
+    if keep_raw_scales and "texel_scale_raw" not in m.metadata:  # refinement keeps its own, refitted
         m.metadata["texel_scale_raw"] = tex_scale
     return m
 
