@@ -108,15 +108,21 @@ def pairs(cand: ChromaCandidates, rows, rc: np.ndarray, cols=None) -> np.ndarray
 
     def part(p0, p1):
         r = rows[p0:p1]
-        d = cand.c[r] - rc[cols[p0:p1]]
+        d = cand.c[r]
+        d -= rc[cols[p0:p1]]
         if cand.mode == "max":
             return np.abs(d).max(axis=(1, 2))
         w = cand.w[r].astype(np.float64)
-        e2 = (d * d).sum(axis=2, dtype=np.float64)
+        # |d|^2 per sample in float64 from the two float32 squares (a reduction over an axis of two with a cast
+        # is numpy's slowest loop; this is the same sum)
+        dd = d * d
+        e2 = dd[:, :, 0].astype(np.float64)
+        e2 += dd[:, :, 1]
         rms = np.sqrt(np.einsum("pi,pi->p", w, e2))
         if cand.mode == "wrms":
             return rms
-        b = np.einsum("pi,pic->pc", w, d.astype(np.float64))
+        d64 = d.astype(np.float64)
+        b = np.stack([np.einsum("pi,pi->p", w, d64[:, :, 0]), np.einsum("pi,pi->p", w, d64[:, :, 1])], axis=1)
         return np.maximum(np.sqrt((b * b).sum(axis=1)), rms / cand.ratio)
 
     return parallel_chunks(part, P, 2 * cand.n, np.empty(P, np.float64))

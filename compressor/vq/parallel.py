@@ -1,14 +1,26 @@
-"""Splitting large pair-scoring calls over the cores (numpy releases the GIL inside its loops)."""
+"""The encoder's threads: large pair-scoring calls split over the cores, and the walk's second thread.
+
+Numpy releases the GIL inside its loops and FAISS inside its searches, so
+threads of one process use several cores while one of them runs Python.
+Nothing here changes a result: a split call computes every chunk as one
+call would, and the side thread (:func:`side_thread`) runs work that shares
+no state with its caller (:meth:`compressor.vq.walk.Walk._lum_and_chroma`).
+"""
 from __future__ import annotations
 
 import os
+import threading
 
 import numpy as np
 
-#: Elements per chunk of the pair temporaries.
-CHUNK_ELEMENTS = 1 << 22
-#: Pair samples from which a call is split over the cores (numpy releases the GIL in its loops).
+#: Elements per chunk of the pair temporaries (8 MB in float64: under glibc's largest mmap threshold, so the
+#: temporaries come from the heap again instead of fresh zeroed pages each time).
+CHUNK_ELEMENTS = 1 << 20
+#: Pair samples from which a call is split into at least :data:`SPLIT` chunks (numpy releases the GIL in its loops).
 PARALLEL_ELEMENTS = 1 << 18
+#: Chunks a large call is split into at least, whatever the number of threads: the chunks, and so every
+#: floating-point sum, depend only on the call, never on how many threads compute them.
+SPLIT = 4
 
 
 def threads() -> int:
@@ -20,26 +32,53 @@ def threads() -> int:
 
 
 _POOL = None
+_SIDE = None
+_LOCK = threading.Lock()
+
+
+def _pool():
+    """The scoring threads (created once; two walk threads may ask at once)."""
+    global _POOL
+    with _LOCK:
+        if _POOL is None:
+            from concurrent.futures import ThreadPoolExecutor
+
+            _POOL = ThreadPoolExecutor(threads(), thread_name_prefix="mlvq-score")
+        return _POOL
+
+
+def side_thread():
+    """One thread beside the caller's for a second, independent part of the walk."""
+    global _SIDE
+    with _LOCK:
+        if _SIDE is None:
+            from concurrent.futures import ThreadPoolExecutor
+
+            _SIDE = ThreadPoolExecutor(1, thread_name_prefix="mlvq-walk")
+        return _SIDE
 
 
 def parallel_chunks(fn, P: int, per_item: int, out: np.ndarray) -> np.ndarray:
     """Fill ``out[p0:p1] = fn(p0, p1)`` over chunks of pairs, on :func:`threads` threads for large calls.
 
-    Chunks are independent and each is computed exactly as one call would,
-    so the result does not depend on the number of threads.
+    The chunk boundaries depend only on ``P`` and ``per_item`` (at most
+    :data:`CHUNK_ELEMENTS` each; calls of :data:`PARALLEL_ELEMENTS` or more in
+    at least :data:`SPLIT` chunks), so every chunk is the same numpy call
+    whatever the number of threads, and so is the result to the last bit.
     """
-    global _POOL
     step = max(1, CHUNK_ELEMENTS // max(1, per_item))
     n_thr = threads()
-    if n_thr > 1 and P * per_item >= PARALLEL_ELEMENTS:
-        step = min(step, -(-P // n_thr))
+    if P * per_item >= PARALLEL_ELEMENTS:
+        step = min(step, -(-P // SPLIT))
     bounds = [(p0, min(P, p0 + step)) for p0 in range(0, P, step)]
     if n_thr > 1 and len(bounds) > 1:
-        if _POOL is None:
-            from concurrent.futures import ThreadPoolExecutor
-
-            _POOL = ThreadPoolExecutor(n_thr, thread_name_prefix="mlvq-score")
-        for (p0, p1), v in zip(bounds, _POOL.map(lambda b: fn(*b), bounds)):
+        # the caller computes the first chunk itself rather than wait idle for the pool
+        futs = [_pool().submit(fn, p0, p1) for p0, p1 in bounds[1:]]
+        try:
+            out[bounds[0][0]:bounds[0][1]] = fn(*bounds[0])
+        finally:
+            done = [f.result() for f in futs]  # waited for even when the first chunk failed
+        for (p0, p1), v in zip(bounds[1:], done):
             out[p0:p1] = v
     else:
         for p0, p1 in bounds:

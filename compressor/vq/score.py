@@ -102,6 +102,8 @@ class NumpyScorer:
 
     name = "numpy"
     device = "host numpy"
+    #: Stateless: two threads of the walk may score at once (:meth:`compressor.vq.walk.Walk._lum_and_chroma`).
+    thread_safe = True
 
     def colour(self, rgb, model):
         """Luminance and chroma of RGB samples (:func:`btfcore.colour.rgb_to_lum_chroma`)."""

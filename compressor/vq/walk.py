@@ -45,12 +45,14 @@ removes them when the file is built (``metadata["removed_entries"]``).
 from __future__ import annotations
 
 import contextlib
+import threading
 
 import numpy as np
 
 from btfcore.quantize import entry_quantizer
 from .books import DIMS, NVEC, BookSet
 from .chroma import RMS_RATIO, UNIT, ChromaCandidates
+from .parallel import side_thread, threads
 from .score import LumCandidates, LumEntries
 from .sketch import joint_weight
 from .thresholds import CHROMA_RMS_LEVELS
@@ -124,7 +126,9 @@ class Walk:
     def __init__(self, settings, hdr, model, thresholds, scorer, audit=0):
         chroma_mode = settings.chroma_mode
         self.k, self.hdr, self.model = int(settings.scheme), bool(hdr), model
-        self.t = thresholds
+        #: the thresholds in force, per thread (:meth:`_stricter` tightens them in the thread that asks)
+        self._local = threading.local()
+        self._t = thresholds
         self.tol = float(thresholds["chroma"]) * UNIT[model]
         self.scorer = scorer
         self.preselect = int(settings.preselect or 0)
@@ -152,6 +156,44 @@ class Walk:
         #: with ``audit``: audited nodes, those exhaustive search matched, those the index also matched, same entry
         keys = ("searched", "matched", "followed", "reused", "pairs", "audited", "exh_matched", "ann_matched", "same")
         self.stats = {b.name: dict.fromkeys(keys, 0) for b in self.books.all()}
+        #: Encode a joint node's luminance and chroma subtrees side by side (:meth:`_lum_and_chroma`): with
+        #: more than one thread and a scorer that may be called from two threads at once.
+        self.side_by_side = threads() > 1 and bool(getattr(scorer, "thread_safe", False))
+
+    @property
+    def t(self) -> dict:
+        """The thresholds in force in the calling thread (the resolved ones, or :meth:`_stricter`'s)."""
+        return getattr(self._local, "t", self._t)
+
+    def _lum_and_chroma(self, lum, chroma):
+        """``(lum(), chroma())``: the two subtrees of joint nodes at level ``k``, side by side where allowed.
+
+        The luminance walk touches only the books ``P1..Pk`` (and the fallback
+        counters), the chroma walk only ``C0..Ck``, and neither reads what the
+        other writes, so running the chroma walk in a second thread builds the
+        very entries, in the very order, that running it after the luminance
+        walk does.  The chroma thread sees the thresholds in force in the
+        caller (a fallback's stricter ones included).  Numpy's loops and
+        FAISS release the GIL, so the second core works while the first
+        holds it.
+        """
+        if not self.side_by_side:
+            return lum(), chroma()
+        t = self.t
+
+        def run():
+            self._local.t = t
+            try:
+                return chroma()
+            finally:
+                del self._local.t
+
+        fut = side_thread().submit(run)
+        try:
+            a = lum()
+        finally:
+            b = fut.result()  # waited for even when the luminance walk failed: no walk outlives the call
+        return a, b
 
     # ================================================================ scoring
     def _pairs(self, book, lum, chroma, rows, ids, thr):
@@ -402,8 +444,7 @@ class Walk:
     def _exact_joint(self, lv, x, c):
         """Encode joint nodes of level ``lv >= k`` with no sharing: entries, luminance and chroma reconstructions."""
         if lv == self.k:
-            li, rl = self._exact_lum(lv, x)
-            ci, rc = self._exact_chroma(lv, c)
+            (li, rl), (ci, rc) = self._lum_and_chroma(lambda: self._exact_lum(lv, x), lambda: self._exact_chroma(lv, c))
             start = self.books.M.append(rec_lum=rl, rec_chroma=rc, index=np.stack([li, ci], 1))
             e = start + np.arange(len(x))
             for a, b, ee in zip(li.tolist(), ci.tolist(), e.tolist()):
@@ -422,14 +463,18 @@ class Walk:
     def _stricter(self, top: int):
         """Thresholds of levels ``<= top`` and the energy bound halfway closer to a perfect score (a fallback's
         second try)."""
+        had = hasattr(self._local, "t")
         saved = self.t
-        self.t = {k: (1.0 - FALLBACK_TIGHTEN * (1.0 - v) if isinstance(k, int) and k <= top
-                      else FALLBACK_TIGHTEN * v if k == "energy" else v)
-                  for k, v in saved.items()}
+        self._local.t = {k: (1.0 - FALLBACK_TIGHTEN * (1.0 - v) if isinstance(k, int) and k <= top
+                             else FALLBACK_TIGHTEN * v if k == "energy" else v)
+                         for k, v in saved.items()}
         try:
             yield
         finally:
-            self.t = saved
+            if had:
+                self._local.t = saved
+            else:
+                del self._local.t
 
     def _promise(self, lv, lum, rec):
         """Nodes whose would-be reconstruction misses the level's threshold or the energy bound (they fall
@@ -575,8 +620,8 @@ class Walk:
         L = um[lead]
         xl, ll, cl = x[L], lum.take(L), chroma.take(L)
         if lv == k:
-            li, rec_l = self._lum(k, xl)
-            ci, rec_c = self._chroma(k, c[L], xl)
+            cL = c[L]
+            (li, rec_l), (ci, rec_c) = self._lum_and_chroma(lambda: self._lum(k, xl), lambda: self._chroma(k, cL, xl))
             keys = np.stack([li, ci], 1)
             # a pair seen before is that entry; identical new pairs are one entry; the rest may reuse an earlier one
             known = np.array([self.pairs.get(kk, -1) for kk in zip(li.tolist(), ci.tolist())], np.int64)
