@@ -121,16 +121,17 @@ def run_child(tree, args, quality, limit=None):
     return json.loads(res.stdout.strip().splitlines()[-1])
 
 
-def cache_key(args, quality):
+def cache_key(args, rev, quality):
     st = os.stat(args.input)
-    text = json.dumps([args.rev, os.path.abspath(args.input), st.st_size, int(st.st_mtime), args.scheme, args.crop, quality])
+    text = json.dumps([rev, os.path.abspath(args.input), st.st_size, int(st.st_mtime), args.scheme, args.crop, quality])
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--input", required=True, help="resampled .btfc")
-    ap.add_argument("--rev", default="6eb9cd1", help="git revision to compare against (default: the last banded encoder)")
+    ap.add_argument("--rev", nargs="+", default=["6eb9cd1"],
+                    help="git revisions to compare against, each in its own subprocess (default: the last banded encoder)")
     ap.add_argument("--scheme", type=int, default=2)
     ap.add_argument("--quality", type=float, nargs="+", default=[0.9])
     ap.add_argument("--crop", type=int, default=0, help="use the top-left CROP x CROP texels (0: all)")
@@ -143,35 +144,44 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     started = _record.start()
     tmp = tempfile.mkdtemp(prefix="bench-encoder-speed-")
-    arch = subprocess.run(["git", "-C", ROOT, "archive", args.rev, "compressor"], check=True, capture_output=True).stdout
-    old_tree = os.path.join(tmp, "old")
-    os.makedirs(old_tree)
-    subprocess.run(["tar", "-x", "-C", old_tree], input=arch, check=True)
+    old_trees = {}
+    for rev in args.rev:
+        arch = subprocess.run(["git", "-C", ROOT, "archive", rev, "compressor"], check=True, capture_output=True).stdout
+        old_trees[rev] = os.path.join(tmp, rev)
+        os.makedirs(old_trees[rev])
+        subprocess.run(["tar", "-x", "-C", old_trees[rev]], input=arch, check=True)
     os.makedirs(CACHE, exist_ok=True)
     rows = []
     for q in args.quality:
-        cfile = os.path.join(CACHE, cache_key(args, q) + ".json")
-        if os.path.exists(cfile) and not args.fresh:
-            old = json.load(open(cfile))
-            old_note = f"cached, measured {old['when']}"
-        else:
-            old = run_child(old_tree, args, q, limit=args.old_limit)
-            old["when"] = time.strftime("%Y-%m-%d %H:%M")
-            json.dump(old, open(cfile, "w"))
-            old_note = "measured now"
-        if old.get("stopped"):
-            old_note += f"; stopped at the {old['seconds']:.0f} s limit after {old['texels']} texels"
+        olds = []
+        for rev in args.rev:
+            cfile = os.path.join(CACHE, cache_key(args, rev, q) + ".json")
+            if os.path.exists(cfile) and not args.fresh:
+                old = json.load(open(cfile))
+                old_note = f"cached, measured {old['when']}"
+            else:
+                old = run_child(old_trees[rev], args, q, limit=args.old_limit)
+                old["when"] = time.strftime("%Y-%m-%d %H:%M")
+                json.dump(old, open(cfile, "w"))
+                old_note = "measured now"
+            if old.get("stopped"):
+                old_note += f"; stopped at the {old['seconds']:.0f} s limit after {old['texels']} texels"
+            if args.only_old:
+                print(f"q {q}, {rev}: old {old['texels'] / old['seconds']:.2f} texels/s ({old['seconds']:.0f} s), "
+                      f"C.R.4 1:{old['cr4']:.1f}")
+            olds.append((f"old ({rev})", old, old_note))
         if args.only_old:
-            print(f"q {q}: old {old['texels'] / old['seconds']:.2f} texels/s ({old['seconds']:.0f} s), C.R.4 1:{old['cr4']:.1f}")
             continue
         new = run_child(ROOT, args, q)
-        for name, r, note in (("old", old, old_note), ("new", new, "measured now")):
+        for name, r, note in olds + [("new", new, "measured now")]:
             f, last = tenth_rates(r["marks"], r["texels"])
             rows.append((q, name, r["texels"] / r["seconds"], f, last, r["seconds"], r["cr4"], r["hc"], note,
                          " ".join(r["load"])))
-        print(f"q {q}: new / old texels/s = {(new['texels'] / new['seconds']) / (old['texels'] / old['seconds']):.1f}x", flush=True)
+        for name, old, _ in olds:
+            print(f"q {q}: new / {name} texels/s = "
+                  f"{(new['texels'] / new['seconds']) / (old['texels'] / old['seconds']):.2f}x", flush=True)
     if rows:
-        print(f"\n{args.input}, scheme {args.scheme}d, old = {args.rev}, new = working tree\n")
+        print(f"\n{args.input}, scheme {args.scheme}d, old = {' '.join(args.rev)}, new = working tree\n")
         print("| quality | encoder | texels/s | first tenth | last tenth | seconds | C.R.4 | HC | load (1, 5, 15 min) | note |")
         print("|---|---|---|---|---|---|---|---|---|---|")
         for q, name, rate, f, last, s, cr4, hc, note, load in rows:
@@ -179,8 +189,9 @@ def main(argv=None) -> int:
         cols = ["quality", "encoder", "texels/s", "first tenth", "last tenth", "seconds", "C.R.4", "HC", "note"]
         keys = ["quality", "encoder", "texels_per_s", "first_tenth", "last_tenth", "seconds", "cr4", "hc", "note", "load"]
         _record.save(args.record, {"input": os.path.basename(args.input), "scheme": args.scheme, "old": args.rev,
+                                   "threads": os.environ.get("MLVQ_THREADS") or "all cores",
                                    "rows": [dict(zip(keys, r)) for r in rows]},
-                     {"speed": _record.table(cols, [(q, name if name == "new" else f"old ({args.rev})", round(rate, 2),
+                     {"speed": _record.table(cols, [(q, name, round(rate, 2),
                                                      round(f, 2), round(last, 2), round(s), _record.ratio(cr4),
                                                      _record.ratio(hc), note)
                                                     for q, name, rate, f, last, s, cr4, hc, note, _ in rows],

@@ -332,3 +332,21 @@ def test15_memory_advice_closed_form():
     assert memory_advice(256, 256, 2, 4, gib2) is None            # the suggestion itself fits
     assert memory_advice(256, 256, 2, 3, gib2) is not None        # 86 rows x 2 processes does not
     assert "--jobs 3" in memory_advice(256, 256, 3, 3, gib2)      # keeps the user's process count
+
+
+@pytest.mark.parametrize("scheme", [2, 4])
+def test16_one_or_two_threads_build_identical_codebooks(monkeypatch, scheme):
+    """MLVQ_THREADS=2 (luminance and chroma subtrees side by side, split scoring calls) and MLVQ_THREADS=1
+    build the same file to the last bit; noisy texels so that books fill and fallbacks happen."""
+    data = synthetic_btf(2, 4, seed=5, repeats=2, noise=0.05)
+    s = EncoderSettings(scheme=scheme, quality=0.9, preselect=8)
+    out = {}
+    for n in (1, 2):
+        monkeypatch.setenv("MLVQ_THREADS", str(n))
+        out[n] = compress(data, s, backend="numpy", progress=False)
+    a, b = out[1], out[2]
+    assert (a.metadata["threads"], b.metadata["threads"]) == (1, 2)
+    assert 0 < a.codebook_sizes()["P1"] < 8 * param.N_GRID // 11     # shared, not one entry per node
+    assert b.metadata["fallbacks"] == a.metadata["fallbacks"]
+    _assert_same_codebooks(a, b, 0)
+    np.testing.assert_array_equal(a.texel_scale, b.texel_scale)

@@ -70,3 +70,49 @@ def test02_chroma_pairs(scorers, n, mode):
     np.testing.assert_allclose(b, a, atol=1.01e-6)
     if mode == "max":
         np.testing.assert_array_equal(b, a)                 # max |a - b| is exact
+
+
+@pytest.mark.parametrize("n,mode", [(1, "wrms"), (11, "bias"), (121, "max"), (847, "wrms"), (13552, "bias")])
+def test03_chroma_pairs_follow_the_definition(n, mode):
+    """The numpy chroma error against its definition (compressor/vq/chroma.py) written out in float64 per pair."""
+    rng = np.random.default_rng(n + 3)
+    c = rng.normal(0.4, 0.1, (5, n, 2)).astype(np.float32)
+    y = rng.uniform(0, 1, (5, n)).astype(np.float32)
+    y[1] = 0
+    rc = (c[rng.integers(0, 5, 8)] + rng.normal(0, 0.02, (8, n, 2))).astype(np.float32)
+    rows = rng.integers(0, 5, 40)
+    cols = rng.integers(0, 8, 40)
+    got = NumpyScorer().chroma_pairs(ChromaCandidates(c, y, mode, 4.0), rows, rc, cols)
+    want = []
+    for r, k in zip(rows, cols):
+        d = c[r].astype(np.float64) - rc[k].astype(np.float64)
+        if mode == "max":
+            want.append(np.abs(d).max())
+            continue
+        w = y[r].astype(np.float64) / y[r].sum() if y[r].sum() > 0 else np.zeros(n)
+        rms = np.sqrt((w * (d * d).sum(1)).sum())
+        want.append(rms if mode == "wrms" else max(np.linalg.norm((w[:, None] * d).sum(0)), rms / 4.0))
+    np.testing.assert_allclose(got, want, atol=2e-6)
+
+
+def test04_chunks_do_not_depend_on_threads(monkeypatch):
+    """A split call is cut at the same pairs whatever MLVQ_THREADS says (so every sum is the same numpy call)."""
+    from compressor.vq import parallel
+
+    def cuts(threads, P, per_item):
+        monkeypatch.setenv("MLVQ_THREADS", str(threads))
+        seen = []
+
+        def fn(p0, p1):
+            seen.append((p0, p1))
+            return np.arange(p0, p1, dtype=np.float64)
+
+        out = parallel.parallel_chunks(fn, P, per_item, np.empty(P))
+        np.testing.assert_array_equal(out, np.arange(P))
+        return sorted(seen)
+
+    for P, per_item in ((3, 13552), (155, 2 * 13552), (1000, 11), (40000, 121), (7, 1)):
+        one = cuts(1, P, per_item)
+        assert one == cuts(2, P, per_item) == cuts(3, P, per_item)
+        if P * per_item >= parallel.PARALLEL_ELEMENTS:
+            assert len(one) >= parallel.SPLIT

@@ -187,7 +187,7 @@ def compress_one(btf, settings: EncoderSettings, *, backend="auto", progress=Tru
             "thresholds": cfg["thresholds"], "chroma_mode": s.chroma_mode, "chroma_noise": cfg["chroma_noise"],
             "time_s": elapsed0 + time.perf_counter() - t0, "backend": scorer.name,
             "device": getattr(scorer, "device", "host numpy"), "preselect": s.preselect, "batch": s.batch,
-            "fallbacks": walk.fallbacks, "exact_fallbacks": walk.exact_fallbacks, "memory_bytes": walk.books.nbytes(), "match_stats": walk.stats}
+            "threads": 2 if walk.side_by_side else 1, "fallbacks": walk.fallbacks, "exact_fallbacks": walk.exact_fallbacks, "memory_bytes": walk.books.nbytes(), "match_stats": walk.stats}
     m = compact(to_mlvq(walk, H, W, tex_idx, tex_scale, meta))
     if keep_raw_scales:
         m.metadata["texel_scale_raw"] = tex_scale

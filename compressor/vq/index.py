@@ -24,7 +24,8 @@ Adds run on one thread, and the HNSW level generator is re-seeded from the
 number of entries before every add, so the graph depends only on the vectors
 and the batches they came in: a run resumed from a checkpoint (which stores
 :meth:`state`) builds the same graph, and so the same codebooks, as one that
-was never interrupted.  Searches use every core (queries are independent).
+was never interrupted.  Large searches use every core (queries are independent), unless the
+caller asks for fewer threads (the walk does when its own two threads keep the cores busy).
 """
 from __future__ import annotations
 
@@ -125,8 +126,11 @@ class SearchIndex:
             faiss.omp_set_num_threads(threads)
 
     # ------------------------------------------------------------------ search
-    def search(self, q: np.ndarray, k: int):
+    def search(self, q: np.ndarray, k: int, threads: int | None = None):
         """The ``k`` nearest added vectors of every query row.
+
+        ``threads``: OpenMP threads at most (default: FAISS's, for searches of :data:`PARALLEL_WORK`
+        or more); the result is the same for any number.
 
         Returns
         -------
@@ -143,13 +147,14 @@ class SearchIndex:
         if self._hnsw:
             self._ix.hnsw.efSearch = max(self.ef_search, k)
         faiss = _faiss()
-        threads = faiss.omp_get_max_threads()
+        before = faiss.omp_get_max_threads()
+        use = before if threads is None else max(1, min(before, int(threads)))
         # threads pay only for large searches (waking them costs more than a small scan on a busy machine)
-        faiss.omp_set_num_threads(threads if n * min(self.ntotal, 4 * self.ef_search) * self.d >= PARALLEL_WORK else 1)
+        faiss.omp_set_num_threads(use if n * min(self.ntotal, 4 * self.ef_search) * self.d >= PARALLEL_WORK else 1)
         try:
             D, I = self._ix.search(q, k)
         finally:
-            faiss.omp_set_num_threads(threads)
+            faiss.omp_set_num_threads(before)
         D = np.where(I >= 0, D, np.inf).astype(np.float32)
         return D, I.astype(np.int64)
 

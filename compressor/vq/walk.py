@@ -239,7 +239,8 @@ class Walk:
             st["matched"] += int((entry >= 0).sum())
             st["pairs"] += n * book.count
             return entry, (rl if rec_l is not None else None), (rc if rec_c is not None else None)
-        _, I = book.nn.search(book.query(lum, chroma), self.preselect)
+        # side by side, the walk's two threads keep the cores busy: FAISS's OpenMP threads would only compete
+        _, I = book.nn.search(book.query(lum, chroma), self.preselect, threads=1 if self.side_by_side else None)
         rows = np.repeat(np.arange(n), I.shape[1])
         ids = I.ravel()
         ok = ids >= 0
@@ -308,6 +309,7 @@ class Walk:
         thr = self.t.get(max(lv, 1)) if thr is None else thr
         tol = self.tol if tol is None else tol
         C = intra_chunk(lv)
+        ent = None
         if not self.exhaustive:
             base = book.sketch(rec_l, rec_c)
             q = book.query(lum, chroma)
@@ -337,7 +339,9 @@ class Walk:
                     ids.append(committed[nc.ravel()])
                 rows, ids = np.concatenate(rows), np.concatenate(ids)
             if len(rows):
-                valid, score = self._pairs_local(book, lum, chroma, rows, ids, thr, tol, rec_l, rec_c, eb)
+                if ent is None:  # prepared once for every chunk (the same reconstructions)
+                    ent = LumEntries(rec_l) if book.has_lum else rec_l
+                valid, score = self._pairs_local(book, lum, chroma, rows, ids, thr, tol, ent, rec_c, eb)
                 _resolve(target, rows[valid], ids[valid], score[valid])
             if not self.exhaustive:
                 committed = np.concatenate([committed, c0 + np.nonzero(target[c0:c1] < 0)[0]])
@@ -351,9 +355,10 @@ class Walk:
     def _pairs_local(self, book, lum, chroma, rows, ids, thr, tol, rec_l, rec_c, eb=None):
         """:meth:`_pairs` against reconstructions given as arrays (the would-be entries of a batch).
 
-        ``eb``: the energy bound (default :attr:`energy`)."""
+        ``rec_l`` may come prepared (:class:`~compressor.vq.score.LumEntries`, where many calls score against the
+        same reconstructions); ``eb``: the energy bound (default :attr:`energy`)."""
         if book.has_lum:
-            ent = LumEntries(rec_l)
+            ent = rec_l if isinstance(rec_l, LumEntries) else LumEntries(rec_l)
             score, en = self.scorer.ssim_energy_pairs(lum, rows, ent, ids)
             valid = (score >= thr) & (en <= (self.energy if eb is None else eb))
             if book.has_chroma:
