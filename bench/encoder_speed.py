@@ -4,8 +4,9 @@ Both encoders compress the same resampled input with their default settings
 (one codebook set, scheme ``--scheme``), each in its own subprocess (the old
 one from ``git archive REV compressor``).  For every quality it prints the
 texels/s of each, the rate over the first and the last tenth of the texels
-(does the cost per texel grow with the codebooks?), the ratio new / old, and
-C.R.4 / HC of both files.
+(does the cost per texel grow with the codebooks?), the encoder's CPU time in %
+of one core (how much of the machine it keeps busy), the ratio new / old, and
+C.R.4 / HC of both files.  ``--rev`` takes several revisions.
 
 The old encoder can take hours at 64 x 64; its result (timings and sizes) is
 kept in ``.cache/bench/encoder_speed/`` under a key of the revision, the input
@@ -69,6 +70,7 @@ def mark(done):
     marks.append((done, time.perf_counter() - t0))
     mf.write(f"{done} {marks[-1][1]}\n"); mf.flush()  # kept if the run is stopped at --old-limit
 t0 = time.perf_counter()
+c0 = os.times()
 try:  # a tree with the settings record, or one from before it
     from compressor.vq import EncoderSettings
 except ImportError:
@@ -78,9 +80,11 @@ else:
     m = compress(data, EncoderSettings(scheme=scheme, quality=quality), backend="numpy", progress=False,
                  hdr=btf.hdr, on_progress=mark)
 dt = time.perf_counter() - t0
+c1 = os.times()
+cpu = 100 * ((c1.user - c0.user) + (c1.system - c0.system)) / dt
 rep = size_report(m)
 print(json.dumps({"seconds": dt, "texels": N, "marks": marks, "cr4": rep["cr4"], "hc": rep["hc"],
-                  "cr4_bytes": rep["cr4_bytes"], "books": m.codebook_sizes(),
+                  "cr4_bytes": rep["cr4_bytes"], "books": m.codebook_sizes(), "cpu_percent": cpu,
                   "load": open("/proc/loadavg").read().split()[:3]}))
 """
 
@@ -121,6 +125,11 @@ def run_child(tree, args, quality, limit=None):
     return json.loads(res.stdout.strip().splitlines()[-1])
 
 
+def _pct(cpu) -> str:
+    """User and system time over wall time of the encoder, in % of one core ("-" for a result cached without it)."""
+    return "-" if cpu is None else f"{cpu:.0f} %"
+
+
 def cache_key(args, rev, quality):
     st = os.stat(args.input)
     text = json.dumps([rev, os.path.abspath(args.input), st.st_size, int(st.st_mtime), args.scheme, args.crop, quality])
@@ -146,7 +155,10 @@ def main(argv=None) -> int:
     tmp = tempfile.mkdtemp(prefix="bench-encoder-speed-")
     old_trees = {}
     for rev in args.rev:
-        arch = subprocess.run(["git", "-C", ROOT, "archive", rev, "compressor"], check=True, capture_output=True).stdout
+        # the encoder, and the format core where the revision has one (it moved out of compressor)
+        core = subprocess.run(["git", "-C", ROOT, "cat-file", "-e", f"{rev}:btfcore"], capture_output=True).returncode == 0
+        arch = subprocess.run(["git", "-C", ROOT, "archive", rev, "compressor"] + (["btfcore"] if core else []),
+                              check=True, capture_output=True).stdout
         old_trees[rev] = os.path.join(tmp, rev)
         os.makedirs(old_trees[rev])
         subprocess.run(["tar", "-x", "-C", old_trees[rev]], input=arch, check=True)
@@ -175,26 +187,27 @@ def main(argv=None) -> int:
         new = run_child(ROOT, args, q)
         for name, r, note in olds + [("new", new, "measured now")]:
             f, last = tenth_rates(r["marks"], r["texels"])
-            rows.append((q, name, r["texels"] / r["seconds"], f, last, r["seconds"], r["cr4"], r["hc"], note,
-                         " ".join(r["load"])))
+            rows.append((q, name, r["texels"] / r["seconds"], f, last, r["seconds"], r.get("cpu_percent"), r["cr4"],
+                         r["hc"], note, " ".join(r["load"])))
         for name, old, _ in olds:
             print(f"q {q}: new / {name} texels/s = "
                   f"{(new['texels'] / new['seconds']) / (old['texels'] / old['seconds']):.2f}x", flush=True)
     if rows:
         print(f"\n{args.input}, scheme {args.scheme}d, old = {' '.join(args.rev)}, new = working tree\n")
-        print("| quality | encoder | texels/s | first tenth | last tenth | seconds | C.R.4 | HC | load (1, 5, 15 min) | note |")
-        print("|---|---|---|---|---|---|---|---|---|---|")
-        for q, name, rate, f, last, s, cr4, hc, note, load in rows:
-            print(f"| {q} | {name} | {rate:.2f} | {f:.2f} | {last:.2f} | {s:.0f} | 1:{cr4:.1f} | 1:{hc:.1f} | {load} | {note} |")
-        cols = ["quality", "encoder", "texels/s", "first tenth", "last tenth", "seconds", "C.R.4", "HC", "note"]
-        keys = ["quality", "encoder", "texels_per_s", "first_tenth", "last_tenth", "seconds", "cr4", "hc", "note", "load"]
+        print("| quality | encoder | texels/s | first tenth | last tenth | seconds | % CPU | C.R.4 | HC | load (1, 5, 15 min) | note |")
+        print("|---|---|---|---|---|---|---|---|---|---|---|")
+        for q, name, rate, f, last, s, cpu, cr4, hc, note, load in rows:
+            print(f"| {q} | {name} | {rate:.2f} | {f:.2f} | {last:.2f} | {s:.0f} | {_pct(cpu)} | 1:{cr4:.1f} | 1:{hc:.1f} | {load} | {note} |")
+        cols = ["quality", "encoder", "texels/s", "first tenth", "last tenth", "seconds", "% CPU", "C.R.4", "HC", "note"]
+        keys = ["quality", "encoder", "texels_per_s", "first_tenth", "last_tenth", "seconds", "cpu_percent", "cr4", "hc",
+                "note", "load"]
         _record.save(args.record, {"input": os.path.basename(args.input), "scheme": args.scheme, "old": args.rev,
                                    "threads": os.environ.get("MLVQ_THREADS") or "all cores",
                                    "rows": [dict(zip(keys, r)) for r in rows]},
                      {"speed": _record.table(cols, [(q, name, round(rate, 2),
-                                                     round(f, 2), round(last, 2), round(s), _record.ratio(cr4),
+                                                     round(f, 2), round(last, 2), round(s), _pct(cpu), _record.ratio(cr4),
                                                      _record.ratio(hc), note)
-                                                    for q, name, rate, f, last, s, cr4, hc, note, _ in rows],
+                                                    for q, name, rate, f, last, s, cpu, cr4, hc, note, _ in rows],
                                             "Old and new encoder in subprocesses on the same input, one after "
                                             "the other in one run: compare within the table.")}, started)
     return 0
