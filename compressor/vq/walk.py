@@ -45,12 +45,14 @@ removes them when the file is built (``metadata["removed_entries"]``).
 from __future__ import annotations
 
 import contextlib
+import threading
 
 import numpy as np
 
 from btfcore.quantize import entry_quantizer
 from .books import DIMS, NVEC, BookSet
 from .chroma import RMS_RATIO, UNIT, ChromaCandidates
+from .parallel import side_thread, threads
 from .score import LumCandidates, LumEntries
 from .sketch import joint_weight
 from .thresholds import CHROMA_RMS_LEVELS
@@ -124,7 +126,9 @@ class Walk:
     def __init__(self, settings, hdr, model, thresholds, scorer, audit=0):
         chroma_mode = settings.chroma_mode
         self.k, self.hdr, self.model = int(settings.scheme), bool(hdr), model
-        self.t = thresholds
+        #: the thresholds in force, per thread (:meth:`_stricter` tightens them in the thread that asks)
+        self._local = threading.local()
+        self._t = thresholds
         self.tol = float(thresholds["chroma"]) * UNIT[model]
         self.scorer = scorer
         self.preselect = int(settings.preselect or 0)
@@ -152,6 +156,44 @@ class Walk:
         #: with ``audit``: audited nodes, those exhaustive search matched, those the index also matched, same entry
         keys = ("searched", "matched", "followed", "reused", "pairs", "audited", "exh_matched", "ann_matched", "same")
         self.stats = {b.name: dict.fromkeys(keys, 0) for b in self.books.all()}
+        #: Encode a joint node's luminance and chroma subtrees side by side (:meth:`_lum_and_chroma`): with
+        #: more than one thread and a scorer that may be called from two threads at once.
+        self.side_by_side = threads() > 1 and bool(getattr(scorer, "thread_safe", False))
+
+    @property
+    def t(self) -> dict:
+        """The thresholds in force in the calling thread (the resolved ones, or :meth:`_stricter`'s)."""
+        return getattr(self._local, "t", self._t)
+
+    def _lum_and_chroma(self, lum, chroma):
+        """``(lum(), chroma())``: the two subtrees of joint nodes at level ``k``, side by side where allowed.
+
+        The luminance walk touches only the books ``P1..Pk`` (and the fallback
+        counters), the chroma walk only ``C0..Ck``, and neither reads what the
+        other writes, so running the chroma walk in a second thread builds the
+        very entries, in the very order, that running it after the luminance
+        walk does.  The chroma thread sees the thresholds in force in the
+        caller (a fallback's stricter ones included).  Numpy's loops and
+        FAISS release the GIL, so the second core works while the first
+        holds it.
+        """
+        if not self.side_by_side:
+            return lum(), chroma()
+        t = self.t
+
+        def run():
+            self._local.t = t
+            try:
+                return chroma()
+            finally:
+                del self._local.t
+
+        fut = side_thread().submit(run)
+        try:
+            a = lum()
+        finally:
+            b = fut.result()  # waited for even when the luminance walk failed: no walk outlives the call
+        return a, b
 
     # ================================================================ scoring
     def _pairs(self, book, lum, chroma, rows, ids, thr):
@@ -197,7 +239,8 @@ class Walk:
             st["matched"] += int((entry >= 0).sum())
             st["pairs"] += n * book.count
             return entry, (rl if rec_l is not None else None), (rc if rec_c is not None else None)
-        _, I = book.nn.search(book.query(lum, chroma), self.preselect)
+        # side by side, the walk's two threads keep the cores busy: FAISS's OpenMP threads would only compete
+        _, I = book.nn.search(book.query(lum, chroma), self.preselect, threads=1 if self.side_by_side else None)
         rows = np.repeat(np.arange(n), I.shape[1])
         ids = I.ravel()
         ok = ids >= 0
@@ -266,6 +309,7 @@ class Walk:
         thr = self.t.get(max(lv, 1)) if thr is None else thr
         tol = self.tol if tol is None else tol
         C = intra_chunk(lv)
+        ent = None
         if not self.exhaustive:
             base = book.sketch(rec_l, rec_c)
             q = book.query(lum, chroma)
@@ -295,7 +339,9 @@ class Walk:
                     ids.append(committed[nc.ravel()])
                 rows, ids = np.concatenate(rows), np.concatenate(ids)
             if len(rows):
-                valid, score = self._pairs_local(book, lum, chroma, rows, ids, thr, tol, rec_l, rec_c, eb)
+                if ent is None:  # prepared once for every chunk (the same reconstructions)
+                    ent = LumEntries(rec_l) if book.has_lum else rec_l
+                valid, score = self._pairs_local(book, lum, chroma, rows, ids, thr, tol, ent, rec_c, eb)
                 _resolve(target, rows[valid], ids[valid], score[valid])
             if not self.exhaustive:
                 committed = np.concatenate([committed, c0 + np.nonzero(target[c0:c1] < 0)[0]])
@@ -309,9 +355,10 @@ class Walk:
     def _pairs_local(self, book, lum, chroma, rows, ids, thr, tol, rec_l, rec_c, eb=None):
         """:meth:`_pairs` against reconstructions given as arrays (the would-be entries of a batch).
 
-        ``eb``: the energy bound (default :attr:`energy`)."""
+        ``rec_l`` may come prepared (:class:`~compressor.vq.score.LumEntries`, where many calls score against the
+        same reconstructions); ``eb``: the energy bound (default :attr:`energy`)."""
         if book.has_lum:
-            ent = LumEntries(rec_l)
+            ent = rec_l if isinstance(rec_l, LumEntries) else LumEntries(rec_l)
             score, en = self.scorer.ssim_energy_pairs(lum, rows, ent, ids)
             valid = (score >= thr) & (en <= (self.energy if eb is None else eb))
             if book.has_chroma:
@@ -402,8 +449,7 @@ class Walk:
     def _exact_joint(self, lv, x, c):
         """Encode joint nodes of level ``lv >= k`` with no sharing: entries, luminance and chroma reconstructions."""
         if lv == self.k:
-            li, rl = self._exact_lum(lv, x)
-            ci, rc = self._exact_chroma(lv, c)
+            (li, rl), (ci, rc) = self._lum_and_chroma(lambda: self._exact_lum(lv, x), lambda: self._exact_chroma(lv, c))
             start = self.books.M.append(rec_lum=rl, rec_chroma=rc, index=np.stack([li, ci], 1))
             e = start + np.arange(len(x))
             for a, b, ee in zip(li.tolist(), ci.tolist(), e.tolist()):
@@ -422,14 +468,18 @@ class Walk:
     def _stricter(self, top: int):
         """Thresholds of levels ``<= top`` and the energy bound halfway closer to a perfect score (a fallback's
         second try)."""
+        had = hasattr(self._local, "t")
         saved = self.t
-        self.t = {k: (1.0 - FALLBACK_TIGHTEN * (1.0 - v) if isinstance(k, int) and k <= top
-                      else FALLBACK_TIGHTEN * v if k == "energy" else v)
-                  for k, v in saved.items()}
+        self._local.t = {k: (1.0 - FALLBACK_TIGHTEN * (1.0 - v) if isinstance(k, int) and k <= top
+                             else FALLBACK_TIGHTEN * v if k == "energy" else v)
+                         for k, v in saved.items()}
         try:
             yield
         finally:
-            self.t = saved
+            if had:
+                self._local.t = saved
+            else:
+                del self._local.t
 
     def _promise(self, lv, lum, rec):
         """Nodes whose would-be reconstruction misses the level's threshold or the energy bound (they fall
@@ -575,8 +625,8 @@ class Walk:
         L = um[lead]
         xl, ll, cl = x[L], lum.take(L), chroma.take(L)
         if lv == k:
-            li, rec_l = self._lum(k, xl)
-            ci, rec_c = self._chroma(k, c[L], xl)
+            cL = c[L]
+            (li, rec_l), (ci, rec_c) = self._lum_and_chroma(lambda: self._lum(k, xl), lambda: self._chroma(k, cL, xl))
             keys = np.stack([li, ci], 1)
             # a pair seen before is that entry; identical new pairs are one entry; the rest may reuse an earlier one
             known = np.array([self.pairs.get(kk, -1) for kk in zip(li.tolist(), ci.tolist())], np.int64)
