@@ -218,8 +218,8 @@ def test11_plugin_loads_and_renders_a_context_coded_file_identically(real4d, tmp
     assert pc.stat().st_size < ph.stat().st_size
     th, tc = tables.load(ph).host, tables.load(pc).host
     assert th.keys() == tc.keys()
-    for k in th:
-        np.testing.assert_array_equal(tc[k], th[k], err_msg=k)
+    for k in th:  # a paired table (tables.Pairs) compares by its interleaved words
+        np.testing.assert_array_equal(getattr(tc[k], "words", tc[k]), getattr(th[k], "words", th[k]), err_msg=k)
     kw = dict(light="point", spp=4, resolution=(24, 24), seed=3, progress=False)
     a = scene_render.render("sphere", ph, **kw)
     b = scene_render.render("sphere", pc, **kw)
