@@ -61,6 +61,24 @@ UNDO_ROUNDS = 8
 
 
 # ------------------------------------------------------------------ decoding
+def book_name(k: int, lv: int) -> str:
+    """The book whose entries stand for the nodes of level ``lv`` in scheme ``k``: ``P_lv`` below ``k``, ``M`` at
+    ``k``, ``U_lv`` above."""
+    return f"P{lv}" if lv < k else ("M" if lv == k else f"U{lv}")
+
+
+def level_table(m: cbk.MLVQ, name: str):
+    """The (index, scale) table of a composite book ``name``: ``P_L``, ``C_L`` or ``U_L`` (``L >= 2``, ``C_L >= 1``)."""
+    return {"P": m.lum, "C": m.chroma, "U": m.upper}[name[0]][int(name[1:])]
+
+
+def child_book(k: int, name: str) -> str:
+    """The book the entries of ``name`` (``P_L``, ``C_L``, ``U_L``) index: ``C_(L-1)`` under a chroma book,
+    else the book of level ``L - 1`` (:func:`book_name`: ``P``, ``M`` at ``k``, ``U``)."""
+    lv = int(name[1:])
+    return f"C{lv - 1}" if name[0] == "C" else book_name(k, lv - 1)
+
+
 def decode_lum(m: cbk.MLVQ, name: str, ids) -> np.ndarray:
     """Luminance reconstructions ``(len(ids), n)`` float32 of entries ``ids`` of book ``name`` (``P1..Pk``,
     ``M``, ``U(k+1)..U4``), as a decoder computes them (without the texel scale)."""
@@ -71,11 +89,9 @@ def decode_lum(m: cbk.MLVQ, name: str, ids) -> np.ndarray:
     if name == "M":
         return decode_lum(m, f"P{k}", m.M[ids, 0])
     lv = int(name[1:])
-    L = m.lum[lv] if name[0] == "P" else m.upper[lv]
-    child = f"P{lv - 1}" if name[0] == "P" else ("M" if lv - 1 == k else f"U{lv - 1}")
-    idx = L.index[ids]
-    u, inv = np.unique(idx.ravel(), return_inverse=True)
-    ch = decode_lum(m, child, u)[inv.reshape(-1)].reshape(len(ids), DIMS[lv], -1)
+    L = level_table(m, name)
+    u, inv = np.unique(L.index[ids].ravel(), return_inverse=True)
+    ch = decode_lum(m, child_book(k, name), u)[inv.reshape(-1)].reshape(len(ids), DIMS[lv], -1)
     ch *= np.asarray(L.scale[ids], np.float32)[:, :, None]
     return ch.reshape(len(ids), -1)
 
@@ -89,18 +105,8 @@ def decode_chroma(m: cbk.MLVQ, name: str, ids) -> np.ndarray:
         return np.asarray(m.chroma_points[ids], np.float32).reshape(len(ids), 1, 2)
     if name == "M":
         return decode_chroma(m, f"C{k}", m.M[ids, 1])
-    lv = int(name[1:])
-    L = m.chroma[lv] if name[0] == "C" else m.upper[lv]
-    child = f"C{lv - 1}" if name[0] == "C" else ("M" if lv - 1 == k else f"U{lv - 1}")
-    idx = L.index[ids]
-    u, inv = np.unique(idx.ravel(), return_inverse=True)
-    return decode_chroma(m, child, u)[inv.reshape(-1)].reshape(len(ids), -1, 2)
-
-
-def book_name(k: int, lv: int) -> str:
-    """The book whose entries stand for the nodes of level ``lv`` in scheme ``k``: ``P_lv`` below ``k``, ``M`` at
-    ``k``, ``U_lv`` above."""
-    return f"P{lv}" if lv < k else ("M" if lv == k else f"U{lv}")
+    u, inv = np.unique(level_table(m, name).index[ids].ravel(), return_inverse=True)
+    return decode_chroma(m, child_book(k, name), u)[inv.reshape(-1)].reshape(len(ids), -1, 2)
 
 
 def texel_lum(m: cbk.MLVQ, texels) -> np.ndarray:
@@ -144,7 +150,7 @@ class _Level:
         self.x = y.reshape(-1, NVEC[L])                 # a view: source nodes of level L
         self.c = c.reshape(-1, NVEC[L], 2) if self.joint else None
         self.n_entries = {"P1": m.lum_values.shape[0], "M": m.M.shape[0]}.get(self.name) or (
-            m.lum[L].n if self.name[0] == "P" else m.upper[L].n)
+            level_table(m, self.name).n)
         # the nodes of every slot, grouped (slots no node reaches have none)
         order = np.argsort(self.slot_of, kind="stable")
         self.by_slot = order
@@ -171,11 +177,10 @@ class _Level:
 
     def table(self):
         """The book's own (index, scale) table (composite books)."""
-        return self.m.lum[self.L] if self.name[0] == "P" else self.m.upper[self.L]
+        return level_table(self.m, self.name)
 
     def child_name(self):
-        k = self.m.scheme
-        return f"P{self.L - 1}" if self.name[0] == "P" else ("M" if self.L - 1 == k else f"U{self.L - 1}")
+        return child_book(self.m.scheme, self.name)
 
 
 class Refiner:
