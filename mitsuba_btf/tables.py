@@ -101,7 +101,11 @@ class Pairs:
         self.words = np.empty((len(cols[0]), 2), np.float32 if self.floats else np.uint32)
         for j, c in enumerate(cols):
             self.words[:, j] = c if self.floats or c.dtype == np.uint32 else c.view(np.uint32)
-        self.columns = cols
+
+    def column(self, j: int) -> np.ndarray:
+        """Field ``j`` of every row in its own type (uint32 index or float32 value)."""
+        w = np.ascontiguousarray(self.words[:, j])
+        return w if self.floats or self.kinds[j] == "index" else w.view(np.float32)
 
     @property
     def nbytes(self) -> int:
@@ -120,7 +124,7 @@ class Pairs:
         from .interpolate import PairTable
 
         if not dr.is_array_v(mi.Float):
-            return PairTable([c.tolist() for c in self.columns], self.kinds)
+            return PairTable([self.column(j).tolist() for j in range(2)], self.kinds)
         flat = self.words.reshape(-1)
         return PairTable(mi.Float(flat) if self.floats else mi.UInt32(flat), self.kinds)
 
