@@ -31,31 +31,28 @@ def threads() -> int:
     return max(1, min(8, len(os.sched_getaffinity(0))))
 
 
-_POOL = None
-_SIDE = None
+_POOLS: dict = {}
 _LOCK = threading.Lock()
 
 
-def _pool():
-    """The scoring threads (created once; two walk threads may ask at once)."""
-    global _POOL
+def _executor(name: str, workers: int):
+    """The thread pool ``name``, created on first use (two walk threads may ask at once)."""
     with _LOCK:
-        if _POOL is None:
+        if name not in _POOLS:
             from concurrent.futures import ThreadPoolExecutor
 
-            _POOL = ThreadPoolExecutor(threads(), thread_name_prefix="mlvq-score")
-        return _POOL
+            _POOLS[name] = ThreadPoolExecutor(workers, thread_name_prefix=name)
+        return _POOLS[name]
+
+
+def _pool():
+    """The scoring threads."""
+    return _executor("mlvq-score", threads())
 
 
 def side_thread():
     """One thread beside the caller's for a second, independent part of the walk."""
-    global _SIDE
-    with _LOCK:
-        if _SIDE is None:
-            from concurrent.futures import ThreadPoolExecutor
-
-            _SIDE = ThreadPoolExecutor(1, thread_name_prefix="mlvq-walk")
-        return _SIDE
+    return _executor("mlvq-walk", 1)
 
 
 def parallel_chunks(fn, P: int, per_item: int, out: np.ndarray) -> np.ndarray:
