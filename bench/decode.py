@@ -209,7 +209,7 @@ def floor_kernel(table_size, gathers, n, coherent=False):
                  ^ (bits(wo.x) * 524287) ^ (bits(wo.y) * 65537)) * 2654435761 + 12345
         acc = mi.Float(0)
         base = (state >> 7) & (size - 1)
-        pos = mi.UInt32(0)
+        pos = 0  # words read so far (the coherent floor's next offset)
         for i in range(single + pairs):
             if coherent:
                 idx = (base + pos) & (size - 1)

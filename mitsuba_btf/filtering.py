@@ -143,6 +143,10 @@ def _float_bits(x):
     return struct.unpack("<I", struct.pack("<f", float(x)))[0]
 
 
+#: The hash's start, its fold multiplier (odd) and the step between its numbers (odd).
+_SEED, _FOLD, _STEP = 0x9E3779B9, 0x2C1B3C6D, 0x85EBCA6B
+
+
 def lookup_random(si, n=N_RANDOM):
     """``n`` uniform numbers in ``[0, 1)``, a function of the interaction ``si`` (its ``p``, ``uv`` and ``wi``).
 
@@ -165,10 +169,6 @@ def lookup_random(si, n=N_RANDOM):
     for w in words:
         h = (h ^ dr.reinterpret_array(mi.UInt32, mi.Float(w))) * _FOLD
     return [mi.Float(_mix(h + (_STEP * (k + 1)) % 2 ** 32) >> 8) * (2.0 ** -24) for k in range(n)]
-
-
-#: The hash's start, its fold multiplier (odd) and the step between its numbers (odd).
-_SEED, _FOLD, _STEP = 0x9E3779B9, 0x2C1B3C6D, 0x85EBCA6B
 
 
 # ------------------------------------------------------------------ texel taps
