@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from compressor.ssim import K1, K2, WINDOW, data_range, to_mean_one, vector_ssim
-from compressor.vq.score import LumCandidates, LumEntries, NumpyScorer
+from compressor.vq.score import BOUND_SLACK, SHAPES, LumCandidates, LumEntries, NumpyScorer, ssim_bound
 
 
 def loop_ssim(x, y):
@@ -68,3 +68,34 @@ def test04_pair_scores_equal_reference(n):
     got = NumpyScorer().ssim_pairs(LumCandidates(cand), rows.ravel(), LumEntries(entries), cols.ravel())
     np.testing.assert_allclose(got.reshape(ref.shape), ref, atol=5e-6)
     assert np.array_equal(got, np.round(got, 6))
+
+
+@pytest.mark.parametrize("n", [121, 847, 13552])
+def test05_bound_is_above_every_exact_score(n):
+    """ssim_bound never falls below the exact score (so a pair it rules out fails exactly too), and it rules out."""
+    rng = np.random.default_rng(11 + n)
+    t = np.linspace(0, 1, n, dtype=np.float32)
+    smooth = 1.0 + np.sin(2 * np.pi * (t[None] * rng.integers(1, 40, (24, 1)) + rng.random((24, 1))))
+    noisy = rng.gamma(0.5, 1.0, (24, n))
+    cand = np.concatenate([smooth, noisy, np.zeros((1, n))]).astype(np.float32)
+    entries = np.concatenate([smooth[::2] * 1.05 + 0.02, noisy[:6] ** 1.3, cand[:3] * 2.0,
+                              np.zeros((1, n))]).astype(np.float32)
+    rows, cols = (a.ravel() for a in np.meshgrid(np.arange(len(cand)), np.arange(len(entries)), indexing="ij"))
+    lc, le = LumCandidates(cand), LumEntries(entries)
+    exact = NumpyScorer().ssim_pairs(lc, rows, le, cols)
+    bound = ssim_bound(lc, rows, le, cols)
+    assert (bound >= exact - 1e-5).all(), float((exact - bound).max())
+    assert (bound < 0.9 - BOUND_SLACK).mean() > 0.3          # many pairs ruled out at a threshold of 0.9
+    same = (rows < 3) & (cols == len(entries) - 4 + rows)   # a candidate against twice itself: SSIM 1
+    assert exact[same] == pytest.approx(1.0) and bound[same] == pytest.approx(1.0, abs=1e-5)
+
+
+def test06_bound_is_exact_on_the_kept_shapes():
+    """Windows that vary only along the two shapes the bound keeps: the bound is the exact SSIM (closed form)."""
+    rng = np.random.default_rng(3)
+    W = 40
+    x = (2.0 + rng.normal(0, 0.3, (4, W, 1)) + rng.normal(0, 0.2, (4, W, 2)) @ SHAPES).reshape(4, -1)
+    y = (2.0 + rng.normal(0, 0.3, (5, W, 1)) + rng.normal(0, 0.2, (5, W, 2)) @ SHAPES).reshape(5, -1)
+    rows, cols = (a.ravel() for a in np.meshgrid(np.arange(4), np.arange(5), indexing="ij"))
+    lc, le = LumCandidates(x.astype(np.float32)), LumEntries(y.astype(np.float32))
+    np.testing.assert_allclose(ssim_bound(lc, rows, le, cols), vector_ssim(x, y).ravel(), atol=2e-5)

@@ -55,6 +55,29 @@ def mean_one(v: np.ndarray) -> np.ndarray:
     return out
 
 
+def unique_inverse(ids, count: int):
+    """``np.unique(ids, return_inverse=True)`` of entry ids in ``[0, count)``, flattened.
+
+    Where the ids are many against the book's size, marking them in a table
+    of ``count`` flags finds the same sorted unique ids and inverse as numpy's
+    sort, in linear time (the scorers and decoders ask for millions of child
+    ids of books of a few thousand entries); few ids are sorted.
+    """
+    ids = np.asarray(ids).ravel()
+    if len(ids) < UNIQUE_BY_MARKS * count:
+        return np.unique(ids, return_inverse=True)
+    mark = np.zeros(count, np.bool_)
+    mark[ids] = True
+    u = np.flatnonzero(mark)
+    pos = np.empty(count, np.intp)
+    pos[u] = np.arange(len(u))
+    return u.astype(ids.dtype, copy=False), pos[ids]
+
+
+#: :func:`unique_inverse` marks where there are at least this many ids per entry of the book (else it sorts).
+UNIQUE_BY_MARKS = 0.25
+
+
 class Book:
     """One codebook: entries, decoding, and a search index over its reconstructions.
 
@@ -169,7 +192,7 @@ class Book:
         if self.kind == "pair":
             return self.child.decode_lum(self.arrays["index"][ids, 0])
         idx = self.arrays["index"][ids]
-        u, inv = np.unique(idx.ravel(), return_inverse=True)
+        u, inv = unique_inverse(idx, self.child.count)
         ch = self.child.decode_lum(u)[inv].reshape(len(ids), self.dim, -1)
         ch *= self.arrays["scale"][ids][:, :, None]
         return ch.reshape(len(ids), -1)
@@ -182,7 +205,7 @@ class Book:
         if self.kind == "pair":
             return self.chroma_child.decode_chroma(self.arrays["index"][ids, 1])
         idx = self.arrays["index"][ids]
-        u, inv = np.unique(idx.ravel(), return_inverse=True)
+        u, inv = unique_inverse(idx, self.child.count)
         return self.child.decode_chroma(u)[inv].reshape(len(ids), -1, 2)
 
     def decode(self, ids):

@@ -83,6 +83,8 @@ class ChromaCandidates:
             y = np.maximum(np.asarray(y, np.float64).reshape(len(c), -1), 0.0)
             s = y.sum(axis=1)
             self.w = np.where(s[:, None] > 0, y / np.where(s > 0, s, 1.0)[:, None], 0.0).astype(np.float32)
+            #: the weights as the errors sum them (float64 of the float32 weights), cast once for every pair
+            self.w64 = self.w.astype(np.float64)
 
     def __len__(self):
         return len(self.c)
@@ -92,7 +94,7 @@ class ChromaCandidates:
         out = object.__new__(ChromaCandidates)
         out.mode, out.n, out.c, out.ratio = self.mode, self.n, self.c[rows], self.ratio
         if self.mode != "max":
-            out.w = self.w[rows]
+            out.w, out.w64 = self.w[rows], self.w64[rows]
         return out
 
 
@@ -112,7 +114,7 @@ def pairs(cand: ChromaCandidates, rows, rc: np.ndarray, cols=None) -> np.ndarray
         d -= rc[cols[p0:p1]]
         if cand.mode == "max":
             return np.abs(d).max(axis=(1, 2))
-        w = cand.w[r].astype(np.float64)
+        w = cand.w64.take(r, axis=0)
         # |d|^2 per sample in float64 from the two float32 squares (a reduction over an axis of two with a cast
         # is numpy's slowest loop; this is the same sum)
         dd = d * d

@@ -15,6 +15,9 @@ call scores thousands of pairs (numpy calls and OpenCL launches stay large).
   the SSIM barely sees: from the same window moments (``E[xy]`` per window).
   :meth:`NumpyScorer.ssim_energy_pairs` gives both from one pass.
 * :meth:`NumpyScorer.chroma_pairs`: the chroma error of :mod:`compressor.vq.chroma`.
+* :func:`ssim_bound`: an upper bound of a pair's SSIM from a few numbers per
+  window, so that the walk scores exactly only the pairs that can pass
+  (the same decisions at a fraction of the cost).
 
 Scores are rounded to :data:`SCORE_DECIMALS` before any decision, so float32
 (OpenCL) and float64 (numpy) scoring take the same decisions.
@@ -46,6 +49,80 @@ def _moments(v: np.ndarray):
     return W, vn, v64, _wmean(vw), np.einsum("kwi,kwi->kw", vw, vw) / WINDOW
 
 
+def _dct_shapes(m: int) -> np.ndarray:
+    """The orthonormal DCT-II vectors ``1..m`` of a window ``(m, WINDOW)`` (orthogonal to a constant)."""
+    i = np.arange(WINDOW)
+    b = np.cos(np.pi * (i[None, :] + 0.5) * np.arange(1, m + 1)[:, None] / WINDOW)
+    return b / np.linalg.norm(b, axis=1, keepdims=True)
+
+
+#: The window shapes :func:`ssim_bound` keeps exactly: the two smoothest (luminance varies smoothly along beta, so
+#: they carry most of a window's variance and the bound is tight where it matters).
+SHAPES = _dct_shapes(2)
+#: :func:`ssim_bound` is this far above the exact SSIM at least, whatever the rounding of either (the exact score
+#: is rounded to 6 decimals; the bound's own rounding error is below 1e-5 for mean-one rows).
+BOUND_SLACK = 1e-3
+
+
+def _window_stats(v64: np.ndarray, mu: np.ndarray, ex2: np.ndarray) -> tuple:
+    """Per window, what :func:`ssim_bound` reads (float32 rows ``(k, W)``): mean, its square, variance, and the
+    coefficients of :data:`SHAPES` and the norm of the rest over ``sqrt(WINDOW)`` (a dot product of these three
+    bounds the covariance)."""
+    var = np.maximum(ex2 - mu * mu, 0.0)
+    X = (v64.reshape(-1, WINDOW) @ SHAPES.T).reshape(*mu.shape, len(SHAPES))  # one product for every window
+    rest = np.sqrt(np.maximum(WINDOW * var - (X * X).sum(axis=-1), 0.0))
+    f = np.float32
+    r = 1.0 / np.sqrt(WINDOW)
+    return (mu.astype(f), (mu * mu).astype(f), var.astype(f),
+            np.ascontiguousarray(X[..., 0] * r, f), np.ascontiguousarray(X[..., 1] * r, f), (rest * r).astype(f))
+
+
+def ssim_bound(cand: "LumCandidates", rows, ent: "LumEntries", cols) -> np.ndarray:
+    """An upper bound ``(P,)`` of the SSIM of candidate ``rows[p]`` and entry ``cols[p]`` (:func:`ssim_formula`).
+
+    In a window, the covariance is the dot product of the centered vectors
+    over ``WINDOW``; in the orthonormal DCT basis that is the sum of the
+    coefficient products.  The two smoothest (:data:`SHAPES`) are kept
+    exactly and the rest is bounded by Cauchy-Schwarz::
+
+        cov <= (X1 Y1 + X2 Y2 + |X_rest| |Y_rest|) / WINDOW
+
+    The window's SSIM grows with its covariance (its luminance term is
+    positive for non-negative data), so the formula at that covariance bounds
+    it, and the mean of the window bounds bounds the mean.  Reads 6 numbers
+    a window per side (float32) instead of ``WINDOW`` (float64); its rounding
+    error is far below :data:`BOUND_SLACK`.
+    """
+    rows = np.asarray(rows, np.int64)
+    cols = np.asarray(cols, np.int64)
+
+    def part(p0, p1):
+        r, c = rows[p0:p1], cols[p0:p1]
+        (mx, mx2, vx, *ux), (my, my2, vy, *uy) = ([a.take(i, axis=0) for a in side.stats]
+                                                    for side, i in ((cand, r), (ent, c)))
+        L = cand.L.take(r).astype(np.float32)[:, None]
+        c1 = (K1 * L) ** 2
+        c2 = (K2 * L) ** 2
+        cov = ux[0] * uy[0]
+        cov += ux[1] * uy[1]
+        cov += ux[2] * uy[2]
+        cov *= 2
+        cov += c2  # 2 cov + c2
+        mx *= my
+        mx *= 2
+        mx += c1  # 2 mx my + c1
+        mx *= cov
+        mx2 += my2
+        mx2 += c1
+        vx += vy
+        vx += c2
+        mx2 *= vx
+        mx /= mx2
+        return np.add.reduce(mx, axis=-1, dtype=np.float64) / mx.shape[-1]
+
+    return parallel_chunks(part, len(rows), 12 * cand.W, np.empty(len(rows), np.float64))
+
+
 class LumCandidates:
     """Candidates ``(C, n)`` prepared once for many pairs: mean-one rows (float32 and float64), window moments, range."""
 
@@ -54,6 +131,8 @@ class LumCandidates:
         self.raw = x
         self.n = x.shape[1]
         self.W, self.xn, self.x64, self.mu, self.ex2 = _moments(x)
+        #: per-window statistics of :func:`ssim_bound`
+        self.stats = _window_stats(self.x64, self.mu, self.ex2)
         #: E[x^2] over the whole row (the energy error's denominator)
         self.e2 = self.ex2.mean(axis=1)
         s = x.sum(axis=1, dtype=np.float64)
@@ -69,6 +148,7 @@ class LumCandidates:
         out.n, out.W = self.n, self.W
         for a in ("raw", "xn", "x64", "mu", "ex2", "e2", "L"):
             setattr(out, a, getattr(self, a)[rows])
+        out.stats = tuple(a[rows] for a in self.stats)
         return out
 
 
@@ -79,6 +159,8 @@ class LumEntries:
         y = np.asarray(y, np.float32)
         self.n = y.shape[1]
         self.W, self.yn, self.y64, self.mu, self.ex2 = _moments(y)
+        #: per-window statistics of :func:`ssim_bound`
+        self.stats = _window_stats(self.y64, self.mu, self.ex2)
 
 
 def energy_formula(e2x, exy_mean):

@@ -50,10 +50,10 @@ import threading
 import numpy as np
 
 from btfcore.quantize import entry_quantizer
-from .books import DIMS, NVEC, BookSet
+from .books import DIMS, NVEC, BookSet, unique_inverse
 from .chroma import RMS_RATIO, UNIT, ChromaCandidates
 from .parallel import side_thread, threads
-from .score import LumCandidates, LumEntries
+from .score import BOUND_SLACK, LumCandidates, LumEntries, ssim_bound
 from .sketch import joint_weight
 from .thresholds import CHROMA_RMS_LEVELS
 
@@ -159,6 +159,10 @@ class Walk:
         #: Encode a joint node's luminance and chroma subtrees side by side (:meth:`_lum_and_chroma`): with
         #: more than one thread and a scorer that may be called from two threads at once.
         self.side_by_side = threads() > 1 and bool(getattr(scorer, "thread_safe", False))
+        #: walks of :meth:`_lum_and_chroma` still running (2 while both are; the search index's threads
+        #: are left to whichever walk runs alone)
+        self._walks = 1
+        self._walks_lock = threading.Lock()
 
     @property
     def t(self) -> dict:
@@ -181,18 +185,28 @@ class Walk:
             return lum(), chroma()
         t = self.t
 
+        def done():
+            with self._walks_lock:
+                self._walks -= 1
+
         def run():
             self._local.t = t
             try:
                 return chroma()
             finally:
                 del self._local.t
+                done()
 
+        self._walks = 2
         fut = side_thread().submit(run)
         try:
-            a = lum()
+            try:
+                a = lum()
+            finally:
+                done()
         finally:
             b = fut.result()  # waited for even when the luminance walk failed: no walk outlives the call
+            self._walks = 1
         return a, b
 
     # ================================================================ scoring
@@ -203,7 +217,7 @@ class Walk:
         error (chroma books); ``recs`` the decoded reconstructions of the
         unique entries ``uniq`` (``ids == uniq[inv]``).
         """
-        uniq, inv = np.unique(ids, return_inverse=True)
+        uniq, inv = unique_inverse(ids, book.count)
         rl, rc = book.decode(uniq)
         valid, score = self._pairs_local(book, lum, chroma, rows, inv, thr, self.tol, rl, rc)
         return valid, score, uniq, inv, (rl, rc)
@@ -239,8 +253,9 @@ class Walk:
             st["matched"] += int((entry >= 0).sum())
             st["pairs"] += n * book.count
             return entry, (rl if rec_l is not None else None), (rc if rec_c is not None else None)
-        # side by side, the walk's two threads keep the cores busy: FAISS's OpenMP threads would only compete
-        _, I = book.nn.search(book.query(lum, chroma), self.preselect, threads=1 if self.side_by_side else None)
+        # while both walks run, their two threads keep the cores busy and FAISS's OpenMP threads would only
+        # compete; a walk left alone gets them (a search's result does not depend on its threads)
+        _, I = book.nn.search(book.query(lum, chroma), self.preselect, threads=1 if self._walks > 1 else None)
         rows = np.repeat(np.arange(n), I.shape[1])
         ids = I.ravel()
         ok = ids >= 0
@@ -359,7 +374,15 @@ class Walk:
         same reconstructions); ``eb``: the energy bound (default :attr:`energy`)."""
         if book.has_lum:
             ent = rec_l if isinstance(rec_l, LumEntries) else LumEntries(rec_l)
-            score, en = self.scorer.ssim_energy_pairs(lum, rows, ent, ids)
+            if lum.W > 1:
+                # only pairs whose SSIM can reach the threshold are scored; the others fail as the exact score would
+                score = ssim_bound(lum, rows, ent, ids)
+                en = np.full(len(rows), np.inf)
+                (p,) = np.nonzero(score >= thr - BOUND_SLACK)
+                if len(p):
+                    score[p], en[p] = self.scorer.ssim_energy_pairs(lum, rows[p], ent, ids[p])
+            else:
+                score, en = self.scorer.ssim_energy_pairs(lum, rows, ent, ids)
             valid = (score >= thr) & (en <= (self.energy if eb is None else eb))
             if book.has_chroma:
                 (p,) = np.nonzero(valid)
