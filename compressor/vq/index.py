@@ -31,6 +31,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import parallel
+
 #: Entries up to which ``"auto"`` searches exactly.
 FLAT_LIMIT = 4096
 #: HNSW graph degree (links per node at the upper layers; twice that at layer 0).
@@ -40,6 +42,9 @@ EF_CONSTRUCTION = 40
 EF_SEARCH = 48
 #: Work (queries x vectors looked at x length) from which a search uses every core.
 PARALLEL_WORK = 1 << 22
+#: Queries per chunk at least when a large search is split over the encoder's threads (a flat index computes
+#: chunks of 20 queries or more with one BLAS product, as it does the whole search).
+SEARCH_CHUNK = 64
 #: Seed of the HNSW level generator (offset by the entries already in the graph).
 SEED = 20141007
 
@@ -150,13 +155,27 @@ class SearchIndex:
         before = faiss.omp_get_max_threads()
         use = before if threads is None else max(1, min(before, int(threads)))
         # threads pay only for large searches (waking them costs more than a small scan on a busy machine)
-        faiss.omp_set_num_threads(use if n * min(self.ntotal, 4 * self.ef_search) * self.d >= PARALLEL_WORK else 1)
-        try:
-            D, I = self._ix.search(q, k)
-        finally:
-            faiss.omp_set_num_threads(before)
+        large = n * min(self.ntotal, 4 * self.ef_search) * self.d >= PARALLEL_WORK
+        if large and parallel.threads() > 1 and n >= 2 * SEARCH_CHUNK and use > 1:
+            # queries in chunks on the encoder's threads, one OpenMP thread each: a flat index's product runs on
+            # numpy's single-threaded BLAS (encode.single_thread_blas), so OpenMP alone would leave it on one core
+            step = max(SEARCH_CHUNK, -(-n // parallel.SPLIT))
+            bounds = [(i0, min(n, i0 + step)) for i0 in range(0, n, step)]
+            parts = parallel.run_chunks(lambda i0, i1: self._search(faiss, q[i0:i1], k, 1), bounds)
+            D, I = np.concatenate([d for d, _ in parts]), np.concatenate([i for _, i in parts])
+        else:
+            D, I = self._search(faiss, q, k, use if large else 1)
         D = np.where(I >= 0, D, np.inf).astype(np.float32)
         return D, I.astype(np.int64)
+
+    def _search(self, faiss, q, k, threads):
+        """One FAISS search on ``threads`` OpenMP threads (the setting is per calling thread)."""
+        before = faiss.omp_get_max_threads()
+        faiss.omp_set_num_threads(threads)
+        try:
+            return self._ix.search(q, k)
+        finally:
+            faiss.omp_set_num_threads(before)
 
     # ------------------------------------------------------------------ state
     def state(self) -> np.ndarray:

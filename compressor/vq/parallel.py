@@ -55,6 +55,37 @@ def side_thread():
     return _executor("mlvq-walk", 1)
 
 
+def run_chunks(fn, bounds) -> list:
+    """``[fn(p0, p1) for p0, p1 in bounds]``, the chunks taken in turn by the caller and the scoring threads.
+
+    Whoever is free takes the next chunk (the caller too, so a call never
+    waits on a pool that the other walk keeps busy), and every result goes to
+    its chunk's place: the list is the same whoever computed what.
+    """
+    n_thr = threads()
+    if n_thr <= 1 or len(bounds) <= 1:
+        return [fn(p0, p1) for p0, p1 in bounds]
+    out = [None] * len(bounds)
+    todo = iter(range(len(bounds)))
+    lock = threading.Lock()
+
+    def work():
+        while True:
+            with lock:
+                i = next(todo, None)
+            if i is None:
+                return
+            out[i] = fn(*bounds[i])
+
+    futs = [_pool().submit(work) for _ in range(min(n_thr, len(bounds) - 1))]
+    try:
+        work()
+    finally:
+        for f in futs:
+            f.result()  # waited for even when a chunk failed: no chunk outlives the call
+    return out
+
+
 def parallel_chunks(fn, P: int, per_item: int, out: np.ndarray) -> np.ndarray:
     """Fill ``out[p0:p1] = fn(p0, p1)`` over chunks of pairs, on :func:`threads` threads for large calls.
 
@@ -64,20 +95,9 @@ def parallel_chunks(fn, P: int, per_item: int, out: np.ndarray) -> np.ndarray:
     whatever the number of threads, and so is the result to the last bit.
     """
     step = max(1, CHUNK_ELEMENTS // max(1, per_item))
-    n_thr = threads()
     if P * per_item >= PARALLEL_ELEMENTS:
         step = min(step, -(-P // SPLIT))
     bounds = [(p0, min(P, p0 + step)) for p0 in range(0, P, step)]
-    if n_thr > 1 and len(bounds) > 1:
-        # the caller computes the first chunk itself rather than wait idle for the pool
-        futs = [_pool().submit(fn, p0, p1) for p0, p1 in bounds[1:]]
-        try:
-            out[bounds[0][0]:bounds[0][1]] = fn(*bounds[0])
-        finally:
-            done = [f.result() for f in futs]  # waited for even when the first chunk failed
-        for (p0, p1), v in zip(bounds[1:], done):
-            out[p0:p1] = v
-    else:
-        for p0, p1 in bounds:
-            out[p0:p1] = fn(p0, p1)
+    for (p0, p1), v in zip(bounds, run_chunks(fn, bounds)):
+        out[p0:p1] = v
     return out

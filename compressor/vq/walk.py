@@ -159,10 +159,6 @@ class Walk:
         #: Encode a joint node's luminance and chroma subtrees side by side (:meth:`_lum_and_chroma`): with
         #: more than one thread and a scorer that may be called from two threads at once.
         self.side_by_side = threads() > 1 and bool(getattr(scorer, "thread_safe", False))
-        #: walks of :meth:`_lum_and_chroma` still running (2 while both are; the search index's threads
-        #: are left to whichever walk runs alone)
-        self._walks = 1
-        self._walks_lock = threading.Lock()
 
     @property
     def t(self) -> dict:
@@ -185,28 +181,18 @@ class Walk:
             return lum(), chroma()
         t = self.t
 
-        def done():
-            with self._walks_lock:
-                self._walks -= 1
-
         def run():
             self._local.t = t
             try:
                 return chroma()
             finally:
                 del self._local.t
-                done()
 
-        self._walks = 2
         fut = side_thread().submit(run)
         try:
-            try:
-                a = lum()
-            finally:
-                done()
+            a = lum()
         finally:
             b = fut.result()  # waited for even when the luminance walk failed: no walk outlives the call
-            self._walks = 1
         return a, b
 
     # ================================================================ scoring
@@ -253,9 +239,7 @@ class Walk:
             st["matched"] += int((entry >= 0).sum())
             st["pairs"] += n * book.count
             return entry, (rl if rec_l is not None else None), (rc if rec_c is not None else None)
-        # while both walks run, their two threads keep the cores busy and FAISS's OpenMP threads would only
-        # compete; a walk left alone gets them (a search's result does not depend on its threads)
-        _, I = book.nn.search(book.query(lum, chroma), self.preselect, threads=1 if self._walks > 1 else None)
+        _, I = book.nn.search(book.query(lum, chroma), self.preselect)
         rows = np.repeat(np.arange(n), I.shape[1])
         ids = I.ravel()
         ok = ids >= 0
