@@ -116,3 +116,27 @@ def test04_chunks_do_not_depend_on_threads(monkeypatch):
         assert one == cuts(2, P, per_item) == cuts(3, P, per_item)
         if P * per_item >= parallel.PARALLEL_ELEMENTS:
             assert len(one) >= parallel.SPLIT
+
+
+@pytest.mark.parametrize("n,mode", [(11, "bias"), (121, "wrms"), (847, "bias"), (13552, "bias")])
+def test05_shift_bound_is_below_every_exact_error(n, mode):
+    """chroma.shift_bound never exceeds the exact error (so a pair it rules out fails exactly too); on an entry
+    that is the candidate shifted by a constant it is that shift (closed form: the weights sum to one)."""
+    from compressor.vq.chroma import BOUND_SLACK, shift_bound
+
+    rng = np.random.default_rng(n + 5)
+    c = (rng.normal(0.4, 0.05, (6, 1, 2)) + rng.normal(0, 0.02, (6, n, 2))).astype(np.float32)  # 6 colours
+    y = rng.gamma(0.7, 1.0, (6, n)).astype(np.float32)
+    y[4] = 0                                              # a black candidate: bound and error 0
+    shift = np.array([0.03, -0.04], np.float32)
+    rc = np.concatenate([c[rng.integers(0, 6, 6)] + rng.normal(0, 0.02, (6, n, 2)),
+                         c[:2] + shift]).astype(np.float32)
+    rows, cols = (a.ravel() for a in np.meshgrid(np.arange(6), np.arange(8), indexing="ij"))
+    cand = ChromaCandidates(c, y, mode, 4.0)
+    exact = NumpyScorer().chroma_pairs(cand, rows, rc, cols)
+    bound = shift_bound(cand, rows, rc, cols)
+    assert (bound <= exact + BOUND_SLACK / 10).all(), float((bound - exact).max())
+    assert (bound > 0.02).mean() > 0.3                      # the shift alone rules out many pairs
+    shifted = (rows < 2) & (cols == 6 + rows)
+    np.testing.assert_allclose(bound[shifted], np.linalg.norm(shift), rtol=1e-5)
+    assert (bound[rows == 4] == 0).all()

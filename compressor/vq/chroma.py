@@ -85,6 +85,8 @@ class ChromaCandidates:
             self.w = np.where(s[:, None] > 0, y / np.where(s > 0, s, 1.0)[:, None], 0.0).astype(np.float32)
             #: the weights as the errors sum them (float64 of the float32 weights), cast once for every pair
             self.w64 = self.w.astype(np.float64)
+            #: the weighted mean chroma ``sum_i w_i c_i`` (:func:`shift_bound`)
+            self.wc = np.einsum("ni,nic->nc", self.w64, self.c.astype(np.float64))
 
     def __len__(self):
         return len(self.c)
@@ -94,7 +96,7 @@ class ChromaCandidates:
         out = object.__new__(ChromaCandidates)
         out.mode, out.n, out.c, out.ratio = self.mode, self.n, self.c[rows], self.ratio
         if self.mode != "max":
-            out.w, out.w64 = self.w[rows], self.w64[rows]
+            out.w, out.w64, out.wc = self.w[rows], self.w64[rows], self.wc[rows]
         return out
 
 
@@ -128,6 +130,36 @@ def pairs(cand: ChromaCandidates, rows, rc: np.ndarray, cols=None) -> np.ndarray
         return np.maximum(np.sqrt((b * b).sum(axis=1)), rms / cand.ratio)
 
     return parallel_chunks(part, P, 2 * cand.n, np.empty(P, np.float64))
+
+
+#: :func:`shift_bound` is at most this far above the exact error, whatever the rounding of either (the exact
+#: error is rounded to 6 decimals; the two differ by the float32 rounding of the differences, below 1e-7).
+BOUND_SLACK = 1e-5
+
+
+def shift_bound(cand: ChromaCandidates, rows, rc: np.ndarray, cols=None) -> np.ndarray:
+    """A lower bound ``(P,)`` of the error (modes ``"wrms"`` and ``"bias"``) of the pairs of :func:`pairs`.
+
+    The shift ``b = |sum_i w_i (c_i - r_i)|`` is itself the error of mode
+    ``"bias"`` or below it, and below the weighted RMS by Jensen's
+    inequality (the weights sum to one or are all zero).  Here it is computed
+    as ``|sum_i w_i c_i - sum_i w_i r_i|``: the first sum once per candidate
+    (:attr:`ChromaCandidates.wc`), the second one weighted sum per pair, with no
+    differences, squares or RMS; most pairs that fail, fail on the shift.
+    """
+    rows = np.asarray(rows, np.int64)
+    P = len(rows)
+    cols = np.arange(P) if cols is None else np.asarray(cols, np.int64)
+    rc = np.asarray(rc, np.float32).reshape(len(rc), -1, 2)
+    rcT = np.ascontiguousarray(rc.transpose(0, 2, 1))  # (E, 2, n): one contiguous row per channel
+
+    def part(p0, p1):
+        r = rows[p0:p1]
+        b = np.einsum("pi,pci->pc", cand.w.take(r, axis=0), rcT.take(cols[p0:p1], axis=0), dtype=np.float64)
+        b -= cand.wc.take(r, axis=0)
+        return np.sqrt((b * b).sum(axis=1))
+
+    return parallel_chunks(part, P, 3 * cand.n, np.empty(P, np.float64))
 
 
 def node_error(c: np.ndarray, y: np.ndarray, rc: np.ndarray, mode: str = DEFAULT_MODE, ratio: float = RMS_RATIO) -> np.ndarray:

@@ -51,7 +51,7 @@ import numpy as np
 
 from btfcore.quantize import entry_quantizer
 from .books import DIMS, NVEC, BookSet, unique_inverse
-from .chroma import RMS_RATIO, UNIT, ChromaCandidates
+from .chroma import BOUND_SLACK as CHROMA_SLACK, RMS_RATIO, UNIT, ChromaCandidates, shift_bound
 from .parallel import side_thread, threads
 from .score import BOUND_SLACK, LumCandidates, LumEntries, ssim_bound
 from .sketch import joint_weight
@@ -372,6 +372,14 @@ class Walk:
                 (p,) = np.nonzero(valid)
                 if len(p):
                     valid[p] = self.scorer.chroma_pairs(chroma, rows[p], rec_c, ids[p]) <= tol
+        elif chroma.mode != "max" and chroma.n > 1:
+            # only pairs whose shift is within the tolerance are scored; the others fail as the exact error would
+            err = shift_bound(chroma, rows, rec_c, ids)
+            (p,) = np.nonzero(err <= tol + CHROMA_SLACK)
+            if len(p):
+                err[p] = self.scorer.chroma_pairs(chroma, rows[p], rec_c, ids[p])
+            valid = err <= tol
+            score = -err
         else:
             err = self.scorer.chroma_pairs(chroma, rows, rec_c, ids)
             valid = err <= tol
