@@ -45,6 +45,7 @@ removes them when the file is built (``metadata["removed_entries"]``).
 from __future__ import annotations
 
 import contextlib
+import functools
 import threading
 
 import numpy as np
@@ -74,6 +75,12 @@ def _sqdist(q, b):
     b = np.asarray(b, np.float32)
     d = (q * q).sum(1)[:, None] + (b * b).sum(1)[None, :] - 2.0 * (q @ b.T)
     return np.maximum(d, 0.0)
+
+
+@functools.lru_cache(maxsize=16)  # at most 16 MB: the full chunks of each level and recent last ones
+def _not_earlier(m: int) -> np.ndarray:
+    """``(m, m)`` mask of the pairs (node ``j``, node ``i``) with ``i >= j`` (a node may reuse only earlier ones)."""
+    return np.triu(np.ones((m, m), bool))
 
 
 def _resolve(target, rows, ids, score):
@@ -324,7 +331,7 @@ class Walk:
             else:
                 # nearest earlier nodes of the chunk, and nearest committed entries of earlier chunks
                 d_in = _sqdist(q[c0:c1], base[c0:c1])
-                d_in[np.tril_indices(m, 0)[1], np.tril_indices(m, 0)[0]] = np.inf  # only i < j
+                np.copyto(d_in, np.inf, where=_not_earlier(m))  # only i < j
                 kk = min(INTRA_K, m - 1)
                 near = np.argpartition(d_in, kk - 1, axis=1)[:, :kk] if kk > 0 else np.zeros((m, 0), np.int64)
                 ok = np.take_along_axis(d_in, near, 1) < np.inf
