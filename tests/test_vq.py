@@ -140,3 +140,17 @@ def test05_shift_bound_is_below_every_exact_error(n, mode):
     shifted = (rows < 2) & (cols == 6 + rows)
     np.testing.assert_allclose(bound[shifted], np.linalg.norm(shift), rtol=1e-5)
     assert (bound[rows == 4] == 0).all()
+
+
+def test06_unique_by_marks_equals_numpy():
+    """books.unique_inverse gives np.unique's sorted ids and inverse, by marks (many ids) and by sorting (few)."""
+    from compressor.vq.books import unique_inverse
+
+    rng = np.random.default_rng(2)
+    for count, n in ((50, 4000), (5000, 300), (1, 7), (10, 0)):
+        ids = rng.integers(0, count, (n, 3)).astype(np.uint32)
+        u, inv = unique_inverse(ids, count)
+        ref_u, ref_inv = np.unique(ids.ravel(), return_inverse=True)
+        np.testing.assert_array_equal(u, ref_u)
+        np.testing.assert_array_equal(inv, ref_inv)
+        assert u.dtype == ids.dtype and inv.shape == (ids.size,)

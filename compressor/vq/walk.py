@@ -159,9 +159,11 @@ class Walk:
         #: their children were re-encoded more strictly (then encoded without sharing)
         self.fallbacks = 0
         self.exact_fallbacks = 0
-        #: per book: nodes searched, matched an entry, followed a leader, reused a batch entry, pairs scored;
+        #: per book: nodes searched, matched an entry, followed a leader, reused a batch entry, pairs scored,
+        #: pairs of any kind (match, group, dedup, verify) that met a bound and those it ruled out;
         #: with ``audit``: audited nodes, those exhaustive search matched, those the index also matched, same entry
-        keys = ("searched", "matched", "followed", "reused", "pairs", "audited", "exh_matched", "ann_matched", "same")
+        keys = ("searched", "matched", "followed", "reused", "pairs", "bounded", "ruled_out", "audited",
+                "exh_matched", "ann_matched", "same")
         self.stats = {b.name: dict.fromkeys(keys, 0) for b in self.books.all()}
         #: Encode a joint node's luminance and chroma subtrees side by side (:meth:`_lum_and_chroma`): with
         #: more than one thread and a scorer that may be called from two threads at once.
@@ -370,6 +372,7 @@ class Walk:
                 score = ssim_bound(lum, rows, ent, ids)
                 en = np.full(len(rows), np.inf)
                 (p,) = np.nonzero(score >= thr - BOUND_SLACK)
+                self._ruled_out(book, len(rows), len(p))
                 if len(p):
                     score[p], en[p] = self.scorer.ssim_energy_pairs(lum, rows[p], ent, ids[p])
             else:
@@ -383,6 +386,7 @@ class Walk:
             # only pairs whose shift is within the tolerance are scored; the others fail as the exact error would
             err = shift_bound(chroma, rows, rec_c, ids)
             (p,) = np.nonzero(err <= tol + CHROMA_SLACK)
+            self._ruled_out(book, len(rows), len(p))
             if len(p):
                 err[p] = self.scorer.chroma_pairs(chroma, rows[p], rec_c, ids[p])
             valid = err <= tol
@@ -392,6 +396,11 @@ class Walk:
             valid = err <= tol
             score = -err
         return valid, score
+
+    def _ruled_out(self, book, pairs: int, kept: int) -> None:
+        st = self.stats[book.name]
+        st["bounded"] += pairs
+        st["ruled_out"] += pairs - kept
 
     def _group(self, book, lv, lum, chroma, x, c):
         """Leaders and followers among unmatched nodes: for each, the earlier leader it follows, or -1.
