@@ -187,6 +187,8 @@ class Book:
     def decode_lum(self, ids) -> np.ndarray:
         """Luminance reconstructions ``(len(ids), n)`` float32 of entries ``ids``, as a decoder computes them."""
         ids = np.asarray(ids, np.int64)
+        if len(ids) == 0:
+            return np.zeros((0, self.n), np.float32)
         if self.kind == "values":
             return self.arrays["values"][ids]
         if self.kind == "pair":
@@ -200,6 +202,8 @@ class Book:
     def decode_chroma(self, ids) -> np.ndarray:
         """Chroma reconstructions ``(len(ids), n, 2)`` float32 of entries ``ids``."""
         ids = np.asarray(ids, np.int64)
+        if len(ids) == 0:
+            return np.zeros((0, self.n, 2), np.float32)
         if self.kind == "point":
             return self.arrays["values"][ids].reshape(len(ids), 1, 2)
         if self.kind == "pair":
@@ -207,6 +211,43 @@ class Book:
         idx = self.arrays["index"][ids]
         u, inv = unique_inverse(idx, self.child.count)
         return self.child.decode_chroma(u)[inv].reshape(len(ids), -1, 2)
+
+    def windows(self, ids):
+        """Each window (11 samples along beta) of the luminance reconstructions of entries ``ids``: which
+        level-1 entry it is and the product of the scales above it, two ``(len(ids), W)`` arrays.
+
+        The chain of :meth:`decode_lum` at one value per window instead of eleven.
+        """
+        ids = np.asarray(ids, np.int64)
+        if self.kind == "values" or len(ids) == 0:
+            return ids[:, None], np.ones((len(ids), 1), np.float32)
+        if self.kind == "pair":
+            return self.child.windows(self.arrays["index"][ids, 0])
+        u, inv = unique_inverse(self.arrays["index"][ids], self.child.count)
+        e, sc = self.child.windows(u)
+        sc = sc[inv].reshape(len(ids), self.dim, -1) * self.arrays["scale"][ids][:, :, None]
+        return e[inv].reshape(len(ids), -1), sc.reshape(len(ids), -1)
+
+    def values_book(self) -> "Book":
+        """The level-1 book this luminance book's entries end in (``P1``)."""
+        b = self
+        while b.kind != "values":
+            b = b.child
+        return b
+
+    def value_moments(self) -> np.ndarray:
+        """Of every level-1 entry (``values`` books): ``(count, 5)`` float64, what
+        :class:`compressor.vq.score.WindowStats` reads (:func:`compressor.vq.score.value_moments`).
+
+        Entries never change once made, so each is computed once, when first asked for.
+        """
+        have = self.__dict__.get("_vm")
+        if have is None or len(have) < self.count:
+            from .score import value_moments
+
+            new = value_moments(self.arrays["values"][0 if have is None else len(have): self.count])
+            self._vm = new if have is None else np.concatenate([have, new])
+        return self._vm[: self.count]
 
     def decode(self, ids):
         """``(luminance or None, chroma or None)`` reconstructions of entries ``ids``."""

@@ -42,6 +42,8 @@ EF_CONSTRUCTION = 40
 EF_SEARCH = 48
 #: Work (queries x vectors looked at x length) from which a search uses every core.
 PARALLEL_WORK = 1 << 22
+#: Work from which a search is split over the encoder's threads (handing a chunk over costs far less than this).
+SPLIT_WORK = 1 << 22
 #: Queries per chunk at least when a large search is split over the encoder's threads (a flat index computes
 #: chunks of 20 queries or more with one BLAS product, as it does the whole search).
 SEARCH_CHUNK = 64
@@ -155,8 +157,9 @@ class SearchIndex:
         before = faiss.omp_get_max_threads()
         use = before if threads is None else max(1, min(before, int(threads)))
         # threads pay only for large searches (waking them costs more than a small scan on a busy machine)
-        large = n * min(self.ntotal, 4 * self.ef_search) * self.d >= PARALLEL_WORK
-        if large and parallel.threads() > 1 and n >= 2 * SEARCH_CHUNK and use > 1:
+        work = n * min(self.ntotal, 4 * self.ef_search) * self.d
+        large = work >= PARALLEL_WORK
+        if work >= SPLIT_WORK and parallel.threads() > 1 and n >= 2 * SEARCH_CHUNK and use > 1:
             # queries in chunks on the encoder's threads, one OpenMP thread each: a flat index's product runs on
             # numpy's single-threaded BLAS (encode.single_thread_blas), so OpenMP alone would leave it on one core
             step = max(SEARCH_CHUNK, -(-n // parallel.SPLIT))

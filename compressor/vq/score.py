@@ -64,17 +64,53 @@ SHAPES = _dct_shapes(2)
 BOUND_SLACK = 1e-3
 
 
-def _window_stats(v64: np.ndarray, mu: np.ndarray, ex2: np.ndarray) -> tuple:
-    """Per window, what :func:`ssim_bound` reads (float32 rows ``(k, W)``): mean, its square, variance, and the
+def _window_stats(v64: np.ndarray, mu: np.ndarray, ex2: np.ndarray) -> np.ndarray:
+    """Per window, what :func:`ssim_bound` reads, ``(6, k, W)`` float32: mean, its square, variance, and the
     coefficients of :data:`SHAPES` and the norm of the rest over ``sqrt(WINDOW)`` (a dot product of these three
-    bounds the covariance)."""
+    bounds the covariance); one array, so that a pair's numbers come with one gather."""
     var = np.maximum(ex2 - mu * mu, 0.0)
     X = (v64.reshape(-1, WINDOW) @ SHAPES.T).reshape(*mu.shape, len(SHAPES))  # one product for every window
     rest = np.sqrt(np.maximum(WINDOW * var - (X * X).sum(axis=-1), 0.0))
-    f = np.float32
     r = 1.0 / np.sqrt(WINDOW)
-    return (mu.astype(f), (mu * mu).astype(f), var.astype(f),
-            np.ascontiguousarray(X[..., 0] * r, f), np.ascontiguousarray(X[..., 1] * r, f), (rest * r).astype(f))
+    return np.stack([mu, mu * mu, var, X[..., 0] * r, X[..., 1] * r, rest * r]).astype(np.float32)
+
+
+def value_moments(v: np.ndarray) -> np.ndarray:
+    """Rows of one window ``(k, WINDOW)``: ``(k, 5)`` float64 sum, variance, the coefficients of :data:`SHAPES`
+    and the norm of the rest (of the rows as they are, not scaled to mean one)."""
+    v64 = np.asarray(v, np.float64).reshape(len(v), WINDOW)
+    total = v64.sum(axis=1)
+    mu = total / WINDOW
+    var = np.maximum((v64 * v64).mean(axis=1) - mu * mu, 0.0)
+    X = v64 @ SHAPES.T
+    rest = np.sqrt(np.maximum(WINDOW * var - (X * X).sum(axis=1), 0.0))
+    return np.column_stack([total, var, X, rest])
+
+
+class WindowStats:
+    """What :func:`ssim_bound` reads of entries, made from their windows alone (no reconstruction decoded).
+
+    ``(e, s)`` from :meth:`compressor.vq.books.Book.windows` (the level-1
+    entry of each window and the product of the scales above it) and the
+    level-1 entries' :func:`value_moments`: a window is ``s`` times its
+    level-1 entry, so its mean, coefficients and rest scale with ``s`` and its
+    variance with ``s**2``, and the mean-one factor is ``n`` over the sum of
+    ``s`` times the entries' sums.  These are :class:`LumEntries`'s numbers up
+    to the float32 rounding of the decoder's products (a few 1e-7 of each
+    value), at one value per window.
+    """
+
+    def __init__(self, e: np.ndarray, s: np.ndarray, moments: np.ndarray):
+        m = moments.take(e, axis=0)  # (E, W, 5)
+        s = s.astype(np.float64)
+        total = (s * m[..., 0]).sum(axis=1)
+        n = e.shape[1] * WINDOW
+        f = np.where(total > 0, n / np.where(total > 0, total, 1.0), 0.0)[:, None] * s
+        mu = f * m[..., 0] / WINDOW
+        mu[total <= 0] = 1.0  # an all-zero entry scores as all ones (mean_one): variance and shape stay 0
+        r = f / np.sqrt(WINDOW)
+        self.stats = np.stack([mu, mu * mu, f * f * m[..., 1], r * m[..., 2], r * m[..., 3],
+                               r * m[..., 4]]).astype(np.float32)
 
 
 def ssim_bound(cand: "LumCandidates", rows, ent: "LumEntries", cols) -> np.ndarray:
@@ -98,8 +134,7 @@ def ssim_bound(cand: "LumCandidates", rows, ent: "LumEntries", cols) -> np.ndarr
 
     def part(p0, p1):
         r, c = rows[p0:p1], cols[p0:p1]
-        (mx, mx2, vx, *ux), (my, my2, vy, *uy) = ([a.take(i, axis=0) for a in side.stats]
-                                                    for side, i in ((cand, r), (ent, c)))
+        (mx, mx2, vx, *ux), (my, my2, vy, *uy) = (side.stats.take(i, axis=1) for side, i in ((cand, r), (ent, c)))
         L = cand.L.take(r).astype(np.float32)[:, None]
         c1 = (K1 * L) ** 2
         c2 = (K2 * L) ** 2
@@ -148,7 +183,7 @@ class LumCandidates:
         out.n, out.W = self.n, self.W
         for a in ("raw", "xn", "x64", "mu", "ex2", "e2", "L"):
             setattr(out, a, getattr(self, a)[rows])
-        out.stats = tuple(a[rows] for a in self.stats)
+        out.stats = self.stats[:, rows]
         return out
 
 

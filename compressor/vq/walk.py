@@ -54,7 +54,7 @@ from btfcore.quantize import entry_quantizer
 from .books import DIMS, NVEC, BookSet, unique_inverse
 from .chroma import BOUND_SLACK as CHROMA_SLACK, RMS_RATIO, UNIT, ChromaCandidates, shift_bound
 from .parallel import side_thread, threads
-from .score import BOUND_SLACK, LumCandidates, LumEntries, ssim_bound
+from .score import BOUND_SLACK, LumCandidates, LumEntries, WindowStats, ssim_bound
 from .sketch import joint_weight
 from .thresholds import CHROMA_RMS_LEVELS
 
@@ -102,6 +102,10 @@ def _resolve(target, rows, ids, score):
             if target[il[p]] < 0:
                 target[j] = il[p]
                 break
+#: The bound from an entry's windows (:class:`~compressor.vq.score.WindowStats`) rules a pair out only this far below
+#: the score it must reach: its products of scales round differently from the decoder's (a few 1e-7 of each value,
+#: which moves an SSIM by about 1e-6).
+WINDOW_SLACK = 1e-3
 #: A follower's data must be this much closer to its leader's than the level's threshold asks
 #: (in units of 1 - threshold, and of the chroma tolerance).
 GROUP_MARGIN = 0.5
@@ -206,16 +210,62 @@ class Walk:
 
     # ================================================================ scoring
     def _pairs(self, book, lum, chroma, rows, ids, thr):
-        """Exact scores of pairs (node ``rows[p]``, entry ``ids[p]``): ``(valid, score, uniq, inv, recs)``.
+        """Scores of pairs (node ``rows[p]``, entry ``ids[p]``) enough to find each node's winner:
+        ``(valid, score, uniq, inv, recs)``.
 
         ``score`` is the SSIM (luminance and joint books) or minus the chroma
         error (chroma books); ``recs`` the decoded reconstructions of the
-        unique entries ``uniq`` (``ids == uniq[inv]``).
+        entries ``uniq``, pair ``p`` being ``recs[.][inv[p]]``.  In luminance
+        and joint books of more than one window, a pair whose SSIM bound is
+        below the threshold, or below the exact score of an already valid
+        pair of its node (the pair of highest bound is scored first), cannot
+        win: it is left invalid, its bound as its score, and ``inv[p] = -1``.
+        So the winners (:meth:`_best`) are those of exact scores for all.
         """
         uniq, inv = unique_inverse(ids, book.count)
-        rl, rc = book.decode(uniq)
-        valid, score = self._pairs_local(book, lum, chroma, rows, inv, thr, self.tol, rl, rc)
-        return valid, score, uniq, inv, (rl, rc)
+        if not (book.has_lum and lum.W > 1):
+            rl, rc = book.decode(uniq)
+            valid, score = self._pairs_local(book, lum, chroma, rows, inv, thr, self.tol, rl, rc)
+            return valid, score, uniq, inv, (rl, rc)
+        # the SSIM bound from the entries' windows alone: no reconstruction is decoded for it
+        ws = WindowStats(*book.windows(uniq), book.values_book().value_moments())
+        bound = ssim_bound(lum, rows, ws, inv)
+        (live,) = np.nonzero(bound >= thr - WINDOW_SLACK)
+        score, valid = bound.copy(), np.zeros(len(rows), bool)
+        out_inv = np.full(len(rows), -1, np.int64)
+        parts, offset = [], 0
+
+        def exact(p):  # decode the entries of pairs p, score them exactly
+            nonlocal offset
+            u2, inv2 = unique_inverse(inv[p], len(uniq))
+            rl, rc = book.decode(uniq[u2])
+            valid[p], score[p] = self._pairs_local(book, lum, chroma, rows[p], inv2, thr, self.tol, rl, rc,
+                                                   bound=False)
+            out_inv[p] = offset + inv2
+            offset += len(u2)
+            parts.append((uniq[u2], rl, rc))
+
+        # first the pair of highest bound of each node; a valid one's score is what the others must reach
+        order = live[np.lexsort((-bound[live], rows[live]))]
+        head = np.ones(len(order), bool)
+        head[1:] = rows[order][1:] != rows[order][:-1]
+        first = order[head]
+        if len(first):
+            exact(first)
+        floor = np.full(len(lum), thr, np.float64)
+        ok = first[valid[first]]
+        floor[rows[ok]] = score[ok]
+        rest = order[~head]
+        rest = rest[bound[rest] >= floor[rows[rest]] - WINDOW_SLACK]
+        if len(rest):
+            exact(rest)
+        self._ruled_out(book, len(rows), len(first) + len(rest))
+        if not parts:
+            exact(np.zeros(0, np.int64))
+        u = np.concatenate([a for a, _, _ in parts])
+        rl = np.concatenate([b for _, b, _ in parts])
+        rc = np.concatenate([c for _, _, c in parts]) if book.has_chroma else None
+        return valid, score, u, out_inv, (rl, rc)
 
     @staticmethod
     def _best(n, rows, ids, valid, score):
@@ -360,14 +410,15 @@ class Walk:
         """The energy bound in force (``thresholds["energy"]``; no bound when absent)."""
         return float(self.t.get("energy", np.inf))
 
-    def _pairs_local(self, book, lum, chroma, rows, ids, thr, tol, rec_l, rec_c, eb=None):
+    def _pairs_local(self, book, lum, chroma, rows, ids, thr, tol, rec_l, rec_c, eb=None, bound=True):
         """:meth:`_pairs` against reconstructions given as arrays (the would-be entries of a batch).
 
         ``rec_l`` may come prepared (:class:`~compressor.vq.score.LumEntries`, where many calls score against the
-        same reconstructions); ``eb``: the energy bound (default :attr:`energy`)."""
+        same reconstructions); ``eb``: the energy bound (default :attr:`energy`); ``bound``: rule pairs out by
+        :func:`~compressor.vq.score.ssim_bound` first (False where a bound already did)."""
         if book.has_lum:
             ent = rec_l if isinstance(rec_l, LumEntries) else LumEntries(rec_l)
-            if lum.W > 1:
+            if lum.W > 1 and bound:
                 # only pairs whose SSIM can reach the threshold are scored; the others fail as the exact score would
                 score = ssim_bound(lum, rows, ent, ids)
                 en = np.full(len(rows), np.inf)
