@@ -122,7 +122,7 @@ def test04_chunks_do_not_depend_on_threads(monkeypatch):
 def test05_shift_bound_is_below_every_exact_error(n, mode):
     """chroma.shift_bound never exceeds the exact error (so a pair it rules out fails exactly too); on an entry
     that is the candidate shifted by a constant it is that shift (closed form: the weights sum to one)."""
-    from compressor.vq.chroma import BOUND_SLACK, shift_bound
+    from compressor.vq.chroma import BOUND_SLACK, EPS32, shift_bound
 
     rng = np.random.default_rng(n + 5)
     c = (rng.normal(0.4, 0.05, (6, 1, 2)) + rng.normal(0, 0.02, (6, n, 2))).astype(np.float32)  # 6 colours
@@ -138,7 +138,10 @@ def test05_shift_bound_is_below_every_exact_error(n, mode):
     assert (bound <= exact + BOUND_SLACK / 10).all(), float((bound - exact).max())
     assert (bound > 0.02).mean() > 0.3                      # the shift alone rules out many pairs
     shifted = (rows < 2) & (cols == 6 + rows)
-    np.testing.assert_allclose(bound[shifted], np.linalg.norm(shift), rtol=1e-5)
+    # less at most its float32 sum's rounding, 2 n eps |r|max per channel
+    margin = 2 * n * EPS32 * np.sqrt(2) * np.abs(rc[6:]).max() + 1e-6
+    assert (bound[shifted] <= np.linalg.norm(shift) + 1e-6).all()
+    assert (bound[shifted] >= np.linalg.norm(shift) - margin).all()
     assert (bound[rows == 4] == 0).all()
 
 

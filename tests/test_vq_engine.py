@@ -190,3 +190,43 @@ def test07_every_known_pair_is_an_entry_of_exactly_that_pair(seed, quality):
     keys = np.array(list(walk.pairs.keys()), np.int64)
     ents = np.array(list(walk.pairs.values()), np.int64)
     np.testing.assert_array_equal(M.index[ents].astype(np.int64), keys)
+
+
+def test20_pruned_match_finds_the_exact_winners():
+    """Walk._pairs (bound from the entries' windows, best-bound pair first, the rest only where they can still win)
+    picks every node's winner, with its exact score, as scoring every pair exactly does; and WindowStats gives the
+    statistics LumEntries computes from the decoded reconstructions."""
+    from btfcore import colour
+    from compressor.vq.books import NVEC
+    from compressor.vq.score import LumCandidates, LumEntries, NumpyScorer, WindowStats
+    from compressor.vq.walk import Walk
+
+    data = synthetic_btf(6, 6, seed=4, noise=0.05).reshape(36, -1, 3)
+    s = EncoderSettings(scheme=4, quality=0.8)
+    model = colour.default_model(False)
+    walk = Walk(s, False, model, s.resolved(False, noise=0.01), NumpyScorer())
+    y, c = walk.scorer.colour(data, model)
+    for b0 in range(0, 24, 8):  # books from two thirds of the texels; nodes from the rest
+        walk.encode(y[b0:b0 + 8], c[b0:b0 + 8])
+    rng = np.random.default_rng(1)
+    for lv in (2, 3):
+        book = walk.books.P[lv]
+        x = np.ascontiguousarray(y[24:].reshape(-1, NVEC[lv])[::3])
+        lum = LumCandidates(x)
+        rows = np.repeat(np.arange(len(x)), 12)
+        ids = rng.integers(0, book.count, len(rows))
+        ids[::12] = ids[1::12]  # a node offered one entry twice
+        thr = walk.t[lv]
+        valid, score, _, inv, recs = walk._pairs(book, lum, None, rows, ids, thr)
+        win = walk._best(len(x), rows, ids, valid, score)
+        uniq, full_inv = np.unique(ids, return_inverse=True)
+        rl, _ = book.decode(uniq)
+        ev, es = walk._pairs_local(book, lum, None, rows, full_inv, thr, walk.tol, rl, None, bound=False)
+        want = walk._best(len(x), rows, ids, ev, es)
+        assert (want >= 0).sum() > 3 and (want < 0).sum() > 3  # some nodes match, some do not
+        np.testing.assert_array_equal(win, want)
+        got = win >= 0
+        np.testing.assert_array_equal(score[win[got]], es[want[got]])
+        np.testing.assert_array_equal(recs[0][inv[win[got]]], rl[full_inv[want[got]]])
+        ws = WindowStats(*book.windows(uniq), book.values_book().value_moments())
+        np.testing.assert_allclose(ws.stats, LumEntries(rl).stats, rtol=1e-4, atol=1e-5)

@@ -132,9 +132,12 @@ def pairs(cand: ChromaCandidates, rows, rc: np.ndarray, cols=None) -> np.ndarray
     return parallel_chunks(part, P, 2 * cand.n, np.empty(P, np.float64))
 
 
-#: :func:`shift_bound` is at most this far above the exact error, whatever the rounding of either (the exact
-#: error is rounded to 6 decimals; the two differ by the float32 rounding of the differences, below 1e-7).
+#: :func:`shift_bound` is at most this far above the exact error besides the rounding of its own float32 sum (the
+#: exact error is rounded to 6 decimals; the two differ by the float32 rounding of the differences, below 1e-7).
 BOUND_SLACK = 1e-5
+#: The unit roundoff of float32: a float32 sum of ``n`` products is within ``n * EPS32 / (1 - n * EPS32) * sum |terms|``
+#: of exact, which ``2 n EPS32`` covers for any ``n`` below ``1 / (2 EPS32)``.
+EPS32 = float(np.finfo(np.float32).eps) / 2
 
 
 def shift_bound(cand: ChromaCandidates, rows, rc: np.ndarray, cols=None) -> np.ndarray:
@@ -144,20 +147,24 @@ def shift_bound(cand: ChromaCandidates, rows, rc: np.ndarray, cols=None) -> np.n
     ``"bias"`` or below it, and below the weighted RMS by Jensen's
     inequality (the weights sum to one or are all zero).  Here it is computed
     as ``|sum_i w_i c_i - sum_i w_i r_i|``: the first sum once per candidate
-    (:attr:`ChromaCandidates.wc`), the second one weighted sum per pair, with no
-    differences, squares or RMS; most pairs that fail, fail on the shift.
+    (:attr:`ChromaCandidates.wc`, float64), the second one float32 product per
+    pair (no differences, squares or RMS), less that product's worst-case
+    rounding, ``2 n EPS32 max_i |r_i|`` per channel (the weights sum to one).  Most pairs that fail, fail on the shift.
     """
     rows = np.asarray(rows, np.int64)
     P = len(rows)
     cols = np.arange(P) if cols is None else np.asarray(cols, np.int64)
     rc = np.asarray(rc, np.float32).reshape(len(rc), -1, 2)
     rcT = np.ascontiguousarray(rc.transpose(0, 2, 1))  # (E, 2, n): one contiguous row per channel
+    n = rc.shape[1]
+    # per entry: the float32 sums' rounding, both channels together
+    slack = 2 * n * EPS32 * np.sqrt(2.0) * (np.abs(rc).max(axis=(1, 2)) if n else np.zeros(len(rc)))
 
     def part(p0, p1):
-        r = rows[p0:p1]
-        b = np.einsum("pi,pci->pc", cand.w.take(r, axis=0), rcT.take(cols[p0:p1], axis=0), dtype=np.float64)
+        r, c = rows[p0:p1], cols[p0:p1]
+        b = np.matmul(rcT.take(c, axis=0), cand.w.take(r, axis=0)[:, :, None])[:, :, 0].astype(np.float64)
         b -= cand.wc.take(r, axis=0)
-        return np.sqrt((b * b).sum(axis=1))
+        return np.maximum(np.sqrt((b * b).sum(axis=1)) - slack.take(c), 0.0)
 
     return parallel_chunks(part, P, 3 * cand.n, np.empty(P, np.float64))
 

@@ -223,6 +223,8 @@ class Walk:
         So the winners (:meth:`_best`) are those of exact scores for all.
         """
         uniq, inv = unique_inverse(ids, book.count)
+        if not book.has_lum and chroma.mode != "max" and chroma.n > 1:
+            return self._chroma_pairs(book, chroma, rows, uniq, inv)
         if not (book.has_lum and lum.W > 1):
             rl, rc = book.decode(uniq)
             valid, score = self._pairs_local(book, lum, chroma, rows, inv, thr, self.tol, rl, rc)
@@ -266,6 +268,32 @@ class Walk:
         rl = np.concatenate([b for _, b, _ in parts])
         rc = np.concatenate([c for _, _, c in parts]) if book.has_chroma else None
         return valid, score, u, out_inv, (rl, rc)
+
+    def _chroma_pairs(self, book, chroma, rows, uniq, inv):
+        """:meth:`_pairs` of a chroma book: the same pruning, on the shift bound (a lower bound of the error)."""
+        _, rc = book.decode(uniq)
+        bound = shift_bound(chroma, rows, rc, inv)
+        (live,) = np.nonzero(bound <= self.tol + CHROMA_SLACK)
+        score, valid = -bound, np.zeros(len(rows), bool)
+
+        def exact(p):
+            err = self.scorer.chroma_pairs(chroma, rows[p], rc, inv[p])
+            valid[p], score[p] = err <= self.tol, -err
+
+        # first the pair of smallest shift of each node; a valid one's error is what the others must stay within
+        order = live[np.lexsort((bound[live], rows[live]))]
+        head = np.ones(len(order), bool)
+        head[1:] = rows[order][1:] != rows[order][:-1]
+        first = order[head]
+        exact(first)
+        ceiling = np.full(len(chroma), self.tol, np.float64)
+        ok = first[valid[first]]
+        ceiling[rows[ok]] = -score[ok]
+        rest = order[~head]
+        rest = rest[bound[rest] <= ceiling[rows[rest]] + CHROMA_SLACK]
+        exact(rest)
+        self._ruled_out(book, len(rows), len(first) + len(rest))
+        return valid, score, uniq, inv, (None, rc)
 
     @staticmethod
     def _best(n, rows, ids, valid, score):

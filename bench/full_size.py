@@ -1,0 +1,119 @@
+"""One whole compression at full size under ``/usr/bin/time -v``: wall, CPU, system time, peak memory, ratio.
+
+Runs ``mlvq compress INPUT --scheme S`` (default settings otherwise) for each
+scheme asked for, in a subprocess timed by ``/usr/bin/time -v``, and records
+what the issue of scaling out asks to see: wall time, user and system
+seconds, the share of a core used, peak resident memory, texels per second,
+the books' sizes and C.R.4 / HC of the file.  The earlier measurement the
+docs kept (``docs/results/full-size.json``, transcribed) is printed beside
+it as the "before" column; its quality was the default of its day.
+
+Usage::
+
+    .venv/bin/python bench/full_size.py --input wool256-res.btfc --schemes 4d
+
+Run it with the machine to itself: the figures are whole-process timings.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import subprocess
+import sys
+import tempfile
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+import _record  # noqa: E402  bench/_record.py
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+TIME_FIELDS = {"Elapsed (wall clock) time (h:mm:ss or m:ss)": "wall", "User time (seconds)": "user_s",
+               "System time (seconds)": "system_s", "Percent of CPU this job got": "cpu_percent",
+               "Maximum resident set size (kbytes)": "peak_kb"}
+
+
+def parse_time_v(text: str) -> dict:
+    """The fields of ``/usr/bin/time -v`` this bench reports (wall in seconds, peak in bytes)."""
+    out = {}
+    for line in text.splitlines():
+        key, _, val = line.strip().rpartition(": ")
+        if key in TIME_FIELDS:
+            out[TIME_FIELDS[key]] = val.strip()
+    parts = [float(p) for p in out["wall"].split(":")]
+    wall = parts[-1] + 60 * parts[-2] + (3600 * parts[-3] if len(parts) > 2 else 0)
+    return {"wall_s": wall, "user_s": float(out["user_s"]), "system_s": float(out["system_s"]),
+            "cpu_percent": float(out["cpu_percent"].rstrip("%")), "peak_bytes": int(out["peak_kb"]) * 1024}
+
+
+def minutes(s: float) -> str:
+    return f"{int(s // 60)} min {int(round(s % 60))} s"
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--input", required=True, help="resampled .btfc (e.g. the 256 x 256 wool)")
+    ap.add_argument("--schemes", nargs="+", default=["4d"])
+    ap.add_argument("--keep", metavar="DIR", help="keep the .mlvq files in DIR (default: a temporary folder)")
+    _record.add_option(ap, "full-size-threads")
+    a = ap.parse_args(argv)
+    if not os.path.exists("/usr/bin/time"):
+        raise SystemExit("full_size: needs /usr/bin/time (GNU time, Debian package 'time')")
+
+    from btfcore.container import open_btf
+    from btfcore.mlvq_format import read_mlvq
+    from btfcore.sizes import size_report
+
+    started = _record.start()
+    btf = open_btf(a.input)
+    H, W = btf.data.shape[:2]
+    mlvq = os.path.join(os.path.dirname(sys.executable), "mlvq")
+    before = json.load(open(os.path.join(ROOT, "docs", "results", "full-size.json")))
+    before_rows = {r[0]: r[1:] for r in before["figures"]["tables"]["wool256"]["rows"]}
+    runs, rows = {}, []
+    with tempfile.TemporaryDirectory() as tmp:
+        out_dir = a.keep or tmp
+        os.makedirs(out_dir, exist_ok=True)
+        for scheme in a.schemes:
+            out = os.path.join(out_dir, f"full_{scheme}.mlvq")
+            cmd = ["/usr/bin/time", "-v", mlvq, "compress", a.input, "-o", out, "--scheme", scheme]
+            print(" ".join(cmd[2:]), flush=True)
+            p = subprocess.run(cmd, stderr=subprocess.PIPE, text=True)
+            if p.returncode != 0:
+                raise SystemExit(f"full_size: mlvq compress failed ({p.returncode}):\n{p.stderr[-2000:]}")
+            t = parse_time_v(p.stderr)
+            m = read_mlvq(out)
+            rep = size_report(m)
+            books = {"P1": len(m.lum_values), **{f"P{lv}": len(L.index) for lv, L in m.lum.items()},
+                     "C0": len(m.chroma_points), **{f"C{lv}": len(L.index) for lv, L in m.chroma.items()},
+                     "M": len(m.M), **{f"U{lv}": len(L.index) for lv, L in m.upper.items()}}
+            enc = float(m.metadata["time_s"])
+            run = {**t, "encoder_s": enc, "texels_per_s": H * W / enc, "cr4": rep["cr4"], "hc": rep["hc"],
+                   "quality": m.metadata["quality"], "threads": m.metadata.get("threads"), "books": books}
+            runs[scheme] = run
+            print(json.dumps(run, indent=1))
+            old = before_rows
+            col = 1 if scheme == "4d" else 0
+            rows += [[f"{scheme}: wall", minutes(t["wall_s"]), old["wall"][col] if "wall" in old else None],
+                     [f"{scheme}: user / system", f"{t['user_s']:,.0f} s / {t['system_s']:,.0f} s", None],
+                     [f"{scheme}: CPU", f"{t['cpu_percent']:.0f} % of a core", None],
+                     [f"{scheme}: texels/s (encoder)", f"{run['texels_per_s']:.1f}",
+                      old["texels/s"][col] if "texels/s" in old else None],
+                     [f"{scheme}: peak resident", f"{t['peak_bytes'] / 1e9:.1f} GB",
+                      old["peak resident"][col] if "peak resident" in old else None],
+                     [f"{scheme}: C.R.4 / HC", f"{_record.ratio(rep['cr4'])} / {_record.ratio(rep['hc'])}",
+                      old["C.R.4 / HC / stored"][col] if "C.R.4 / HC / stored" in old else None],
+                     [f"{scheme}: books", ", ".join(f"{b} {n:,}" for b, n in books.items()),
+                      old["books"][col] if "books" in old else None],
+                     [f"{scheme}: quality", f"{run['quality']}", "0.875 (the default then)"]]
+    note = (f"{H} x {W} texels, `mlvq compress --scheme S` at the default settings, numpy backend, one process, "
+            "the machine to itself; before: docs/results/full-size.json (commit 5b7862c, one walk thread, "
+            "transcribed).")
+    _record.save(a.record, {"input": os.path.basename(a.input), "texels": H * W, "runs": runs},
+                 {"wool256": _record.table(["", "now", "before (5b7862c)"], rows, note)}, started)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
