@@ -182,6 +182,7 @@ class Book:
 
     def truncate(self, count: int) -> None:
         self.count = int(count)
+        self.__dict__.pop("_vm", None)  # entries past count may be made again, differently
 
     # -------------------------------------------------------------- decoding
     def decode_lum(self, ids) -> np.ndarray:
@@ -236,18 +237,19 @@ class Book:
         return b
 
     def value_moments(self) -> np.ndarray:
-        """Of every level-1 entry (``values`` books): ``(count, 5)`` float64, what
+        """Of every level-1 entry (``values`` books): ``(5, count)`` float32, what
         :class:`compressor.vq.score.WindowStats` reads (:func:`compressor.vq.score.value_moments`).
 
         Entries never change once made, so each is computed once, when first asked for.
         """
         have = self.__dict__.get("_vm")
-        if have is None or len(have) < self.count:
+        done = 0 if have is None else have.shape[1]
+        if done < self.count:
             from .score import value_moments
 
-            new = value_moments(self.arrays["values"][0 if have is None else len(have): self.count])
-            self._vm = new if have is None else np.concatenate([have, new])
-        return self._vm[: self.count]
+            new = value_moments(self.arrays["values"][done: self.count])
+            self._vm = new if have is None else np.concatenate([have, new], axis=1)
+        return self._vm[:, : self.count]
 
     def decode(self, ids):
         """``(luminance or None, chroma or None)`` reconstructions of entries ``ids``."""
@@ -266,6 +268,7 @@ class Book:
     def load_state(self, st) -> None:
         n = int(st[f"{self.name}.count"])
         self.count = 0
+        self.__dict__.pop("_vm", None)
         self._grow(n)
         for a in self.arrays:
             self.arrays[a][:n] = st[f"{self.name}.{a}"]

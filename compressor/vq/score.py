@@ -76,15 +76,15 @@ def _window_stats(v64: np.ndarray, mu: np.ndarray, ex2: np.ndarray) -> np.ndarra
 
 
 def value_moments(v: np.ndarray) -> np.ndarray:
-    """Rows of one window ``(k, WINDOW)``: ``(k, 5)`` float64 sum, variance, the coefficients of :data:`SHAPES`
-    and the norm of the rest (of the rows as they are, not scaled to mean one)."""
+    """Rows of one window ``(k, WINDOW)``: ``(5, k)`` float32 sum, variance, the coefficients of :data:`SHAPES`
+    and the norm of the rest (of the rows as they are, not scaled to mean one), each a contiguous row."""
     v64 = np.asarray(v, np.float64).reshape(len(v), WINDOW)
     total = v64.sum(axis=1)
     mu = total / WINDOW
     var = np.maximum((v64 * v64).mean(axis=1) - mu * mu, 0.0)
     X = v64 @ SHAPES.T
     rest = np.sqrt(np.maximum(WINDOW * var - (X * X).sum(axis=1), 0.0))
-    return np.column_stack([total, var, X, rest])
+    return np.stack([total, var, X[:, 0], X[:, 1], rest]).astype(np.float32)
 
 
 class WindowStats:
@@ -96,21 +96,27 @@ class WindowStats:
     level-1 entry, so its mean, coefficients and rest scale with ``s`` and its
     variance with ``s**2``, and the mean-one factor is ``n`` over the sum of
     ``s`` times the entries' sums.  These are :class:`LumEntries`'s numbers up
-    to the float32 rounding of the decoder's products (a few 1e-7 of each
-    value), at one value per window.
+    to float32 rounding (about 1e-6 of each, against the decoder's products),
+    at one value per window.
     """
 
     def __init__(self, e: np.ndarray, s: np.ndarray, moments: np.ndarray):
-        m = moments.take(e, axis=0)  # (E, W, 5)
-        s = s.astype(np.float64)
-        total = (s * m[..., 0]).sum(axis=1)
+        m = moments.take(e, axis=1)  # (5, E, W) float32
+        s = np.asarray(s, np.float32)
+        total = np.einsum("ew,ew->e", s, m[0], dtype=np.float64)
         n = e.shape[1] * WINDOW
-        f = np.where(total > 0, n / np.where(total > 0, total, 1.0), 0.0)[:, None] * s
-        mu = f * m[..., 0] / WINDOW
-        mu[total <= 0] = 1.0  # an all-zero entry scores as all ones (mean_one): variance and shape stay 0
-        r = f / np.sqrt(WINDOW)
-        self.stats = np.stack([mu, mu * mu, f * f * m[..., 1], r * m[..., 2], r * m[..., 3],
-                               r * m[..., 4]]).astype(np.float32)
+        zero = total <= 0  # an all-zero entry scores as all ones (mean_one): variance and shape stay 0
+        f = (np.where(zero, 0.0, n / np.where(zero, 1.0, total)).astype(np.float32))[:, None] * s
+        out = np.empty((6,) + e.shape, np.float32)
+        np.multiply(f, m[0], out=out[0])
+        out[0] *= np.float32(1.0 / WINDOW)
+        out[0][zero] = 1.0
+        np.multiply(out[0], out[0], out=out[1])
+        np.multiply(f, f, out=out[2])
+        out[2] *= m[1]
+        f *= np.float32(1.0 / np.sqrt(WINDOW))
+        np.multiply(f[None], m[2:], out=out[3:])
+        self.stats = out
 
 
 def ssim_bound(cand: "LumCandidates", rows, ent: "LumEntries", cols) -> np.ndarray:
