@@ -91,6 +91,12 @@ class ChromaCandidates:
     def __len__(self):
         return len(self.c)
 
+    @property
+    def shift_bounded(self) -> bool:
+        """Whether :func:`shift_bound` bounds the error (modes ``"wrms"`` and ``"bias"``, nodes of more than one
+        sample: a single point is as quick to score exactly)."""
+        return self.mode != "max" and self.n > 1
+
     def take(self, rows) -> "ChromaCandidates":
         """The candidates ``rows``."""
         out = object.__new__(ChromaCandidates)

@@ -24,8 +24,9 @@ Adds run on one thread, and the HNSW level generator is re-seeded from the
 number of entries before every add, so the graph depends only on the vectors
 and the batches they came in: a run resumed from a checkpoint (which stores
 :meth:`state`) builds the same graph, and so the same codebooks, as one that
-was never interrupted.  Large searches use every core (queries are independent), unless the
-caller asks for fewer threads (the walk does when its own two threads keep the cores busy).
+was never interrupted.  Large searches use every core (queries are independent): in query
+chunks on the encoder's threads (:mod:`compressor.vq.parallel`), or with OpenMP where the
+encoder runs on one thread.
 """
 from __future__ import annotations
 
@@ -42,8 +43,6 @@ EF_CONSTRUCTION = 40
 EF_SEARCH = 48
 #: Work (queries x vectors looked at x length) from which a search uses every core.
 PARALLEL_WORK = 1 << 22
-#: Work from which a search is split over the encoder's threads (handing a chunk over costs far less than this).
-SPLIT_WORK = 1 << 22
 #: Queries per chunk at least when a large search is split over the encoder's threads (a flat index computes
 #: chunks of 20 queries or more with one BLAS product, as it does the whole search).
 SEARCH_CHUNK = 64
@@ -133,11 +132,9 @@ class SearchIndex:
             faiss.omp_set_num_threads(threads)
 
     # ------------------------------------------------------------------ search
-    def search(self, q: np.ndarray, k: int, threads: int | None = None):
-        """The ``k`` nearest added vectors of every query row.
-
-        ``threads``: OpenMP threads at most (default: FAISS's, for searches of :data:`PARALLEL_WORK`
-        or more); the result is the same for any number.
+    def search(self, q: np.ndarray, k: int):
+        """The ``k`` nearest added vectors of every query row (searches of :data:`PARALLEL_WORK` or more on
+        every core; the result is the same for any number of threads).
 
         Returns
         -------
@@ -154,12 +151,10 @@ class SearchIndex:
         if self._hnsw:
             self._ix.hnsw.efSearch = max(self.ef_search, k)
         faiss = _faiss()
-        before = faiss.omp_get_max_threads()
-        use = before if threads is None else max(1, min(before, int(threads)))
         # threads pay only for large searches (waking them costs more than a small scan on a busy machine)
-        work = n * min(self.ntotal, 4 * self.ef_search) * self.d
-        large = work >= PARALLEL_WORK
-        if work >= SPLIT_WORK and parallel.threads() > 1 and n >= 2 * SEARCH_CHUNK and use > 1:
+        large = n * min(self.ntotal, 4 * self.ef_search) * self.d >= PARALLEL_WORK
+        omp = faiss.omp_get_max_threads()
+        if large and omp > 1 and parallel.threads() > 1 and n >= 2 * SEARCH_CHUNK:
             # queries in chunks on the encoder's threads, one OpenMP thread each: a flat index's product runs on
             # numpy's single-threaded BLAS (encode.single_thread_blas), so OpenMP alone would leave it on one core
             step = max(SEARCH_CHUNK, -(-n // parallel.SPLIT))
@@ -167,7 +162,7 @@ class SearchIndex:
             parts = parallel.run_chunks(lambda i0, i1: self._search(faiss, q[i0:i1], k, 1), bounds)
             D, I = np.concatenate([d for d, _ in parts]), np.concatenate([i for _, i in parts])
         else:
-            D, I = self._search(faiss, q, k, use if large else 1)
+            D, I = self._search(faiss, q, k, omp if large else 1)
         D = np.where(I >= 0, D, np.inf).astype(np.float32)
         return D, I.astype(np.int64)
 

@@ -19,8 +19,7 @@ CHUNK_ELEMENTS = 1 << 20
 #: Pair samples from which a call is split into at least :data:`SPLIT` chunks (numpy releases the GIL in its loops).
 PARALLEL_ELEMENTS = 1 << 18
 #: Chunks a large call is split into at least, whatever the number of threads: the chunks, and so every
-#: floating-point sum, depend only on the call, never on how many threads compute them.  Several chunks a
-#: thread, so that no thread waits long for the last one.
+#: floating-point sum, depend only on the call, never on how many threads compute them.
 SPLIT = 4
 
 

@@ -24,6 +24,8 @@ Scores are rounded to :data:`SCORE_DECIMALS` before any decision, so float32
 """
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from ..ssim import K1, K2, WINDOW
@@ -64,13 +66,19 @@ SHAPES = _dct_shapes(2)
 BOUND_SLACK = 1e-3
 
 
+def _window_shape(v64: np.ndarray, mu: np.ndarray, ex2: np.ndarray):
+    """Of windows ``v64`` (``mu.shape + (WINDOW,)`` values, their mean ``mu`` and mean square ``ex2``): the
+    variance, the coefficients of :data:`SHAPES` ``(..., 2)`` and the norm of the rest of the centered window."""
+    var = np.maximum(ex2 - mu * mu, 0.0)
+    X = (v64.reshape(-1, WINDOW) @ SHAPES.T).reshape(*mu.shape, len(SHAPES))  # one product for every window
+    return var, X, np.sqrt(np.maximum(WINDOW * var - (X * X).sum(axis=-1), 0.0))
+
+
 def _window_stats(v64: np.ndarray, mu: np.ndarray, ex2: np.ndarray) -> np.ndarray:
     """Per window, what :func:`ssim_bound` reads, ``(6, k, W)`` float32: mean, its square, variance, and the
     coefficients of :data:`SHAPES` and the norm of the rest over ``sqrt(WINDOW)`` (a dot product of these three
     bounds the covariance); one array, so that a pair's numbers come with one gather."""
-    var = np.maximum(ex2 - mu * mu, 0.0)
-    X = (v64.reshape(-1, WINDOW) @ SHAPES.T).reshape(*mu.shape, len(SHAPES))  # one product for every window
-    rest = np.sqrt(np.maximum(WINDOW * var - (X * X).sum(axis=-1), 0.0))
+    var, X, rest = _window_shape(v64, mu, ex2)
     r = 1.0 / np.sqrt(WINDOW)
     return np.stack([mu, mu * mu, var, X[..., 0] * r, X[..., 1] * r, rest * r]).astype(np.float32)
 
@@ -80,10 +88,7 @@ def value_moments(v: np.ndarray) -> np.ndarray:
     and the norm of the rest (of the rows as they are, not scaled to mean one), each a contiguous row."""
     v64 = np.asarray(v, np.float64).reshape(len(v), WINDOW)
     total = v64.sum(axis=1)
-    mu = total / WINDOW
-    var = np.maximum((v64 * v64).mean(axis=1) - mu * mu, 0.0)
-    X = v64 @ SHAPES.T
-    rest = np.sqrt(np.maximum(WINDOW * var - (X * X).sum(axis=1), 0.0))
+    var, X, rest = _window_shape(v64, total / WINDOW, (v64 * v64).mean(axis=1))
     return np.stack([total, var, X[:, 0], X[:, 1], rest]).astype(np.float32)
 
 
@@ -172,8 +177,6 @@ class LumCandidates:
         self.raw = x
         self.n = x.shape[1]
         self.W, self.xn, self.x64, self.mu, self.ex2 = _moments(x)
-        #: per-window statistics of :func:`ssim_bound`
-        self.stats = _window_stats(self.x64, self.mu, self.ex2)
         #: E[x^2] over the whole row (the energy error's denominator)
         self.e2 = self.ex2.mean(axis=1)
         s = x.sum(axis=1, dtype=np.float64)
@@ -189,8 +192,14 @@ class LumCandidates:
         out.n, out.W = self.n, self.W
         for a in ("raw", "xn", "x64", "mu", "ex2", "e2", "L"):
             setattr(out, a, getattr(self, a)[rows])
-        out.stats = self.stats[:, rows]
+        if "stats" in self.__dict__:
+            out.stats = self.stats[:, rows]
         return out
+
+    @functools.cached_property
+    def stats(self) -> np.ndarray:
+        """Per-window statistics of :func:`ssim_bound` (made when a bound first asks)."""
+        return _window_stats(self.x64, self.mu, self.ex2)
 
 
 class LumEntries:
@@ -200,8 +209,12 @@ class LumEntries:
         y = np.asarray(y, np.float32)
         self.n = y.shape[1]
         self.W, self.yn, self.y64, self.mu, self.ex2 = _moments(y)
-        #: per-window statistics of :func:`ssim_bound`
-        self.stats = _window_stats(self.y64, self.mu, self.ex2)
+
+    @functools.cached_property
+    def stats(self) -> np.ndarray:
+        """Per-window statistics of :func:`ssim_bound` (made when a bound first asks: entries scored exactly
+        after an earlier bound never need them)."""
+        return _window_stats(self.y64, self.mu, self.ex2)
 
 
 def energy_formula(e2x, exy_mean):

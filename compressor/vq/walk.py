@@ -223,7 +223,7 @@ class Walk:
         So the winners (:meth:`_best`) are those of exact scores for all.
         """
         uniq, inv = unique_inverse(ids, book.count)
-        if not book.has_lum and chroma.mode != "max" and chroma.n > 1:
+        if not book.has_lum and chroma.shift_bounded:
             return self._chroma_pairs(book, chroma, rows, uniq, inv)
         if not (book.has_lum and lum.W > 1):
             rl, rc = book.decode(uniq)
@@ -232,38 +232,19 @@ class Walk:
         # the SSIM bound from the entries' windows alone: no reconstruction is decoded for it
         ws = WindowStats(*book.windows(uniq), book.values_book().value_moments())
         bound = ssim_bound(lum, rows, ws, inv)
-        (live,) = np.nonzero(bound >= thr - WINDOW_SLACK)
         score, valid = bound.copy(), np.zeros(len(rows), bool)
         out_inv = np.full(len(rows), -1, np.int64)
-        parts, offset = [], 0
+        parts = []
 
         def exact(p):  # decode the entries of pairs p, score them exactly
-            nonlocal offset
             u2, inv2 = unique_inverse(inv[p], len(uniq))
             rl, rc = book.decode(uniq[u2])
             valid[p], score[p] = self._pairs_local(book, lum, chroma, rows[p], inv2, thr, self.tol, rl, rc,
                                                    bound=False)
-            out_inv[p] = offset + inv2
-            offset += len(u2)
+            out_inv[p] = sum(len(u) for u, _, _ in parts) + inv2
             parts.append((uniq[u2], rl, rc))
 
-        # first the pair of highest bound of each node; a valid one's score is what the others must reach
-        order = live[np.lexsort((-bound[live], rows[live]))]
-        head = np.ones(len(order), bool)
-        head[1:] = rows[order][1:] != rows[order][:-1]
-        first = order[head]
-        if len(first):
-            exact(first)
-        floor = np.full(len(lum), thr, np.float64)
-        ok = first[valid[first]]
-        floor[rows[ok]] = score[ok]
-        rest = order[~head]
-        rest = rest[bound[rest] >= floor[rows[rest]] - WINDOW_SLACK]
-        if len(rest):
-            exact(rest)
-        self._ruled_out(book, len(rows), len(first) + len(rest))
-        if not parts:
-            exact(np.zeros(0, np.int64))
+        self._prune(book, rows, bound, thr, WINDOW_SLACK, exact, valid, score)
         u = np.concatenate([a for a, _, _ in parts])
         rl = np.concatenate([b for _, b, _ in parts])
         rc = np.concatenate([c for _, _, c in parts]) if book.has_chroma else None
@@ -273,27 +254,37 @@ class Walk:
         """:meth:`_pairs` of a chroma book: the same pruning, on the shift bound (a lower bound of the error)."""
         _, rc = book.decode(uniq)
         bound = shift_bound(chroma, rows, rc, inv)
-        (live,) = np.nonzero(bound <= self.tol + CHROMA_SLACK)
         score, valid = -bound, np.zeros(len(rows), bool)
 
         def exact(p):
             err = self.scorer.chroma_pairs(chroma, rows[p], rc, inv[p])
             valid[p], score[p] = err <= self.tol, -err
 
-        # first the pair of smallest shift of each node; a valid one's error is what the others must stay within
-        order = live[np.lexsort((bound[live], rows[live]))]
+        self._prune(book, rows, -bound, -self.tol, CHROMA_SLACK, exact, valid, score)
+        return valid, score, uniq, inv, (None, rc)
+
+    def _prune(self, book, rows, key, limit, slack, exact, valid, score) -> None:
+        """Score exactly (``exact(pairs)`` fills ``valid`` and ``score``) only the pairs that can win their node.
+
+        ``key`` bounds each pair's score from above (higher wins).  A pair
+        needs ``key >= limit - slack`` to be valid at all.  First the pair of
+        highest key of each node is scored; where it is valid, its score is
+        what the node's other pairs must be able to reach (``slack`` covers
+        both the bound's rounding and a tie, which the lowest id wins).
+        """
+        (live,) = np.nonzero(key >= limit - slack)
+        order = live[np.lexsort((-key[live], rows[live]))]
         head = np.ones(len(order), bool)
         head[1:] = rows[order][1:] != rows[order][:-1]
         first = order[head]
         exact(first)
-        ceiling = np.full(len(chroma), self.tol, np.float64)
+        floor = np.full(int(rows.max(initial=-1)) + 1, limit, np.float64)
         ok = first[valid[first]]
-        ceiling[rows[ok]] = -score[ok]
+        floor[rows[ok]] = score[ok]
         rest = order[~head]
-        rest = rest[bound[rest] <= ceiling[rows[rest]] + CHROMA_SLACK]
+        rest = rest[key[rest] >= floor[rows[rest]] - slack]
         exact(rest)
         self._ruled_out(book, len(rows), len(first) + len(rest))
-        return valid, score, uniq, inv, (None, rc)
 
     @staticmethod
     def _best(n, rows, ids, valid, score):
@@ -461,7 +452,7 @@ class Walk:
                 (p,) = np.nonzero(valid)
                 if len(p):
                     valid[p] = self.scorer.chroma_pairs(chroma, rows[p], rec_c, ids[p]) <= tol
-        elif chroma.mode != "max" and chroma.n > 1:
+        elif chroma.shift_bounded:
             # only pairs whose shift is within the tolerance are scored; the others fail as the exact error would
             err = shift_bound(chroma, rows, rec_c, ids)
             (p,) = np.nonzero(err <= tol + CHROMA_SLACK)
