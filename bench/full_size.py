@@ -93,19 +93,19 @@ def main(argv=None) -> int:
                    "quality": m.metadata["quality"], "threads": m.metadata.get("threads"), "books": books}
             runs[scheme] = run
             print(json.dumps(run, indent=1))
-            old = before_rows
             col = 1 if scheme == "4d" else 0
-            rows += [[f"{scheme}: wall", minutes(t["wall_s"]), old["wall"][col] if "wall" in old else None],
+
+            def was(row):  # the earlier run's figure of that row, where it kept one
+                return before_rows[row][col] if row in before_rows else None
+
+            rows += [[f"{scheme}: wall", minutes(t["wall_s"]), was("wall")],
                      [f"{scheme}: user / system", f"{t['user_s']:,.0f} s / {t['system_s']:,.0f} s", None],
                      [f"{scheme}: CPU", f"{t['cpu_percent']:.0f} % of a core", None],
-                     [f"{scheme}: texels/s (encoder)", f"{run['texels_per_s']:.1f}",
-                      old["texels/s"][col] if "texels/s" in old else None],
-                     [f"{scheme}: peak resident", f"{t['peak_bytes'] / 1e9:.1f} GB",
-                      old["peak resident"][col] if "peak resident" in old else None],
+                     [f"{scheme}: texels/s (encoder)", f"{run['texels_per_s']:.1f}", was("texels/s")],
+                     [f"{scheme}: peak resident", f"{t['peak_bytes'] / 1e9:.1f} GB", was("peak resident")],
                      [f"{scheme}: C.R.4 / HC", f"{_record.ratio(rep['cr4'])} / {_record.ratio(rep['hc'])}",
-                      old["C.R.4 / HC / stored"][col] if "C.R.4 / HC / stored" in old else None],
-                     [f"{scheme}: books", ", ".join(f"{b} {n:,}" for b, n in books.items()),
-                      old["books"][col] if "books" in old else None],
+                      was("C.R.4 / HC / stored")],
+                     [f"{scheme}: books", ", ".join(f"{b} {n:,}" for b, n in books.items()), was("books")],
                      [f"{scheme}: quality", f"{run['quality']}", "0.875 (the default then)"]]
     note = (f"{H} x {W} texels, `mlvq compress --scheme S` at the default settings, numpy backend, one process, "
             "the machine to itself; before: docs/results/full-size.json (commit 5b7862c, one walk thread, "
