@@ -99,3 +99,28 @@ def test06_bound_is_exact_on_the_kept_shapes():
     rows, cols = (a.ravel() for a in np.meshgrid(np.arange(4), np.arange(5), indexing="ij"))
     lc, le = LumCandidates(x.astype(np.float32)), LumEntries(y.astype(np.float32))
     np.testing.assert_allclose(ssim_bound(lc, rows, le, cols), vector_ssim(x, y).ravel(), atol=2e-5)
+
+
+@pytest.mark.parametrize("n", [121, 847, 13552])
+def test07_compiled_bound_equals_numpy_form(n):
+    """ssim_bound's compiled loops (compressor.vq.loops) against ssim_bound_numpy, on entries given as
+    reconstructions (LumEntries) and as windows of level-1 entries times scales (WindowStats, made on the fly by
+    the loop, all at once by numpy); an all-zero entry among them; float32 rounding apart."""
+    from compressor.vq.score import WindowStats, ssim_bound_numpy, value_moments
+
+    rng = np.random.default_rng(n)
+    W = n // WINDOW
+    level1 = np.concatenate([rng.gamma(0.8, 1.0, (30, WINDOW)), np.zeros((1, WINDOW))]).astype(np.float32)
+    e = rng.integers(0, 30, (9, W))
+    e[4] = 30                                                 # an entry made only of the zero window
+    s = rng.uniform(0.2, 3.0, (9, W)).astype(np.float32)
+    cand = LumCandidates((level1[e[:6]] * s[:6, :, None] * rng.uniform(0.8, 1.2, (6, W, WINDOW)))
+                         .reshape(6, -1).astype(np.float32))
+    rows, cols = (a.ravel() for a in np.meshgrid(np.arange(6), np.arange(9), indexing="ij"))
+    ws = WindowStats(e, s, value_moments(level1))
+    le = LumEntries((level1[e] * s[:, :, None]).reshape(9, -1))
+    for ent in (ws, le):
+        fast, ref = ssim_bound(cand, rows, ent, cols), ssim_bound_numpy(cand, rows, ent, cols)
+        np.testing.assert_allclose(fast, ref, rtol=0, atol=2e-6)
+    zero = cols == 4  # candidate 4 is made of the zero window too: 1 against it, the others score low
+    assert np.ptp(ref) > 0.2 and (ref[zero & (rows != 4)] < 0.5).all() and ref[zero & (rows == 4)] == pytest.approx(1)

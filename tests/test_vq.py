@@ -157,3 +157,28 @@ def test06_unique_by_marks_equals_numpy():
         np.testing.assert_array_equal(u, ref_u)
         np.testing.assert_array_equal(inv, ref_inv)
         assert u.dtype == ids.dtype and inv.shape == (ids.size,)
+
+
+@pytest.mark.parametrize("n", [1, 11, 847, 13552])
+@pytest.mark.parametrize("mode", ["wrms", "bias"])
+def test07_compiled_chroma_loops_equal_numpy_forms(n, mode):
+    """The chroma error and its shift bound as compiled loops (compressor.vq.loops) against their numpy forms:
+    the error to float64 rounding (it decides: scores are rounded to 6 decimals), the bound to its float32 sums'
+    rounding, and the bound below the error."""
+    from compressor.vq.chroma import EPS32, pairs, pairs_numpy, shift_bound, shift_bound_numpy
+
+    rng = np.random.default_rng(n + 17)
+    c = (rng.normal(0.4, 0.05, (5, 1, 2)) + rng.normal(0, 0.03, (5, n, 2))).astype(np.float32)
+    y = rng.gamma(0.7, 1.0, (5, n)).astype(np.float32)
+    y[2] = 0                                              # a black candidate: weights all zero
+    rc = (c[rng.integers(0, 5, 7)] + rng.normal(0, 0.03, (7, n, 2))).astype(np.float32)
+    rows, cols = (a.ravel() for a in np.meshgrid(np.arange(5), np.arange(7), indexing="ij"))
+    cand = ChromaCandidates(c, y, mode, 3.0)
+    err = pairs(cand, rows, rc, cols)
+    np.testing.assert_allclose(err, pairs_numpy(cand, rows, rc, cols), rtol=1e-12, atol=1e-15)
+    assert np.ptp(err) > 0.01 and (err[rows == 2] == 0).all()
+    # both are float32 sums less their worst-case rounding: apart by at most twice that rounding
+    slack = 2 * n * EPS32 * np.sqrt(2) * np.abs(rc).max()
+    fast, ref = shift_bound(cand, rows, rc, cols), shift_bound_numpy(cand, rows, rc, cols)
+    np.testing.assert_allclose(fast, ref, rtol=0, atol=2 * slack + 1e-12)
+    assert (fast <= err + 1e-12).all() and (fast > 0.01).mean() > 0.3

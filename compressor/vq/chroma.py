@@ -109,8 +109,32 @@ class ChromaCandidates:
 def pairs(cand: ChromaCandidates, rows, rc: np.ndarray, cols=None) -> np.ndarray:
     """Error ``(P,)`` float64 of candidate ``rows[p]`` against chroma reconstruction ``rc[cols[p]]``.
 
-    ``rc`` is ``(E, n, 2)``; ``cols`` defaults to ``arange(P)`` (one reconstruction per pair).
+    ``rc`` is ``(E, n, 2)``; ``cols`` defaults to ``arange(P)`` (one reconstruction per pair).  Modes
+    ``"wrms"`` and ``"bias"`` run as one compiled pass per pair (:func:`compressor.vq.loops.chroma_error_pairs`).
     """
+    rows = np.asarray(rows, np.int64)
+    P = len(rows)
+    cols = np.arange(P) if cols is None else np.asarray(cols, np.int64)
+    rc = np.asarray(rc, np.float32).reshape(len(rc), -1, 2)
+
+    if cand.mode != "max":
+        from .loops import chroma_error_pairs
+
+        c, w = np.ascontiguousarray(cand.c, np.float32), np.ascontiguousarray(cand.w, np.float32)
+        rows, cols, rc = np.ascontiguousarray(rows), np.ascontiguousarray(cols), np.ascontiguousarray(rc)
+
+        def loop(p0, p1):
+            out = np.empty(p1 - p0, np.float64)
+            chroma_error_pairs(c, w, rc, rows[p0:p1], cols[p0:p1], cand.ratio, cand.mode == "bias", out)
+            return out
+
+        return parallel_chunks(loop, P, cand.n, np.empty(P, np.float64))
+    return pairs_numpy(cand, rows, rc, cols)
+
+
+def pairs_numpy(cand: ChromaCandidates, rows, rc: np.ndarray, cols=None) -> np.ndarray:
+    """:func:`pairs` in numpy (gathers and passes over the pairs' samples): mode ``"max"``, and the second form
+    the tests compare the compiled loop of the others with."""
     rows = np.asarray(rows, np.int64)
     P = len(rows)
     cols = np.arange(P) if cols is None else np.asarray(cols, np.int64)
@@ -153,18 +177,45 @@ def shift_bound(cand: ChromaCandidates, rows, rc: np.ndarray, cols=None) -> np.n
     ``"bias"`` or below it, and below the weighted RMS by Jensen's
     inequality (the weights sum to one or are all zero).  Here it is computed
     as ``|sum_i w_i c_i - sum_i w_i r_i|``: the first sum once per candidate
-    (:attr:`ChromaCandidates.wc`, float64), the second one float32 product per
-    pair (no differences, squares or RMS), less that product's worst-case
-    rounding, ``2 n EPS32 max_i |r_i|`` per channel (the weights sum to one).  Most pairs that fail, fail on the shift.
+    (:attr:`ChromaCandidates.wc`, float64), the second one float32 sum of
+    products per pair (no differences, squares or RMS; the compiled loop
+    :func:`compressor.vq.loops.shift_bound_pairs`), less that sum's worst-case
+    rounding in any order, ``2 n EPS32 max_i |r_i|`` per channel (the weights
+    sum to one).  Most pairs that fail, fail on the shift.
     """
-    rows = np.asarray(rows, np.int64)
-    P = len(rows)
-    cols = np.arange(P) if cols is None else np.asarray(cols, np.int64)
-    rc = np.asarray(rc, np.float32).reshape(len(rc), -1, 2)
+    from .loops import shift_bound_pairs
+
+    rows, cols, rc = _shift_args(rows, rc, cols)
+    w = np.ascontiguousarray(cand.w, np.float32)
+    wc = np.ascontiguousarray(cand.wc, np.float64)
+    eps = _rounding(rc.shape[1])
+
+    def part(p0, p1):
+        out = np.empty(p1 - p0, np.float64)
+        shift_bound_pairs(w, wc, rc, eps, rows[p0:p1], cols[p0:p1], out)
+        return out
+
+    return parallel_chunks(part, len(rows), cand.n, np.empty(len(rows), np.float64))
+
+
+def _shift_args(rows, rc, cols):
+    """Pairs and reconstructions as both forms of the shift bound read them."""
+    rows = np.ascontiguousarray(rows, np.int64)
+    cols = np.arange(len(rows)) if cols is None else np.ascontiguousarray(cols, np.int64)
+    return rows, cols, np.ascontiguousarray(rc, np.float32).reshape(len(rc), -1, 2)
+
+
+def _rounding(n: int) -> float:
+    """The worst-case rounding of a float32 weighted sum of ``n`` samples over both channels, per unit of the
+    largest ``|r_i|``: ``2 n EPS32 sqrt(2)`` (the weights sum to one)."""
+    return 2 * n * EPS32 * np.sqrt(2.0)
+
+
+def shift_bound_numpy(cand: ChromaCandidates, rows, rc: np.ndarray, cols=None) -> np.ndarray:
+    """:func:`shift_bound` in numpy (a batched float32 product per pair): the second form the tests compare."""
+    rows, cols, rc = _shift_args(rows, rc, cols)
+    slack = _rounding(rc.shape[1]) * (np.abs(rc).max(axis=(1, 2)) if rc.shape[1] else np.zeros(len(rc)))
     rcT = np.ascontiguousarray(rc.transpose(0, 2, 1))  # (E, 2, n): one contiguous row per channel
-    n = rc.shape[1]
-    # per entry: the float32 sums' rounding, both channels together
-    slack = 2 * n * EPS32 * np.sqrt(2.0) * (np.abs(rc).max(axis=(1, 2)) if n else np.zeros(len(rc)))
 
     def part(p0, p1):
         r, c = rows[p0:p1], cols[p0:p1]
@@ -172,7 +223,7 @@ def shift_bound(cand: ChromaCandidates, rows, rc: np.ndarray, cols=None) -> np.n
         b -= cand.wc.take(r, axis=0)
         return np.maximum(np.sqrt((b * b).sum(axis=1)) - slack.take(c), 0.0)
 
-    return parallel_chunks(part, P, 3 * cand.n, np.empty(P, np.float64))
+    return parallel_chunks(part, len(rows), 3 * cand.n, np.empty(len(rows), np.float64))
 
 
 def node_error(c: np.ndarray, y: np.ndarray, rc: np.ndarray, mode: str = DEFAULT_MODE, ratio: float = RMS_RATIO) -> np.ndarray:

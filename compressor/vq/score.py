@@ -99,15 +99,28 @@ class WindowStats:
     entry of each window and the product of the scales above it) and the
     level-1 entries' :func:`value_moments`: a window is ``s`` times its
     level-1 entry, so its mean, coefficients and rest scale with ``s`` and its
-    variance with ``s**2``, and the mean-one factor is ``n`` over the sum of
-    ``s`` times the entries' sums.  These are :class:`LumEntries`'s numbers up
-    to float32 rounding (about 1e-6 of each, against the decoder's products),
-    at one value per window.
+    variance with ``s**2``, and the mean-one factor ``f`` is ``n`` over the sum of
+    ``s`` times the entries' sums.  :func:`ssim_bound` makes each window's
+    numbers as it reads them (:func:`compressor.vq.loops.ssim_bound_windows`);
+    :attr:`stats` holds them all, in numpy, as :class:`LumEntries` does (they
+    agree up to float32 rounding, about 1e-6 of each, against the decoder's
+    products).
     """
 
     def __init__(self, e: np.ndarray, s: np.ndarray, moments: np.ndarray):
-        m = moments.take(e, axis=1)  # (5, E, W) float32
-        s = np.asarray(s, np.float32)
+        from .loops import window_factors
+
+        self.e = np.ascontiguousarray(e, np.int64)
+        self.s = np.ascontiguousarray(s, np.float32)
+        self.m = np.ascontiguousarray(moments, np.float32)
+        self.f = np.empty(len(self.e), np.float32)
+        window_factors(self.e, self.s, self.m[0], self.f)
+
+    @functools.cached_property
+    def stats(self) -> np.ndarray:
+        """The windows' numbers ``(6, E, W)`` float32 as :func:`_window_stats` lays them out (numpy)."""
+        e, s = self.e, self.s
+        m = self.m.take(e, axis=1)  # (5, E, W) float32
         total = np.einsum("ew,ew->e", s, m[0], dtype=np.float64)
         n = e.shape[1] * WINDOW
         zero = total <= 0  # an all-zero entry scores as all ones (mean_one): variance and shape stay 0
@@ -121,7 +134,7 @@ class WindowStats:
         out[2] *= m[1]
         f *= np.float32(1.0 / np.sqrt(WINDOW))
         np.multiply(f[None], m[2:], out=out[3:])
-        self.stats = out
+        return out
 
 
 def ssim_bound(cand: "LumCandidates", rows, ent: "LumEntries", cols) -> np.ndarray:
@@ -137,9 +150,33 @@ def ssim_bound(cand: "LumCandidates", rows, ent: "LumEntries", cols) -> np.ndarr
     The window's SSIM grows with its covariance (its luminance term is
     positive for non-negative data), so the formula at that covariance bounds
     it, and the mean of the window bounds bounds the mean.  Reads 6 numbers
-    a window per side (float32) instead of ``WINDOW`` (float64); its rounding
+    a window per side (float32) instead of ``WINDOW`` (float64), in one
+    compiled pass per pair (:mod:`compressor.vq.loops`; ``ent`` a
+    :class:`WindowStats`: its numbers made as they are read); its rounding
     error is far below :data:`BOUND_SLACK`.
     """
+    from . import loops
+
+    rows = np.ascontiguousarray(rows, np.int64)
+    cols = np.ascontiguousarray(cols, np.int64)
+    cs, L = cand.stats, np.ascontiguousarray(cand.L, np.float64)
+    if isinstance(ent, WindowStats):
+        def part(p0, p1):
+            out = np.empty(p1 - p0, np.float64)
+            loops.ssim_bound_windows(cs, L, ent.e, ent.s, ent.f, ent.m, rows[p0:p1], cols[p0:p1], out)
+            return out
+    else:
+        def part(p0, p1):
+            out = np.empty(p1 - p0, np.float64)
+            loops.ssim_bound_stats(cs, L, ent.stats, rows[p0:p1], cols[p0:p1], out)
+            return out
+
+    return parallel_chunks(part, len(rows), cand.W, np.empty(len(rows), np.float64))
+
+
+def ssim_bound_numpy(cand: "LumCandidates", rows, ent: "LumEntries", cols) -> np.ndarray:
+    """:func:`ssim_bound` in numpy (gathers and elementwise passes over the pairs' windows): the second form the
+    tests compare (``ent``: anything with :attr:`LumEntries.stats`)."""
     rows = np.asarray(rows, np.int64)
     cols = np.asarray(cols, np.int64)
 

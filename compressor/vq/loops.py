@@ -1,0 +1,133 @@
+"""The bounds' inner loops, compiled (numba): one pass over each pair's windows, no temporaries.
+
+The walk bounds far more pairs than it scores exactly
+(:func:`compressor.vq.score.ssim_bound`, :func:`compressor.vq.chroma.shift_bound`), and in numpy each bound is a
+chain of gathers and elementwise passes over ``(pairs, windows)`` arrays: memory traffic, not arithmetic.  Here
+each pair reads its numbers once and keeps its sums in registers.  The loops release the GIL, so the callers split
+them over the encoder's threads as they split the numpy calls (:func:`compressor.vq.parallel.parallel_chunks`).
+
+They compute the formulas of the numpy forms beside them (``ssim_bound_numpy``, ``shift_bound_numpy``, which the
+tests compare them with), in another order of summation (``fastmath``: the sums are vectorized), so their rounding
+differs by a few float32 units; the bounds' slack covers either.  A bound decides only which pairs are scored
+exactly, never a score, so the codebooks are the same.
+"""
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from ..ssim import K1, K2, WINDOW
+
+_JIT = dict(nogil=True, fastmath=True, cache=True)
+_R = np.float32(1.0 / np.sqrt(WINDOW))
+
+
+@numba.njit(**_JIT)
+def _ssim_window(mx, mx2, vx, ux0, ux1, ux2, my, my2, vy, uy0, uy1, uy2, c1, c2):
+    """One window's term of :func:`compressor.vq.score.ssim_bound` (float32)."""
+    cov = np.float32(2.0) * (ux0 * uy0 + ux1 * uy1 + ux2 * uy2) + c2
+    return (np.float32(2.0) * mx * my + c1) * cov / ((mx2 + my2 + c1) * (vx + vy + c2))
+
+
+@numba.njit(**_JIT)
+def _constants(L):
+    l = np.float32(L)
+    c1 = np.float32(K1) * l
+    c2 = np.float32(K2) * l
+    return c1 * c1, c2 * c2
+
+
+@numba.njit(**_JIT)
+def ssim_bound_stats(cs, L, es, rows, cols, out):
+    """``out[p]``: the SSIM bound of candidate ``rows[p]`` and entry ``cols[p]``, both sides as window statistics
+    ``(6, k, W)`` (:func:`compressor.vq.score._window_stats`); ``L``: the candidates' data ranges."""
+    W = cs.shape[2]
+    for p in range(len(rows)):
+        r, c = rows[p], cols[p]
+        c1, c2 = _constants(L[r])
+        acc = np.float32(0.0)
+        for w in range(W):
+            acc += _ssim_window(cs[0, r, w], cs[1, r, w], cs[2, r, w], cs[3, r, w], cs[4, r, w], cs[5, r, w],
+                                es[0, c, w], es[1, c, w], es[2, c, w], es[3, c, w], es[4, c, w], es[5, c, w], c1, c2)
+        out[p] = acc / W
+
+
+@numba.njit(**_JIT)
+def window_factors(e, s, m0, out):
+    """``out[c]``: the mean-one factor of entry ``c`` from its windows (``n`` over the sum of ``s`` times the
+    level-1 sums ``m0[e]``; 0 for an all-zero entry), as :class:`compressor.vq.score.WindowStats` computes it."""
+    E, W = e.shape
+    n = W * WINDOW
+    for c in range(E):
+        total = 0.0
+        for w in range(W):
+            total += np.float64(s[c, w]) * np.float64(m0[e[c, w]])
+        out[c] = np.float32(n / total) if total > 0.0 else np.float32(0.0)
+
+
+@numba.njit(**_JIT)
+def ssim_bound_windows(cs, L, e, s, f, m, rows, cols, out):
+    """:func:`ssim_bound_stats` with the entry side made on the fly from its windows: window ``w`` of entry
+    ``c`` is ``f[c] s[c, w]`` times level-1 entry ``e[c, w]``, whose moments are ``m[:, e[c, w]]``
+    (:func:`compressor.vq.score.value_moments`); an all-zero entry (``f = 0``) scores as all ones."""
+    W = cs.shape[2]
+    for p in range(len(rows)):
+        r, c = rows[p], cols[p]
+        c1, c2 = _constants(L[r])
+        fc = f[c]
+        acc = np.float32(0.0)
+        for w in range(W):
+            g = fc * s[c, w]
+            i = e[c, w]
+            my = g * m[0, i] * np.float32(1.0 / WINDOW) if fc > 0 else np.float32(1.0)
+            gr = g * _R
+            acc += _ssim_window(cs[0, r, w], cs[1, r, w], cs[2, r, w], cs[3, r, w], cs[4, r, w], cs[5, r, w],
+                                my, my * my, g * g * m[1, i], gr * m[2, i], gr * m[3, i], gr * m[4, i], c1, c2)
+        out[p] = acc / W
+
+
+@numba.njit(**_JIT)
+def shift_bound_pairs(w, wc, rc, eps, rows, cols, out):
+    """``out[p]``: the shift bound of candidate ``rows[p]`` (weights ``w``, weighted means ``wc``) and chroma
+    reconstruction ``rc[cols[p]]`` ``(E, n, 2)``, less ``eps`` times the largest ``|rc[cols[p]]|``, the float32
+    sums' rounding (:func:`compressor.vq.chroma.shift_bound`)."""
+    n = w.shape[1]
+    for p in range(len(rows)):
+        r, c = rows[p], cols[p]
+        b0 = np.float32(0.0)
+        b1 = np.float32(0.0)
+        big = np.float32(0.0)
+        for i in range(n):
+            b0 += w[r, i] * rc[c, i, 0]
+            b1 += w[r, i] * rc[c, i, 1]
+            big = max(big, abs(rc[c, i, 0]), abs(rc[c, i, 1]))
+        d0 = np.float64(b0) - wc[r, 0]
+        d1 = np.float64(b1) - wc[r, 1]
+        v = np.sqrt(d0 * d0 + d1 * d1) - eps * np.float64(big)
+        out[p] = v if v > 0.0 else 0.0
+
+
+@numba.njit(nogil=True, cache=True, fastmath={"reassoc"})
+def chroma_error_pairs(c, w, rc, rows, cols, ratio, bias, out):
+    """``out[p]``: the chroma error of candidate ``rows[p]`` (chroma ``c`` ``(C, n, 2)``, weights ``w``) against
+    ``rc[cols[p]]``, modes ``"wrms"`` and ``"bias"`` (:func:`compressor.vq.chroma.pairs`): float32 differences and
+    squares, float64 weighted sums, as the numpy form computes them (summed in another order)."""
+    n = w.shape[1]
+    for p in range(len(rows)):
+        r, e = rows[p], cols[p]
+        s2 = 0.0
+        b0 = 0.0
+        b1 = 0.0
+        for i in range(n):
+            d0 = c[r, i, 0] - rc[e, i, 0]
+            d1 = c[r, i, 1] - rc[e, i, 1]
+            wi = np.float64(w[r, i])
+            s2 += wi * (np.float64(d0 * d0) + np.float64(d1 * d1))
+            b0 += wi * np.float64(d0)
+            b1 += wi * np.float64(d1)
+        rms = np.sqrt(s2)
+        if bias:
+            shift = np.sqrt(b0 * b0 + b1 * b1)
+            out[p] = max(shift, rms / ratio)
+        else:
+            out[p] = rms
