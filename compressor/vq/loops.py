@@ -1,15 +1,18 @@
-"""The bounds' inner loops, compiled (numba): one pass over each pair's windows, no temporaries.
+"""The inner loops of the walk's bounds and chroma error, compiled (numba): one pass per pair, no temporaries.
 
 The walk bounds far more pairs than it scores exactly
-(:func:`compressor.vq.score.ssim_bound`, :func:`compressor.vq.chroma.shift_bound`), and in numpy each bound is a
-chain of gathers and elementwise passes over ``(pairs, windows)`` arrays: memory traffic, not arithmetic.  Here
-each pair reads its numbers once and keeps its sums in registers.  The loops release the GIL, so the callers split
-them over the encoder's threads as they split the numpy calls (:func:`compressor.vq.parallel.parallel_chunks`).
+(:func:`compressor.vq.score.ssim_bound`, :func:`compressor.vq.chroma.shift_bound`), and in numpy each bound, like
+the chroma error (:func:`compressor.vq.chroma.pairs`), is a chain of gathers and elementwise passes over
+``(pairs, samples)`` arrays: memory traffic, not arithmetic.  Here each pair reads its numbers once and keeps its
+sums in registers.  The loops release the GIL, so the callers split them over the encoder's threads as they split
+the numpy calls (:func:`compressor.vq.parallel.parallel_chunks`).
 
-They compute the formulas of the numpy forms beside them (``ssim_bound_numpy``, ``shift_bound_numpy``, which the
-tests compare them with), in another order of summation (``fastmath``: the sums are vectorized), so their rounding
-differs by a few float32 units; the bounds' slack covers either.  A bound decides only which pairs are scored
-exactly, never a score, so the codebooks are the same.
+Each computes the formula of a numpy form beside it (``ssim_bound_numpy``, ``shift_bound_numpy``,
+``chroma.pairs_numpy``, which the tests compare them with) in another order of summation.  The bounds sum in any
+order (``fastmath``: vectorized float32 sums), a few float32 units from the numpy forms and inside the bounds'
+slack; a bound decides only which pairs are scored exactly, never a score.  The chroma error decides: it keeps the
+numpy form's float32 differences and squares and float64 sums, reassociated only, so it differs by about 1e-16,
+far under the 6-decimal rounding of scores.
 """
 from __future__ import annotations
 
