@@ -112,33 +112,33 @@ def pairs(cand: ChromaCandidates, rows, rc: np.ndarray, cols=None) -> np.ndarray
     ``rc`` is ``(E, n, 2)``; ``cols`` defaults to ``arange(P)`` (one reconstruction per pair).  Modes
     ``"wrms"`` and ``"bias"`` run as one compiled pass per pair (:func:`compressor.vq.loops.chroma_error_pairs`).
     """
-    rows = np.asarray(rows, np.int64)
-    P = len(rows)
-    cols = np.arange(P) if cols is None else np.asarray(cols, np.int64)
-    rc = np.asarray(rc, np.float32).reshape(len(rc), -1, 2)
+    if cand.mode == "max":
+        return pairs_numpy(cand, rows, rc, cols)
+    from .loops import chroma_error_pairs
 
-    if cand.mode != "max":
-        from .loops import chroma_error_pairs
+    rows, cols, rc = _pair_args(rows, rc, cols)
+    c, w = np.ascontiguousarray(cand.c, np.float32), np.ascontiguousarray(cand.w, np.float32)
 
-        c, w = np.ascontiguousarray(cand.c, np.float32), np.ascontiguousarray(cand.w, np.float32)
-        rows, cols, rc = np.ascontiguousarray(rows), np.ascontiguousarray(cols), np.ascontiguousarray(rc)
+    def loop(p0, p1):
+        out = np.empty(p1 - p0, np.float64)
+        chroma_error_pairs(c, w, rc, rows[p0:p1], cols[p0:p1], cand.ratio, cand.mode == "bias", out)
+        return out
 
-        def loop(p0, p1):
-            out = np.empty(p1 - p0, np.float64)
-            chroma_error_pairs(c, w, rc, rows[p0:p1], cols[p0:p1], cand.ratio, cand.mode == "bias", out)
-            return out
+    return parallel_chunks(loop, len(rows), cand.n, np.empty(len(rows), np.float64))
 
-        return parallel_chunks(loop, P, cand.n, np.empty(P, np.float64))
-    return pairs_numpy(cand, rows, rc, cols)
+
+def _pair_args(rows, rc, cols):
+    """Pairs and reconstructions ``(E, n, 2)`` as the compiled loops and the numpy forms read them."""
+    rows = np.ascontiguousarray(rows, np.int64)
+    cols = np.arange(len(rows)) if cols is None else np.ascontiguousarray(cols, np.int64)
+    return rows, cols, np.ascontiguousarray(rc, np.float32).reshape(len(rc), -1, 2)
 
 
 def pairs_numpy(cand: ChromaCandidates, rows, rc: np.ndarray, cols=None) -> np.ndarray:
     """:func:`pairs` in numpy (gathers and passes over the pairs' samples): mode ``"max"``, and the second form
     the tests compare the compiled loop of the others with."""
-    rows = np.asarray(rows, np.int64)
+    rows, cols, rc = _pair_args(rows, rc, cols)
     P = len(rows)
-    cols = np.arange(P) if cols is None else np.asarray(cols, np.int64)
-    rc = np.asarray(rc, np.float32).reshape(len(rc), -1, 2)
 
     def part(p0, p1):
         r = rows[p0:p1]
@@ -185,7 +185,7 @@ def shift_bound(cand: ChromaCandidates, rows, rc: np.ndarray, cols=None) -> np.n
     """
     from .loops import shift_bound_pairs
 
-    rows, cols, rc = _shift_args(rows, rc, cols)
+    rows, cols, rc = _pair_args(rows, rc, cols)
     w = np.ascontiguousarray(cand.w, np.float32)
     wc = np.ascontiguousarray(cand.wc, np.float64)
     eps = _rounding(rc.shape[1])
@@ -198,13 +198,6 @@ def shift_bound(cand: ChromaCandidates, rows, rc: np.ndarray, cols=None) -> np.n
     return parallel_chunks(part, len(rows), cand.n, np.empty(len(rows), np.float64))
 
 
-def _shift_args(rows, rc, cols):
-    """Pairs and reconstructions as both forms of the shift bound read them."""
-    rows = np.ascontiguousarray(rows, np.int64)
-    cols = np.arange(len(rows)) if cols is None else np.ascontiguousarray(cols, np.int64)
-    return rows, cols, np.ascontiguousarray(rc, np.float32).reshape(len(rc), -1, 2)
-
-
 def _rounding(n: int) -> float:
     """The worst-case rounding of a float32 weighted sum of ``n`` samples over both channels, per unit of the
     largest ``|r_i|``: ``2 n EPS32 sqrt(2)`` (the weights sum to one)."""
@@ -213,7 +206,7 @@ def _rounding(n: int) -> float:
 
 def shift_bound_numpy(cand: ChromaCandidates, rows, rc: np.ndarray, cols=None) -> np.ndarray:
     """:func:`shift_bound` in numpy (a batched float32 product per pair): the second form the tests compare."""
-    rows, cols, rc = _shift_args(rows, rc, cols)
+    rows, cols, rc = _pair_args(rows, rc, cols)
     slack = _rounding(rc.shape[1]) * (np.abs(rc).max(axis=(1, 2)) if rc.shape[1] else np.zeros(len(rc)))
     rcT = np.ascontiguousarray(rc.transpose(0, 2, 1))  # (E, 2, n): one contiguous row per channel
 
