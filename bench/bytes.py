@@ -124,7 +124,9 @@ def tables(results: dict) -> dict:
                         "H(X|left)", "H(X|up)", "H(X|parent)"], "rows": rows,
             "note": f"C.R.4 1:{r['cr4']:.1f}, HC 1:{r['hc']:.1f}, stored with Huffman 1:{r['stored_huffman']:.1f}, "
                     f"with context coding 1:{r['stored_context']:.1f}; whole file 1:{r['file_huffman']:.1f} -> "
-                    f"1:{r['file_context']:.1f}. Bytes of each section (mode byte included); H columns: "
+                    f"1:{r['file_context']:.1f}; writing the file {r['write_s']['huffman']:.1f} s -> "
+                    f"{r['write_s']['context']:.1f} s, reading it {r['read_s']['huffman']:.1f} s -> "
+                    f"{r['read_s']['context']:.1f} s. Bytes of each section (mode byte included); H columns: "
                     f"plug-in entropy x count / 8."}
     return out
 
