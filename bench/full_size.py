@@ -51,13 +51,62 @@ def minutes(s: float) -> str:
     return f"{int(s // 60)} min {int(round(s % 60))} s"
 
 
+def scheme_rows(scheme: str, run: dict, before_rows: dict) -> list:
+    """The table rows of one scheme's run, beside the earlier run's figure where it kept one (2d and 4d)."""
+    col = {"2d": 0, "4d": 1}.get(scheme)
+
+    def was(row):
+        return before_rows[row][col] if col is not None and row in before_rows else None
+
+    return [[f"{scheme}: wall", minutes(run["wall_s"]), was("wall")],
+            [f"{scheme}: user / system", f"{run['user_s']:,.0f} s / {run['system_s']:,.0f} s", None],
+            [f"{scheme}: CPU", f"{run['cpu_percent']:.0f} % of a core", None],
+            [f"{scheme}: texels/s (encoder)", f"{run['texels_per_s']:.1f}", was("texels/s")],
+            [f"{scheme}: peak resident", f"{run['peak_bytes'] / 1e9:.1f} GB", was("peak resident")],
+            [f"{scheme}: C.R.4 / HC", f"{_record.ratio(run['cr4'])} / {_record.ratio(run['hc'])}",
+             was("C.R.4 / HC / stored")],
+            [f"{scheme}: books", ", ".join(f"{b} {n:,}" for b, n in run["books"].items()), was("books")],
+            [f"{scheme}: quality", f"{run['quality']}", "0.875 (the default then)" if col is not None else None]]
+
+
+def tables(H: int, W: int, rows: list) -> dict:
+    """The docs' table of the runs."""
+    note = (f"{H} x {W} texels, `mlvq compress --scheme S` at the default settings, numpy backend, one process, "
+            "the machine to itself; before: docs/results/full-size.json (commit 5b7862c, one walk thread, "
+            "transcribed; 2d and 4d only).")
+    return {"wool256": _record.table(["", "now", "before (5b7862c)"], rows, note)}
+
+
+def before_rows() -> dict:
+    """The rows of the earlier runs the docs kept (docs/results/full-size.json), by row name."""
+    before = json.load(open(os.path.join(ROOT, "docs", "results", "full-size.json")))
+    return {r[0]: r[1:] for r in before["figures"]["tables"]["wool256"]["rows"]}
+
+
+def retable(name: str) -> int:
+    """Rebuild the tables of record ``name`` from its runs, keeping its provenance (nothing is run again)."""
+    doc = json.load(open(os.path.join(ROOT, "docs", "results", f"{name}.json")))
+    fig = {k: v for k, v in doc["figures"].items() if k != "tables"}
+    side = int(round(fig["texels"] ** 0.5))
+    rows = [r for scheme, run in fig["runs"].items() for r in scheme_rows(scheme, run, before_rows())]
+    started = {k: doc[k] for k in ("command", "commit", "dirty", "date", "machine", "load")}
+    _record.save(name, fig, tables(side, side, rows), started)
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--input", required=True, help="resampled .btfc (e.g. the 256 x 256 wool)")
+    ap.add_argument("--input", help="resampled .btfc (e.g. the 256 x 256 wool); needed unless --retable")
     ap.add_argument("--schemes", nargs="+", default=["4d"])
     ap.add_argument("--keep", metavar="DIR", help="keep the .mlvq files in DIR (default: a temporary folder)")
+    ap.add_argument("--retable", action="store_true",
+                    help="rebuild the tables of --record NAME from its runs (no compression is run)")
     _record.add_option(ap, "full-size-threads")
     a = ap.parse_args(argv)
+    if a.retable:
+        return retable(a.record)
+    if not a.input:
+        ap.error("--input is required")
     if not os.path.exists("/usr/bin/time"):
         raise SystemExit("full_size: needs /usr/bin/time (GNU time, Debian package 'time')")
 
@@ -69,8 +118,7 @@ def main(argv=None) -> int:
     btf = open_btf(a.input)
     H, W = btf.data.shape[:2]
     mlvq = os.path.join(os.path.dirname(sys.executable), "mlvq")
-    before = json.load(open(os.path.join(ROOT, "docs", "results", "full-size.json")))
-    before_rows = {r[0]: r[1:] for r in before["figures"]["tables"]["wool256"]["rows"]}
+    before = before_rows()
     runs, rows = {}, []
     with tempfile.TemporaryDirectory() as tmp:
         out_dir = a.keep or tmp
@@ -93,25 +141,9 @@ def main(argv=None) -> int:
                    "quality": m.metadata["quality"], "threads": m.metadata.get("threads"), "books": books}
             runs[scheme] = run
             print(json.dumps(run, indent=1))
-            col = 1 if scheme == "4d" else 0
-
-            def was(row):  # the earlier run's figure of that row, where it kept one
-                return before_rows[row][col] if row in before_rows else None
-
-            rows += [[f"{scheme}: wall", minutes(t["wall_s"]), was("wall")],
-                     [f"{scheme}: user / system", f"{t['user_s']:,.0f} s / {t['system_s']:,.0f} s", None],
-                     [f"{scheme}: CPU", f"{t['cpu_percent']:.0f} % of a core", None],
-                     [f"{scheme}: texels/s (encoder)", f"{run['texels_per_s']:.1f}", was("texels/s")],
-                     [f"{scheme}: peak resident", f"{t['peak_bytes'] / 1e9:.1f} GB", was("peak resident")],
-                     [f"{scheme}: C.R.4 / HC", f"{_record.ratio(rep['cr4'])} / {_record.ratio(rep['hc'])}",
-                      was("C.R.4 / HC / stored")],
-                     [f"{scheme}: books", ", ".join(f"{b} {n:,}" for b, n in books.items()), was("books")],
-                     [f"{scheme}: quality", f"{run['quality']}", "0.875 (the default then)"]]
-    note = (f"{H} x {W} texels, `mlvq compress --scheme S` at the default settings, numpy backend, one process, "
-            "the machine to itself; before: docs/results/full-size.json (commit 5b7862c, one walk thread, "
-            "transcribed).")
+            rows += scheme_rows(scheme, run, before)
     _record.save(a.record, {"input": os.path.basename(a.input), "texels": H * W, "runs": runs},
-                 {"wool256": _record.table(["", "now", "before (5b7862c)"], rows, note)}, started)
+                 tables(H, W, rows), started)
     return 0
 
 
