@@ -114,17 +114,11 @@ def pairs(cand: ChromaCandidates, rows, rc: np.ndarray, cols=None) -> np.ndarray
     """
     if cand.mode == "max":
         return pairs_numpy(cand, rows, rc, cols)
-    from .loops import chroma_error_pairs
+    from .loops import chroma_error_pairs, over_pairs
 
     rows, cols, rc = _pair_args(rows, rc, cols)
     c, w = np.ascontiguousarray(cand.c, np.float32), np.ascontiguousarray(cand.w, np.float32)
-
-    def loop(p0, p1):
-        out = np.empty(p1 - p0, np.float64)
-        chroma_error_pairs(c, w, rc, rows[p0:p1], cols[p0:p1], cand.ratio, cand.mode == "bias", out)
-        return out
-
-    return parallel_chunks(loop, len(rows), cand.n, np.empty(len(rows), np.float64))
+    return over_pairs(chroma_error_pairs, (c, w, rc, cand.ratio, cand.mode == "bias"), rows, cols, cand.n)
 
 
 def _pair_args(rows, rc, cols):
@@ -183,19 +177,12 @@ def shift_bound(cand: ChromaCandidates, rows, rc: np.ndarray, cols=None) -> np.n
     rounding in any order, ``2 n EPS32 max_i |r_i|`` per channel (the weights
     sum to one).  Most pairs that fail, fail on the shift.
     """
-    from .loops import shift_bound_pairs
+    from .loops import over_pairs, shift_bound_pairs
 
     rows, cols, rc = _pair_args(rows, rc, cols)
     w = np.ascontiguousarray(cand.w, np.float32)
     wc = np.ascontiguousarray(cand.wc, np.float64)
-    eps = _rounding(rc.shape[1])
-
-    def part(p0, p1):
-        out = np.empty(p1 - p0, np.float64)
-        shift_bound_pairs(w, wc, rc, eps, rows[p0:p1], cols[p0:p1], out)
-        return out
-
-    return parallel_chunks(part, len(rows), cand.n, np.empty(len(rows), np.float64))
+    return over_pairs(shift_bound_pairs, (w, wc, rc, _rounding(rc.shape[1])), rows, cols, cand.n)
 
 
 def _rounding(n: int) -> float:

@@ -20,8 +20,23 @@ import numba
 import numpy as np
 
 from ..ssim import K1, K2, WINDOW
+from .parallel import parallel_chunks
 
 _JIT = dict(nogil=True, fastmath=True, cache=True)
+
+
+def over_pairs(loop, args, rows, cols, per_item: int) -> np.ndarray:
+    """``(P,)`` float64: ``loop(*args, rows, cols, out)`` over the pairs, in the chunks of
+    :func:`~compressor.vq.parallel.parallel_chunks` (``per_item``: a pair's work, for where to split)."""
+    rows = np.ascontiguousarray(rows, np.int64)
+    cols = np.ascontiguousarray(cols, np.int64)
+
+    def part(p0, p1):
+        out = np.empty(p1 - p0, np.float64)
+        loop(*args, rows[p0:p1], cols[p0:p1], out)
+        return out
+
+    return parallel_chunks(part, len(rows), per_item, np.empty(len(rows), np.float64))
 _R = np.float32(1.0 / np.sqrt(WINDOW))
 
 
@@ -111,7 +126,7 @@ def shift_bound_pairs(w, wc, rc, eps, rows, cols, out):
 
 
 @numba.njit(nogil=True, cache=True, fastmath={"reassoc"})
-def chroma_error_pairs(c, w, rc, rows, cols, ratio, bias, out):
+def chroma_error_pairs(c, w, rc, ratio, bias, rows, cols, out):
     """``out[p]``: the chroma error of candidate ``rows[p]`` (chroma ``c`` ``(C, n, 2)``, weights ``w``) against
     ``rc[cols[p]]``, modes ``"wrms"`` and ``"bias"`` (:func:`compressor.vq.chroma.pairs`): float32 differences and
     squares, float64 weighted sums, as the numpy form computes them (summed in another order)."""

@@ -157,21 +157,12 @@ def ssim_bound(cand: "LumCandidates", rows, ent: "LumEntries", cols) -> np.ndarr
     """
     from . import loops
 
-    rows = np.ascontiguousarray(rows, np.int64)
-    cols = np.ascontiguousarray(cols, np.int64)
     cs, L = cand.stats, np.ascontiguousarray(cand.L, np.float64)
     if isinstance(ent, WindowStats):
-        def part(p0, p1):
-            out = np.empty(p1 - p0, np.float64)
-            loops.ssim_bound_windows(cs, L, ent.e, ent.s, ent.f, ent.m, rows[p0:p1], cols[p0:p1], out)
-            return out
+        loop, args = loops.ssim_bound_windows, (cs, L, ent.e, ent.s, ent.f, ent.m)
     else:
-        def part(p0, p1):
-            out = np.empty(p1 - p0, np.float64)
-            loops.ssim_bound_stats(cs, L, ent.stats, rows[p0:p1], cols[p0:p1], out)
-            return out
-
-    return parallel_chunks(part, len(rows), cand.W, np.empty(len(rows), np.float64))
+        loop, args = loops.ssim_bound_stats, (cs, L, ent.stats)
+    return loops.over_pairs(loop, args, rows, cols, cand.W)
 
 
 def ssim_bound_numpy(cand: "LumCandidates", rows, ent: "LumEntries", cols) -> np.ndarray:
