@@ -124,3 +124,30 @@ def test07_compiled_bound_equals_numpy_form(n):
         np.testing.assert_allclose(fast, ref, rtol=0, atol=2e-6)
     zero = cols == 4  # candidate 4 is made of the zero window too: 1 against it, the others score low
     assert np.ptp(ref) > 0.2 and (ref[zero & (rows != 4)] < 0.5).all() and ref[zero & (rows == 4)] == pytest.approx(1)
+
+
+@pytest.mark.parametrize("n", [11, 847, 13552])
+def test08_compiled_exact_scores_equal_numpy_form(n):
+    """The exact SSIM and energy error as one compiled pass per pair (compressor.vq.loops.ssim_energy_pairs)
+    against the numpy form (float64 windows gathered, then the formula): equal after the 6-decimal rounding, and
+    unrounded within float64 summation order of the loop definition above."""
+    from compressor.metrics import energy_error
+    from compressor.vq import loops
+
+    rng = np.random.default_rng(n + 3)
+    ent = rng.gamma(0.6, 1.0, (10, n)).astype(np.float32)
+    ent[2] = 0.0                                              # an all-zero entry
+    cand = np.concatenate([rng.gamma(0.6, 1.0, (4, n)), ent[:3] * 2]).astype(np.float32)
+    rows, cols = (a.ravel() for a in np.meshgrid(np.arange(len(cand)), np.arange(len(ent)), indexing="ij"))
+    lc, le = LumCandidates(cand), LumEntries(ent)
+    sc = NumpyScorer()
+    got, ref = sc.ssim_energy_pairs(lc, rows, le, cols), sc.ssim_energy_pairs_numpy(lc, rows, le, cols)
+    np.testing.assert_array_equal(got[0], ref[0])
+    np.testing.assert_array_equal(got[1], ref[1])
+    raw = np.empty((len(rows), 2))
+    loops.ssim_energy_pairs(lc.xn, lc.mu, lc.ex2, lc.e2, lc.L, le.yn, le.mu, le.ex2, rows, cols, raw)
+    want = [loop_ssim(cand[r], ent[e]) for r, e in zip(rows[::7], cols[::7])]
+    np.testing.assert_allclose(raw[::7, 0], want, rtol=0, atol=5e-6)   # float32 mean-one rows, as test04
+    flat_e, flat_c = (np.where(v.sum(1, keepdims=True) > 0, v, 1.0) for v in (ent, cand))  # zero: all ones
+    np.testing.assert_allclose(raw[:, 1], np.abs(energy_error(flat_c[rows], flat_e[cols])), atol=2e-6)
+    assert np.ptp(raw[:, 0]) > 0.3 and (got[0][(rows == 4 + 1) & (cols == 1)] == 1.0).all()

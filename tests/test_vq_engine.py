@@ -230,3 +230,44 @@ def test20_pruned_match_finds_the_exact_winners():
         np.testing.assert_array_equal(recs[0][inv[win[got]]], rl[full_inv[want[got]]])
         ws = WindowStats(*book.windows(uniq), book.values_book().value_moments())
         np.testing.assert_allclose(ws.stats, LumEntries(rl).stats, rtol=1e-4, atol=1e-5)
+
+
+@pytest.mark.parametrize("scheme", [1, 2, 3, 4])
+def test21_compiled_chains_decode_as_the_numpy_levels(scheme):
+    """Book.decode_lum, decode_chroma and windows (one compiled pass down the chain, compressor.vq.loops) give,
+    bit for bit, what the level-by-level numpy forms give, for every book of every scheme, on ids with repeats
+    and the last entry; and the decoded luminance is the windows' level-1 entries times their scales."""
+    from btfcore import colour
+    from compressor.vq.books import NVEC
+    from compressor.vq.score import NumpyScorer
+    from compressor.vq.walk import Walk
+
+    data = synthetic_btf(4, 4, seed=scheme, noise=0.05).reshape(16, -1, 3)
+    s = EncoderSettings(scheme=scheme, quality=0.8)
+    model = colour.default_model(False)
+    walk = Walk(s, False, model, s.resolved(False, noise=0.01), NumpyScorer())
+    y, c = walk.scorer.colour(data, model)
+    for b0 in range(0, 16, 8):
+        walk.encode(y[b0:b0 + 8], c[b0:b0 + 8])
+    rng = np.random.default_rng(scheme)
+    seen = 0
+    for book in walk.books.all():
+        if book.count == 0:
+            continue
+        ids = np.concatenate([rng.integers(0, book.count, 40), [book.count - 1] * 3, [0]])
+        if book.has_lum:
+            lum = book.decode_lum(ids)
+            np.testing.assert_array_equal(lum, book.decode_lum_numpy(ids))
+            e, f = book.windows(ids)
+            e2, f2 = book.windows_numpy(ids)
+            np.testing.assert_array_equal(e, e2)
+            np.testing.assert_array_equal(f, f2)
+            values = book.values_book().values[: book.values_book().count]
+            np.testing.assert_allclose(lum, (values[e] * f[:, :, None]).reshape(len(ids), -1), rtol=1e-5)
+            seen += 1
+        if book.has_chroma:
+            ch = book.decode_chroma(ids)
+            assert ch.shape == (len(ids), NVEC[book.level], 2)
+            np.testing.assert_array_equal(ch, book.decode_chroma_numpy(ids))
+            seen += 1
+    assert seen >= 2 * scheme + 3

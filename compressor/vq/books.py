@@ -185,47 +185,96 @@ class Book:
         self.__dict__.pop("_vm", None)  # entries past count may be made again, differently
 
     # -------------------------------------------------------------- decoding
+    def chain(self, lum: bool):
+        """The levels from this book down to its level-1 values (``lum``) or its chroma points, as
+        :func:`compressor.vq.loops.walk_chain` reads them, ``[(index, scale or None, col, dim)]`` (``col``: the
+        fixed column of a pair, else -1), and the values at the bottom."""
+        levels = []
+        b = self
+        while b.kind not in ("values", "point"):
+            pair = b.kind == "pair"
+            levels.append((b.arrays["index"], b.arrays["scale"] if lum and "scale" in b.arrays else None,
+                           (0 if lum else 1) if pair else -1, 1 if pair else b.dim))
+            b = b.chroma_child if (pair and not lum) else b.child
+        return levels, b.arrays["values"]
+
     def decode_lum(self, ids) -> np.ndarray:
-        """Luminance reconstructions ``(len(ids), n)`` float32 of entries ``ids``, as a decoder computes them."""
+        """Luminance reconstructions ``(len(ids), n)`` float32 of entries ``ids``, as a decoder computes them
+        (one compiled pass down the chain, :func:`compressor.vq.loops.chain_decode`)."""
+        ids = np.asarray(ids, np.int64)
+        levels, values = self.chain(True)
+        if not levels:
+            return values[ids]
+        from .loops import chain_decode, over_ids
+
+        out = np.empty((len(ids), self.n), np.float32)
+        return over_ids(chain_decode, (levels, values), ids, (out,), self.n)[0]
+
+    def decode_chroma(self, ids) -> np.ndarray:
+        """Chroma reconstructions ``(len(ids), n, 2)`` float32 of entries ``ids``."""
+        ids = np.asarray(ids, np.int64)
+        levels, values = self.chain(False)
+        if not levels:
+            return values[ids].reshape(len(ids), 1, 2)
+        from .loops import chain_decode, over_ids
+
+        out = np.empty((len(ids), 2 * self.n), np.float32)
+        return over_ids(chain_decode, (levels, values), ids, (out,), 2 * self.n)[0].reshape(len(ids), self.n, 2)
+
+    def windows(self, ids):
+        """Each window (11 samples along beta) of the luminance reconstructions of entries ``ids``: which
+        level-1 entry it is and the product of the scales above it (lowest first), two ``(len(ids), W)`` arrays.
+
+        The chain of :meth:`decode_lum` at one value per window instead of eleven.
+        """
+        ids = np.asarray(ids, np.int64)
+        levels, _ = self.chain(True)
+        if not levels:
+            return ids[:, None], np.ones((len(ids), 1), np.float32)
+        from .loops import chain_windows, over_ids
+
+        W = self.n // NVEC[1]
+        e, f = np.empty((len(ids), W), np.int64), np.empty((len(ids), W), np.float32)
+        return over_ids(chain_windows, (levels,), ids, (e, f), W)
+
+    # the same three level by level in numpy: the second implementation the tests compare with
+    def decode_lum_numpy(self, ids) -> np.ndarray:
+        """:meth:`decode_lum` level by level in numpy (each level's distinct children decoded once)."""
         ids = np.asarray(ids, np.int64)
         if len(ids) == 0:
             return np.zeros((0, self.n), np.float32)
         if self.kind == "values":
             return self.arrays["values"][ids]
         if self.kind == "pair":
-            return self.child.decode_lum(self.arrays["index"][ids, 0])
+            return self.child.decode_lum_numpy(self.arrays["index"][ids, 0])
         idx = self.arrays["index"][ids]
         u, inv = unique_inverse(idx, self.child.count)
-        ch = self.child.decode_lum(u)[inv].reshape(len(ids), self.dim, -1)
+        ch = self.child.decode_lum_numpy(u)[inv].reshape(len(ids), self.dim, -1)
         ch *= self.arrays["scale"][ids][:, :, None]
         return ch.reshape(len(ids), -1)
 
-    def decode_chroma(self, ids) -> np.ndarray:
-        """Chroma reconstructions ``(len(ids), n, 2)`` float32 of entries ``ids``."""
+    def decode_chroma_numpy(self, ids) -> np.ndarray:
+        """:meth:`decode_chroma` level by level in numpy."""
         ids = np.asarray(ids, np.int64)
         if len(ids) == 0:
             return np.zeros((0, self.n, 2), np.float32)
         if self.kind == "point":
             return self.arrays["values"][ids].reshape(len(ids), 1, 2)
         if self.kind == "pair":
-            return self.chroma_child.decode_chroma(self.arrays["index"][ids, 1])
+            return self.chroma_child.decode_chroma_numpy(self.arrays["index"][ids, 1])
         idx = self.arrays["index"][ids]
         u, inv = unique_inverse(idx, self.child.count)
-        return self.child.decode_chroma(u)[inv].reshape(len(ids), -1, 2)
+        return self.child.decode_chroma_numpy(u)[inv].reshape(len(ids), -1, 2)
 
-    def windows(self, ids):
-        """Each window (11 samples along beta) of the luminance reconstructions of entries ``ids``: which
-        level-1 entry it is and the product of the scales above it, two ``(len(ids), W)`` arrays.
-
-        The chain of :meth:`decode_lum` at one value per window instead of eleven.
-        """
+    def windows_numpy(self, ids):
+        """:meth:`windows` level by level in numpy."""
         ids = np.asarray(ids, np.int64)
         if self.kind == "values" or len(ids) == 0:
             return ids[:, None], np.ones((len(ids), 1), np.float32)
         if self.kind == "pair":
-            return self.child.windows(self.arrays["index"][ids, 0])
+            return self.child.windows_numpy(self.arrays["index"][ids, 0])
         u, inv = unique_inverse(self.arrays["index"][ids], self.child.count)
-        e, sc = self.child.windows(u)
+        e, sc = self.child.windows_numpy(u)
         sc = sc[inv].reshape(len(ids), self.dim, -1) * self.arrays["scale"][ids][:, :, None]
         return e[inv].reshape(len(ids), -1), sc.reshape(len(ids), -1)
 

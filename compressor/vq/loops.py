@@ -20,7 +20,7 @@ import numba
 import numpy as np
 
 from ..ssim import K1, K2, WINDOW
-from .parallel import parallel_chunks
+from .parallel import chunk_bounds, parallel_chunks, run_chunks
 
 _JIT = dict(nogil=True, fastmath=True, cache=True)
 
@@ -37,6 +37,19 @@ def over_pairs(loop, args, rows, cols, per_item: int) -> np.ndarray:
         return out
 
     return parallel_chunks(part, len(rows), per_item, np.empty(len(rows), np.float64))
+def over_ids(loop, args, ids, outs, per_item: int):
+    """``loop(*args, ids, *outs)`` in the chunks of :func:`~compressor.vq.parallel.chunk_bounds` (rows of ``ids``
+    and of every array of ``outs``; ``per_item``: the elements of an id's output), on the encoder's threads for
+    large calls; returns ``outs``."""
+    ids = np.ascontiguousarray(ids, np.int64)
+
+    def part(p0, p1):
+        loop(*args, ids[p0:p1], *(o[p0:p1] for o in outs))
+
+    run_chunks(part, chunk_bounds(len(ids), per_item))
+    return outs
+
+
 _R = np.float32(1.0 / np.sqrt(WINDOW))
 
 
@@ -149,3 +162,154 @@ def chroma_error_pairs(c, w, rc, ratio, bias, rows, cols, out):
             out[p] = max(shift, rms / ratio)
         else:
             out[p] = rms
+
+
+# ------------------------------------------------------------------------------------------------ exact SSIM
+@numba.njit(nogil=True, cache=True, fastmath={"reassoc"})
+def window_moments(v, mu, ex2):
+    """``mu[k, w]``, ``ex2[k, w]``: the mean and mean square (float64) of window ``w`` of row ``v[k]`` (float32,
+    ``W`` windows of :data:`~compressor.ssim.WINDOW`), as :func:`compressor.vq.score._moments` computes them."""
+    W = mu.shape[1]
+    for k in range(v.shape[0]):
+        for w in range(W):
+            a = 0.0
+            b = 0.0
+            for i in range(w * WINDOW, (w + 1) * WINDOW):
+                x = np.float64(v[k, i])
+                a += x
+                b += x * x
+            mu[k, w] = a / WINDOW
+            ex2[k, w] = b / WINDOW
+
+
+@numba.njit(nogil=True, cache=True, fastmath={"reassoc"})
+def ssim_energy_pairs(xn, mux, ex2x, e2x, L, yn, muy, ex2y, rows, cols, out):
+    """``out[p]``: the SSIM and the energy error of candidate ``rows[p]`` (mean-one rows ``xn``, window moments,
+    ``E[x^2]``, data range ``L``) and entry ``cols[p]`` (``yn`` and its moments), unrounded: the float64 formula
+    of :meth:`compressor.vq.score.NumpyScorer.ssim_energy_pairs_numpy`, each window's ``E[xy]`` summed from the
+    float32 rows as it is read (summed in another order, about 1e-16 from the numpy form)."""
+    W = mux.shape[1]
+    for p in range(len(rows)):
+        r, c = rows[p], cols[p]
+        c1 = (K1 * L[r]) ** 2
+        c2 = (K2 * L[r]) ** 2
+        acc = 0.0
+        exys = 0.0
+        for w in range(W):
+            d = 0.0
+            for i in range(w * WINDOW, (w + 1) * WINDOW):
+                d += np.float64(xn[r, i]) * np.float64(yn[c, i])
+            exy = d / WINDOW
+            mx = mux[r, w]
+            my = muy[c, w]
+            vx = ex2x[r, w] - mx * mx
+            vy = ex2y[c, w] - my * my
+            cxy = exy - mx * my
+            acc += (2 * mx * my + c1) * (2 * cxy + c2) / ((mx * mx + my * my + c1) * (vx + vy + c2))
+            exys += exy
+        out[p, 0] = acc / W
+        e2 = e2x[r]
+        out[p, 1] = abs(1.0 - (exys / W) / e2) if e2 > 0 else 0.0
+
+
+# ---------------------------------------------------------------------------------------------- decoding chains
+# No fastmath below: each product is the decoder's, factor by factor, to the last bit.
+@numba.njit(nogil=True, cache=True)
+def chain_step(index, col, dim, nodes, child):
+    """``child``: the children of ``nodes`` one level down, ``index[node, c]`` for the ``dim`` digits ``c`` of a
+    tree level (``col < 0``) or the fixed column ``col`` of a pair (one child)."""
+    if col >= 0:
+        for q in range(len(nodes)):
+            child[q] = index[nodes[q], col]
+    else:
+        for q in range(len(nodes)):
+            nd = nodes[q]
+            for c in range(dim):
+                child[q * dim + c] = index[nd, c]
+
+
+@numba.njit(nogil=True, cache=True)
+def chain_scales(scale, dim, nodes, out):
+    """``out``: the scales of the children of ``nodes`` (a tree level's ``scale[node, c]``), as :func:`chain_step`
+    lays the children out."""
+    for q in range(len(nodes)):
+        nd = nodes[q]
+        for c in range(dim):
+            out[q * dim + c] = scale[nd, c]
+
+
+@numba.njit(nogil=True, cache=True)
+def chain_leaves(values, leaves, s1, s2, s3, d1, d12, ns, out):
+    """``out[j]``: ``values[leaves[j]]`` times the scales of its path, lowest first, in float32 as the decoder
+    multiplies them level by level: ``s1[j]`` (the lowest scaled level, one per leaf), then ``s2[j // d1]``, then
+    ``s3[j // d12]``; ``ns`` of them (0 to 3)."""
+    width = values.shape[1]
+    for j in range(len(leaves)):
+        e = leaves[j]
+        a = s1[j] if ns > 0 else np.float32(1.0)
+        b = s2[j // d1] if ns > 1 else np.float32(1.0)
+        c = s3[j // d12] if ns > 2 else np.float32(1.0)
+        for t in range(width):
+            x = values[e, t]
+            if ns > 0:
+                x = x * a
+            if ns > 1:
+                x = x * b
+            if ns > 2:
+                x = x * c
+            out[j, t] = x
+
+
+@numba.njit(nogil=True, cache=True)
+def chain_factors(s1, s2, s3, d1, d12, ns, out):
+    """``out[j]``: the product of leaf ``j``'s scales, lowest first (:func:`chain_leaves`'s factors, from 1)."""
+    for j in range(len(out)):
+        x = np.float32(1.0)
+        if ns > 0:
+            x = x * s1[j]
+        if ns > 1:
+            x = x * s2[j // d1]
+        if ns > 2:
+            x = x * s3[j // d12]
+        out[j] = x
+
+
+_ONE = np.ones(1, np.float32)
+
+
+def walk_chain(levels, ids):
+    """The leaves of entries ``ids`` down a chain (:meth:`compressor.vq.books.Book.chain`) and the scales on their
+    paths: ``(leaves, scales, divisors)`` for :func:`chain_leaves` / :func:`chain_factors`."""
+    nodes = np.ascontiguousarray(ids, np.int64)
+    found = []  # (flat scales, dim) of each scaled level, top first
+    for index, scale, col, dim in levels:
+        dim = 1 if col >= 0 else int(dim)
+        if scale is not None:
+            sc = np.empty(len(nodes) * dim, np.float32)
+            chain_scales(scale, dim, nodes, sc)
+            found.append((sc, dim))
+        child = np.empty(len(nodes) * dim, np.int64)
+        chain_step(index, int(col), dim, nodes, child)
+        nodes = child
+    found.reverse()  # lowest first
+    if len(found) > 3:
+        raise ValueError("a chain of more than three scaled levels")
+    sc = [f[0] for f in found] + [_ONE] * (3 - len(found))
+    d1 = found[0][1] if found else 1
+    d12 = d1 * (found[1][1] if len(found) > 1 else 1)
+    return nodes, sc, (d1, d12, len(found))
+
+
+def chain_decode(levels, values, ids, out):
+    """``out[i]`` ``(len(ids), leaves * width)``: entry ``ids[i]`` decoded down its chain, its leaves'
+    ``values`` rows side by side, each times the scales on its path (:func:`chain_leaves`)."""
+    leaves, sc, (d1, d12, ns) = walk_chain(levels, ids)
+    chain_leaves(values, leaves, sc[0], sc[1], sc[2], d1, d12, ns, out.reshape(len(leaves), values.shape[1]))
+
+
+def chain_windows(levels, ids, e, f):
+    """``e[i]``, ``f[i]``: the leaves of entry ``ids[i]`` (its level-1 entries) and the products of the scales on
+    their paths, lowest first (:func:`chain_factors`)."""
+    leaves, sc, (d1, d12, ns) = walk_chain(levels, ids)
+    e.reshape(-1)[:] = leaves
+    chain_factors(sc[0], sc[1], sc[2], d1, d12, ns, f.reshape(-1))

@@ -86,18 +86,24 @@ def run_chunks(fn, bounds) -> list:
     return out
 
 
-def parallel_chunks(fn, P: int, per_item: int, out: np.ndarray) -> np.ndarray:
-    """Fill ``out[p0:p1] = fn(p0, p1)`` over chunks of pairs, on :func:`threads` threads for large calls.
-
-    The chunk boundaries depend only on ``P`` and ``per_item`` (at most
-    :data:`CHUNK_ELEMENTS` each; calls of :data:`PARALLEL_ELEMENTS` or more in
-    at least :data:`SPLIT` chunks), so every chunk is the same numpy call
-    whatever the number of threads, and so is the result to the last bit.
-    """
+def chunk_bounds(P: int, per_item: int) -> list:
+    """The chunks ``[(p0, p1)]`` of ``P`` items of ``per_item`` elements each: at most :data:`CHUNK_ELEMENTS` each,
+    and at least :data:`SPLIT` of them from :data:`PARALLEL_ELEMENTS` elements in all; they depend only on ``P``
+    and ``per_item``, never on the number of threads."""
     step = max(1, CHUNK_ELEMENTS // max(1, per_item))
     if P * per_item >= PARALLEL_ELEMENTS:
         step = min(step, -(-P // SPLIT))
-    bounds = [(p0, min(P, p0 + step)) for p0 in range(0, P, step)]
+    return [(p0, min(P, p0 + step)) for p0 in range(0, P, step)]
+
+
+def parallel_chunks(fn, P: int, per_item: int, out: np.ndarray) -> np.ndarray:
+    """Fill ``out[p0:p1] = fn(p0, p1)`` over chunks of pairs, on :func:`threads` threads for large calls.
+
+    The chunk boundaries (:func:`chunk_bounds`) depend only on ``P`` and
+    ``per_item``, so every chunk is the same numpy call whatever the number
+    of threads, and so is the result to the last bit.
+    """
+    bounds = chunk_bounds(P, per_item)
     for (p0, p1), v in zip(bounds, run_chunks(fn, bounds)):
         out[p0:p1] = v
     return out

@@ -43,12 +43,15 @@ def _wmean(a: np.ndarray) -> np.ndarray:
 
 
 def _moments(v: np.ndarray):
-    """Rows ``(k, n)`` scaled to mean one and their window moments: ``(W, float32 rows, float64 rows, mean, E[v^2])``."""
+    """Rows ``(k, n)`` scaled to mean one and their window moments: ``(W, float32 rows, mean, E[v^2])`` (float64,
+    summed from the float32 rows by :func:`compressor.vq.loops.window_moments`)."""
+    from .loops import window_moments
+
     W = max(1, v.shape[1] // WINDOW)
     vn = mean_one(v)
-    v64 = vn.astype(np.float64)
-    vw = v64.reshape(len(v), W, WINDOW)
-    return W, vn, v64, _wmean(vw), np.einsum("kwi,kwi->kw", vw, vw) / WINDOW
+    mu, ex2 = np.empty((len(v), W)), np.empty((len(v), W))
+    window_moments(vn, mu, ex2)
+    return W, vn, mu, ex2
 
 
 def _dct_shapes(m: int) -> np.ndarray:
@@ -66,19 +69,20 @@ SHAPES = _dct_shapes(2)
 BOUND_SLACK = 1e-3
 
 
-def _window_shape(v64: np.ndarray, mu: np.ndarray, ex2: np.ndarray):
-    """Of windows ``v64`` (``mu.shape + (WINDOW,)`` values, their mean ``mu`` and mean square ``ex2``): the
-    variance, the coefficients of :data:`SHAPES` ``(..., 2)`` and the norm of the rest of the centered window."""
+def _window_shape(v: np.ndarray, mu: np.ndarray, ex2: np.ndarray):
+    """Of windows ``v`` (``mu.shape + (WINDOW,)`` values, float32 or float64, their mean ``mu`` and mean square
+    ``ex2``): the variance, the coefficients of :data:`SHAPES` ``(..., 2)`` (in float64) and the norm of the rest of
+    the centered window."""
     var = np.maximum(ex2 - mu * mu, 0.0)
-    X = (v64.reshape(-1, WINDOW) @ SHAPES.T).reshape(*mu.shape, len(SHAPES))  # one product for every window
+    X = (v.reshape(-1, WINDOW) @ SHAPES.T).reshape(*mu.shape, len(SHAPES))  # one product for every window
     return var, X, np.sqrt(np.maximum(WINDOW * var - (X * X).sum(axis=-1), 0.0))
 
 
-def _window_stats(v64: np.ndarray, mu: np.ndarray, ex2: np.ndarray) -> np.ndarray:
+def _window_stats(v: np.ndarray, mu: np.ndarray, ex2: np.ndarray) -> np.ndarray:
     """Per window, what :func:`ssim_bound` reads, ``(6, k, W)`` float32: mean, its square, variance, and the
     coefficients of :data:`SHAPES` and the norm of the rest over ``sqrt(WINDOW)`` (a dot product of these three
     bounds the covariance); one array, so that a pair's numbers come with one gather."""
-    var, X, rest = _window_shape(v64, mu, ex2)
+    var, X, rest = _window_shape(v, mu, ex2)
     r = 1.0 / np.sqrt(WINDOW)
     return np.stack([mu, mu * mu, var, X[..., 0] * r, X[..., 1] * r, rest * r]).astype(np.float32)
 
@@ -204,7 +208,7 @@ class LumCandidates:
         x = np.asarray(x, np.float32)
         self.raw = x
         self.n = x.shape[1]
-        self.W, self.xn, self.x64, self.mu, self.ex2 = _moments(x)
+        self.W, self.xn, self.mu, self.ex2 = _moments(x)
         #: E[x^2] over the whole row (the energy error's denominator)
         self.e2 = self.ex2.mean(axis=1)
         s = x.sum(axis=1, dtype=np.float64)
@@ -218,16 +222,21 @@ class LumCandidates:
         """The candidates ``rows`` (no statistics recomputed)."""
         out = object.__new__(LumCandidates)
         out.n, out.W = self.n, self.W
-        for a in ("raw", "xn", "x64", "mu", "ex2", "e2", "L"):
+        for a in ("raw", "xn", "mu", "ex2", "e2", "L"):
             setattr(out, a, getattr(self, a)[rows])
         if "stats" in self.__dict__:
             out.stats = self.stats[:, rows]
         return out
 
     @functools.cached_property
+    def x64(self) -> np.ndarray:
+        """The mean-one rows in float64 (what the numpy forms read)."""
+        return self.xn.astype(np.float64)
+
+    @functools.cached_property
     def stats(self) -> np.ndarray:
         """Per-window statistics of :func:`ssim_bound` (made when a bound first asks)."""
-        return _window_stats(self.x64, self.mu, self.ex2)
+        return _window_stats(self.xn, self.mu, self.ex2)
 
 
 class LumEntries:
@@ -236,13 +245,18 @@ class LumEntries:
     def __init__(self, y: np.ndarray):
         y = np.asarray(y, np.float32)
         self.n = y.shape[1]
-        self.W, self.yn, self.y64, self.mu, self.ex2 = _moments(y)
+        self.W, self.yn, self.mu, self.ex2 = _moments(y)
+
+    @functools.cached_property
+    def y64(self) -> np.ndarray:
+        """The mean-one rows in float64 (what the numpy forms read)."""
+        return self.yn.astype(np.float64)
 
     @functools.cached_property
     def stats(self) -> np.ndarray:
         """Per-window statistics of :func:`ssim_bound` (made when a bound first asks: entries scored exactly
         after an earlier bound never need them)."""
-        return _window_stats(self.y64, self.mu, self.ex2)
+        return _window_stats(self.yn, self.mu, self.ex2)
 
 
 def energy_formula(e2x, exy_mean):
@@ -276,7 +290,27 @@ class NumpyScorer:
         return rgb_to_lum_chroma(rgb, model)
 
     def ssim_energy_pairs(self, cand: LumCandidates, rows, ent: LumEntries, cols):
-        """SSIM and energy error ``(P,)`` each of candidate ``rows[p]`` against entry ``cols[p]``, rounded."""
+        """SSIM and energy error ``(P,)`` each of candidate ``rows[p]`` against entry ``cols[p]``, rounded (one
+        compiled pass per pair, :func:`compressor.vq.loops.ssim_energy_pairs`)."""
+        from . import loops
+
+        rows = np.ascontiguousarray(rows, np.int64)
+        cols = np.ascontiguousarray(cols, np.int64)
+        args = (cand.xn, cand.mu, cand.ex2, np.ascontiguousarray(cand.e2, np.float64), np.ascontiguousarray(
+            cand.L, np.float64), ent.yn, ent.mu, ent.ex2)
+
+        def part(p0, p1):
+            out = np.empty((p1 - p0, 2), np.float64)
+            loops.ssim_energy_pairs(*args, rows[p0:p1], cols[p0:p1], out)
+            return out
+
+        out = parallel_chunks(part, len(rows), cand.n, np.empty((len(rows), 2), np.float64))
+        out = np.round(out, SCORE_DECIMALS)
+        return out[:, 0], out[:, 1]
+
+    def ssim_energy_pairs_numpy(self, cand: LumCandidates, rows, ent: LumEntries, cols):
+        """:meth:`ssim_energy_pairs` in numpy (gathers of the pairs' float64 windows, then the formula): the second
+        form the tests compare."""
         rows = np.asarray(rows, np.int64)
         cols = np.asarray(cols, np.int64)
         P = len(rows)
