@@ -52,7 +52,8 @@ def register(subparsers) -> None:
                         "since a process holds one band's codebooks at a time")
     p.add_argument("--resume", action="store_true", help="continue from OUT.ckpt if it exists")
     p.add_argument("--checkpoint-every", type=float, default=60.0, metavar="S",
-                   help="seconds between checkpoints [60]")
+                   help="seconds between checkpoints at least [60]; more where writing one "
+                        "would take over 2 %% of that")
     p.add_argument("--no-huffman", action="store_true", help="write every index stream fixed width (C.R.4)")
     p.add_argument("--context", action=argparse.BooleanOptionalAction, default=False,
                    help="also consider context-coded index streams (mode 3, docs/format.md): 17-25 %% fewer index "

@@ -22,6 +22,11 @@ from .chroma import input_noise
 from .settings import EncoderSettings
 from .walk import Walk
 
+#: Largest share of the run spent writing checkpoints: after one that took ``t`` seconds the next waits at least
+#: ``t / CHECKPOINT_SHARE`` (and at least ``checkpoint_every``).  A 256 x 256 run's state reaches 1 GB, several
+#: seconds to write.
+CHECKPOINT_SHARE = 0.02
+
 
 @contextlib.contextmanager
 def single_thread_blas():
@@ -145,6 +150,7 @@ def compress_one(btf, settings: EncoderSettings, *, backend="auto", progress=Tru
         done, elapsed0 = _load_checkpoint(checkpoint, key, walk, tex_idx, tex_scale)
     t0 = time.perf_counter()
     last_ckpt = time.monotonic()
+    wait = checkpoint_every
     bar = None
     if progress:
         from tqdm import tqdm
@@ -176,10 +182,14 @@ def compress_one(btf, settings: EncoderSettings, *, backend="auto", progress=Tru
                         _save_checkpoint(checkpoint, key, walk, tex_idx, tex_scale, done,
                                          elapsed0 + time.perf_counter() - t0)
                     raise KeyboardInterrupt(f"stopped after {done} texels")
-                if checkpoint and done < N and time.monotonic() - last_ckpt >= checkpoint_every:
+                if checkpoint and done < N and time.monotonic() - last_ckpt >= wait:
+                    t_save = time.monotonic()
                     _save_checkpoint(checkpoint, key, walk, tex_idx, tex_scale, done,
                                      elapsed0 + time.perf_counter() - t0)
                     last_ckpt = time.monotonic()
+                    # the state grows with the books (their search graphs most): space the checkpoints so
+                    # that writing them stays a small share of the run
+                    wait = max(checkpoint_every, (last_ckpt - t_save) / CHECKPOINT_SHARE)
     finally:
         if bar is not None:
             bar.close()

@@ -41,8 +41,11 @@ HNSW_M = 16
 #: HNSW breadth while inserting and (at least) while searching.
 EF_CONSTRUCTION = 40
 EF_SEARCH = 48
-#: Work (queries x vectors looked at x length) from which a search uses every core.
+#: Work (queries x vectors looked at x length) from which a search of a flat index uses every core.
 PARALLEL_WORK = 1 << 22
+#: Queries from which an HNSW search uses every core: each costs tens of microseconds (a walk of the graph of
+#: random reads, however short the vectors), so a hundred of them outweigh waking a thread.
+PARALLEL_QUERIES_HNSW = 2 * 64
 #: Queries per chunk at least when a large search is split over the encoder's threads (a flat index computes
 #: chunks of 20 queries or more with one BLAS product, as it does the whole search).
 SEARCH_CHUNK = 64
@@ -152,7 +155,10 @@ class SearchIndex:
             self._ix.hnsw.efSearch = max(self.ef_search, k)
         faiss = _faiss()
         # threads pay only for large searches (waking them costs more than a small scan on a busy machine)
-        large = n * min(self.ntotal, 4 * self.ef_search) * self.d >= PARALLEL_WORK
+        if self._hnsw:
+            large = n >= PARALLEL_QUERIES_HNSW
+        else:
+            large = n * min(self.ntotal, 4 * self.ef_search) * self.d >= PARALLEL_WORK
         omp = faiss.omp_get_max_threads()
         if large and omp > 1 and parallel.threads() > 1 and n >= 2 * SEARCH_CHUNK:
             # queries in chunks on the encoder's threads, one OpenMP thread each: a flat index's product runs on
