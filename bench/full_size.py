@@ -142,8 +142,9 @@ def main(argv=None) -> int:
             runs[scheme] = run
             print(json.dumps(run, indent=1))
             rows += scheme_rows(scheme, run, before)
-    _record.save(a.record, {"input": os.path.basename(a.input), "texels": H * W, "runs": runs},
-                 tables(H, W, rows), started)
+            # saved after every scheme: a run of four stopped in its third keeps the first two
+            _record.save(a.record, {"input": os.path.basename(a.input), "texels": H * W, "runs": runs},
+                         tables(H, W, rows), started)
     return 0
 
 
