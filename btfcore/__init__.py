@@ -2,8 +2,8 @@
 
 The compressor (:mod:`compressor`) writes what the plugin (:mod:`mitsuba_btf`)
 reads; everything both must agree on lives here, with numpy as its only
-dependency (and ``constriction``, imported only to code or decode a
-context-coded stream) and no side effect on import:
+dependency (and ``numba``, imported only to code or decode a
+context-coded stream, :mod:`~btfcore.range_code`) and no side effect on import:
 
 ==============================  ==============================================================
 :mod:`~btfcore.parameterization`  directions, the UBO direction sets, the 16 x 7 x 11 x 11 MLVQ grid
@@ -12,6 +12,7 @@ context-coded stream) and no side effect on import:
 :mod:`~btfcore.quantize`          scale quantizers and index widths
 :mod:`~btfcore.huffman`           index stream coding (fixed width, canonical Huffman)
 :mod:`~btfcore.context_coding`    context-coded index streams (adaptive range code of predicted tokens)
+:mod:`~btfcore.range_code`        its compiled token model and range coder (numba)
 :mod:`~btfcore.entropy`           empirical entropies of index streams (alone and given a neighbour)
 :mod:`~btfcore.mip`               the mip pyramid's layout
 :mod:`~btfcore.prefix`            the 16-byte prefix of both file formats

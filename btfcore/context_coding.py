@@ -28,38 +28,40 @@ JUMP   larger than NEW: coded uniformly over the indices left above it
 A prediction is only a candidate where it exists and differs from the ones
 before it in this order, so every index has exactly one token.  The token's
 probabilities adapt: counts per context (the tokens of the left and the upper
-neighbour, and whether a sibling exists, 128 contexts) with an additive prior
-of :data:`PRIOR`; the bits of OLD indices adapt to every index of the stream
-so far (prior :data:`TREE_PRIOR`), and a bit that would lead above the
-largest index so far is not coded.  Everything is coded
-with the range coder of the ``constriction`` library (``queue.RangeEncoder``,
-32-bit words; ``Categorical`` models of the tokens, ``Bernoulli`` of the
-bits, quantized by the library with ``perfect=False``, ``Uniform`` for plain
-bits), one symbol at a time in a fixed order, so decoding is one sequential
-pass.
+neighbour, and whether a sibling exists, 128 contexts), each possible token
+at frequency ``4 count + 1`` (a prior of 1/4), a context's counts halved once
+its frequencies could exceed :data:`TOKEN_TOTAL`; a bit of an OLD index is a
+1 with frequency ``(n1 + 1/2) / (n0 + n1 + 1)`` of :data:`BIT_TOTAL` (counts of
+every index of the stream so far through that tree node), and a bit that
+would lead above the largest index so far is not coded.  Uniform values of
+more than :data:`UNIFORM_MAX` split into a high and a 16-bit low part.  All
+of it goes through the byte-wise range coder of this module (LZMA's scheme:
+32-bit range, carry propagation; integer frequencies, so encoder and decoder
+compute the same ones on every machine), compiled with numba: one sequential
+pass of about 0.1 µs an index each way.
 
 Payload (little-endian, after the section's mode byte 3)::
 
-    u8   model      0 (this token model)
+    u8   model      1 (this token model and coder)
     u16  reserved   0
     u32  crc32      CRC-32 of the decoded indices as little-endian u32
-    u32  n_words    range coder words that follow
-    u32 x n_words   the range code
+    u32  n_words    words of 4 bytes that follow
+    u8 x 4 n_words  the range code (its first byte 0), zero bytes up to the word
     zero bytes      padding up to ceil(count / SYMBOLS_PER_BYTE) payload bytes in all
 
 The padding keeps every index stream at least one byte per
 :data:`SYMBOLS_PER_BYTE` indices, so a header cannot make the reader allocate
 or loop more than the file's size justifies.  The CRC of the decoded indices
 catches a corrupt code that still decodes to valid tokens (a range code has
-no redundancy of its own), and a library whose quantization of the models
-changed.
+no redundancy of its own).  Model 0 (the same tokens through the
+``constriction`` library's coder, floating-point probabilities) is no longer
+written or read.
 """
 from __future__ import annotations
 
 import struct
 import sys
 import zlib
-from array import array
 
 import numpy as np
 
@@ -67,8 +69,8 @@ from .errors import BTFFormatError
 
 #: Stream mode byte of a context-coded stream (after :mod:`btfcore.huffman`'s 0, 1, 2).
 MODE = 3
-#: The token model of this module (the payload's second byte).
-MODEL = 0
+#: The token model and coder of this module (the payload's second byte).
+MODEL = 1
 #: Fewest payload bytes per index (the reader's allocation bound); the writer pads up to it.
 SYMBOLS_PER_BYTE = 16
 LEFT, UP, SIB, NEXT, NEW, OLD, JUMP = range(7)
@@ -77,26 +79,17 @@ N_TOKENS = 7
 #: Context of a missing neighbour (first row or first column).
 _NONE = N_TOKENS
 N_CONTEXTS = (N_TOKENS + 1) ** 2 * 2
-#: Additive prior of the adaptive counts (per valid token, per context).
-PRIOR = 0.25
-#: Additive prior of the bit counts of OLD indices.
-TREE_PRIOR = 0.5
+#: Largest total of a context's token frequencies (``4 count + 1`` each): its counts are halved beyond.
+TOKEN_TOTAL = 1 << 16
+#: Total of a tree bit's two frequencies.
+BIT_TOTAL = 1 << 12
 #: Levels of the bit tree with adaptive counts (at most 2**17 nodes: 1 MiB of counts whatever the alphabet).
 TREE_DEPTH = 16
 _HEAD = struct.Struct("<BHII")  # model, reserved, crc32, n_words
 #: Bytes of a mode-3 payload before the range code, the mode byte included.
 HEAD_BYTES = 1 + _HEAD.size
 #: Largest uniform range coded in one symbol (larger ones split into a high and a 16-bit low part).
-_UNIFORM_MAX = 1 << 16
-
-
-def _constriction():
-    try:
-        import constriction
-    except ImportError as e:  # pragma: no cover - a dependency of the package
-        raise ImportError("context-coded index streams need the 'constriction' package "
-                          "(pip install constriction)") from e
-    return constriction
+UNIFORM_MAX = 1 << 16
 
 
 def sibling_rows(parent, parent_dims: int, rows: int) -> np.ndarray:
@@ -133,89 +126,20 @@ def sibling_rows(parent, parent_dims: int, rows: int) -> np.ndarray:
     return out
 
 
-class _Model:
-    """The adaptive state both directions share, so encoder and decoder compute identical probabilities."""
-
-    def __init__(self, alphabet: int, dims: int, sib):
-        self.alphabet = int(alphabet)
-        self.dims = int(dims)
-        # array, not numpy or a list: fast single elements at 4 bytes a row
-        self.sib = array("i", np.asarray(sib, dtype=np.int32).tobytes()) if sib is not None else None
-        self.counts = [[0] * N_TOKENS for _ in range(N_CONTEXTS)]
-        self.width = max(1, (self.alphabet - 1).bit_length())
-        self.depth = min(self.width, TREE_DEPTH)
-        self.low = self.width - self.depth  # bits below the tree, coded uniformly
-        # counts of 0 and 1 bits per node (node 1 the root, 2n + bit its children), preallocated and
-        # bounded (4 bytes a count); array, not numpy: one element at a time is several times faster
-        self.n0 = array("I", bytes(4 << (self.depth + 1)))
-        self.n1 = array("I", bytes(4 << (self.depth + 1)))
-        self.hi = -1
-
-    def state(self, x, tokens, i: int):
-        """``(L, U, S, context)`` at flat position ``i`` (-1 for a missing prediction)."""
-        d = self.dims
-        r, j = divmod(i, d)
-        L = int(x[i - 1]) if j > 0 else -1
-        U = int(x[i - d]) if r > 0 else -1
-        s = int(self.sib[r]) if self.sib is not None else -1
-        S = int(x[s * d + j]) if s >= 0 else -1
-        cl = int(tokens[i - 1]) if j > 0 else _NONE
-        cu = int(tokens[i - d]) if r > 0 else _NONE
-        return L, U, S, (cl * (N_TOKENS + 1) + cu) * 2 + (S >= 0)
-
-    def valid(self, L, U, S) -> list:
-        hi, a = self.hi, self.alphabet
-        n = L + 1
-        return [L >= 0, U >= 0 and U != L, S >= 0 and S != L and S != U,
-                L >= 0 and n <= hi and n != U and n != S, hi + 1 < a, hi >= 0, hi + 2 < a]
-
-    def token_probs(self, ctx, valid) -> np.ndarray:
-        c = self.counts[ctx]
-        w = [(c[t] + PRIOR) if valid[t] else 0.0 for t in range(N_TOKENS)]
-        tot = sum(w)
-        return np.array([v / tot for v in w], dtype=np.float64)
-
-    def p_one(self, node: int) -> float:
-        """Probability that the bit at ``node`` is 1 (the parameter of a ``Bernoulli`` model)."""
-        n1 = self.n1[node]
-        return (n1 + TREE_PRIOR) / (self.n0[node] + n1 + 2 * TREE_PRIOR)
-
-    def learn(self, v: int) -> None:
-        """Count ``v``'s top bits along its path in the tree, and raise the largest index so far."""
-        node = 1
-        n0, n1 = self.n0, self.n1
-        for k in range(self.width - 1, self.low - 1, -1):
-            if (v >> k) & 1:
-                n1[node] += 1
-                node = 2 * node + 1
-            else:
-                n0[node] += 1
-                node = 2 * node
-        if v > self.hi:
-            self.hi = v
+def _tree(alphabet: int):
+    """``(width, depth)``: bits of an index and levels of the bit tree with adaptive counts."""
+    width = max(1, (int(alphabet) - 1).bit_length())
+    return width, min(width, TREE_DEPTH)
 
 
-def _token(v, L, U, S, hi, valid) -> int:
-    if valid[LEFT] and v == L:
-        return LEFT
-    if valid[UP] and v == U:
-        return UP
-    if valid[SIB] and v == S:
-        return SIB
-    if valid[NEXT] and v == L + 1:
-        return NEXT
-    if v == hi + 1:
-        return NEW
-    if v <= hi:
-        return OLD
-    return JUMP
-
-
-def _uniform_parts(size: int):
-    """``[(modulus, weight)]`` a value below ``size`` is split into (high part first)."""
-    if size <= _UNIFORM_MAX:
-        return [(size, 1)]
-    return [(-(-size // _UNIFORM_MAX), _UNIFORM_MAX), (_UNIFORM_MAX, 1)]
+def _sib(sib, rows: int) -> np.ndarray:
+    """``sib`` as the compiled coder reads it (no bounds checks there): one row each, each below its own row."""
+    if sib is None:
+        return np.zeros(0, np.int32)
+    sib = np.ascontiguousarray(sib, np.int32).ravel()
+    if sib.size != rows or (sib >= np.arange(rows)).any() or (sib < -1).any():
+        raise ValueError(f"siblings must be {rows} rows, each -1 or below its own row (sibling_rows)")
+    return sib
 
 
 def encode(values, alphabet: int, dims: int, sib=None) -> bytes:
@@ -232,49 +156,21 @@ def encode(values, alphabet: int, dims: int, sib=None) -> bytes:
     sib : ndarray or None
         :func:`sibling_rows` of this stream (``None``: no parent stream).
     """
-    c = _constriction()
-    Categorical, Uniform, Bernoulli = c.stream.model.Categorical, c.stream.model.Uniform, c.stream.model.Bernoulli
-    x = np.asarray(values, dtype=np.int64).ravel()
+    x = np.ascontiguousarray(np.asarray(values).ravel(), np.int64)
     count = int(x.size)
     if count and (int(x.min()) < 0 or int(x.max()) >= alphabet):
         raise ValueError(f"indices must lie in [0, {alphabet})")
     if dims < 1 or count % dims:
         raise ValueError(f"{count} indices do not fill rows of {dims}")
-    enc = c.stream.queue.RangeEncoder()
-    model = _Model(alphabet, dims, sib)
-    tokens = array("b", bytes(count))
-    xl = x.tolist()
-    for i, v in enumerate(xl):
-        L, U, S, ctx = model.state(xl, tokens, i)
-        valid = model.valid(L, U, S)
-        t = _token(v, L, U, S, model.hi, valid)
-        enc.encode(t, Categorical(model.token_probs(ctx, valid), perfect=False))
-        if t == OLD:
-            node, lo = 1, 0
-            for k in range(model.width - 1, model.low - 1, -1):
-                bit = (v >> k) & 1
-                if lo + (1 << k) <= model.hi:  # else the bit is 0: a 1 would lead above the largest index
-                    enc.encode(bit, Bernoulli(model.p_one(node), perfect=False))
-                lo += bit << k
-                node = 2 * node + bit
-            if model.low:
-                _encode_uniform(enc, Uniform, v - lo, min(model.hi - lo + 1, 1 << model.low))
-        elif t == JUMP:
-            _encode_uniform(enc, Uniform, v - model.hi - 2, alphabet - model.hi - 2)
-        tokens[i] = t
-        model.counts[ctx][t] += 1
-        model.learn(v)
-    words = enc.get_compressed().astype("<u4")
+    from .range_code import encode_stream
+
+    code = np.zeros(0, np.uint8)
+    if count:
+        code = encode_stream(x, np.int64(alphabet), np.int64(dims), _sib(sib, count // dims), *_tree(alphabet))
+    n_words = -(-len(code) // 4)
     crc = zlib.crc32(x.astype("<u4").tobytes())
-    body = bytes([MODE]) + _HEAD.pack(MODEL, 0, crc, words.size) + words.tobytes()
+    body = bytes([MODE]) + _HEAD.pack(MODEL, 0, crc, n_words) + code.tobytes() + bytes(4 * n_words - len(code))
     return body + bytes(max(0, min_bytes(count) - len(body)))
-
-
-def _encode_uniform(enc, Uniform, value: int, size: int) -> None:
-    for modulus, weight in _uniform_parts(size):
-        if modulus > 1:  # a range of one value needs no symbol
-            enc.encode(value // weight, Uniform(modulus))
-        value %= weight
 
 
 def min_bytes(count: int) -> int:
@@ -284,17 +180,12 @@ def min_bytes(count: int) -> int:
 
 def token_counts(values, alphabet: int, dims: int, sib=None) -> dict:
     """How many indices of a stream take each token (what mode 3 codes), by token name."""
-    x = np.asarray(values, dtype=np.int64).ravel().tolist()
-    model = _Model(alphabet, dims, sib)
-    tokens = np.zeros(len(x), dtype=np.int8)
-    out = [0] * N_TOKENS
-    for i, v in enumerate(x):
-        L, U, S, _ = model.state(x, tokens, i)
-        t = _token(v, L, U, S, model.hi, model.valid(L, U, S))
-        tokens[i] = t
-        out[t] += 1
-        model.hi = max(model.hi, v)  # (the bit counts do not decide tokens)
-    return dict(zip(TOKEN_NAMES, out))
+    x = np.ascontiguousarray(np.asarray(values).ravel(), np.int64)
+    from .range_code import count_tokens
+
+    out = np.zeros(N_TOKENS, np.int64)
+    count_tokens(x, np.int64(alphabet), np.int64(dims), _sib(sib, x.size // max(1, dims)), out)
+    return dict(zip(TOKEN_NAMES, out.tolist()))
 
 
 def decode(buf, count: int, alphabet: int, dims: int, sib=None, path=None, field: str = "stream") -> np.ndarray:
@@ -309,7 +200,7 @@ def decode(buf, count: int, alphabet: int, dims: int, sib=None, path=None, field
     ------
     BTFFormatError
         Naming ``path`` and ``field``: a wrong size, model, reserved field or
-        padding, a token or bucket that cannot occur there, an index beyond the
+        padding, a symbol or bucket that cannot occur there, an index beyond the
         alphabet, a code that does not end where its words do, or decoded
         indices whose CRC-32 differs from the stored one.
     """
@@ -321,7 +212,8 @@ def decode(buf, count: int, alphabet: int, dims: int, sib=None, path=None, field
     model_id, reserved, crc, n_words = _HEAD.unpack_from(buf, 1)
     if model_id != MODEL:
         raise BTFFormatError(path, f"{field}.model", f"{MODEL} (the token model of btfcore.context_coding)",
-                             str(model_id))
+                             str(model_id) + (" (the constriction coder of earlier files: compress again)"
+                                              if model_id == 0 else ""))
     if reserved != 0:
         raise BTFFormatError(path, f"{field}.reserved", "0", str(reserved))
     if dims < 1 or count % dims:
@@ -337,81 +229,26 @@ def decode(buf, count: int, alphabet: int, dims: int, sib=None, path=None, field
         if n_words:
             raise BTFFormatError(path, field, "no code words for an empty stream", f"{n_words}")
         return np.zeros(0, dtype=np.uint32)
-    if n_words == 0:
-        raise BTFFormatError(path, field, f"code words for {count} indices", "none")
-    c = _constriction()
-    Categorical, Uniform, Bernoulli = c.stream.model.Categorical, c.stream.model.Uniform, c.stream.model.Bernoulli
-    words = np.frombuffer(buf[HEAD_BYTES:code_end], dtype="<u4").astype(np.uint32)
-    dec = c.stream.queue.RangeDecoder(words)
-    model = _Model(alphabet, dims, sib)
-    # array, not numpy, while decoding: one element at a time is several times faster (4 + 1 bytes an index)
-    x = array("I", bytes(4 * count))
-    tokens = array("b", bytes(count))
+    code = np.frombuffer(buf[HEAD_BYTES:code_end], dtype=np.uint8)
+    if n_words == 0 or code[0] != 0:
+        raise BTFFormatError(path, field, f"a range code for {count} indices (its first byte 0)",
+                             "none" if n_words == 0 else f"first byte {code[0]}")
+    from .range_code import decode_stream
 
-    def fail(what, found):
-        raise BTFFormatError(path, field, what, found)
-
-    try:
-        for i in range(count):
-            L, U, S, ctx = model.state(x, tokens, i)
-            valid = model.valid(L, U, S)
-            t = int(dec.decode(Categorical(model.token_probs(ctx, valid), perfect=False)))
-            if not 0 <= t < N_TOKENS or not valid[t]:
-                fail("a token possible at its position", f"token {t} at index {i}")
-            hi = model.hi
-            if t == LEFT:
-                v = L
-            elif t == UP:
-                v = U
-            elif t == SIB:
-                v = S
-            elif t == NEXT:
-                v = L + 1
-            elif t == NEW:
-                v = hi + 1
-            elif t == OLD:
-                node, v = 1, 0
-                for k in range(model.width - 1, model.low - 1, -1):
-                    bit = 0
-                    if v + (1 << k) <= hi:
-                        bit = int(dec.decode(Bernoulli(model.p_one(node), perfect=False)))
-                        if bit not in (0, 1):
-                            fail("a bit", f"{bit} at index {i}")
-                    v += bit << k
-                    node = 2 * node + bit  # v <= hi: a 1 is only read where it stays at most hi
-                if model.low:
-                    size = min(hi - v + 1, 1 << model.low)
-                    w = _decode_uniform(dec, Uniform, size)
-                    if w >= size:
-                        fail(f"an index at most {hi}", f"{v + w} at index {i}")
-                    v += w
-            else:
-                size = alphabet - hi - 2
-                w = _decode_uniform(dec, Uniform, size)
-                if w >= size:
-                    fail(f"an index below {alphabet}", f"{hi + 2 + w} at index {i}")
-                v = hi + 2 + w
-            x[i] = v
-            tokens[i] = t
-            model.counts[ctx][t] += 1
-            model.learn(v)
-    except BTFFormatError:
-        raise
-    except (ValueError, RuntimeError, AssertionError, OverflowError) as e:  # the library's own refusal
-        raise BTFFormatError(path, field, "a decodable range code", f"{type(e).__name__}: {e}"[:120]) from None
-    if not dec.maybe_exhausted():
-        raise BTFFormatError(path, field, f"a range code ending with its {n_words} words", "words left over")
-    del tokens
-    x = np.frombuffer(x, dtype=np.uint32)  # a view of the array: no copy
+    x = np.zeros(count, np.uint32)
+    if alphabet < 1:
+        raise BTFFormatError(path, field, "indices into a codebook with entries", f"{count} into an empty one")
+    status, at, used, past = decode_stream(code, np.int64(count), np.int64(alphabet), np.int64(dims),
+                                           _sib(sib, count // dims), *_tree(alphabet), x)
+    if status == 1:
+        raise BTFFormatError(path, field, "a decodable range code", f"a symbol outside its range at index {at}")
+    if status == 2:
+        raise BTFFormatError(path, field, f"indices below {alphabet}, old ones at most the largest so far",
+                             f"one beyond at index {at}")
+    if past or used <= len(code) - 4 or any(code[used:]):
+        raise BTFFormatError(path, field, f"a range code ending with its {n_words} words",
+                             f"{used} bytes read of {len(code)}")
     got = zlib.crc32(x if sys.byteorder == "little" else x.astype("<u4"))
     if got != crc:
         raise BTFFormatError(path, f"{field}.crc32", f"decoded indices with CRC-32 {crc:08x}", f"{got:08x}")
     return x
-
-
-def _decode_uniform(dec, Uniform, size: int) -> int:
-    value = 0
-    for modulus, weight in _uniform_parts(size):
-        if modulus > 1:
-            value += int(dec.decode(Uniform(modulus))) * weight
-    return value

@@ -363,7 +363,7 @@ def _section_entry(name: str, enc: str, count: int, alphabet, offset: int, data:
     return entry
 
 
-def write_mlvq(path, m: MLVQ, *, huffman: bool = True, delta: bool = True, context: bool = False) -> dict:
+def write_mlvq(path, m: MLVQ, *, huffman: bool = True, delta: bool = True, context: bool = True) -> dict:
     """Write ``m`` as a ``.mlvq`` file, atomically.
 
     Parameters
@@ -381,9 +381,7 @@ def write_mlvq(path, m: MLVQ, *, huffman: bool = True, delta: bool = True, conte
     context : bool
         Let a stream be context coded (mode 3, :mod:`btfcore.context_coding`)
         where that is smaller than its Huffman or fixed-width stream (needs
-        ``huffman``); ``False`` (the default) writes modes 0-2 only.  Off by
-        default because mode 3 decodes sequentially on the host: a 64 x 64
-        file loads in about 8 s instead of 0.25 s.
+        ``huffman``); ``False`` writes modes 0-2 only.
 
     Returns
     -------

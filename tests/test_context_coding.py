@@ -182,8 +182,76 @@ def test09_stored_reference_payload():
     np.testing.assert_array_equal(cc.decode(data, x.size, 31, 7, sib), x.ravel())
 
 
-#: Measured with constriction 0.5.0 when mode 3 was made; equal since.
-REFERENCE = (112, 36209077)
+#: Measured when model 1 (the compiled range coder) was made; equal since.
+REFERENCE = (116, 2370958936)
+
+
+def _model_bits(x, alphabet, dims, sib):
+    """Second implementation of model 1's probabilities (plain Python, from docs/format.md): the ideal code length
+    in bits of stream ``x``, what a perfect coder of the same adaptive frequencies would spend."""
+    x = [int(v) for v in np.asarray(x).ravel()]
+    width = max(1, (alphabet - 1).bit_length())
+    depth = min(width, cc.TREE_DEPTH)
+    low = width - depth
+    counts = [[0] * 7 for _ in range(128)]
+    n0, n1 = {}, {}
+    tokens, hi, bits = [], -1, 0.0
+    for i, v in enumerate(x):
+        r, j = divmod(i, dims)
+        L = x[i - 1] if j else -1
+        U = x[i - dims] if r else -1
+        s = int(sib[r]) if sib is not None else -1
+        S = x[s * dims + j] if s >= 0 else -1
+        ctx = ((tokens[i - 1] if j else 7) * 8 + (tokens[i - dims] if r else 7)) * 2 + (S >= 0)
+        valid = [L >= 0, U >= 0 and U != L, S >= 0 and S not in (L, U),
+                 L >= 0 and L + 1 <= hi and L + 1 not in (U, S), hi + 1 < alphabet, hi >= 0, hi + 2 < alphabet]
+        preds = [(0, L), (1, U), (2, S), (3, L + 1)]
+        t = next((t for t, p in preds if valid[t] and v == p), 4 if v == hi + 1 else 5 if v <= hi else 6)
+        f = [4 * counts[ctx][u] + 1 if valid[u] else 0 for u in range(7)]
+        bits -= math.log2(f[t] / sum(f))
+        if t == 5:
+            node, lo = 1, 0
+            for k in range(width - 1, low - 1, -1):
+                bit = (v >> k) & 1
+                if lo + (1 << k) <= hi:
+                    a, b = n0.get(node, 0), n1.get(node, 0)
+                    f1 = min(max((2 * b + 1) * cc.BIT_TOTAL // (2 * (a + b) + 2), 1), cc.BIT_TOTAL - 1)
+                    bits -= math.log2((f1 if bit else cc.BIT_TOTAL - f1) / cc.BIT_TOTAL)
+                lo += bit << k
+                node = 2 * node + bit
+            if low:
+                bits += math.log2(min(hi - lo + 1, 1 << low))
+        elif t == 6:
+            bits += math.log2(alphabet - hi - 2)
+        tokens.append(t)
+        counts[ctx][t] += 1
+        if sum(4 * c + 1 for c in counts[ctx]) > cc.TOKEN_TOTAL:
+            counts[ctx] = [c >> 1 for c in counts[ctx]]
+        node = 1
+        for k in range(width - 1, low - 1, -1):
+            d = n1 if (v >> k) & 1 else n0
+            d[node] = d.get(node, 0) + 1
+            node = 2 * node + ((v >> k) & 1)
+        hi = max(hi, v)
+    return bits
+
+
+def test13_code_length_is_the_models_information(real4d):
+    """The compiled coder spends what the model's probabilities say (a second implementation of the model in
+    plain Python gives the ideal code length): within 1 % and a few bytes of flush on every real stream, and the
+    tokens it counts are the ones that model picks."""
+    rng = np.random.default_rng(11)  # and a long stream: runs of new entries, a fifth of them old ones, 11 per row
+    v = np.cumsum(rng.random(21989) < 0.6)
+    long_stream = np.where(rng.random(v.size) < 0.2, rng.integers(0, v.max() + 1, v.size), v)
+    streams = {**_layouts(real4d), "long": (long_stream, int(v.max()) + 1, 11, None)}
+    for name, (values, alphabet, dims, sib) in streams.items():
+        if values.size < 50:
+            continue
+        ideal = _model_bits(values, alphabet, dims, sib) / 8
+        code = cc.encode(values, alphabet, dims, sib)
+        _, _, _, n_words = cc._HEAD.unpack_from(code, 1)
+        coded = 4 * n_words
+        assert ideal * 0.99 - 4 <= coded <= ideal * 1.01 + 9, (name, coded, ideal)
 
 
 # ------------------------------------------------------------------ mlvq info

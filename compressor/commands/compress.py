@@ -55,9 +55,9 @@ def register(subparsers) -> None:
                    help="seconds between checkpoints at least [60]; more where writing one "
                         "would take over 2 %% of that")
     p.add_argument("--no-huffman", action="store_true", help="write every index stream fixed width (C.R.4)")
-    p.add_argument("--context", action=argparse.BooleanOptionalAction, default=False,
-                   help="also consider context-coded index streams (mode 3, docs/format.md): 17-25 %% fewer index "
-                        "bytes, but the file loads about 30x slower (a sequential decode); default: off")
+    p.add_argument("--context", action=argparse.BooleanOptionalAction, default=True,
+                   help="also consider context-coded index streams (mode 3, docs/format.md: about a fifth fewer "
+                        "index bytes); --no-context keeps to the Huffman modes [on]")
     p.add_argument("--mip", action="store_true",
                    help="also store mip levels (2 x 2 box-filtered pyramid down to 1 x 1, encoded against the same "
                         "codebooks; a third more texels to encode) for filtered rendering under minification")
