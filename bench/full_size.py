@@ -17,6 +17,7 @@ Run it with the machine to itself: the figures are whole-process timings.
 from __future__ import annotations
 
 import argparse
+import glob
 import json
 import os
 import re
@@ -77,6 +78,26 @@ def tables(H: int, W: int, rows: list) -> dict:
     return {"wool256": _record.table(["", "now", "before (5b7862c)"], rows, note)}
 
 
+def history(name: str, runs: dict, started: dict) -> dict:
+    """The table of every full-size run recorded with its runs (``docs/results/full-size*.json``), scheme by scheme
+    and oldest first, this record's runs (``runs``, made at ``started``) included."""
+    found = []
+    for path in sorted(glob.glob(os.path.join(ROOT, "docs", "results", "full-size*.json"))):
+        rec = os.path.basename(path)[:-len(".json")]
+        if rec == name:
+            continue
+        doc = json.load(open(path))
+        for scheme, run in doc["figures"].get("runs", {}).items():
+            found.append((scheme, doc["date"], f"{rec} ({doc['commit']})", run))
+    found += [(scheme, started["date"], f"{name} ({started['commit']})", run) for scheme, run in runs.items()]
+    rows = [[scheme, label, minutes(run["wall_s"]), f"{run['user_s']:,.0f} s / {run['system_s']:,.0f} s",
+             f"{run['cpu_percent']:.0f} %", f"{run['texels_per_s']:.1f}", _record.ratio(run["cr4"])]
+            for scheme, _, label, run in sorted(found, key=lambda f: (f[0], f[1]))]
+    note = ("Every run of this bench kept in docs/results (record and commit), oldest first per scheme: the same "
+            "input and default settings, each with the machine to itself.")
+    return _record.table(["scheme", "run", "wall", "user / system", "CPU", "texels/s", "C.R.4"], rows, note)
+
+
 def before_rows() -> dict:
     """The rows of the earlier runs the docs kept (docs/results/full-size.json), by row name."""
     before = json.load(open(os.path.join(ROOT, "docs", "results", "full-size.json")))
@@ -90,7 +111,7 @@ def retable(name: str) -> int:
     side = int(round(fig["texels"] ** 0.5))
     rows = [r for scheme, run in fig["runs"].items() for r in scheme_rows(scheme, run, before_rows())]
     started = {k: doc[k] for k in ("command", "commit", "dirty", "date", "machine", "load")}
-    _record.save(name, fig, tables(side, side, rows), started)
+    _record.save(name, fig, {**tables(side, side, rows), "history": history(name, fig["runs"], started)}, started)
     return 0
 
 
@@ -144,7 +165,7 @@ def main(argv=None) -> int:
             rows += scheme_rows(scheme, run, before)
             # saved after every scheme: a run of four stopped in its third keeps the first two
             _record.save(a.record, {"input": os.path.basename(a.input), "texels": H * W, "runs": runs},
-                         tables(H, W, rows), started)
+                         {**tables(H, W, rows), "history": history(a.record, runs, started)}, started)
     return 0
 
 

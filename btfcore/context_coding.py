@@ -53,9 +53,9 @@ The padding keeps every index stream at least one byte per
 :data:`SYMBOLS_PER_BYTE` indices, so a header cannot make the reader allocate
 or loop more than the file's size justifies.  The CRC of the decoded indices
 catches a corrupt code that still decodes to valid tokens (a range code has
-no redundancy of its own).  Model 0 (the same tokens through the
-``constriction`` library's coder, floating-point probabilities) is no longer
-written or read.
+no redundancy of its own).  Another model byte is refused; the error names
+model 0 (the same tokens through the ``constriction`` library's coder) as a
+file to compress again.
 """
 from __future__ import annotations
 

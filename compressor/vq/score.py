@@ -202,7 +202,8 @@ def ssim_bound_numpy(cand: "LumCandidates", rows, ent: "LumEntries", cols) -> np
 
 
 class LumCandidates:
-    """Candidates ``(C, n)`` prepared once for many pairs: mean-one rows (float32 and float64), window moments, range."""
+    """Candidates ``(C, n)`` prepared once for many pairs: mean-one rows (float32; float64 when a numpy form asks),
+    window moments, range."""
 
     def __init__(self, x: np.ndarray):
         x = np.asarray(x, np.float32)
