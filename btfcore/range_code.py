@@ -209,16 +209,29 @@ def _dec_uniform(dt, code, size):
 
 
 @numba.njit(nogil=True, cache=True)
+def _model(count, depth):
+    """The adaptive state both directions start from: token counts per context, the bit tree's counts of 0s and
+    1s, the tokens so far, and two scratch rows (possible tokens, their frequencies)."""
+    return (np.zeros((N_CONTEXTS, N_TOKENS), np.int64), np.zeros(2 << depth, np.uint32),
+            np.zeros(2 << depth, np.uint32), np.zeros(count, np.int8), np.zeros(N_TOKENS, np.bool_),
+            np.zeros(N_TOKENS, np.int64))
+
+
+@numba.njit(nogil=True, cache=True)
+def _update(counts, n0, n1, tokens, i, ctx, t, v, hi, width, low):
+    """Learn index ``v`` (token ``t`` in ``ctx``) at position ``i``; the largest index so far."""
+    tokens[i] = t
+    _count(counts, ctx, t)
+    _learn(n0, n1, v, width, low)
+    return max(hi, v)
+
+
+@numba.njit(nogil=True, cache=True)
 def encode_stream(x, alphabet, d, sib, width, depth):
     """The range code of stream ``x`` (the bytes, before the padding to words)."""
     low = width - depth
     count = len(x)
-    counts = np.zeros((N_CONTEXTS, N_TOKENS), np.int64)
-    n0 = np.zeros(2 << depth, np.uint32)
-    n1 = np.zeros(2 << depth, np.uint32)
-    tokens = np.zeros(count, np.int8)
-    valid = np.zeros(N_TOKENS, np.bool_)
-    f = np.zeros(N_TOKENS, np.int64)
+    counts, n0, n1, tokens, valid, f = _model(count, depth)
     st = np.zeros(5, np.int64)  # low, range, cache, cache size, bytes out
     st[1] = _MASK32
     st[3] = 1
@@ -251,11 +264,7 @@ def encode_stream(x, alphabet, d, sib, width, depth):
                 buf = _enc_uniform(st, buf, v - lo, min(hi - lo + 1, np.int64(1) << low))
         elif t == JUMP:
             buf = _enc_uniform(st, buf, v - hi - 2, alphabet - hi - 2)
-        tokens[i] = t
-        _count(counts, ctx, t)
-        _learn(n0, n1, v, width, low)
-        if v > hi:
-            hi = v
+        hi = _update(counts, n0, n1, tokens, i, ctx, t, v, hi, width, low)
     for _ in range(5):
         buf = _shift_low(st, buf)
     return buf[: st[4]]
@@ -267,12 +276,7 @@ def decode_stream(code, count, alphabet, d, sib, width, depth, x):
     status 0 (decoded), 1 (a symbol outside its range: a corrupt code), 2 (an index beyond the alphabet or above
     the largest so far)."""
     low = width - depth
-    counts = np.zeros((N_CONTEXTS, N_TOKENS), np.int64)
-    n0 = np.zeros(2 << depth, np.uint32)
-    n1 = np.zeros(2 << depth, np.uint32)
-    tokens = np.zeros(count, np.int8)
-    valid = np.zeros(N_TOKENS, np.bool_)
-    f = np.zeros(N_TOKENS, np.int64)
+    counts, n0, n1, tokens, valid, f = _model(count, depth)
     dt = np.zeros(5, np.int64)  # code value, range, bytes read, bytes past the end, r of the symbol
     _dec_start(dt, code)
     hi = np.int64(-1)
@@ -329,11 +333,7 @@ def decode_stream(code, count, alphabet, d, sib, width, depth, x):
                 return 2, i, dt[2], dt[3]
             v = hi + 2 + w
         x[i] = v
-        tokens[i] = t
-        _count(counts, ctx, t)
-        _learn(n0, n1, v, width, low)
-        if v > hi:
-            hi = v
+        hi = _update(counts, n0, n1, tokens, i, ctx, t, v, hi, width, low)
     return 0, count, dt[2], dt[3]
 
 
