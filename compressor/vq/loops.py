@@ -25,18 +25,21 @@ from .parallel import chunk_bounds, parallel_chunks, run_chunks
 _JIT = dict(nogil=True, fastmath=True, cache=True)
 
 
-def over_pairs(loop, args, rows, cols, per_item: int) -> np.ndarray:
-    """``(P,)`` float64: ``loop(*args, rows, cols, out)`` over the pairs, in the chunks of
-    :func:`~compressor.vq.parallel.parallel_chunks` (``per_item``: a pair's work, for where to split)."""
+def over_pairs(loop, args, rows, cols, per_item: int, width: int | None = None) -> np.ndarray:
+    """``(P,)`` float64 (``(P, width)`` with ``width``): ``loop(*args, rows, cols, out)`` over the pairs, in the
+    chunks of :func:`~compressor.vq.parallel.parallel_chunks` (``per_item``: a pair's work, for where to split)."""
     rows = np.ascontiguousarray(rows, np.int64)
     cols = np.ascontiguousarray(cols, np.int64)
+    row = () if width is None else (width,)
 
     def part(p0, p1):
-        out = np.empty(p1 - p0, np.float64)
+        out = np.empty((p1 - p0, *row), np.float64)
         loop(*args, rows[p0:p1], cols[p0:p1], out)
         return out
 
-    return parallel_chunks(part, len(rows), per_item, np.empty(len(rows), np.float64))
+    return parallel_chunks(part, len(rows), per_item, np.empty((len(rows), *row), np.float64))
+
+
 def over_ids(loop, args, ids, outs, per_item: int):
     """``loop(*args, ids, *outs)`` in the chunks of :func:`~compressor.vq.parallel.chunk_bounds` (rows of ``ids``
     and of every array of ``outs``; ``per_item``: the elements of an id's output), on the encoder's threads for
@@ -217,7 +220,8 @@ def ssim_energy_pairs(xn, mux, ex2x, e2x, L, yn, muy, ex2y, rows, cols, out):
 @numba.njit(nogil=True, cache=True)
 def chain_step(index, col, dim, nodes, child):
     """``child``: the children of ``nodes`` one level down, ``index[node, c]`` for the ``dim`` digits ``c`` of a
-    tree level (``col < 0``) or the fixed column ``col`` of a pair (one child)."""
+    tree level (``col < 0``) or the fixed column ``col`` of a pair (one child); with a level's ``scale`` as
+    ``index``, the scales of those children, laid out alike."""
     if col >= 0:
         for q in range(len(nodes)):
             child[q] = index[nodes[q], col]
@@ -226,16 +230,6 @@ def chain_step(index, col, dim, nodes, child):
             nd = nodes[q]
             for c in range(dim):
                 child[q * dim + c] = index[nd, c]
-
-
-@numba.njit(nogil=True, cache=True)
-def chain_scales(scale, dim, nodes, out):
-    """``out``: the scales of the children of ``nodes`` (a tree level's ``scale[node, c]``), as :func:`chain_step`
-    lays the children out."""
-    for q in range(len(nodes)):
-        nd = nodes[q]
-        for c in range(dim):
-            out[q * dim + c] = scale[nd, c]
 
 
 @numba.njit(nogil=True, cache=True)
@@ -282,11 +276,11 @@ def walk_chain(levels, ids):
     paths: ``(leaves, scales, divisors)`` for :func:`chain_leaves` / :func:`chain_factors`."""
     nodes = np.ascontiguousarray(ids, np.int64)
     found = []  # (flat scales, dim) of each scaled level, top first
-    for index, scale, col, dim in levels:
-        dim = 1 if col >= 0 else int(dim)
+    for index, scale, col, dim in levels:  # a pair: one child, no scale (Book.chain)
+        dim = int(dim)
         if scale is not None:
             sc = np.empty(len(nodes) * dim, np.float32)
-            chain_scales(scale, dim, nodes, sc)
+            chain_step(scale, -1, dim, nodes, sc)
             found.append((sc, dim))
         child = np.empty(len(nodes) * dim, np.int64)
         chain_step(index, int(col), dim, nodes, child)

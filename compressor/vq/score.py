@@ -295,18 +295,9 @@ class NumpyScorer:
         compiled pass per pair, :func:`compressor.vq.loops.ssim_energy_pairs`)."""
         from . import loops
 
-        rows = np.ascontiguousarray(rows, np.int64)
-        cols = np.ascontiguousarray(cols, np.int64)
         args = (cand.xn, cand.mu, cand.ex2, np.ascontiguousarray(cand.e2, np.float64), np.ascontiguousarray(
             cand.L, np.float64), ent.yn, ent.mu, ent.ex2)
-
-        def part(p0, p1):
-            out = np.empty((p1 - p0, 2), np.float64)
-            loops.ssim_energy_pairs(*args, rows[p0:p1], cols[p0:p1], out)
-            return out
-
-        out = parallel_chunks(part, len(rows), cand.n, np.empty((len(rows), 2), np.float64))
-        out = np.round(out, SCORE_DECIMALS)
+        out = np.round(loops.over_pairs(loops.ssim_energy_pairs, args, rows, cols, cand.n, width=2), SCORE_DECIMALS)
         return out[:, 0], out[:, 1]
 
     def ssim_energy_pairs_numpy(self, cand: LumCandidates, rows, ent: LumEntries, cols):
